@@ -1,0 +1,88 @@
+//! The continuous adjoint method (Chen et al. 2018) over a checkpointed forward trajectory.
+
+use nalgebra::DMatrix;
+
+use super::{ClosedLoopCost, CostGradient, GradientReport};
+use crate::error::{CoreError, Result};
+use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions};
+
+/// ∂J/∂φ from the adjoint ODE a' = −aᵀ∂F/∂y, g' = −aᵀ∂F/∂φ solved backwards from a(T) = ∂J/∂y(T).
+///
+/// The forward state is never re-integrated backwards (unstable for stable systems): it is
+/// read from the forward solve's dense output, whose size depends on the adaptive steps only.
+#[derive(Debug, Clone)]
+pub struct AdjointGradient {
+    /// Solver for the forward pass (must be Dopri5: its dense output is the checkpoint store).
+    pub forward: SolveOptions,
+    /// Solver for the backward pass.
+    pub backward: SolveOptions,
+    dense: DenseTrajectory,
+}
+
+impl AdjointGradient {
+    /// The adjoint with the same solver forwards and backwards.
+    pub fn new(opts: SolveOptions) -> Self {
+        Self { forward: opts, backward: opts, dense: DenseTrajectory::default() }
+    }
+
+    /// The checkpoint store of the last forward pass.
+    pub fn trajectory(&self) -> &DenseTrajectory {
+        &self.dense
+    }
+}
+
+/// The adjoint system in reversed time s = T − t: z = (a, ∫ aᵀ∂F/∂φ).
+struct AdjointOde<'c, 'a> {
+    closed: &'c mut ClosedLoopCost<'a>,
+    forward: &'c DenseTrajectory,
+    horizon: f64,
+    y: Vec<f64>,
+    ny: usize,
+    np: usize,
+}
+
+impl OdeSystem for AdjointOde<'_, '_> {
+    fn dim(&self) -> usize {
+        self.ny + self.np
+    }
+
+    fn rhs(&mut self, s: f64, z: &[f64], dz: &mut [f64]) {
+        self.forward.eval(self.horizon - s, &mut self.y);
+        let (da, dg) = dz.split_at_mut(self.ny);
+        dg.fill(0.0);
+        self.closed.vjp(&self.y, &z[..self.ny], da, dg);
+    }
+}
+
+impl CostGradient for AdjointGradient {
+    fn gradient(
+        &mut self,
+        closed: &mut ClosedLoopCost<'_>,
+        x0: &DMatrix<f64>,
+        horizon: f64,
+        grad: &mut [f64],
+    ) -> Result<GradientReport> {
+        let ny = closed.dim();
+        let np = closed.n_params();
+        if grad.len() != np {
+            return Err(CoreError::InvalidDimension { field: "grad", reason: format!("expected {np} entries") });
+        }
+        let mut y = closed.initial_state(x0);
+        self.dense.reset(ny);
+        let forward = integrate(closed, &self.forward, 0.0, horizon, &mut y, &mut self.dense)?;
+        if !self.dense.is_complete() {
+            return Err(CoreError::InvalidParameter {
+                field: "adjoint forward solver",
+                value: f64::NAN,
+                reason: "needs Dopri5 (its dense output is the checkpoint store)",
+            });
+        }
+        let cost = closed.cost(&y);
+        let mut z = closed.terminal_cotangent();
+        z.resize(ny + np, 0.0);
+        let mut sys = AdjointOde { closed, forward: &self.dense, horizon, y: vec![0.0; ny], ny, np };
+        let backward = integrate(&mut sys, &self.backward, 0.0, horizon, &mut z, &mut NoObserver)?;
+        grad.copy_from_slice(&z[ny..]);
+        Ok(GradientReport { cost, forward, backward, stored_bytes: self.dense.bytes() })
+    }
+}

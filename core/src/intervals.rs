@@ -1,0 +1,81 @@
+//! Distributions of the control interval: how inconsistent time discretisation is simulated.
+
+use rand::Rng;
+use rand_distr::{Distribution, Exp};
+
+use crate::error::{positive, CoreError, Result};
+
+/// The family an interval is drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IntervalKind {
+    /// U[dt/e, dt·e] (the paper's Experiment 2; e = 1 is consistent).
+    Uniform,
+    /// Exponential with mean dt (harsher: no lower bound).
+    Exponential,
+}
+
+impl std::str::FromStr for IntervalKind {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "uniform" => Ok(Self::Uniform),
+            "exponential" => Ok(Self::Exponential),
+            _ => Err(CoreError::InvalidDimension {
+                field: "intervals",
+                reason: format!("unknown distribution `{s}` (expected uniform or exponential)"),
+            }),
+        }
+    }
+}
+
+impl std::fmt::Display for IntervalKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Uniform => "uniform",
+            Self::Exponential => "exponential",
+        })
+    }
+}
+
+/// Control intervals around a nominal dt.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IntervalDistribution {
+    /// Nominal interval dt.
+    pub dt: f64,
+    /// Error rate e ≥ 1 (uniform only).
+    pub err: f64,
+    /// The family.
+    pub kind: IntervalKind,
+}
+
+/// Exponential draws are floored here so an episode always ends.
+const MIN_INTERVAL: f64 = 1e-9;
+
+impl IntervalDistribution {
+    /// A validated distribution.
+    pub fn new(kind: IntervalKind, dt: f64, err: f64) -> Result<Self> {
+        positive("dt", dt)?;
+        if !(err.is_finite() && err >= 1.0) {
+            return Err(CoreError::InvalidParameter { field: "err", value: err, reason: "must be finite and >= 1" });
+        }
+        Ok(Self { dt, err, kind })
+    }
+
+    /// Consistent intervals of exactly dt.
+    pub fn consistent(dt: f64) -> Result<Self> {
+        Self::new(IntervalKind::Uniform, dt, 1.0)
+    }
+
+    /// Draws one interval.
+    pub fn sample<R: Rng>(&self, rng: &mut R) -> f64 {
+        match self.kind {
+            IntervalKind::Uniform if self.err == 1.0 => self.dt,
+            IntervalKind::Uniform => rng.random_range(self.dt / self.err..=self.dt * self.err),
+            IntervalKind::Exponential => {
+                let exp = Exp::new(1.0 / self.dt).expect("dt validated > 0");
+                exp.sample(rng).max(MIN_INTERVAL)
+            }
+        }
+    }
+}

@@ -1,0 +1,143 @@
+//! Learner configuration: data, not code.
+
+use crate::error::{nonzero, positive, CoreError, Result};
+use crate::intervals::IntervalDistribution;
+use crate::model::FitMethod;
+use crate::ode::Tolerances;
+
+/// Which agent learns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Continuous time: fit ẋ = f_θ(x, u), gradient through an ODE solve (Algorithm 3).
+    Ct,
+    /// Discrete-time baseline: fit x_{k+1} = F x_k + G u_k, BPTT through H = round(T/dt) steps.
+    Dt,
+    /// Certainty equivalence: least-squares model, its Riccati gain, no gradient learning.
+    Ce,
+}
+
+impl Method {
+    /// The short name used in results (`ct`, `dt`, `ce`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ct => "ct",
+            Self::Dt => "dt",
+            Self::Ce => "ce",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "ct" => Ok(Self::Ct),
+            "dt" => Ok(Self::Dt),
+            "ce" => Ok(Self::Ce),
+            _ => Err(CoreError::InvalidDimension {
+                field: "method",
+                reason: format!("unknown method `{s}` (expected ct, dt or ce)"),
+            }),
+        }
+    }
+}
+
+/// How the continuous-time learner differentiates through the solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GradientMethod {
+    /// The continuous adjoint over checkpointed dense output.
+    Adjoint,
+    /// Backpropagation through the accepted solver steps.
+    Backprop,
+}
+
+/// The policy class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum PolicyKind {
+    /// u = Kx (+ k0).
+    Linear {
+        /// Whether to learn an offset k0.
+        bias: bool,
+    },
+    /// u = W2 tanh(W1 x + b1) + b2.
+    Mlp {
+        /// Hidden width.
+        hidden: usize,
+    },
+}
+
+/// Everything a learner needs besides the environment.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LearnerConfig {
+    /// The agent.
+    pub method: Method,
+    /// Control intervals used while collecting data (nominal dt inside).
+    pub intervals: IntervalDistribution,
+    /// Standard deviation of the Gaussian exploration noise added to every control.
+    pub exploration_std: f64,
+    /// Policy class (CT and DT).
+    pub policy: PolicyKind,
+    /// Model regression (CT and DT; CE always uses least squares).
+    pub fit: FitMethod,
+    /// Whether the models learn a bias term.
+    pub model_bias: bool,
+    /// Policy gradient steps per episode (N_steps of Algorithm 3).
+    pub policy_steps: usize,
+    /// Initial states per gradient step.
+    pub batch: usize,
+    /// Adam learning rate of the policy.
+    pub policy_lr: f64,
+    /// The policy learning rate after e episodes is policy_lr / (1 + e / lr_decay_episodes).
+    pub lr_decay_episodes: f64,
+    /// CT: adjoint or backprop through the solver.
+    pub gradient: GradientMethod,
+    /// CT: solver tolerances.
+    pub tolerances: Tolerances,
+    /// Seed of the learner's own randomness (batches, noise, minibatches).
+    pub seed: u64,
+}
+
+impl LearnerConfig {
+    /// Defaults for `method` at nominal interval `intervals`.
+    pub fn new(method: Method, intervals: IntervalDistribution) -> Self {
+        Self {
+            method,
+            intervals,
+            exploration_std: 1.0,
+            policy: PolicyKind::Linear { bias: false },
+            fit: FitMethod::default(),
+            model_bias: false,
+            policy_steps: 50,
+            batch: 8,
+            policy_lr: 0.5,
+            lr_decay_episodes: 5.0,
+            gradient: GradientMethod::Adjoint,
+            tolerances: Tolerances::default(),
+            seed: 0,
+        }
+    }
+
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        IntervalDistribution::new(self.intervals.kind, self.intervals.dt, self.intervals.err)?;
+        if !(self.exploration_std >= 0.0 && self.exploration_std.is_finite()) {
+            return Err(CoreError::InvalidParameter {
+                field: "exploration_std",
+                value: self.exploration_std,
+                reason: "must be finite and >= 0",
+            });
+        }
+        nonzero("policy_steps", self.policy_steps)?;
+        nonzero("batch", self.batch)?;
+        positive("policy_lr", self.policy_lr)?;
+        positive("lr_decay_episodes", self.lr_decay_episodes)?;
+        positive("rtol", self.tolerances.rtol)?;
+        positive("atol", self.tolerances.atol)?;
+        if let PolicyKind::Mlp { hidden } = self.policy {
+            nonzero("hidden", hidden)?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,174 @@
+//! The episode loop of Algorithm 1: collect, fit the model, learn the policy, evaluate.
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use super::{GradientMethod, LearnerConfig, Method, PolicyKind, PolicyStep};
+use crate::environment::Environment;
+use crate::error::Result;
+use crate::evaluate::evaluate_policy;
+use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
+use crate::lqr::CertaintyEquivalentGain;
+use crate::model::{FitMethod, LinearRegression, ReplayBuffer, Transition};
+use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
+use crate::policy::{LinearPolicy, MlpPolicy, Policy};
+
+/// What one episode produced.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EpisodeOutcome {
+    /// Episode index, from 0.
+    pub episode: usize,
+    /// True expected cost of the policy after this episode's update.
+    pub eval_cost: f64,
+    /// Seconds spent fitting the model and learning the policy.
+    pub train_seconds: f64,
+    /// Transitions collected this episode.
+    pub samples: usize,
+    /// Smallest, mean and largest control interval seen this episode.
+    pub intervals: (f64, f64, f64),
+}
+
+/// An agent: buffer, model regression, policy and its optimiser.
+#[derive(Debug)]
+pub struct Learner {
+    config: LearnerConfig,
+    q: DMatrix<f64>,
+    r: DMatrix<f64>,
+    horizon: f64,
+    buffer: ReplayBuffer,
+    regression: LinearRegression,
+    policy: Box<dyn Policy>,
+    step: Option<PolicyStep>,
+    ce: Option<CertaintyEquivalentGain>,
+    rng: ChaCha8Rng,
+    episodes: usize,
+}
+
+impl Learner {
+    /// A fresh agent for a task with the given (known) cost and horizon, state and control dims.
+    pub fn new(config: LearnerConfig, q: DMatrix<f64>, r: DMatrix<f64>, horizon: f64) -> Result<Self> {
+        config.validate()?;
+        let (n, m) = (q.nrows(), r.nrows());
+        let policy: Box<dyn Policy> = match config.policy {
+            PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
+            PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
+        };
+        let fit = if config.method == Method::Ce { FitMethod::Ridge { lambda: 1e-6 } } else { config.fit };
+        let regression = LinearRegression::new(n, m, config.model_bias, fit)?;
+        let mut pi = PiController::new(config.tolerances.rtol, config.tolerances.atol);
+        pi.max_steps = 10_000;
+        let opts = SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(pi) };
+        let gradient: Option<Box<dyn CostGradient + Send>> = match (config.method, config.gradient) {
+            (Method::Ct, GradientMethod::Adjoint) => Some(Box::new(AdjointGradient::new(opts))),
+            (Method::Ct, GradientMethod::Backprop) => Some(Box::new(BackpropGradient::new(opts))),
+            (Method::Dt, _) => Some(Box::new(DiscreteBptt::new(config.intervals.dt)?)),
+            (Method::Ce, _) => None,
+        };
+        let step = gradient.map(|g| PolicyStep::new(g, policy.params().len(), config.policy_lr));
+        let rng = ChaCha8Rng::seed_from_u64(config.seed);
+        Ok(Self { buffer: ReplayBuffer::new(n, m), config, q, r, horizon, regression, policy, step, ce: None, rng, episodes: 0 })
+    }
+
+    /// The current policy (CT and DT).
+    pub fn policy(&self) -> &dyn Policy {
+        &*self.policy
+    }
+
+    /// The replay buffer.
+    pub fn buffer(&self) -> &ReplayBuffer {
+        &self.buffer
+    }
+
+    /// Episodes completed.
+    pub fn episodes(&self) -> usize {
+        self.episodes
+    }
+
+    /// The control the agent applies at time t in state x (policy plus exploration noise).
+    fn act(&mut self, t: f64, x: &DVector<f64>) -> DVector<f64> {
+        let m = self.r.nrows();
+        let mut u = match &self.ce {
+            Some(ce) => ce.gain(t) * x,
+            None if self.config.method == Method::Ce => DVector::zeros(m),
+            None => {
+                let mut u = DMatrix::zeros(m, 1);
+                let mut scratch = vec![0.0; self.policy.scratch_len(1)];
+                let xm = nalgebra::DMatrixView::from_slice(x.as_slice(), x.len(), 1);
+                self.policy.forward(xm, u.as_view_mut(), &mut scratch);
+                DVector::from_column_slice(u.as_slice())
+            }
+        };
+        let std = self.config.exploration_std;
+        u.iter_mut().for_each(|v| *v += { let z: f64 = StandardNormal.sample(&mut self.rng); std * z });
+        u
+    }
+
+    /// Adds externally collected transitions (e.g. from a real plant) to the buffer.
+    pub fn observe(&mut self, transitions: Vec<Transition>) -> Result<()> {
+        for tr in transitions {
+            self.buffer.push(tr)?;
+        }
+        Ok(())
+    }
+
+    /// Fits the model and improves the policy on the buffer; returns the seconds it took.
+    pub fn train(&mut self) -> Result<f64> {
+        let start = Instant::now();
+        let target: fn(&Transition) -> &[f64] = match self.config.method {
+            Method::Ct | Method::Ce => |tr| &tr.xdot,
+            Method::Dt => |tr| &tr.x_next,
+        };
+        let model = self.regression.fit(&self.buffer, target, &mut self.rng)?;
+        match (&mut self.step, self.config.method) {
+            (_, Method::Ce) => {
+                self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, &model.wx, &model.wu)?);
+            }
+            (Some(step), _) => {
+                let lr = self.config.policy_lr / (1.0 + self.episodes as f64 / self.config.lr_decay_episodes);
+                step.improve(
+                    &model,
+                    &mut *self.policy,
+                    &self.q,
+                    &self.r,
+                    self.horizon,
+                    self.config.batch,
+                    self.config.policy_steps,
+                    lr,
+                    &mut self.rng,
+                )?;
+            }
+            (None, _) => unreachable!("CT and DT always have a policy step"),
+        }
+        Ok(start.elapsed().as_secs_f64())
+    }
+
+    /// The true expected cost of the current controller on `env` (continuous application).
+    pub fn evaluate(&self, env: &Environment) -> Result<f64> {
+        match (&self.ce, self.config.method) {
+            (Some(ce), _) => ce.true_cost(&env.task),
+            (None, Method::Ce) => Ok(env.task.zero_cost()),
+            _ => Ok(evaluate_policy(&env.task, &*self.policy)),
+        }
+    }
+
+    /// One full episode of Algorithm 1 on the simulated `env`.
+    pub fn run_episode(&mut self, env: &mut Environment) -> Result<EpisodeOutcome> {
+        let intervals = self.config.intervals;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(self.episodes as u64));
+        let rollout = env.rollout(&intervals, &mut |t, x| self.act(t, x), &mut rng)?;
+        let hs: Vec<f64> = rollout.transitions.iter().map(|t| t.h).collect();
+        let samples = hs.len();
+        let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+        let mean = hs.iter().sum::<f64>() / samples.max(1) as f64;
+        self.observe(rollout.transitions)?;
+        let train_seconds = self.train()?;
+        let eval_cost = self.evaluate(env)?;
+        let outcome = EpisodeOutcome { episode: self.episodes, eval_cost, train_seconds, samples, intervals: (lo, mean, hi) };
+        self.episodes += 1;
+        Ok(outcome)
+    }
+}

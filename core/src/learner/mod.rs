@@ -1,0 +1,12 @@
+//! The agents of Algorithm 1: continuous-time (Alg. 3), discrete-time baseline, certainty equivalence.
+//!
+//! All three share data collection, the replay buffer, model fitting and the optimiser; only
+//! the policy-learning step differs (Section 4.1.2).
+
+mod config;
+mod episode;
+mod policy_step;
+
+pub use config::{GradientMethod, LearnerConfig, Method, PolicyKind};
+pub use episode::{EpisodeOutcome, Learner};
+pub use policy_step::PolicyStep;

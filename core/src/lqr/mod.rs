@@ -1,0 +1,13 @@
+//! Linear-quadratic regulator tasks: the true environment, its exact costs and optima.
+
+mod cost;
+mod riccati;
+mod static_gain;
+mod task;
+mod zoh;
+
+pub use cost::{affine_policy_cost, linear_policy_cost};
+pub use riccati::{CertaintyEquivalentGain, RiccatiOptimum};
+pub use static_gain::StaticOptimum;
+pub use task::LqrTask;
+pub use zoh::ZohStep;

@@ -1,0 +1,155 @@
+//! Fitting an affine model to the buffer: Algorithm 2 (minibatch Adam) or ridge least squares.
+
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+
+use super::{AffineModel, ReplayBuffer, Transition};
+use crate::error::{CoreError, Result};
+use crate::optim::Adam;
+
+/// How the regression is solved.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum FitMethod {
+    /// Algorithm 2: `steps` Adam steps on minibatches of `batch` samples per fit, warm-started.
+    Adam {
+        /// Gradient steps per fit.
+        steps: usize,
+        /// Minibatch size M.
+        batch: usize,
+        /// Adam learning rate α (decayed ×0.01 cosine-wise over the steps of one fit).
+        lr: f64,
+    },
+    /// Closed-form ridge regression with penalty `lambda` (the bias is not penalised).
+    Ridge {
+        /// The ridge penalty.
+        lambda: f64,
+    },
+}
+
+impl Default for FitMethod {
+    fn default() -> Self {
+        FitMethod::Adam { steps: 500, batch: 256, lr: 0.01 }
+    }
+}
+
+/// Regresses a target (ẋ, or x_{k+1}) on features z = (x, u, 1); keeps its weights between fits.
+#[derive(Debug, Clone)]
+pub struct LinearRegression {
+    method: FitMethod,
+    n: usize,
+    m: usize,
+    bias: bool,
+    /// Weights W (n × (n + m + 1)), column-major.
+    weights: DMatrix<f64>,
+    adam: Option<Adam>,
+}
+
+impl LinearRegression {
+    /// A regression for states of dimension `n` and controls of dimension `m`, starting at W = 0.
+    pub fn new(n: usize, m: usize, bias: bool, method: FitMethod) -> Result<Self> {
+        crate::error::nonzero("n", n)?;
+        crate::error::nonzero("m", m)?;
+        match method {
+            FitMethod::Adam { steps, batch, lr } => {
+                crate::error::nonzero("fit_steps", steps)?;
+                crate::error::nonzero("fit_batch", batch)?;
+                crate::error::positive("fit_lr", lr)?;
+            }
+            FitMethod::Ridge { lambda } => {
+                if !(lambda >= 0.0 && lambda.is_finite()) {
+                    return Err(CoreError::InvalidParameter { field: "ridge_lambda", value: lambda, reason: "must be >= 0" });
+                }
+            }
+        }
+        Ok(Self { method, n, m, bias, weights: DMatrix::zeros(n, n + m + 1), adam: None })
+    }
+
+    /// Fits on every transition in `buffer`, with `target` picking ẋ or x_{k+1}.
+    pub fn fit<R: Rng>(
+        &mut self,
+        buffer: &ReplayBuffer,
+        target: fn(&Transition) -> &[f64],
+        rng: &mut R,
+    ) -> Result<AffineModel> {
+        if buffer.is_empty() {
+            return Err(CoreError::NotEnoughData { reason: "the replay buffer is empty".into() });
+        }
+        match self.method {
+            FitMethod::Ridge { lambda } => self.fit_ridge(buffer.items(), target, lambda)?,
+            FitMethod::Adam { steps, batch, lr } => self.fit_adam(buffer.items(), target, steps, batch, lr, rng),
+        }
+        Ok(self.model())
+    }
+
+    /// The current model.
+    pub fn model(&self) -> AffineModel {
+        let (n, m) = (self.n, self.m);
+        AffineModel {
+            wx: self.weights.columns(0, n).into_owned(),
+            wu: self.weights.columns(n, m).into_owned(),
+            bias: if self.bias { self.weights.column(n + m).into_owned() } else { DVector::zeros(n) },
+        }
+    }
+
+    fn features_into(&self, tr: &Transition, z: &mut [f64]) {
+        let (n, m) = (self.n, self.m);
+        z[..n].copy_from_slice(&tr.x);
+        z[n..n + m].copy_from_slice(&tr.u);
+        z[n + m] = if self.bias { 1.0 } else { 0.0 };
+    }
+
+    fn fit_ridge(&mut self, items: &[Transition], target: fn(&Transition) -> &[f64], lambda: f64) -> Result<()> {
+        let d = self.n + self.m + 1;
+        let mut z = DMatrix::zeros(d, items.len());
+        let mut y = DMatrix::zeros(self.n, items.len());
+        for (j, tr) in items.iter().enumerate() {
+            self.features_into(tr, z.column_mut(j).as_mut_slice());
+            y.column_mut(j).copy_from_slice(target(tr));
+        }
+        let mut gram = &z * z.transpose();
+        for i in 0..self.n + self.m {
+            gram[(i, i)] += lambda.max(1e-12);
+        }
+        if !self.bias {
+            gram[(d - 1, d - 1)] = 1.0;
+        } else {
+            gram[(d - 1, d - 1)] += 1e-12;
+        }
+        let rhs = &z * y.transpose();
+        let chol = gram.cholesky().ok_or(CoreError::Singular { what: "ridge regression Gram matrix" })?;
+        self.weights = chol.solve(&rhs).transpose();
+        Ok(())
+    }
+
+    fn fit_adam<R: Rng>(
+        &mut self,
+        items: &[Transition],
+        target: fn(&Transition) -> &[f64],
+        steps: usize,
+        batch: usize,
+        lr: f64,
+        rng: &mut R,
+    ) {
+        let (n, d) = (self.n, self.n + self.m + 1);
+        let mut adam = self.adam.take().unwrap_or_else(|| Adam::new(n * d, lr));
+        let mut z = DMatrix::zeros(d, batch);
+        let mut y = DMatrix::zeros(n, batch);
+        let mut residual = DMatrix::zeros(n, batch);
+        let mut grad = DMatrix::zeros(n, d);
+        for step in 0..steps {
+            for j in 0..batch {
+                let tr = &items[rng.random_range(0..items.len())];
+                self.features_into(tr, z.column_mut(j).as_mut_slice());
+                y.column_mut(j).copy_from_slice(target(tr));
+            }
+            // residual = W z − y; ∇ = (2/M) residual zᵀ
+            residual.copy_from(&y);
+            residual.gemm(1.0, &self.weights, &z, -1.0);
+            grad.gemm(2.0 / batch as f64, &residual, &z.transpose(), 0.0);
+            let progress = step as f64 / steps as f64;
+            adam.lr = lr * (0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
+            adam.step(self.weights.as_mut_slice(), grad.as_slice());
+        }
+        self.adam = Some(adam);
+    }
+}

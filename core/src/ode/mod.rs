@@ -1,0 +1,29 @@
+//! Explicit Runge–Kutta ODE solving: tableaus, step-size control, dense output.
+//!
+//! The pieces are separate and combined by the caller, as in diffrax: a [`Tableau`]
+//! (Dopri5, RK4), a [`StepControl`] (PI-adaptive or fixed), and a [`StepObserver`]
+//! that sees every accepted step (dense output, a backprop tape, or nothing).
+
+mod control;
+mod dense;
+mod observer;
+mod solver;
+mod tableau;
+
+pub use control::{PiController, StepControl, Tolerances};
+pub use dense::DenseTrajectory;
+pub use observer::{NoObserver, StepObserver};
+pub(crate) use solver::axpy;
+pub use solver::{integrate, SolveOptions, SolveStats};
+pub use tableau::{Tableau, DOPRI5, RK4};
+
+/// A first-order system y' = F(t, y) on a flat state vector.
+///
+/// `rhs` takes `&mut self` so implementations keep their scratch buffers and allocate
+/// nothing per call: it runs in the innermost loop of every solve.
+pub trait OdeSystem {
+    /// The length of the state vector.
+    fn dim(&self) -> usize;
+    /// Writes F(t, y) into `dydt` (same length as `y`).
+    fn rhs(&mut self, t: f64, y: &[f64], dydt: &mut [f64]);
+}

@@ -1,0 +1,276 @@
+//! The explicit Runge–Kutta integration loop shared by every tableau and controller.
+
+use super::{OdeSystem, PiController, StepControl, StepObserver, Tableau, DOPRI5};
+use crate::error::{CoreError, Result};
+
+/// A solver: a tableau combined with a step controller.
+#[derive(Debug, Clone, Copy)]
+pub struct SolveOptions {
+    /// The Runge–Kutta method.
+    pub tableau: &'static Tableau,
+    /// How steps are chosen.
+    pub control: StepControl,
+}
+
+impl SolveOptions {
+    /// Adaptive Dopri5 with the given tolerances.
+    pub fn dopri5(rtol: f64, atol: f64) -> Self {
+        Self { tableau: &DOPRI5, control: StepControl::Adaptive(PiController::new(rtol, atol)) }
+    }
+
+    /// A fixed-step solve with `steps` equal steps.
+    pub fn fixed(tableau: &'static Tableau, steps: usize) -> Self {
+        Self { tableau, control: StepControl::Fixed { steps } }
+    }
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        Self::dopri5(1e-6, 1e-8)
+    }
+}
+
+/// What a solve did.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct SolveStats {
+    /// Accepted steps.
+    pub accepted: usize,
+    /// Rejected steps.
+    pub rejected: usize,
+    /// Right-hand-side evaluations.
+    pub rhs_evals: usize,
+}
+
+/// Integrates `y` from `t0` to `t1 > t0` in place, reporting accepted steps to `observer`.
+pub fn integrate<S, O>(
+    sys: &mut S,
+    opts: &SolveOptions,
+    t0: f64,
+    t1: f64,
+    y: &mut [f64],
+    observer: &mut O,
+) -> Result<SolveStats>
+where
+    S: OdeSystem + ?Sized,
+    O: StepObserver + ?Sized,
+{
+    if !(t1 > t0) || !t0.is_finite() || !t1.is_finite() {
+        return Err(CoreError::InvalidParameter { field: "t1", value: t1, reason: "must be finite and > t0" });
+    }
+    if y.len() != sys.dim() {
+        return Err(CoreError::InvalidDimension {
+            field: "y0",
+            reason: format!("length {} but the system has dimension {}", y.len(), sys.dim()),
+        });
+    }
+    crate::error::all_finite("y0", y)?;
+    let mut ws = Workspace::new(opts.tableau, y.len());
+    match opts.control {
+        StepControl::Fixed { steps } => {
+            if steps == 0 {
+                return Err(CoreError::InvalidDimension { field: "steps", reason: "must be at least 1".into() });
+            }
+            fixed_loop(sys, opts.tableau, steps, t0, t1, y, observer, &mut ws)
+        }
+        StepControl::Adaptive(pi) => {
+            pi.validate()?;
+            let tab = opts.tableau;
+            if tab.e.is_none() {
+                return Err(CoreError::InvalidParameter {
+                    field: "tableau",
+                    value: f64::NAN,
+                    reason: "adaptive control needs an embedded error estimate",
+                });
+            }
+            adaptive_loop(sys, tab, &pi, t0, t1, y, observer, &mut ws)
+        }
+    }
+}
+
+/// Stage buffers, allocated once per solve.
+struct Workspace {
+    k: Vec<Vec<f64>>,
+    stage: Vec<f64>,
+    y_new: Vec<f64>,
+}
+
+impl Workspace {
+    fn new(tab: &Tableau, dim: usize) -> Self {
+        Self { k: vec![vec![0.0; dim]; tab.stages()], stage: vec![0.0; dim], y_new: vec![0.0; dim] }
+    }
+
+    /// Evaluates stages 1.. (stage 0 must already hold F(t, y)) and the new state.
+    fn step<S: OdeSystem + ?Sized>(&mut self, sys: &mut S, tab: &Tableau, t: f64, h: f64, y: &[f64]) {
+        for i in 1..tab.stages() {
+            self.stage.copy_from_slice(y);
+            for (j, &a) in tab.a[i].iter().enumerate() {
+                if a != 0.0 {
+                    axpy(h * a, &self.k[j], &mut self.stage);
+                }
+            }
+            sys.rhs(t + tab.c[i] * h, &self.stage, &mut self.k[i]);
+        }
+        if tab.fsal {
+            // The last stage was evaluated at the new state itself.
+            self.y_new.copy_from_slice(&self.stage);
+        } else {
+            self.y_new.copy_from_slice(y);
+            for (i, &b) in tab.b.iter().enumerate() {
+                if b != 0.0 {
+                    axpy(h * b, &self.k[i], &mut self.y_new);
+                }
+            }
+        }
+    }
+
+    /// The scaled RMS norm of the embedded error estimate.
+    fn error_norm(&self, e: &[f64], h: f64, y: &[f64], rtol: f64, atol: f64) -> f64 {
+        let mut acc = 0.0;
+        for idx in 0..y.len() {
+            let mut err = 0.0;
+            for (i, &ei) in e.iter().enumerate() {
+                if ei != 0.0 {
+                    err += ei * self.k[i][idx];
+                }
+            }
+            let scale = atol + rtol * y[idx].abs().max(self.y_new[idx].abs());
+            let r = h * err / scale;
+            acc += r * r;
+        }
+        (acc / y.len().max(1) as f64).sqrt()
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn fixed_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
+    sys: &mut S,
+    tab: &Tableau,
+    steps: usize,
+    t0: f64,
+    t1: f64,
+    y: &mut [f64],
+    observer: &mut O,
+    ws: &mut Workspace,
+) -> Result<SolveStats> {
+    let h = (t1 - t0) / steps as f64;
+    let mut stats = SolveStats::default();
+    sys.rhs(t0, y, &mut ws.k[0]);
+    stats.rhs_evals += 1;
+    for s in 0..steps {
+        let t = t0 + s as f64 * h;
+        if s > 0 && !tab.fsal {
+            sys.rhs(t, y, &mut ws.k[0]);
+            stats.rhs_evals += 1;
+        }
+        ws.step(sys, tab, t, h, y);
+        stats.rhs_evals += tab.stages() - 1;
+        if !ws.y_new.iter().all(|v| v.is_finite()) {
+            return Err(CoreError::Diverged { t: t + h });
+        }
+        observer.accept(t, h, y, &ws.y_new, &ws.k);
+        y.copy_from_slice(&ws.y_new);
+        if tab.fsal {
+            ws.k.swap(0, tab.stages() - 1);
+        }
+        stats.accepted += 1;
+    }
+    Ok(stats)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn adaptive_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
+    sys: &mut S,
+    tab: &Tableau,
+    pi: &PiController,
+    t0: f64,
+    t1: f64,
+    y: &mut [f64],
+    observer: &mut O,
+    ws: &mut Workspace,
+) -> Result<SolveStats> {
+    let e = tab.e.expect("checked by the caller");
+    let mut stats = SolveStats::default();
+    sys.rhs(t0, y, &mut ws.k[0]);
+    stats.rhs_evals += 1;
+    let mut h = match pi.h0 {
+        Some(h0) => h0,
+        None => {
+            stats.rhs_evals += 1;
+            initial_step(sys, tab, pi, t0, y, ws)
+        }
+    }
+    .min(pi.h_max)
+    .min(t1 - t0);
+    let mut t = t0;
+    let mut err_prev = 1.0;
+    let mut attempts = 0usize;
+    // Treat a remainder this small as the end: it is below what f64 time can resolve.
+    let t_eps = 1e-12 * t1.abs().max(1.0);
+    while t1 - t > t_eps {
+        if attempts >= pi.max_steps {
+            return Err(CoreError::MaxStepsExceeded { max_steps: pi.max_steps, t });
+        }
+        attempts += 1;
+        if h < pi.h_min {
+            return Err(CoreError::StepSizeTooSmall { h, t });
+        }
+        let last = t + h >= t1 - t_eps;
+        let h_try = if last { t1 - t } else { h };
+        ws.step(sys, tab, t, h_try, y);
+        stats.rhs_evals += tab.stages() - 1;
+        let err = ws.error_norm(e, h_try, y, pi.tol.rtol, pi.tol.atol);
+        if err <= 1.0 && ws.y_new.iter().all(|v| v.is_finite()) {
+            observer.accept(t, h_try, y, &ws.y_new, &ws.k);
+            y.copy_from_slice(&ws.y_new);
+            t = if last { t1 } else { t + h_try };
+            stats.accepted += 1;
+            if tab.fsal {
+                ws.k.swap(0, tab.stages() - 1);
+            } else {
+                sys.rhs(t, y, &mut ws.k[0]);
+                stats.rhs_evals += 1;
+            }
+            h = (h_try * pi.accept_factor(err, err_prev, tab.error_order)).min(pi.h_max);
+            err_prev = err;
+        } else {
+            stats.rejected += 1;
+            h = h_try * pi.reject_factor(err, tab.error_order);
+        }
+    }
+    Ok(stats)
+}
+
+/// Hairer's initial step heuristic (one extra right-hand-side evaluation).
+fn initial_step<S: OdeSystem + ?Sized>(
+    sys: &mut S,
+    tab: &Tableau,
+    pi: &PiController,
+    t0: f64,
+    y: &[f64],
+    ws: &mut Workspace,
+) -> f64 {
+    let (rtol, atol) = (pi.tol.rtol, pi.tol.atol);
+    let scaled = |v: &[f64]| -> f64 {
+        let s: f64 = v.iter().zip(y).map(|(vi, yi)| (vi / (atol + rtol * yi.abs())).powi(2)).sum();
+        (s / y.len().max(1) as f64).sqrt()
+    };
+    let d0 = scaled(y);
+    let d1 = scaled(&ws.k[0]);
+    let h0 = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
+    for (s, (yi, fi)) in ws.stage.iter_mut().zip(y.iter().zip(&ws.k[0])) {
+        *s = yi + h0 * fi;
+    }
+    sys.rhs(t0 + h0, &ws.stage, &mut ws.y_new);
+    let diff: Vec<f64> = ws.y_new.iter().zip(&ws.k[0]).map(|(a, b)| a - b).collect();
+    let d2 = scaled(&diff) / h0;
+    let order = tab.error_order as f64 + 1.0;
+    let h1 = if d1.max(d2) <= 1e-15 { (h0 * 1e-3).max(1e-6) } else { (0.01 / d1.max(d2)).powf(1.0 / order) };
+    (100.0 * h0).min(h1).max(pi.h_min)
+}
+
+/// y += a·x.
+pub(crate) fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += a * xi;
+    }
+}

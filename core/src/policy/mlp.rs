@@ -1,0 +1,132 @@
+//! A one-hidden-layer tanh network u = W2 tanh(W1 x + b1) + b2.
+
+use nalgebra::{DMatrixView, DMatrixViewMut};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use super::{add_row_sums, Policy};
+use crate::error::{nonzero, Result};
+
+/// Parameters: W1 (h×n), b1 (h), W2 (m×h), b2 (m), each column-major, in that order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpPolicy {
+    n: usize,
+    m: usize,
+    hidden: usize,
+    params: Vec<f64>,
+}
+
+impl MlpPolicy {
+    /// W1 ~ N(0, 1/n), everything else zero, so the initial policy is u = 0 like K = 0.
+    pub fn new(n: usize, m: usize, hidden: usize, seed: u64) -> Result<Self> {
+        nonzero("n", n)?;
+        nonzero("m", m)?;
+        nonzero("hidden", hidden)?;
+        let len = hidden * n + hidden + m * hidden + m;
+        let mut params = vec![0.0; len];
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let std = 1.0 / (n as f64).sqrt();
+        for w in &mut params[..hidden * n] {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            *w = std * z;
+        }
+        Ok(Self { n, m, hidden, params })
+    }
+
+    fn offsets(&self) -> (usize, usize, usize) {
+        let w1 = self.hidden * self.n;
+        let b1 = w1 + self.hidden;
+        let w2 = b1 + self.m * self.hidden;
+        (w1, b1, w2)
+    }
+
+    /// H = tanh(W1 X + b1) into `h` (hidden×B).
+    fn hidden_layer(&self, x: &DMatrixView<f64>, h: &mut DMatrixViewMut<f64>) {
+        let (o1, o2, _) = self.offsets();
+        let w1 = DMatrixView::from_slice(&self.params[..o1], self.hidden, self.n);
+        let b1 = &self.params[o1..o2];
+        h.gemm(1.0, &w1, x, 0.0);
+        for mut col in h.column_iter_mut() {
+            for (z, b) in col.iter_mut().zip(b1) {
+                *z = (*z + b).tanh();
+            }
+        }
+    }
+}
+
+impl Policy for MlpPolicy {
+    fn n_inputs(&self) -> usize {
+        self.n
+    }
+
+    fn n_outputs(&self) -> usize {
+        self.m
+    }
+
+    fn params(&self) -> &[f64] {
+        &self.params
+    }
+
+    fn params_mut(&mut self) -> &mut [f64] {
+        &mut self.params
+    }
+
+    fn scratch_len(&self, batch: usize) -> usize {
+        2 * self.hidden * batch
+    }
+
+    fn forward(&self, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
+        let batch = x.ncols();
+        let (_, o2, o3) = self.offsets();
+        let mut h = DMatrixViewMut::from_slice(&mut scratch[..self.hidden * batch], self.hidden, batch);
+        self.hidden_layer(&x, &mut h);
+        let w2 = DMatrixView::from_slice(&self.params[o2..o3], self.m, self.hidden);
+        u.gemm(1.0, &w2, &h, 0.0);
+        let b2 = &self.params[o3..];
+        for mut col in u.column_iter_mut() {
+            for (c, b) in col.iter_mut().zip(b2) {
+                *c += b;
+            }
+        }
+    }
+
+    fn vjp(
+        &self,
+        x: DMatrixView<f64>,
+        u_bar: DMatrixView<f64>,
+        mut x_bar: DMatrixViewMut<f64>,
+        p_bar: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        let batch = x.ncols();
+        let (hd, n, m) = (self.hidden, self.n, self.m);
+        let (o1, o2, o3) = self.offsets();
+        let (h_buf, z_buf) = scratch[..2 * hd * batch].split_at_mut(hd * batch);
+        let mut h = DMatrixViewMut::from_slice(h_buf, hd, batch);
+        self.hidden_layer(&x, &mut h);
+        let (w1_bar, rest) = p_bar.split_at_mut(o1);
+        let (b1_bar, rest) = rest.split_at_mut(o2 - o1);
+        let (w2_bar, b2_bar) = rest.split_at_mut(o3 - o2);
+        // Output layer: W̄2 += Ū Hᵀ, b̄2 += Σ Ū.
+        let mut w2_bar = DMatrixViewMut::from_slice(w2_bar, m, hd);
+        w2_bar.gemm(1.0, &u_bar, &h.transpose(), 1.0);
+        add_row_sums(&u_bar, b2_bar);
+        // Z̄ = (W2ᵀŪ) ⊙ (1 − H²).
+        let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, hd);
+        let mut z_bar = DMatrixViewMut::from_slice(z_buf, hd, batch);
+        z_bar.gemm_tr(1.0, &w2, &u_bar, 0.0);
+        for (zb, hv) in z_bar.iter_mut().zip(h.iter()) {
+            *zb *= 1.0 - hv * hv;
+        }
+        let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, n);
+        w1_bar.gemm(1.0, &z_bar, &x.transpose(), 1.0);
+        add_row_sums(&z_bar, b1_bar);
+        let w1 = DMatrixView::from_slice(&self.params[..o1], hd, n);
+        x_bar.gemm_tr(1.0, &w1, &z_bar, 1.0);
+    }
+
+    fn clone_box(&self) -> Box<dyn Policy> {
+        Box::new(self.clone())
+    }
+}

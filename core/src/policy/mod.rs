@@ -1,0 +1,61 @@
+//! Parameterised policies u = π_φ(x) with hand-written vector–Jacobian products.
+//!
+//! Batches are the columns of a matrix. Nothing here allocates per call: these run inside
+//! every ODE right-hand side; scratch space is passed in by the caller.
+
+mod linear;
+mod mlp;
+
+pub use linear::LinearPolicy;
+pub use mlp::MlpPolicy;
+
+use nalgebra::{DMatrixView, DMatrixViewMut};
+
+/// A differentiable state-feedback policy acting on a batch of states (columns).
+pub trait Policy: Send + Sync + std::fmt::Debug {
+    /// State dimension n.
+    fn n_inputs(&self) -> usize;
+    /// Control dimension m.
+    fn n_outputs(&self) -> usize;
+    /// The flat parameter vector φ.
+    fn params(&self) -> &[f64];
+    /// The flat parameter vector φ, mutable.
+    fn params_mut(&mut self) -> &mut [f64];
+    /// Scratch entries `forward` and `vjp` need for a batch of `batch` columns.
+    fn scratch_len(&self, batch: usize) -> usize;
+    /// Writes U = π(X) (m×B) for states X (n×B).
+    fn forward(&self, x: DMatrixView<f64>, u: DMatrixViewMut<f64>, scratch: &mut [f64]);
+    /// Given Ū = ∂L/∂U, adds (∂U/∂X)ᵀŪ to `x_bar` and (∂U/∂φ)ᵀŪ to `p_bar`.
+    fn vjp(
+        &self,
+        x: DMatrixView<f64>,
+        u_bar: DMatrixView<f64>,
+        x_bar: DMatrixViewMut<f64>,
+        p_bar: &mut [f64],
+        scratch: &mut [f64],
+    );
+    /// A boxed copy (policies are published and swapped as values).
+    fn clone_box(&self) -> Box<dyn Policy>;
+    /// The linear gain and bias if this policy is affine in x (enables closed-form evaluation).
+    fn as_affine(&self) -> Option<(nalgebra::DMatrix<f64>, nalgebra::DVector<f64>)> {
+        None
+    }
+}
+
+impl Clone for Box<dyn Policy> {
+    fn clone(&self) -> Self {
+        self.clone_box()
+    }
+}
+
+/// Adds the row sums of `m` (rows×B) to `out`.
+pub(crate) fn add_row_sums<S: nalgebra::Storage<f64, nalgebra::Dyn, nalgebra::Dyn>>(
+    m: &nalgebra::Matrix<f64, nalgebra::Dyn, nalgebra::Dyn, S>,
+    out: &mut [f64],
+) {
+    for j in 0..m.ncols() {
+        for (o, v) in out.iter_mut().zip(m.column(j).iter()) {
+            *o += v;
+        }
+    }
+}

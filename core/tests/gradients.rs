@@ -1,0 +1,219 @@
+//! Every gradient against central finite differences, and the adjoint against backprop.
+
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use timeless_core::gradient::{AdjointGradient, BackpropGradient, ClosedLoopCost, CostGradient, DiscreteBptt};
+use timeless_core::lqr::LqrTask;
+use timeless_core::model::{AffineModel, Dynamics};
+use timeless_core::ode::{SolveOptions, DOPRI5, RK4};
+use timeless_core::policy::{LinearPolicy, MlpPolicy, Policy};
+
+fn random_matrix(rows: usize, cols: usize, rng: &mut ChaCha8Rng, std: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(rows, cols, |_, _| {
+        let z: f64 = StandardNormal.sample(rng);
+        std * z
+    })
+}
+
+/// A small random problem: task (n, m), a model with a bias, batch of 3 initial states.
+fn problem(n: usize, m: usize, seed: u64) -> (LqrTask, AffineModel, DMatrix<f64>) {
+    let task = LqrTask::random(n, m, seed).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+    let mut model = AffineModel::new(task.a.clone() * 0.5, task.b.clone());
+    model.bias = random_matrix(n, 1, &mut rng, 0.3).column(0).into_owned();
+    let x0 = random_matrix(n, 3, &mut rng, 1.0);
+    (task, model, x0)
+}
+
+fn linear_policy(n: usize, m: usize, seed: u64) -> LinearPolicy {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut p = LinearPolicy::zeros(n, m, true).unwrap();
+    for v in p.params_mut() {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        *v = 0.3 * z;
+    }
+    p
+}
+
+fn mlp_policy(n: usize, m: usize, seed: u64) -> MlpPolicy {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut p = MlpPolicy::new(n, m, 5, seed).unwrap();
+    for v in p.params_mut() {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        *v = 0.4 * z;
+    }
+    p
+}
+
+/// J(φ) through `gradient`, and its central finite-difference gradient.
+fn cost_and_fd<P: Policy + Clone>(
+    task: &LqrTask,
+    model: &dyn Dynamics,
+    policy: &P,
+    x0: &DMatrix<f64>,
+    gradient: &mut dyn CostGradient,
+    eps: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let batch = x0.ncols();
+    let mut eval = |p: &P, grad: &mut [f64]| {
+        let mut closed = ClosedLoopCost::new(model, p, &task.q, &task.r, batch, 1.0 / batch as f64);
+        gradient.gradient(&mut closed, x0, task.horizon, grad).unwrap().cost
+    };
+    let np = policy.params().len();
+    let mut grad = vec![0.0; np];
+    eval(policy, &mut grad);
+    let mut scratch = vec![0.0; np];
+    let fd = (0..np)
+        .map(|i| {
+            let mut plus = policy.clone();
+            plus.params_mut()[i] += eps;
+            let mut minus = policy.clone();
+            minus.params_mut()[i] -= eps;
+            (eval(&plus, &mut scratch) - eval(&minus, &mut scratch)) / (2.0 * eps)
+        })
+        .collect();
+    (grad, fd)
+}
+
+fn relative_error(a: &[f64], b: &[f64]) -> f64 {
+    let diff: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    let scale: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-12);
+    diff / scale
+}
+
+#[test]
+fn adjoint_matches_finite_differences_linear_policy() {
+    let (task, model, x0) = problem(4, 2, 1);
+    let policy = linear_policy(4, 2, 2);
+    let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-12, 1e-14));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut adjoint, 1e-5);
+    let err = relative_error(&grad, &fd);
+    assert!(err < 1e-5, "relative error {err}");
+}
+
+#[test]
+fn adjoint_matches_finite_differences_mlp_policy() {
+    let (task, model, x0) = problem(3, 2, 3);
+    let policy = mlp_policy(3, 2, 4);
+    let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-12, 1e-14));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut adjoint, 1e-5);
+    let err = relative_error(&grad, &fd);
+    assert!(err < 1e-5, "relative error {err}");
+}
+
+#[test]
+fn backprop_through_fixed_steps_matches_finite_differences() {
+    let (task, model, x0) = problem(4, 3, 5);
+    let policy = mlp_policy(4, 3, 6);
+    for tableau in [&DOPRI5, &RK4] {
+        let mut backprop = BackpropGradient::new(SolveOptions::fixed(tableau, 40));
+        let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut backprop, 1e-5);
+        let err = relative_error(&grad, &fd);
+        assert!(err < 1e-6, "{}: relative error {err}", tableau.name);
+    }
+}
+
+#[test]
+fn adjoint_and_backprop_agree_to_solver_tolerance() {
+    let (task, model, x0) = problem(6, 3, 7);
+    let policy = linear_policy(6, 3, 8);
+    let batch = x0.ncols();
+    for &rtol in &[1e-6, 1e-9] {
+        let opts = SolveOptions::dopri5(rtol, rtol * 1e-2);
+        let mut grads = Vec::new();
+        let mut costs = Vec::new();
+        for method in [&mut AdjointGradient::new(opts) as &mut dyn CostGradient, &mut BackpropGradient::new(opts)] {
+            let mut closed = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, batch, 1.0 / batch as f64);
+            let mut g = vec![0.0; policy.params().len()];
+            costs.push(method.gradient(&mut closed, &x0, task.horizon, &mut g).unwrap().cost);
+            grads.push(g);
+        }
+        let err = relative_error(&grads[0], &grads[1]);
+        assert!(err < 100.0 * rtol, "rtol {rtol}: adjoint vs backprop {err}");
+        assert_eq!(costs[0], costs[1], "same forward solve");
+    }
+}
+
+#[test]
+fn discrete_bptt_matches_finite_differences() {
+    let (task, _, x0) = problem(5, 2, 9);
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let mut one_step = AffineModel::new(
+        DMatrix::identity(5, 5) + random_matrix(5, 5, &mut rng, 0.05),
+        random_matrix(5, 2, &mut rng, 0.1),
+    );
+    one_step.bias = random_matrix(5, 1, &mut rng, 0.01).column(0).into_owned();
+    let mut bptt = DiscreteBptt::new(0.05).unwrap();
+    let (grad, fd) = cost_and_fd(&task, &one_step, &linear_policy(5, 2, 11), &x0, &mut bptt, 1e-6);
+    let err = relative_error(&grad, &fd);
+    assert!(err < 1e-6, "relative error {err}");
+    let mut bptt = DiscreteBptt::new(0.05).unwrap();
+    let (grad, fd) = cost_and_fd(&task, &one_step, &mlp_policy(5, 2, 12), &x0, &mut bptt, 1e-6);
+    assert!(relative_error(&grad, &fd) < 1e-6);
+    assert_eq!(bptt.steps(1.0), 20);
+}
+
+/// Checks a policy's VJPs with respect to input and parameters against finite differences of
+/// the scalar L = Σ W ⊙ π(X) for a random cotangent W.
+fn check_policy_vjp<P: Policy + Clone>(policy: &P, batch: usize) {
+    let (n, m) = (policy.n_inputs(), policy.n_outputs());
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let x = random_matrix(n, batch, &mut rng, 1.0);
+    let w = random_matrix(m, batch, &mut rng, 1.0);
+    let mut scratch = vec![0.0; policy.scratch_len(batch)];
+    let loss = |p: &P, x: &DMatrix<f64>, scratch: &mut Vec<f64>| {
+        let mut u = DMatrix::zeros(m, batch);
+        p.forward(x.as_view(), u.as_view_mut(), scratch);
+        u.component_mul(&w).sum()
+    };
+    let mut x_bar = DMatrix::zeros(n, batch);
+    let mut p_bar = vec![0.0; policy.params().len()];
+    policy.vjp(x.as_view(), w.as_view(), x_bar.as_view_mut(), &mut p_bar, &mut scratch);
+    let eps = 1e-6;
+    let fd_p: Vec<f64> = (0..p_bar.len())
+        .map(|i| {
+            let (mut a, mut b) = (policy.clone(), policy.clone());
+            a.params_mut()[i] += eps;
+            b.params_mut()[i] -= eps;
+            (loss(&a, &x, &mut scratch) - loss(&b, &x, &mut scratch)) / (2.0 * eps)
+        })
+        .collect();
+    let fd_x: Vec<f64> = (0..n * batch)
+        .map(|i| {
+            let (mut a, mut b) = (x.clone(), x.clone());
+            a[i] += eps;
+            b[i] -= eps;
+            (loss(policy, &a, &mut scratch) - loss(policy, &b, &mut scratch)) / (2.0 * eps)
+        })
+        .collect();
+    assert!(relative_error(&p_bar, &fd_p) < 1e-5, "params: {}", relative_error(&p_bar, &fd_p));
+    assert!(relative_error(x_bar.as_slice(), &fd_x) < 1e-5, "input: {}", relative_error(x_bar.as_slice(), &fd_x));
+}
+
+#[test]
+fn linear_policy_vjps_match_finite_differences() {
+    check_policy_vjp(&linear_policy(4, 3, 1), 5);
+    let mut no_bias = LinearPolicy::zeros(4, 3, false).unwrap();
+    no_bias.params_mut().copy_from_slice(&linear_policy(4, 3, 1).params()[..12]);
+    check_policy_vjp(&no_bias, 2);
+}
+
+#[test]
+fn mlp_policy_vjps_match_finite_differences() {
+    check_policy_vjp(&mlp_policy(4, 3, 2), 5);
+    check_policy_vjp(&mlp_policy(1, 1, 3), 1);
+}
+
+#[test]
+fn model_vjp_matches_its_transpose() {
+    let (_, model, x0) = problem(4, 2, 13);
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    let u = random_matrix(2, 3, &mut rng, 1.0);
+    let y_bar = random_matrix(4, 3, &mut rng, 1.0);
+    let (mut x_bar, mut u_bar) = (DMatrix::zeros(4, 3), DMatrix::zeros(2, 3));
+    model.vjp(x0.as_view(), u.as_view(), y_bar.as_view(), x_bar.as_view_mut(), u_bar.as_view_mut());
+    assert!((x_bar - model.wx.transpose() * &y_bar).norm() < 1e-12);
+    assert!((u_bar - model.wu.transpose() * &y_bar).norm() < 1e-12);
+}
