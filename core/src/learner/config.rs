@@ -79,7 +79,9 @@ pub struct LearnerConfig {
     pub exploration_std: f64,
     /// Policy class (CT and DT).
     pub policy: PolicyKind,
-    /// Model regression (CT and DT; CE always uses least squares).
+    /// Model regression (CT and DT; CE always uses least squares). Default: ridge, because
+    /// Adam's residual error in the one-step model F ≈ I + A·dt is amplified by 1/dt and makes
+    /// the DT baseline fail for reasons unrelated to time discretisation (docs/design.md).
     pub fit: FitMethod,
     /// Whether the models learn a bias term.
     pub model_bias: bool,
@@ -107,12 +109,12 @@ impl LearnerConfig {
             intervals,
             exploration_std: 1.0,
             policy: PolicyKind::Linear { bias: false },
-            fit: FitMethod::default(),
+            fit: FitMethod::Ridge { lambda: 1e-6 },
             model_bias: false,
             policy_steps: 50,
             batch: 8,
-            policy_lr: 0.5,
-            lr_decay_episodes: 5.0,
+            policy_lr: 0.3,
+            lr_decay_episodes: 30.0,
             gradient: GradientMethod::Adjoint,
             tolerances: Tolerances::default(),
             seed: 0,

@@ -29,7 +29,7 @@ impl StaticOptimum {
         let n = task.n();
         let model = AffineModel::new(task.a.clone(), task.b.clone());
         let x0 = DMatrix::identity(n, n);
-        let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-10, 1e-12));
+        let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-9, 1e-11));
         let mut eval = |k: &[f64], grad: &mut [f64]| -> Result<f64> {
             let mut policy = LinearPolicy::zeros(n, task.m(), false)?;
             policy.params_mut().copy_from_slice(k);
@@ -102,7 +102,7 @@ where
         fx = f_new;
         g.copy_from_slice(&g_new);
         let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if improvement < 1e-13 || gmax < 1e-9 * fx.abs().max(1.0) {
+        if improvement < 1e-10 || gmax < 1e-9 * fx.abs().max(1.0) {
             return Ok((x, iter + 1));
         }
     }

@@ -107,17 +107,26 @@ impl LinearRegression {
             y.column_mut(j).copy_from_slice(target(tr));
         }
         let mut gram = &z * z.transpose();
+        // The penalty is relative to the features' scale, so it stays meaningful (and the
+        // Gram matrix invertible) whatever the magnitude of the data.
+        let scale = (0..self.n + self.m).map(|i| gram[(i, i)]).sum::<f64>() / (self.n + self.m) as f64;
+        let penalty = lambda.max(1e-12) * scale.max(1.0);
         for i in 0..self.n + self.m {
-            gram[(i, i)] += lambda.max(1e-12);
+            gram[(i, i)] += penalty;
         }
-        if !self.bias {
-            gram[(d - 1, d - 1)] = 1.0;
-        } else {
-            gram[(d - 1, d - 1)] += 1e-12;
-        }
+        gram[(d - 1, d - 1)] = if self.bias { gram[(d - 1, d - 1)] + penalty } else { 1.0 };
         let rhs = &z * y.transpose();
-        let chol = gram.cholesky().ok_or(CoreError::Singular { what: "ridge regression Gram matrix" })?;
-        self.weights = chol.solve(&rhs).transpose();
+        let solution = match gram.clone().cholesky() {
+            Some(chol) => chol.solve(&rhs),
+            None => gram
+                .svd(true, true)
+                .solve(&rhs, 1e-12 * scale.max(1.0))
+                .map_err(|_| CoreError::Singular { what: "ridge regression Gram matrix" })?,
+        };
+        if !solution.iter().all(|v| v.is_finite()) {
+            return Err(CoreError::NonFinite { field: "ridge regression weights" });
+        }
+        self.weights = solution.transpose();
         Ok(())
     }
 

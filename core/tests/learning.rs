@@ -1,0 +1,120 @@
+//! The learners on small tasks: CT learns under inconsistent intervals; bad input is a typed error.
+
+use timeless_core::environment::Environment;
+use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::learner::{GradientMethod, Learner, LearnerConfig, Method};
+use timeless_core::lqr::{LqrTask, RiccatiOptimum};
+use timeless_core::model::{ReplayBuffer, Transition};
+use timeless_core::CoreError;
+
+fn learn(method: Method, err: f64, episodes: usize, seed: u64) -> (Vec<f64>, f64) {
+    let task = LqrTask::random(4, 2, seed).unwrap();
+    let optimum = RiccatiOptimum::solve(&task).unwrap().cost;
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, err).unwrap();
+    let mut config = LearnerConfig::new(method, intervals);
+    config.seed = seed;
+    let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
+    let mut env = Environment::new(task);
+    let ratios = (0..episodes).map(|_| learner.run_episode(&mut env).unwrap().eval_cost / optimum).collect();
+    (ratios, optimum)
+}
+
+#[test]
+fn ct_learner_reaches_the_optimum_within_20_episodes_at_e2() {
+    let (ratios, _) = learn(Method::Ct, 2.0, 20, 3);
+    let best = ratios.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(best <= 1.1, "eval/optimum over episodes: {ratios:?}");
+    assert!(ratios[0] > *ratios.last().unwrap(), "it must improve: {ratios:?}");
+}
+
+#[test]
+fn same_seed_same_learning_curve() {
+    assert_eq!(learn(Method::Ct, 2.0, 3, 5).0, learn(Method::Ct, 2.0, 3, 5).0);
+    assert_eq!(learn(Method::Dt, 1.5, 3, 5).0, learn(Method::Dt, 1.5, 3, 5).0);
+}
+
+#[test]
+fn every_method_runs_and_improves_on_doing_nothing() {
+    for method in [Method::Ct, Method::Dt, Method::Ce] {
+        let task = LqrTask::random(4, 2, 1).unwrap();
+        let zero = task.zero_cost();
+        let (ratios, optimum) = learn(method, 1.0, 5, 1);
+        assert!(ratios.last().unwrap() * optimum < zero, "{method:?}: {ratios:?}");
+    }
+}
+
+#[test]
+fn backprop_learner_matches_the_adjoint_learner() {
+    let task = LqrTask::random(3, 2, 2).unwrap();
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
+    let mut curves = Vec::new();
+    for gradient in [GradientMethod::Adjoint, GradientMethod::Backprop] {
+        let mut config = LearnerConfig::new(Method::Ct, intervals);
+        config.gradient = gradient;
+        config.tolerances.rtol = 1e-9;
+        config.tolerances.atol = 1e-11;
+        let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
+        let mut env = Environment::new(task.clone());
+        curves.push((0..3).map(|_| learner.run_episode(&mut env).unwrap().eval_cost).collect::<Vec<_>>());
+    }
+    for (a, b) in curves[0].iter().zip(&curves[1]) {
+        assert!((a - b).abs() < 1e-4 * a, "{curves:?}");
+    }
+}
+
+#[test]
+fn observed_intervals_span_the_configured_range() {
+    let task = LqrTask::random(2, 1, 0).unwrap();
+    let mut env = Environment::new(task);
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    let rollout = env.rollout(&intervals, &mut |_, _| nalgebra::DVector::zeros(1), &mut rng).unwrap();
+    let hs: Vec<f64> = rollout.transitions.iter().map(|t| t.h).collect();
+    let total: f64 = hs.iter().sum();
+    assert!((total - 1.0).abs() < 1e-9, "episode covers [0, T]: {total}");
+    let body = &hs[..hs.len() - 1];
+    let (lo, hi) = body.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+    assert!(lo >= 0.005 && hi <= 0.02, "{lo} {hi}");
+    assert!(hi / lo > 3.0, "spread max/min = {} (e² = 4)", hi / lo);
+}
+
+#[test]
+fn bad_input_is_a_typed_error_never_a_panic() {
+    assert!(matches!(LqrTask::random(0, 2, 0), Err(CoreError::InvalidDimension { field: "n", .. })));
+    assert!(matches!(LqrTask::random(2, 0, 0), Err(CoreError::InvalidDimension { field: "m", .. })));
+    assert!(matches!(
+        IntervalDistribution::new(IntervalKind::Uniform, 0.0, 1.0),
+        Err(CoreError::InvalidParameter { field: "dt", .. })
+    ));
+    assert!(matches!(
+        IntervalDistribution::new(IntervalKind::Uniform, -0.01, 1.0),
+        Err(CoreError::InvalidParameter { field: "dt", .. })
+    ));
+    assert!(matches!(
+        IntervalDistribution::new(IntervalKind::Uniform, 0.01, 0.5),
+        Err(CoreError::InvalidParameter { field: "err", .. })
+    ));
+    assert!(matches!(
+        IntervalDistribution::new(IntervalKind::Uniform, f64::NAN, 1.0),
+        Err(CoreError::InvalidParameter { field: "dt", .. })
+    ));
+    assert!("gaussian".parse::<IntervalKind>().is_err());
+    assert!("pg".parse::<Method>().is_err());
+    let mut buffer = ReplayBuffer::new(2, 1);
+    let good = Transition { t: 0.0, h: 0.01, x: vec![1.0, 2.0], u: vec![0.5], xdot: vec![0.0, 1.0], x_next: vec![1.0, 2.0] };
+    buffer.push(good.clone()).unwrap();
+    let nan = Transition { xdot: vec![f64::NAN, 0.0], ..good.clone() };
+    assert!(matches!(buffer.push(nan), Err(CoreError::NonFinite { field: "transition.xdot" })));
+    let inf = Transition { u: vec![f64::INFINITY], ..good.clone() };
+    assert!(matches!(buffer.push(inf), Err(CoreError::NonFinite { .. })));
+    let short = Transition { x: vec![1.0], ..good };
+    assert!(matches!(buffer.push(short), Err(CoreError::InvalidDimension { .. })));
+    assert_eq!(buffer.len(), 1);
+    let mut config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
+    config.batch = 0;
+    let task = LqrTask::random(2, 1, 0).unwrap();
+    assert!(matches!(
+        Learner::new(config, task.q.clone(), task.r.clone(), 1.0),
+        Err(CoreError::InvalidDimension { field: "batch", .. })
+    ));
+}

@@ -1,0 +1,183 @@
+//! `timeless-exp bench`: the benchmark table of the CT/DT policy-learning cost and memory.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Args;
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use timeless_core::gradient::{AdjointGradient, BackpropGradient, ClosedLoopCost, CostGradient, DiscreteBptt, GradientReport};
+use timeless_core::learner::PolicyStep;
+use timeless_core::lqr::{LqrTask, RiccatiOptimum, ZohStep};
+use timeless_core::model::AffineModel;
+use timeless_core::ode::SolveOptions;
+use timeless_core::policy::{LinearPolicy, Policy};
+
+use crate::results::median;
+use crate::ALLOCATOR;
+
+/// Flags of `bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Repetitions of one gradient step (the median is reported).
+    #[arg(long, default_value_t = 41)]
+    reps: usize,
+    /// Repetitions of one episode of policy learning.
+    #[arg(long, default_value_t = 5)]
+    episode_reps: usize,
+    /// Policy gradient steps per episode.
+    #[arg(long, default_value_t = 50)]
+    steps: usize,
+    /// Control intervals dt for the per-episode table, comma separated.
+    #[arg(long, default_value = "0.5,0.1,0.05,0.01,0.001", value_delimiter = ',')]
+    dts: Vec<f64>,
+    /// Task sizes n:m, comma separated.
+    #[arg(long, default_value = "8:8,64:8", value_delimiter = ',')]
+    sizes: Vec<String>,
+}
+
+struct Setup {
+    task: LqrTask,
+    model: AffineModel,
+    policy: LinearPolicy,
+    x0: DMatrix<f64>,
+}
+
+/// The benchmark problem: the true model, a trained-like gain (Riccati K(T/2)), batch 8.
+fn setup(n: usize, m: usize) -> Result<Setup> {
+    let task = LqrTask::random(n, m, 0)?;
+    let riccati = RiccatiOptimum::solve(&task)?;
+    let policy = LinearPolicy::from_gain(&riccati.gain(0.5 * task.horizon))?;
+    let model = AffineModel::new(task.a.clone(), task.b.clone());
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let x0 = DMatrix::from_fn(n, 8, |_, _| StandardNormal.sample(&mut rng));
+    Ok(Setup { task, model, policy, x0 })
+}
+
+/// Median seconds of `reps` runs of `f`, and the last run's report.
+fn time_gradient(
+    s: &Setup,
+    model: &AffineModel,
+    method: &mut dyn CostGradient,
+    reps: usize,
+) -> Result<(f64, GradientReport, usize)> {
+    let mut grad = vec![0.0; s.policy.params().len()];
+    let mut times = Vec::with_capacity(reps);
+    let mut report = GradientReport::default();
+    let mut peak = 0;
+    for rep in 0..reps + 2 {
+        let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, 8, 1.0 / 8.0);
+        let base = ALLOCATOR.reset_peak();
+        let start = Instant::now();
+        report = method.gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
+        let elapsed = start.elapsed().as_secs_f64();
+        peak = ALLOCATOR.peak().saturating_sub(base);
+        if rep >= 2 {
+            times.push(elapsed);
+        }
+    }
+    Ok((median(times), report, peak))
+}
+
+fn time_episode(s: &Setup, model: &AffineModel, method: Box<dyn CostGradient + Send>, steps: usize, reps: usize) -> Result<f64> {
+    let mut times = Vec::with_capacity(reps);
+    let mut step = PolicyStep::new(method, s.policy.params().len(), 0.01);
+    for _ in 0..reps {
+        let mut policy = s.policy.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let start = Instant::now();
+        step.improve(model, &mut policy, &s.task.q, &s.task.r, s.task.horizon, 8, steps, 0.01, &mut rng)?;
+        times.push(start.elapsed().as_secs_f64());
+    }
+    Ok(median(times))
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let err = || crate::cli::UsageError { field: "sizes", reason: format!("`{s}` is not n:m") };
+    let (n, m) = s.split_once(':').ok_or_else(err)?;
+    Ok((n.trim().parse().map_err(|_| err())?, m.trim().parse().map_err(|_| err())?))
+}
+
+/// Runs the benchmark and prints its tables.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    if args.reps == 0 || args.episode_reps == 0 || args.steps == 0 {
+        return Err(crate::cli::UsageError { field: "reps", reason: "reps, episode-reps and steps must be >= 1".into() }.into());
+    }
+    if let Some(bad) = args.dts.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
+        return Err(crate::cli::UsageError { field: "dts", reason: format!("{bad} is not > 0") }.into());
+    }
+    let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
+    let opts = SolveOptions::dopri5(1e-6, 1e-8);
+    println!("## One policy-gradient step (batch 8, Dopri5 rtol 1e-6, atol 1e-8), single thread, median of {}\n", args.reps);
+    println!("| (n, m) | method | median ms | fwd steps (acc/rej) | bwd steps | RHS evals fwd+bwd | stored KiB | peak heap KiB |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for &(n, m) in &sizes {
+        let s = setup(n, m)?;
+        for (name, method) in [
+            ("CT adjoint", &mut AdjointGradient::new(opts) as &mut dyn CostGradient),
+            ("CT backprop", &mut BackpropGradient::new(opts)),
+        ] {
+            let (t, r, peak) = time_gradient(&s, &s.model, method, args.reps)?;
+            println!(
+                "| ({n}, {m}) | {name} | {:.3} | {}/{} | {} | {} | {:.1} | {:.1} |",
+                t * 1e3,
+                r.forward.accepted,
+                r.forward.rejected,
+                r.backward.accepted,
+                r.forward.rhs_evals + r.backward.rhs_evals,
+                r.stored_bytes as f64 / 1024.0,
+                peak as f64 / 1024.0
+            );
+        }
+    }
+    println!("\n## Peak heap of one gradient vs dt (the adjoint never sees dt; DT's tape is H = T/dt steps)\n");
+    println!("| (n, m) | dt | CT adjoint peak KiB | DT BPTT peak KiB | DT tape KiB |");
+    println!("|---|---|---|---|---|");
+    for &(n, m) in &sizes {
+        let s = setup(n, m)?;
+        for &dt in &args.dts {
+            let (_, _, ct_peak) = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), 1)?;
+            let zoh = ZohStep::new(&s.task, dt)?;
+            let one_step = AffineModel::new(zoh.phi, zoh.gamma);
+            let (_, r, dt_peak) = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?;
+            println!(
+                "| ({n}, {m}) | {dt} | {:.1} | {:.1} | {:.1} |",
+                ct_peak as f64 / 1024.0,
+                dt_peak as f64 / 1024.0,
+                r.stored_bytes as f64 / 1024.0
+            );
+        }
+    }
+    println!("\n## One episode of policy learning ({} steps, batch 8), median of {} runs\n", args.steps, args.episode_reps);
+    println!("| (n, m) | dt | CT ms | DT ms | DT / CT |");
+    println!("|---|---|---|---|---|");
+    for &(n, m) in &sizes {
+        let s = setup(n, m)?;
+        let mut rows = Vec::new();
+        for &dt in &args.dts {
+            let ct = time_episode(&s, &s.model, Box::new(AdjointGradient::new(opts)), args.steps, args.episode_reps)?;
+            let zoh = ZohStep::new(&s.task, dt)?;
+            let one_step = AffineModel::new(zoh.phi, zoh.gamma);
+            let dtt = time_episode(&s, &one_step, Box::new(DiscreteBptt::new(dt)?), args.steps, args.episode_reps)?;
+            println!("| ({n}, {m}) | {dt} | {:.2} | {:.2} | {:.2} |", ct * 1e3, dtt * 1e3, dtt / ct);
+            rows.push((dt, ct, dtt));
+        }
+        let by_dt = |d: f64| rows.iter().find(|r| (r.0 - d).abs() < 1e-12).copied();
+        if let (Some(fine), Some(coarse)) = (by_dt(0.001), by_dt(0.5)) {
+            println!(
+                "\n({n}, {m}): CT t(0.001)/t(0.5) = {:.3}; DT t(0.001)/t(0.5) = {:.1}; CT is {:.1}x faster than DT at dt = 0.001",
+                fine.1 / coarse.1,
+                fine.2 / coarse.2,
+                fine.2 / fine.1
+            );
+        }
+        let crossover = rows.iter().filter(|r| r.1 < r.2).map(|r| r.0).fold(None, |acc: Option<f64>, d| Some(acc.map_or(d, |a| a.max(d))));
+        match crossover {
+            Some(d) => println!("({n}, {m}): CT is cheaper than DT for every dt <= {d} measured here\n"),
+            None => println!("({n}, {m}): DT was cheaper at every dt measured\n"),
+        }
+    }
+    Ok(())
+}

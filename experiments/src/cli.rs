@@ -1,0 +1,135 @@
+//! Command-line interface: flags, validation (exit 2 naming the field), dispatch.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use timeless_core::intervals::IntervalKind;
+use timeless_core::learner::Method;
+
+use crate::grid::{Experiment, GridSpec};
+
+/// Bad command-line input: reported with exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("invalid value for `{field}`: {reason}")]
+pub struct UsageError {
+    /// The flag at fault.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+/// The paper's experiments (Figures 1–3) and the benchmark table.
+#[derive(Debug, Parser)]
+#[command(name = "timeless-exp", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Experiment 1: (8, 8), consistent intervals, dt ∈ {0.01, 0.05, 0.1, 0.5} (Figures 1 and 2).
+    Exp1(ExpArgs),
+    /// Experiment 2: inconsistent intervals e ∈ {1, 1.5, 2} at dt = 0.01, (8, 8) and (64, 8) (Figure 3).
+    Exp2(ExpArgs),
+    /// Benchmark table: one gradient step, one episode of policy learning, adjoint memory.
+    Bench(crate::bench::BenchArgs),
+    /// Print each task's difficulty J(0)/J* and static-gain ceiling J_static/J*.
+    Tasks(TasksArgs),
+}
+
+/// Flags shared by both experiments.
+#[derive(Debug, Args)]
+pub struct ExpArgs {
+    /// Number of task seeds (tasks S … S+N−1).
+    #[arg(long, default_value_t = 5)]
+    seeds: usize,
+    /// First task seed S.
+    #[arg(long, default_value_t = 0)]
+    seed_base: u64,
+    /// Episodes per run (default 30; 10 with --quick).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// A reduced run (2 seeds, 10 episodes) that finishes in about two minutes.
+    #[arg(long)]
+    quick: bool,
+    /// Methods to run, comma separated: ct (continuous time), dt (discrete-time baseline), ce (certainty equivalence).
+    #[arg(long, default_value = "ct,dt,ce", value_delimiter = ',')]
+    methods: Vec<String>,
+    /// Interval distribution for the inconsistent runs: uniform U[dt/e, dt·e] or exponential (mean dt).
+    #[arg(long, default_value = "uniform")]
+    intervals: String,
+    /// Output folder for results.json, results.csv and the figures.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// Flags of `tasks`.
+#[derive(Debug, Args)]
+pub struct TasksArgs {
+    /// State dimension n.
+    #[arg(long, default_value_t = 8)]
+    n: usize,
+    /// Control dimension m.
+    #[arg(long, default_value_t = 8)]
+    m: usize,
+    /// Number of seeds.
+    #[arg(long, default_value_t = 5)]
+    seeds: usize,
+}
+
+impl ExpArgs {
+    fn spec(&self, experiment: Experiment) -> Result<GridSpec> {
+        if self.seeds == 0 {
+            return Err(UsageError { field: "seeds", reason: "must be at least 1".into() }.into());
+        }
+        let methods = self
+            .methods
+            .iter()
+            .map(|m| m.trim().parse::<Method>())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| UsageError { field: "methods", reason: e.to_string() })?;
+        if methods.is_empty() {
+            return Err(UsageError { field: "methods", reason: "name at least one method".into() }.into());
+        }
+        let intervals: IntervalKind =
+            self.intervals.parse().map_err(|e: timeless_core::CoreError| UsageError { field: "intervals", reason: e.to_string() })?;
+        let episodes = self.episodes.unwrap_or(if self.quick { 10 } else { 30 });
+        if episodes == 0 {
+            return Err(UsageError { field: "episodes", reason: "must be at least 1".into() }.into());
+        }
+        let seeds = if self.quick { self.seeds.min(2) } else { self.seeds };
+        Ok(GridSpec { experiment, seeds: (self.seed_base..self.seed_base + seeds as u64).collect(), episodes, methods, intervals })
+    }
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Exp1(args) => run_experiment(&args, Experiment::Exp1),
+        Command::Exp2(args) => run_experiment(&args, Experiment::Exp2),
+        Command::Bench(args) => crate::bench::run(&args),
+        Command::Tasks(args) => crate::references::print_tasks(args.n, args.m, args.seeds),
+    }
+}
+
+fn run_experiment(args: &ExpArgs, experiment: Experiment) -> Result<()> {
+    let spec = args.spec(experiment)?;
+    if let Some(threads) = args.threads {
+        if threads == 0 {
+            return Err(UsageError { field: "threads", reason: "must be at least 1".into() }.into());
+        }
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("starting the thread pool")?;
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating output folder {}", args.out.display()))?;
+    let results = crate::grid::run(&spec)?;
+    crate::results::write_all(&results, &args.out)?;
+    crate::figures::draw_all(&results, &args.out)?;
+    crate::results::print_summary(&results);
+    eprintln!("wrote {}/results.json, results.csv and figures", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,217 @@
+//! PNG figures mirroring the paper's Figures 1, 2 and 3 (plotters, DejaVu Sans via ab_glyph).
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use anyhow::{anyhow, Context, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::results::{median, ExperimentResults, RunResult};
+
+const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+/// Registers DejaVu Sans as "sans-serif" once; plotters' ab_glyph backend has no system fonts.
+fn ensure_font() -> Result<()> {
+    static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        let path = std::env::var("TIMELESS_FONT")
+            .ok()
+            .or_else(|| FONT_PATHS.iter().find(|p| Path::new(p).exists()).map(|p| p.to_string()))
+            .ok_or("no DejaVuSans.ttf found (install fonts-dejavu-core or set TIMELESS_FONT)")?;
+        let bytes = std::fs::read(&path).map_err(|e| format!("reading {path}: {e}"))?;
+        plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
+            .map_err(|_| format!("{path} is not a usable font"))
+    })
+    .clone()
+    .map_err(|e| anyhow!(e))
+}
+
+fn method_color(method: &str) -> RGBColor {
+    match method {
+        "ct" => RGBColor(31, 119, 180),
+        "dt" => RGBColor(214, 39, 40),
+        _ => RGBColor(44, 160, 44),
+    }
+}
+
+fn method_label(method: &str) -> &'static str {
+    match method {
+        "ct" => "continuous time (CT)",
+        "dt" => "discrete time (DT)",
+        _ => "certainty equivalence (CE)",
+    }
+}
+
+const Y_MIN: f64 = 0.95;
+const Y_MAX: f64 = 20.0;
+
+/// One panel: eval/J* per episode, median line and min–max band over seeds, per method.
+fn learning_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &[&RunResult]) -> Result<()> {
+    let episodes = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(1);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(32)
+        .y_label_area_size(48)
+        .build_cartesian_2d(0f64..(episodes.max(2) - 1) as f64, (Y_MIN..Y_MAX).log_scale())
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("episode")
+        .y_desc("eval cost / J*")
+        .y_label_formatter(&|v| format!("{v:.2}"))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    let clip = |v: f64| if v.is_finite() { v.clamp(Y_MIN, Y_MAX) } else { Y_MAX };
+    let static_ratio = median(runs.iter().map(|r| r.static_optimum / r.optimum));
+    chart
+        .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
+        .map_err(|e| anyhow!("{e}"))?
+        .label("Riccati optimum J*")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.0, clip(static_ratio)), ((episodes - 1) as f64, clip(static_ratio))],
+            6,
+            4,
+            RGBColor(120, 120, 120).stroke_width(2),
+        ))
+        .map_err(|e| anyhow!("{e}"))?
+        .label("best static gain")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RGBColor(120, 120, 120)));
+    let mut methods: Vec<&str> = runs.iter().map(|r| r.method.as_str()).collect();
+    methods.sort();
+    methods.dedup();
+    for method in methods {
+        let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.method == method).collect();
+        let color = method_color(method);
+        let per_episode: Vec<Vec<f64>> = (0..episodes)
+            .map(|e| of_method.iter().filter_map(|r| r.episodes.get(e).map(|ep| clip(ep.eval_cost / r.optimum))).collect())
+            .collect();
+        let lo: Vec<(f64, f64)> =
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(Y_MAX, f64::min))).collect();
+        let hi: Vec<(f64, f64)> =
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(Y_MIN, f64::max))).collect();
+        let band: Vec<(f64, f64)> = lo.iter().cloned().chain(hi.iter().rev().cloned()).collect();
+        chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(|e| anyhow!("{e}"))?;
+        let mid: Vec<(f64, f64)> = per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
+        chart
+            .draw_series(LineSeries::new(mid, color.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(method_label(method))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+fn save_grid<F>(path: &Path, size: (u32, u32), rows: usize, cols: usize, mut panel: F) -> Result<()>
+where
+    F: FnMut(usize, usize, &DrawingArea<BitMapBackend, Shift>) -> Result<()>,
+{
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let areas = root.split_evenly((rows, cols));
+    for (i, area) in areas.iter().enumerate() {
+        panel(i / cols, i % cols, area)?;
+    }
+    root.present().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Figure 1 (learning curves per dt) and Figure 2 (training time per episode vs dt).
+fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
+    let mut dts: Vec<f64> = results.runs.iter().map(|r| r.dt).collect();
+    dts.sort_by(f64::total_cmp);
+    dts.dedup();
+    save_grid(&out.join("fig1_exp1_learning.png"), (420 * dts.len() as u32, 400), 1, dts.len(), |_, c, area| {
+        let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.dt == dts[c]).collect();
+        learning_panel(area, &format!("(8, 8), dt = {}", dts[c]), &runs)
+    })?;
+    let fig2 = out.join("fig2_exp1_train_time.png");
+    let root = BitMapBackend::new(&fig2, (640, 440)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let times: Vec<f64> = results.runs.iter().map(|r| r.mean_train_seconds()).filter(|t| *t > 0.0).collect();
+    let (tmin, tmax) = times.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
+    let (dmin, dmax) = (dts[0], dts[dts.len() - 1]);
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Training time per episode", ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d((dmin * 0.8..dmax * 1.25).log_scale(), (tmin.max(1e-6) * 0.5..tmax * 2.0).log_scale())
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("dt")
+        .y_desc("seconds (median over seeds)")
+        .y_label_formatter(&|v| format!("{v:.3}"))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    let mut methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();
+    methods.sort();
+    methods.dedup();
+    for method in methods {
+        let color = method_color(method);
+        let points: Vec<(f64, f64)> = dts
+            .iter()
+            .map(|&dt| {
+                (dt, median(results.runs.iter().filter(|r| r.method == method && r.dt == dt).map(|r| r.mean_train_seconds())))
+            })
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(method_label(method))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled()))).map_err(|e| anyhow!("{e}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present().context("writing fig2")?;
+    Ok(())
+}
+
+/// Figure 3: learning curves per (task size, interval setting).
+fn exp2_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
+    let mut sizes: Vec<(usize, usize)> = results.runs.iter().map(|r| (r.n, r.m)).collect();
+    sizes.sort();
+    sizes.dedup();
+    let mut settings: Vec<(String, f64)> = results.runs.iter().map(|r| (r.intervals.clone(), r.err)).collect();
+    settings.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
+    settings.dedup();
+    let (rows, cols) = (sizes.len(), settings.len());
+    save_grid(&out.join("fig3_exp2_inconsistent.png"), (420 * cols as u32, 400 * rows as u32), rows, cols, |r, c, area| {
+        let (n, m) = sizes[r];
+        let (kind, err) = &settings[c];
+        let runs: Vec<&RunResult> =
+            results.runs.iter().filter(|x| (x.n, x.m) == (n, m) && &x.intervals == kind && x.err == *err).collect();
+        let label = if kind == "exponential" { "exponential intervals".to_string() } else { format!("e = {err}") };
+        learning_panel(area, &format!("({n}, {m}), {label}"), &runs)
+    })
+}
+
+/// Draws the experiment's figures into `out`.
+pub fn draw_all(results: &ExperimentResults, out: &Path) -> Result<()> {
+    ensure_font()?;
+    match results.experiment.as_str() {
+        "exp1" => exp1_figures(results, out),
+        _ => exp2_figure(results, out),
+    }
+}

@@ -1,0 +1,160 @@
+//! The experiment grids and their parallel execution.
+
+use std::collections::HashMap;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use timeless_core::environment::Environment;
+use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::learner::{Learner, LearnerConfig, Method};
+use timeless_core::lqr::LqrTask;
+
+use crate::references::TaskReferences;
+use crate::results::{EpisodeResult, ExperimentResults, RunResult};
+
+/// Which of the paper's experiments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Experiment {
+    /// Consistent intervals, varying dt.
+    Exp1,
+    /// Inconsistent intervals, varying e and task size.
+    Exp2,
+}
+
+impl Experiment {
+    /// "exp1" or "exp2".
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Exp1 => "exp1",
+            Self::Exp2 => "exp2",
+        }
+    }
+}
+
+/// What to run: the grid is fixed by the experiment, these choose its extent.
+#[derive(Debug, Clone)]
+pub struct GridSpec {
+    /// The experiment.
+    pub experiment: Experiment,
+    /// Task seeds.
+    pub seeds: Vec<u64>,
+    /// Episodes per run.
+    pub episodes: usize,
+    /// Learners.
+    pub methods: Vec<Method>,
+    /// Interval family of the inconsistent settings (exp2).
+    pub intervals: IntervalKind,
+}
+
+/// One cell of the grid.
+#[derive(Debug, Clone, Copy)]
+struct RunSpec {
+    method: Method,
+    n: usize,
+    m: usize,
+    intervals: IntervalDistribution,
+    seed: u64,
+}
+
+impl GridSpec {
+    fn settings(&self) -> Vec<(usize, usize, IntervalDistribution)> {
+        let valid = |kind, dt, err| IntervalDistribution::new(kind, dt, err).expect("grid values are valid");
+        match self.experiment {
+            Experiment::Exp1 => {
+                [0.01, 0.05, 0.1, 0.5].iter().map(|&dt| (8, 8, valid(IntervalKind::Uniform, dt, 1.0))).collect()
+            }
+            Experiment::Exp2 => {
+                let intervals: Vec<IntervalDistribution> = match self.intervals {
+                    IntervalKind::Uniform => [1.0, 1.5, 2.0].iter().map(|&e| valid(IntervalKind::Uniform, 0.01, e)).collect(),
+                    IntervalKind::Exponential => {
+                        vec![valid(IntervalKind::Uniform, 0.01, 1.0), valid(IntervalKind::Exponential, 0.01, 1.0)]
+                    }
+                };
+                [(8, 8), (64, 8)].iter().flat_map(|&(n, m)| intervals.iter().map(move |&iv| (n, m, iv))).collect()
+            }
+        }
+    }
+
+    fn runs(&self) -> Vec<RunSpec> {
+        let mut runs = Vec::new();
+        for (n, m, intervals) in self.settings() {
+            for &method in &self.methods {
+                for &seed in &self.seeds {
+                    runs.push(RunSpec { method, n, m, intervals, seed });
+                }
+            }
+        }
+        // Largest first, so the slow (64, 8) runs do not trail at the end.
+        runs.sort_by_key(|r| std::cmp::Reverse(r.n));
+        runs
+    }
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} (eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
+
+/// Runs every cell of the grid (in parallel) and collects the results.
+pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
+    let runs = spec.runs();
+    let mut tasks: Vec<(usize, usize, u64)> = runs.iter().map(|r| (r.n, r.m, r.seed)).collect();
+    tasks.sort();
+    tasks.dedup();
+    let refs_bar = bar(tasks.len() as u64, "references");
+    let references: HashMap<(usize, usize, u64), (LqrTask, TaskReferences)> = tasks
+        .par_iter()
+        .map(|&(n, m, seed)| {
+            let task = LqrTask::random(n, m, seed)?;
+            let refs = TaskReferences::compute(&task).with_context(|| format!("task ({n}, {m}) seed {seed}"))?;
+            refs_bar.inc(1);
+            Ok(((n, m, seed), (task, refs)))
+        })
+        .collect::<Result<_>>()?;
+    refs_bar.finish();
+    let episodes_bar = bar((runs.len() * spec.episodes) as u64, "episodes");
+    let results = runs
+        .par_iter()
+        .map(|run| {
+            let (task, refs) = &references[&(run.n, run.m, run.seed)];
+            run_one(run, task, refs, spec.episodes, &episodes_bar)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    episodes_bar.finish();
+    Ok(ExperimentResults { experiment: spec.experiment.name().into(), runs: results })
+}
+
+fn run_one(run: &RunSpec, task: &LqrTask, refs: &TaskReferences, episodes: usize, bar: &ProgressBar) -> Result<RunResult> {
+    let mut config = LearnerConfig::new(run.method, run.intervals);
+    config.seed = run.seed;
+    let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon)?;
+    let mut env = Environment::new(task.clone());
+    let mut out = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        let outcome = learner
+            .run_episode(&mut env)
+            .with_context(|| format!("{} on ({}, {}) seed {}", run.method.name(), run.n, run.m, run.seed))?;
+        out.push(EpisodeResult { episode: outcome.episode, eval_cost: outcome.eval_cost, train_seconds: outcome.train_seconds });
+        bar.inc(1);
+    }
+    Ok(RunResult {
+        method: run.method.name().into(),
+        n: run.n,
+        m: run.m,
+        dt: run.intervals.dt,
+        err: run.intervals.err,
+        intervals: run.intervals.kind.to_string(),
+        seed: run.seed,
+        optimum: refs.optimum,
+        static_optimum: refs.static_optimum,
+        zero_cost: refs.zero_cost,
+        episodes: out,
+    })
+}

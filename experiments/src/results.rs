@@ -1,0 +1,148 @@
+//! results.json (the schema later issues reuse; field names are fixed), the CSV, the summary table.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+/// A whole experiment's output.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ExperimentResults {
+    /// "exp1" or "exp2".
+    pub experiment: String,
+    /// One entry per (method, task, interval setting, seed).
+    pub runs: Vec<RunResult>,
+}
+
+/// One learner on one task.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunResult {
+    /// "ct", "dt" or "ce".
+    pub method: String,
+    /// State dimension.
+    pub n: usize,
+    /// Control dimension.
+    pub m: usize,
+    /// Nominal control interval.
+    pub dt: f64,
+    /// Interval error rate e.
+    pub err: f64,
+    /// "uniform" or "exponential".
+    pub intervals: String,
+    /// Task seed.
+    pub seed: u64,
+    /// J* (finite-horizon Riccati optimum).
+    pub optimum: f64,
+    /// Cost of the best static linear gain.
+    pub static_optimum: f64,
+    /// J(u = 0).
+    pub zero_cost: f64,
+    /// Per-episode evaluation.
+    pub episodes: Vec<EpisodeResult>,
+}
+
+/// One episode's evaluation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Episode index from 0.
+    pub episode: usize,
+    /// True expected cost of the policy after the episode.
+    pub eval_cost: f64,
+    /// Seconds spent on model fitting and policy learning.
+    pub train_seconds: f64,
+}
+
+impl RunResult {
+    /// eval_cost / optimum of the last episode.
+    pub fn final_ratio(&self) -> f64 {
+        self.episodes.last().map_or(f64::NAN, |e| e.eval_cost / self.optimum)
+    }
+
+    /// (J − J*) / (J(0) − J*) of the last episode.
+    pub fn final_regret(&self) -> f64 {
+        self.episodes.last().map_or(f64::NAN, |e| (e.eval_cost - self.optimum) / (self.zero_cost - self.optimum))
+    }
+
+    /// Mean training seconds per episode.
+    pub fn mean_train_seconds(&self) -> f64 {
+        self.episodes.iter().map(|e| e.train_seconds).sum::<f64>() / self.episodes.len().max(1) as f64
+    }
+}
+
+/// The median of finite values (NaN if none); +∞ entries count as the largest.
+pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.into_iter().filter(|x| !x.is_nan()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let mid = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[mid]
+    } else {
+        0.5 * (v[mid - 1] + v[mid])
+    }
+}
+
+/// Writes `results.json` and `results.csv` into `out`.
+pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
+    let json = serde_json::to_string_pretty(results).context("serialising results")?;
+    std::fs::write(out.join("results.json"), json).context("writing results.json")?;
+    let mut csv = csv::Writer::from_path(out.join("results.csv")).context("creating results.csv")?;
+    csv.write_record([
+        "experiment", "method", "n", "m", "dt", "err", "intervals", "seed", "episode", "eval_cost", "train_seconds",
+        "optimum", "static_optimum", "zero_cost", "ratio",
+    ])?;
+    for run in &results.runs {
+        for ep in &run.episodes {
+            csv.write_record([
+                results.experiment.clone(),
+                run.method.clone(),
+                run.n.to_string(),
+                run.m.to_string(),
+                run.dt.to_string(),
+                run.err.to_string(),
+                run.intervals.clone(),
+                run.seed.to_string(),
+                ep.episode.to_string(),
+                ep.eval_cost.to_string(),
+                ep.train_seconds.to_string(),
+                run.optimum.to_string(),
+                run.static_optimum.to_string(),
+                run.zero_cost.to_string(),
+                (ep.eval_cost / run.optimum).to_string(),
+            ])?;
+        }
+    }
+    csv.flush().context("writing results.csv")?;
+    Ok(())
+}
+
+/// Prints the medians over seeds of the final eval/optimum, regret and training time.
+pub fn print_summary(results: &ExperimentResults) {
+    let mut groups: Vec<(String, usize, usize, f64, f64)> = Vec::new();
+    for r in &results.runs {
+        let key = (r.method.clone(), r.n, r.m, r.dt, r.err);
+        if !groups.contains(&key) {
+            groups.push(key);
+        }
+    }
+    println!("| method | (n, m) | dt | e | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (method, n, m, dt, err) in groups {
+        let runs: Vec<&RunResult> = results
+            .runs
+            .iter()
+            .filter(|r| r.method == method && r.n == n && r.m == m && r.dt == dt && r.err == err)
+            .collect();
+        let ratio = median(runs.iter().map(|r| r.final_ratio()));
+        let vs_static = median(runs.iter().map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum)));
+        let regret = median(runs.iter().map(|r| r.final_regret()));
+        let ceiling = median(runs.iter().map(|r| r.static_optimum / r.optimum));
+        let difficulty = median(runs.iter().map(|r| r.zero_cost / r.optimum));
+        let train = median(runs.iter().map(|r| r.mean_train_seconds()));
+        println!(
+            "| {method} | ({n}, {m}) | {dt} | {err} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} |"
+        );
+    }
+}
