@@ -13,6 +13,16 @@ pub enum CoreError {
         /// Why it is invalid.
         reason: String,
     },
+    /// A name (method, distribution …) that is not one of the known ones.
+    #[error("unknown `{field}` value `{value}` (expected {expected})")]
+    UnknownName {
+        /// The name of the offending field.
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// The accepted values.
+        expected: &'static str,
+    },
     /// A scalar parameter was out of its range.
     #[error("invalid parameter `{field}` = {value}: {reason}")]
     InvalidParameter {

@@ -21,10 +21,9 @@ impl std::str::FromStr for IntervalKind {
         match s {
             "uniform" => Ok(Self::Uniform),
             "exponential" => Ok(Self::Exponential),
-            _ => Err(CoreError::InvalidDimension {
-                field: "intervals",
-                reason: format!("unknown distribution `{s}` (expected uniform or exponential)"),
-            }),
+            _ => {
+                Err(CoreError::UnknownName { field: "intervals", value: s.into(), expected: "uniform or exponential" })
+            }
         }
     }
 }

@@ -9,6 +9,7 @@ pub mod error;
 pub mod evaluate;
 pub mod gradient;
 pub mod intervals;
+pub mod kernels;
 pub mod learner;
 pub mod lqr;
 pub mod model;

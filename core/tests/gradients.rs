@@ -21,8 +21,8 @@ fn random_matrix(rows: usize, cols: usize, rng: &mut ChaCha8Rng, std: f64) -> DM
 fn problem(n: usize, m: usize, seed: u64) -> (LqrTask, AffineModel, DMatrix<f64>) {
     let task = LqrTask::random(n, m, seed).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
-    let mut model = AffineModel::new(task.a.clone() * 0.5, task.b.clone());
-    model.bias = random_matrix(n, 1, &mut rng, 0.3).column(0).into_owned();
+    let bias = random_matrix(n, 1, &mut rng, 0.3).column(0).into_owned();
+    let model = AffineModel::with_bias(task.a.clone() * 0.5, task.b.clone(), bias);
     let x0 = random_matrix(n, 3, &mut rng, 1.0);
     (task, model, x0)
 }
@@ -140,11 +140,11 @@ fn adjoint_and_backprop_agree_to_solver_tolerance() {
 fn discrete_bptt_matches_finite_differences() {
     let (task, _, x0) = problem(5, 2, 9);
     let mut rng = ChaCha8Rng::seed_from_u64(10);
-    let mut one_step = AffineModel::new(
+    let one_step = AffineModel::with_bias(
         DMatrix::identity(5, 5) + random_matrix(5, 5, &mut rng, 0.05),
         random_matrix(5, 2, &mut rng, 0.1),
+        random_matrix(5, 1, &mut rng, 0.01).column(0).into_owned(),
     );
-    one_step.bias = random_matrix(5, 1, &mut rng, 0.01).column(0).into_owned();
     let mut bptt = DiscreteBptt::new(0.05).unwrap();
     let (grad, fd) = cost_and_fd(&task, &one_step, &linear_policy(5, 2, 11), &x0, &mut bptt, 1e-6);
     let err = relative_error(&grad, &fd);
@@ -214,6 +214,32 @@ fn model_vjp_matches_its_transpose() {
     let y_bar = random_matrix(4, 3, &mut rng, 1.0);
     let (mut x_bar, mut u_bar) = (DMatrix::zeros(4, 3), DMatrix::zeros(2, 3));
     model.vjp(x0.as_view(), u.as_view(), y_bar.as_view(), x_bar.as_view_mut(), u_bar.as_view_mut());
-    assert!((x_bar - model.wx.transpose() * &y_bar).norm() < 1e-12);
-    assert!((u_bar - model.wu.transpose() * &y_bar).norm() < 1e-12);
+    assert!((x_bar - model.wx().transpose() * &y_bar).norm() < 1e-12);
+    assert!((u_bar - model.wu().transpose() * &y_bar).norm() < 1e-12);
+}
+
+#[test]
+fn dt_bptt_with_the_exact_zoh_model_converges_to_the_ct_gradient_as_dt_shrinks() {
+    let task = LqrTask::random(6, 3, 21).unwrap();
+    let policy = linear_policy(6, 3, 22);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let x0 = random_matrix(6, 4, &mut rng, 1.0);
+    let model = AffineModel::new(task.a.clone(), task.b.clone());
+    let mut ct = vec![0.0; policy.params().len()];
+    let mut closed = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, 4, 0.25);
+    AdjointGradient::new(SolveOptions::dopri5(1e-10, 1e-12)).gradient(&mut closed, &x0, 1.0, &mut ct).unwrap();
+    let errors: Vec<f64> = [0.04, 0.02, 0.01]
+        .iter()
+        .map(|&dt| {
+            let zoh = timeless_core::lqr::ZohStep::new(&task, dt).unwrap();
+            let one_step = AffineModel::new(zoh.phi, zoh.gamma);
+            let mut g = vec![0.0; ct.len()];
+            let mut closed = ClosedLoopCost::new(&one_step, &policy, &task.q, &task.r, 4, 0.25);
+            DiscreteBptt::new(dt).unwrap().gradient(&mut closed, &x0, 1.0, &mut g).unwrap();
+            relative_error(&g, &ct)
+        })
+        .collect();
+    // The DT objective is a left Riemann sum of the CT one: first-order convergence.
+    assert!(errors[1] < 0.6 * errors[0] && errors[2] < 0.6 * errors[1], "{errors:?}");
+    assert!(errors[2] < 0.1, "{errors:?}");
 }

@@ -101,7 +101,8 @@ fn bad_input_is_a_typed_error_never_a_panic() {
     assert!("gaussian".parse::<IntervalKind>().is_err());
     assert!("pg".parse::<Method>().is_err());
     let mut buffer = ReplayBuffer::new(2, 1);
-    let good = Transition { t: 0.0, h: 0.01, x: vec![1.0, 2.0], u: vec![0.5], xdot: vec![0.0, 1.0], x_next: vec![1.0, 2.0] };
+    let good =
+        Transition { t: 0.0, h: 0.01, x: vec![1.0, 2.0], u: vec![0.5], xdot: vec![0.0, 1.0], x_next: vec![1.0, 2.0] };
     buffer.push(good.clone()).unwrap();
     let nan = Transition { xdot: vec![f64::NAN, 0.0], ..good.clone() };
     assert!(matches!(buffer.push(nan), Err(CoreError::NonFinite { field: "transition.xdot" })));

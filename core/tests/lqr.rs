@@ -6,7 +6,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use timeless_core::evaluate::monte_carlo_cost;
 use timeless_core::gradient::ClosedLoopCost;
-use timeless_core::lqr::{affine_policy_cost, linear_policy_cost, CertaintyEquivalentGain, LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
+use timeless_core::lqr::{
+    affine_policy_cost, linear_policy_cost, CertaintyEquivalentGain, LqrTask, RiccatiOptimum, StaticOptimum, ZohStep,
+};
 use timeless_core::model::AffineModel;
 use timeless_core::ode::{integrate, NoObserver, SolveOptions};
 use timeless_core::policy::LinearPolicy;
@@ -44,7 +46,8 @@ fn zoh_step_matches_an_ode_solve_for_any_interval() {
             }
         }
         let mut y = x.as_slice().to_vec();
-        integrate(&mut Held(&task, u.clone()), &SolveOptions::dopri5(1e-12, 1e-14), 0.0, h, &mut y, &mut NoObserver).unwrap();
+        integrate(&mut Held(&task, u.clone()), &SolveOptions::dopri5(1e-12, 1e-14), 0.0, h, &mut y, &mut NoObserver)
+            .unwrap();
         let exact = step.apply(&x, &u);
         let err = (DVector::from_vec(y) - &exact).amax();
         assert!(err < 1e-9 * exact.amax().max(1.0), "h = {h}: {err}");
@@ -175,4 +178,57 @@ fn default_tasks_are_hard_enough_to_need_control() {
         let optimum = RiccatiOptimum::solve(&task).unwrap().cost;
         assert!(task.zero_cost() / optimum > 2.0, "({n}, {m}): J(0)/J* = {}", task.zero_cost() / optimum);
     }
+}
+
+/// x' = Ax + Bu, u' = 0, c' = xᵀQx + uᵀRu: one held control, integrated.
+struct HeldControl<'a>(&'a LqrTask);
+
+impl timeless_core::ode::OdeSystem for HeldControl<'_> {
+    fn dim(&self) -> usize {
+        self.0.n() + self.0.m() + 1
+    }
+    fn rhs(&mut self, _t: f64, y: &[f64], d: &mut [f64]) {
+        let (n, m) = (self.0.n(), self.0.m());
+        let (x, u) = (&y[..n], &y[n..n + m]);
+        d[..n].copy_from_slice(&self.0.derivative(x, u));
+        d[n..n + m].fill(0.0);
+        d[n + m] = self.0.stage_cost(x, u);
+    }
+}
+
+#[test]
+fn sampled_data_cost_matches_integration_and_tends_to_the_continuous_cost() {
+    let task = LqrTask::random(3, 2, 4).unwrap();
+    let k = RiccatiOptimum::solve(&task).unwrap().gain(0.5) * 0.5;
+    // Interval 0.4 over T = 1: two full intervals and a clipped one of 0.2, integrated exactly.
+    let mut expected = 0.0;
+    for i in 0..3 {
+        let mut x = DVector::zeros(3);
+        x[i] = 1.0;
+        let mut t = 0.0;
+        for len in [0.4, 0.4, 0.2] {
+            let u = &k * &x;
+            let mut y: Vec<f64> = x.iter().chain(u.iter()).cloned().chain([0.0]).collect();
+            integrate(
+                &mut HeldControl(&task),
+                &SolveOptions::dopri5(1e-12, 1e-14),
+                t,
+                t + len,
+                &mut y,
+                &mut NoObserver,
+            )
+            .unwrap();
+            expected += y[5];
+            x = DVector::from_column_slice(&y[..3]);
+            t += len;
+        }
+    }
+    let got = timeless_core::lqr::sampled_data_cost(&task, &k, 0.4).unwrap();
+    assert!((got - expected).abs() < 1e-8 * expected, "{got} vs {expected}");
+    let continuous = linear_policy_cost(&task, &k);
+    let gaps: Vec<f64> = [0.02, 0.01, 0.005]
+        .iter()
+        .map(|&h| (timeless_core::lqr::sampled_data_cost(&task, &k, h).unwrap() - continuous).abs())
+        .collect();
+    assert!(gaps[1] < 0.6 * gaps[0] && gaps[2] < 0.6 * gaps[1], "first-order convergence: {gaps:?}");
 }

@@ -1,7 +1,9 @@
 //! The solver against closed forms: matrix-exponential solutions and convergence orders.
 
 use nalgebra::{DMatrix, DVector};
-use timeless_core::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, PiController, SolveOptions, StepControl, DOPRI5, RK4};
+use timeless_core::ode::{
+    integrate, DenseTrajectory, NoObserver, OdeSystem, PiController, SolveOptions, StepControl, DOPRI5, RK4,
+};
 use timeless_core::CoreError;
 
 /// y' = My.
@@ -35,7 +37,8 @@ fn adaptive_dopri5_meets_its_tolerance() {
     for &rtol in &[1e-4, 1e-6, 1e-8, 1e-10] {
         let (mut sys, y0) = system();
         let mut y = y0.clone();
-        let stats = integrate(&mut sys, &SolveOptions::dopri5(rtol, rtol * 1e-2), 0.0, 2.0, &mut y, &mut NoObserver).unwrap();
+        let stats =
+            integrate(&mut sys, &SolveOptions::dopri5(rtol, rtol * 1e-2), 0.0, 2.0, &mut y, &mut NoObserver).unwrap();
         let err = max_error(&y, &exact(&sys, &y0, 2.0));
         assert!(err < 20.0 * rtol, "rtol {rtol}: error {err}");
         assert!(stats.accepted > 0 && stats.rhs_evals >= 6 * stats.accepted);
@@ -48,7 +51,11 @@ fn tighter_tolerance_takes_more_steps() {
     let mut steps = Vec::new();
     for &rtol in &[1e-4, 1e-8] {
         let mut y = y0.clone();
-        steps.push(integrate(&mut sys, &SolveOptions::dopri5(rtol, 1e-12), 0.0, 2.0, &mut y, &mut NoObserver).unwrap().accepted);
+        steps.push(
+            integrate(&mut sys, &SolveOptions::dopri5(rtol, 1e-12), 0.0, 2.0, &mut y, &mut NoObserver)
+                .unwrap()
+                .accepted,
+        );
     }
     assert!(steps[1] > 3 * steps[0], "{steps:?}");
 }
@@ -126,7 +133,15 @@ fn bad_solver_input_is_a_typed_error() {
         Err(CoreError::NonFinite { .. })
     ));
     assert!(integrate(&mut sys, &SolveOptions::fixed(&RK4, 0), 0.0, 1.0, &mut y, &mut NoObserver).is_err());
-    assert!(integrate(&mut sys, &SolveOptions { tableau: &RK4, control: StepControl::default() }, 0.0, 1.0, &mut y, &mut NoObserver).is_err());
+    assert!(integrate(
+        &mut sys,
+        &SolveOptions { tableau: &RK4, control: StepControl::default() },
+        0.0,
+        1.0,
+        &mut y,
+        &mut NoObserver
+    )
+    .is_err());
 }
 
 #[test]

@@ -8,7 +8,9 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use timeless_core::gradient::{AdjointGradient, BackpropGradient, ClosedLoopCost, CostGradient, DiscreteBptt, GradientReport};
+use timeless_core::gradient::{
+    AdjointGradient, BackpropGradient, ClosedLoopCost, CostGradient, DiscreteBptt, GradientReport,
+};
 use timeless_core::learner::PolicyStep;
 use timeless_core::lqr::{LqrTask, RiccatiOptimum, ZohStep};
 use timeless_core::model::AffineModel;
@@ -62,26 +64,42 @@ fn time_gradient(
     model: &AffineModel,
     method: &mut dyn CostGradient,
     reps: usize,
-) -> Result<(f64, GradientReport, usize)> {
+) -> Result<(f64, GradientReport)> {
     let mut grad = vec![0.0; s.policy.params().len()];
     let mut times = Vec::with_capacity(reps);
     let mut report = GradientReport::default();
-    let mut peak = 0;
     for rep in 0..reps + 2 {
         let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, 8, 1.0 / 8.0);
-        let base = ALLOCATOR.reset_peak();
         let start = Instant::now();
         report = method.gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
         let elapsed = start.elapsed().as_secs_f64();
-        peak = ALLOCATOR.peak().saturating_sub(base);
         if rep >= 2 {
             times.push(elapsed);
         }
     }
-    Ok((median(times), report, peak))
+    Ok((median(times), report))
 }
 
-fn time_episode(s: &Setup, model: &AffineModel, method: Box<dyn CostGradient + Send>, steps: usize, reps: usize) -> Result<f64> {
+/// Peak heap bytes of one gradient computed by a freshly built method (its buffers included).
+fn first_call_peak<F>(s: &Setup, model: &AffineModel, build: F) -> Result<usize>
+where
+    F: FnOnce() -> Result<Box<dyn CostGradient>>,
+{
+    let mut grad = vec![0.0; s.policy.params().len()];
+    let base = ALLOCATOR.reset_peak();
+    let mut method = build()?;
+    let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, 8, 1.0 / 8.0);
+    method.gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
+    Ok(ALLOCATOR.peak().saturating_sub(base))
+}
+
+fn time_episode(
+    s: &Setup,
+    model: &AffineModel,
+    method: Box<dyn CostGradient + Send>,
+    steps: usize,
+    reps: usize,
+) -> Result<f64> {
     let mut times = Vec::with_capacity(reps);
     let mut step = PolicyStep::new(method, s.policy.params().len(), 0.01);
     for _ in 0..reps {
@@ -103,14 +121,21 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.reps == 0 || args.episode_reps == 0 || args.steps == 0 {
-        return Err(crate::cli::UsageError { field: "reps", reason: "reps, episode-reps and steps must be >= 1".into() }.into());
+        return Err(crate::cli::UsageError {
+            field: "reps",
+            reason: "reps, episode-reps and steps must be >= 1".into(),
+        }
+        .into());
     }
     if let Some(bad) = args.dts.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
         return Err(crate::cli::UsageError { field: "dts", reason: format!("{bad} is not > 0") }.into());
     }
     let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
     let opts = SolveOptions::dopri5(1e-6, 1e-8);
-    println!("## One policy-gradient step (batch 8, Dopri5 rtol 1e-6, atol 1e-8), single thread, median of {}\n", args.reps);
+    println!(
+        "## One policy-gradient step (batch 8, Dopri5 rtol 1e-6, atol 1e-8), single thread, median of {}\n",
+        args.reps
+    );
     println!("| (n, m) | method | median ms | fwd steps (acc/rej) | bwd steps | RHS evals fwd+bwd | stored KiB | peak heap KiB |");
     println!("|---|---|---|---|---|---|---|---|");
     for &(n, m) in &sizes {
@@ -119,7 +144,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             ("CT adjoint", &mut AdjointGradient::new(opts) as &mut dyn CostGradient),
             ("CT backprop", &mut BackpropGradient::new(opts)),
         ] {
-            let (t, r, peak) = time_gradient(&s, &s.model, method, args.reps)?;
+            let (t, r) = time_gradient(&s, &s.model, method, args.reps)?;
+            let peak = if name == "CT adjoint" {
+                first_call_peak(&s, &s.model, || Ok(Box::new(AdjointGradient::new(opts))))?
+            } else {
+                first_call_peak(&s, &s.model, || Ok(Box::new(BackpropGradient::new(opts))))?
+            };
             println!(
                 "| ({n}, {m}) | {name} | {:.3} | {}/{} | {} | {} | {:.1} | {:.1} |",
                 t * 1e3,
@@ -138,10 +168,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for &(n, m) in &sizes {
         let s = setup(n, m)?;
         for &dt in &args.dts {
-            let (_, _, ct_peak) = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), 1)?;
+            let ct_peak = first_call_peak(&s, &s.model, || Ok(Box::new(AdjointGradient::new(opts))))?;
             let zoh = ZohStep::new(&s.task, dt)?;
             let one_step = AffineModel::new(zoh.phi, zoh.gamma);
-            let (_, r, dt_peak) = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?;
+            let dt_peak = first_call_peak(&s, &one_step, || Ok(Box::new(DiscreteBptt::new(dt)?)))?;
+            let (_, r) = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?;
             println!(
                 "| ({n}, {m}) | {dt} | {:.1} | {:.1} | {:.1} |",
                 ct_peak as f64 / 1024.0,
@@ -150,7 +181,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             );
         }
     }
-    println!("\n## One episode of policy learning ({} steps, batch 8), median of {} runs\n", args.steps, args.episode_reps);
+    println!(
+        "\n## One episode of policy learning ({} steps, batch 8), median of {} runs\n",
+        args.steps, args.episode_reps
+    );
     println!("| (n, m) | dt | CT ms | DT ms | DT / CT |");
     println!("|---|---|---|---|---|");
     for &(n, m) in &sizes {
@@ -173,7 +207,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 fine.2 / fine.1
             );
         }
-        let crossover = rows.iter().filter(|r| r.1 < r.2).map(|r| r.0).fold(None, |acc: Option<f64>, d| Some(acc.map_or(d, |a| a.max(d))));
+        let crossover = rows
+            .iter()
+            .filter(|r| r.1 < r.2)
+            .map(|r| r.0)
+            .fold(None, |acc: Option<f64>, d| Some(acc.map_or(d, |a| a.max(d))));
         match crossover {
             Some(d) => println!("({n}, {m}): CT is cheaper than DT for every dt <= {d} measured here\n"),
             None => println!("({n}, {m}): DT was cheaper at every dt measured\n"),

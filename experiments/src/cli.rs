@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use timeless_core::intervals::IntervalKind;
-use timeless_core::learner::Method;
+use timeless_core::learner::{GradientMethod, LearnerConfig, Method, PolicyKind};
+use timeless_core::model::FitMethod;
+use timeless_core::ode::Tolerances;
 
 use crate::grid::{Experiment, GridSpec};
 
@@ -66,6 +68,91 @@ pub struct ExpArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    #[command(flatten)]
+    learner: LearnerArgs,
+}
+
+/// Learner settings shared by every run of the grid (defaults: `LearnerConfig::new`).
+#[derive(Debug, Args)]
+pub struct LearnerArgs {
+    /// Model fit: `ridge` (least squares) or `adam` (Algorithm 2's minibatch gradient descent).
+    #[arg(long, default_value = "ridge")]
+    fit: String,
+    /// Adam steps per model fit (with --fit adam).
+    #[arg(long, default_value_t = 500)]
+    fit_steps: usize,
+    /// Policy gradient steps per episode (N_steps of Algorithm 3).
+    #[arg(long, default_value_t = 50)]
+    policy_steps: usize,
+    /// Initial states x0 per policy gradient step.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Adam learning rate of the policy.
+    #[arg(long, default_value_t = 0.3)]
+    policy_lr: f64,
+    /// Policy learning rate after e episodes: policy_lr / (1 + e / lr_decay_episodes).
+    #[arg(long, default_value_t = 30.0)]
+    lr_decay_episodes: f64,
+    /// Standard deviation of the exploration noise added to every control while collecting.
+    #[arg(long, default_value_t = 1.0)]
+    exploration_std: f64,
+    /// CT gradient: `adjoint` (continuous adjoint) or `backprop` (through the solver steps).
+    #[arg(long, default_value = "adjoint")]
+    gradient: String,
+    /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0) or `mlp:H` (tanh network, H hidden units).
+    #[arg(long, default_value = "linear")]
+    policy: String,
+    /// CT solver relative tolerance.
+    #[arg(long, default_value_t = 1e-6)]
+    rtol: f64,
+    /// CT solver absolute tolerance.
+    #[arg(long, default_value_t = 1e-8)]
+    atol: f64,
+}
+
+impl LearnerArgs {
+    /// Applies these settings to a learner configuration, validating each.
+    pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
+        config.fit = match self.fit.as_str() {
+            "ridge" => FitMethod::Ridge { lambda: 1e-6 },
+            "adam" => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
+            other => return Err(UsageError { field: "fit", reason: format!("`{other}` is not ridge or adam") }.into()),
+        };
+        config.gradient = match self.gradient.as_str() {
+            "adjoint" => GradientMethod::Adjoint,
+            "backprop" => GradientMethod::Backprop,
+            other => {
+                return Err(
+                    UsageError { field: "gradient", reason: format!("`{other}` is not adjoint or backprop") }.into()
+                )
+            }
+        };
+        config.policy = match self.policy.as_str() {
+            "linear" => PolicyKind::Linear { bias: false },
+            "affine" => PolicyKind::Linear { bias: true },
+            other => match other.strip_prefix("mlp:").map(str::parse::<usize>) {
+                Some(Ok(hidden)) if hidden > 0 => PolicyKind::Mlp { hidden },
+                _ => {
+                    return Err(UsageError {
+                        field: "policy",
+                        reason: format!("`{other}` is not linear, affine or mlp:H"),
+                    }
+                    .into())
+                }
+            },
+        };
+        config.policy_steps = self.policy_steps;
+        config.batch = self.batch;
+        config.policy_lr = self.policy_lr;
+        config.lr_decay_episodes = self.lr_decay_episodes;
+        config.exploration_std = self.exploration_std;
+        config.tolerances = Tolerances { rtol: self.rtol, atol: self.atol };
+        if self.fit_steps == 0 {
+            return Err(UsageError { field: "fit-steps", reason: "must be at least 1".into() }.into());
+        }
+        config.validate().map_err(|e| UsageError { field: "learner", reason: e.to_string() })?;
+        Ok(())
+    }
 }
 
 /// Flags of `tasks`.
@@ -96,14 +183,27 @@ impl ExpArgs {
         if methods.is_empty() {
             return Err(UsageError { field: "methods", reason: "name at least one method".into() }.into());
         }
-        let intervals: IntervalKind =
-            self.intervals.parse().map_err(|e: timeless_core::CoreError| UsageError { field: "intervals", reason: e.to_string() })?;
+        let intervals: IntervalKind = self
+            .intervals
+            .parse()
+            .map_err(|e: timeless_core::CoreError| UsageError { field: "intervals", reason: e.to_string() })?;
         let episodes = self.episodes.unwrap_or(if self.quick { 10 } else { 30 });
         if episodes == 0 {
             return Err(UsageError { field: "episodes", reason: "must be at least 1".into() }.into());
         }
         let seeds = if self.quick { self.seeds.min(2) } else { self.seeds };
-        Ok(GridSpec { experiment, seeds: (self.seed_base..self.seed_base + seeds as u64).collect(), episodes, methods, intervals })
+        // Validate the learner flags once, before any work starts.
+        let mut probe =
+            LearnerConfig::new(Method::Ct, timeless_core::intervals::IntervalDistribution::consistent(0.01)?);
+        self.learner.apply(&mut probe)?;
+        Ok(GridSpec {
+            experiment,
+            seeds: (self.seed_base..self.seed_base + seeds as u64).collect(),
+            episodes,
+            methods,
+            intervals,
+            learner: probe,
+        })
     }
 }
 

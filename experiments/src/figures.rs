@@ -7,7 +7,7 @@ use anyhow::{anyhow, Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::results::{median, ExperimentResults, RunResult};
+use crate::results::{median, EpisodeResult, ExperimentResults, RunResult};
 
 const FONT_PATHS: &[&str] = &[
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -47,27 +47,50 @@ fn method_label(method: &str) -> &'static str {
     }
 }
 
+/// Which cost of an episode a panel shows.
+type Metric = fn(&EpisodeResult) -> Option<f64>;
+
+fn continuous_eval(e: &EpisodeResult) -> Option<f64> {
+    Some(e.eval_cost)
+}
+
+fn zoh_eval(e: &EpisodeResult) -> Option<f64> {
+    e.zoh_eval_cost
+}
+
 const Y_MIN: f64 = 0.95;
 const Y_MAX: f64 = 20.0;
 
 /// One panel: eval/J* per episode, median line and min–max band over seeds, per method.
-fn learning_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &[&RunResult]) -> Result<()> {
+fn learning_panel(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    title: &str,
+    runs: &[&RunResult],
+    metric: Metric,
+) -> Result<()> {
     let episodes = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(1);
+    let observed = runs
+        .iter()
+        .flat_map(|r| r.episodes.iter().filter_map(move |e| metric(e).map(|c| c / r.optimum)))
+        .filter(|v| v.is_finite())
+        .fold(1.1f64, f64::max);
+    let y_max = (observed * 1.15).min(Y_MAX);
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 18))
         .margin(8)
         .x_label_area_size(32)
         .y_label_area_size(48)
-        .build_cartesian_2d(0f64..(episodes.max(2) - 1) as f64, (Y_MIN..Y_MAX).log_scale())
+        .build_cartesian_2d(0f64..(episodes.max(2) - 1) as f64, (Y_MIN..y_max).log_scale())
         .map_err(|e| anyhow!("{e}"))?;
     chart
         .configure_mesh()
         .x_desc("episode")
         .y_desc("eval cost / J*")
+        .light_line_style(TRANSPARENT)
         .y_label_formatter(&|v| format!("{v:.2}"))
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
-    let clip = |v: f64| if v.is_finite() { v.clamp(Y_MIN, Y_MAX) } else { Y_MAX };
+    let clip = |v: f64| if v.is_finite() { v.clamp(Y_MIN, y_max) } else { y_max };
     let static_ratio = median(runs.iter().map(|r| r.static_optimum / r.optimum));
     chart
         .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
@@ -90,16 +113,25 @@ fn learning_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &
     for method in methods {
         let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.method == method).collect();
         let color = method_color(method);
+        if !of_method.iter().any(|r| r.episodes.iter().any(|e| metric(e).is_some())) {
+            continue;
+        }
         let per_episode: Vec<Vec<f64>> = (0..episodes)
-            .map(|e| of_method.iter().filter_map(|r| r.episodes.get(e).map(|ep| clip(ep.eval_cost / r.optimum))).collect())
+            .map(|e| {
+                of_method
+                    .iter()
+                    .filter_map(|r| r.episodes.get(e).and_then(|ep| metric(ep)).map(|c| clip(c / r.optimum)))
+                    .collect()
+            })
             .collect();
         let lo: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(Y_MAX, f64::min))).collect();
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(y_max, f64::min))).collect();
         let hi: Vec<(f64, f64)> =
             per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(Y_MIN, f64::max))).collect();
         let band: Vec<(f64, f64)> = lo.iter().cloned().chain(hi.iter().rev().cloned()).collect();
         chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(|e| anyhow!("{e}"))?;
-        let mid: Vec<(f64, f64)> = per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
+        let mid: Vec<(f64, f64)> =
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
         chart
             .draw_series(LineSeries::new(mid, color.stroke_width(2)))
             .map_err(|e| anyhow!("{e}"))?
@@ -108,6 +140,7 @@ fn learning_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &
     }
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
@@ -137,8 +170,18 @@ fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
     dts.dedup();
     save_grid(&out.join("fig1_exp1_learning.png"), (420 * dts.len() as u32, 400), 1, dts.len(), |_, c, area| {
         let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.dt == dts[c]).collect();
-        learning_panel(area, &format!("(8, 8), dt = {}", dts[c]), &runs)
+        learning_panel(area, &format!("(8, 8), dt = {}", dts[c]), &runs, continuous_eval)
     })?;
+    save_grid(
+        &out.join("fig1b_exp1_learning_zoh_eval.png"),
+        (420 * dts.len() as u32, 400),
+        1,
+        dts.len(),
+        |_, c, area| {
+            let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.dt == dts[c]).collect();
+            learning_panel(area, &format!("(8, 8), dt = {}, ZOH evaluation", dts[c]), &runs, zoh_eval)
+        },
+    )?;
     let fig2 = out.join("fig2_exp1_train_time.png");
     let root = BitMapBackend::new(&fig2, (640, 440)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
@@ -167,7 +210,16 @@ fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
         let points: Vec<(f64, f64)> = dts
             .iter()
             .map(|&dt| {
-                (dt, median(results.runs.iter().filter(|r| r.method == method && r.dt == dt).map(|r| r.mean_train_seconds())))
+                (
+                    dt,
+                    median(
+                        results
+                            .runs
+                            .iter()
+                            .filter(|r| r.method == method && r.dt == dt)
+                            .map(|r| r.mean_train_seconds()),
+                    ),
+                )
             })
             .collect();
         chart
@@ -197,14 +249,20 @@ fn exp2_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
     settings.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
     settings.dedup();
     let (rows, cols) = (sizes.len(), settings.len());
-    save_grid(&out.join("fig3_exp2_inconsistent.png"), (420 * cols as u32, 400 * rows as u32), rows, cols, |r, c, area| {
-        let (n, m) = sizes[r];
-        let (kind, err) = &settings[c];
-        let runs: Vec<&RunResult> =
-            results.runs.iter().filter(|x| (x.n, x.m) == (n, m) && &x.intervals == kind && x.err == *err).collect();
-        let label = if kind == "exponential" { "exponential intervals".to_string() } else { format!("e = {err}") };
-        learning_panel(area, &format!("({n}, {m}), {label}"), &runs)
-    })
+    save_grid(
+        &out.join("fig3_exp2_inconsistent.png"),
+        (420 * cols as u32, 400 * rows as u32),
+        rows,
+        cols,
+        |r, c, area| {
+            let (n, m) = sizes[r];
+            let (kind, err) = &settings[c];
+            let runs: Vec<&RunResult> =
+                results.runs.iter().filter(|x| (x.n, x.m) == (n, m) && &x.intervals == kind && x.err == *err).collect();
+            let label = if kind == "exponential" { "exponential intervals".to_string() } else { format!("e = {err}") };
+            learning_panel(area, &format!("({n}, {m}), {label}"), &runs, continuous_eval)
+        },
+    )
 }
 
 /// Draws the experiment's figures into `out`.

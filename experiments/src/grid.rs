@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use timeless_core::environment::Environment;
 use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
-use timeless_core::lqr::LqrTask;
+use timeless_core::lqr::{sampled_data_cost, LqrTask};
 
 use crate::references::TaskReferences;
 use crate::results::{EpisodeResult, ExperimentResults, RunResult};
@@ -45,6 +45,8 @@ pub struct GridSpec {
     pub methods: Vec<Method>,
     /// Interval family of the inconsistent settings (exp2).
     pub intervals: IntervalKind,
+    /// Learner settings; method, intervals and seed are replaced per run.
+    pub learner: LearnerConfig,
 }
 
 /// One cell of the grid.
@@ -66,7 +68,9 @@ impl GridSpec {
             }
             Experiment::Exp2 => {
                 let intervals: Vec<IntervalDistribution> = match self.intervals {
-                    IntervalKind::Uniform => [1.0, 1.5, 2.0].iter().map(|&e| valid(IntervalKind::Uniform, 0.01, e)).collect(),
+                    IntervalKind::Uniform => {
+                        [1.0, 1.5, 2.0].iter().map(|&e| valid(IntervalKind::Uniform, 0.01, e)).collect()
+                    }
                     IntervalKind::Exponential => {
                         vec![valid(IntervalKind::Uniform, 0.01, 1.0), valid(IntervalKind::Exponential, 0.01, 1.0)]
                     }
@@ -124,16 +128,22 @@ pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
         .par_iter()
         .map(|run| {
             let (task, refs) = &references[&(run.n, run.m, run.seed)];
-            run_one(run, task, refs, spec.episodes, &episodes_bar)
+            run_one(run, &spec.learner, task, refs, spec.episodes, &episodes_bar)
         })
         .collect::<Result<Vec<_>>>()?;
     episodes_bar.finish();
     Ok(ExperimentResults { experiment: spec.experiment.name().into(), runs: results })
 }
 
-fn run_one(run: &RunSpec, task: &LqrTask, refs: &TaskReferences, episodes: usize, bar: &ProgressBar) -> Result<RunResult> {
-    let mut config = LearnerConfig::new(run.method, run.intervals);
-    config.seed = run.seed;
+fn run_one(
+    run: &RunSpec,
+    template: &LearnerConfig,
+    task: &LqrTask,
+    refs: &TaskReferences,
+    episodes: usize,
+    bar: &ProgressBar,
+) -> Result<RunResult> {
+    let config = LearnerConfig { method: run.method, intervals: run.intervals, seed: run.seed, ..template.clone() };
     let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon)?;
     let mut env = Environment::new(task.clone());
     let mut out = Vec::with_capacity(episodes);
@@ -141,7 +151,19 @@ fn run_one(run: &RunSpec, task: &LqrTask, refs: &TaskReferences, episodes: usize
         let outcome = learner
             .run_episode(&mut env)
             .with_context(|| format!("{} on ({}, {}) seed {}", run.method.name(), run.n, run.m, run.seed))?;
-        out.push(EpisodeResult { episode: outcome.episode, eval_cost: outcome.eval_cost, train_seconds: outcome.train_seconds });
+        let consistent = run.intervals.kind == IntervalKind::Uniform && run.intervals.err == 1.0;
+        let zoh_eval_cost = match learner.policy().as_affine() {
+            Some((k, k0)) if consistent && run.method != Method::Ce && k0.iter().all(|v| *v == 0.0) => {
+                Some(sampled_data_cost(task, &k, run.intervals.dt)?)
+            }
+            _ => None,
+        };
+        out.push(EpisodeResult {
+            episode: outcome.episode,
+            eval_cost: outcome.eval_cost,
+            train_seconds: outcome.train_seconds,
+            zoh_eval_cost,
+        });
         bar.inc(1);
     }
     Ok(RunResult {

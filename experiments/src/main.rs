@@ -22,7 +22,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("error: {err:#}");
-            if err.downcast_ref::<cli::UsageError>().is_some() || err.downcast_ref::<timeless_core::CoreError>().is_some() {
+            if err.downcast_ref::<cli::UsageError>().is_some()
+                || err.downcast_ref::<timeless_core::CoreError>().is_some()
+            {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE

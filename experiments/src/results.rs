@@ -50,6 +50,10 @@ pub struct EpisodeResult {
     pub eval_cost: f64,
     /// Seconds spent on model fitting and policy learning.
     pub train_seconds: f64,
+    /// Consistent intervals only: the cost when the policy acts through the environment's own
+    /// zero-order hold at dt (sampled-data), instead of continuously. Absent for CE.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zoh_eval_cost: Option<f64>,
 }
 
 impl RunResult {
@@ -90,8 +94,22 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
     std::fs::write(out.join("results.json"), json).context("writing results.json")?;
     let mut csv = csv::Writer::from_path(out.join("results.csv")).context("creating results.csv")?;
     csv.write_record([
-        "experiment", "method", "n", "m", "dt", "err", "intervals", "seed", "episode", "eval_cost", "train_seconds",
-        "optimum", "static_optimum", "zero_cost", "ratio",
+        "experiment",
+        "method",
+        "n",
+        "m",
+        "dt",
+        "err",
+        "intervals",
+        "seed",
+        "episode",
+        "eval_cost",
+        "train_seconds",
+        "optimum",
+        "static_optimum",
+        "zero_cost",
+        "ratio",
+        "zoh_eval_cost",
     ])?;
     for run in &results.runs {
         for ep in &run.episodes {
@@ -111,6 +129,7 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
                 run.static_optimum.to_string(),
                 run.zero_cost.to_string(),
                 (ep.eval_cost / run.optimum).to_string(),
+                ep.zoh_eval_cost.map(|c| c.to_string()).unwrap_or_default(),
             ])?;
         }
     }
@@ -127,8 +146,10 @@ pub fn print_summary(results: &ExperimentResults) {
             groups.push(key);
         }
     }
-    println!("| method | (n, m) | dt | e | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| method | (n, m) | dt | e | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode | ZOH eval/J* |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for (method, n, m, dt, err) in groups {
         let runs: Vec<&RunResult> = results
             .runs
@@ -136,13 +157,18 @@ pub fn print_summary(results: &ExperimentResults) {
             .filter(|r| r.method == method && r.n == n && r.m == m && r.dt == dt && r.err == err)
             .collect();
         let ratio = median(runs.iter().map(|r| r.final_ratio()));
-        let vs_static = median(runs.iter().map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum)));
+        let vs_static =
+            median(runs.iter().map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum)));
         let regret = median(runs.iter().map(|r| r.final_regret()));
         let ceiling = median(runs.iter().map(|r| r.static_optimum / r.optimum));
         let difficulty = median(runs.iter().map(|r| r.zero_cost / r.optimum));
         let train = median(runs.iter().map(|r| r.mean_train_seconds()));
+        let zoh = median(
+            runs.iter().map(|r| r.episodes.last().and_then(|e| e.zoh_eval_cost).map_or(f64::NAN, |c| c / r.optimum)),
+        );
+        let zoh = if zoh.is_nan() { "-".to_string() } else { format!("{zoh:.4}") };
         println!(
-            "| {method} | ({n}, {m}) | {dt} | {err} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} |"
+            "| {method} | ({n}, {m}) | {dt} | {err} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} | {zoh} |"
         );
     }
 }

@@ -4,7 +4,7 @@ use nalgebra::DMatrix;
 
 use super::{ClosedLoopCost, CostGradient, GradientReport};
 use crate::error::{CoreError, Result};
-use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions};
+use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions, StepControl};
 
 /// ∂J/∂φ from the adjoint ODE a' = −aᵀ∂F/∂y, g' = −aᵀ∂F/∂φ solved backwards from a(T) = ∂J/∂y(T).
 ///
@@ -16,13 +16,16 @@ pub struct AdjointGradient {
     pub forward: SolveOptions,
     /// Solver for the backward pass.
     pub backward: SolveOptions,
+    /// Control the backward step on the adjoint state only, not on the gradient quadrature
+    /// (Kidger, Chen & Lyons 2021, "Hey, that's not an ODE"): fewer steps, same accuracy of a.
+    pub seminorm: bool,
     dense: DenseTrajectory,
 }
 
 impl AdjointGradient {
     /// The adjoint with the same solver forwards and backwards.
     pub fn new(opts: SolveOptions) -> Self {
-        Self { forward: opts, backward: opts, dense: DenseTrajectory::default() }
+        Self { forward: opts, backward: opts, seminorm: true, dense: DenseTrajectory::default() }
     }
 
     /// The checkpoint store of the last forward pass.
@@ -81,7 +84,13 @@ impl CostGradient for AdjointGradient {
         let mut z = closed.terminal_cotangent();
         z.resize(ny + np, 0.0);
         let mut sys = AdjointOde { closed, forward: &self.dense, horizon, y: vec![0.0; ny], ny, np };
-        let backward = integrate(&mut sys, &self.backward, 0.0, horizon, &mut z, &mut NoObserver)?;
+        let mut backward_opts = self.backward;
+        if let StepControl::Adaptive(pi) = &mut backward_opts.control {
+            if self.seminorm {
+                pi.norm_components = Some(ny);
+            }
+        }
+        let backward = integrate(&mut sys, &backward_opts, 0.0, horizon, &mut z, &mut NoObserver)?;
         grad.copy_from_slice(&z[ny..]);
         Ok(GradientReport { cost, forward, backward, stored_bytes: self.dense.bytes() })
     }

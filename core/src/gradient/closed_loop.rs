@@ -2,6 +2,7 @@
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
 
+use crate::kernels;
 use crate::model::Dynamics;
 use crate::ode::OdeSystem;
 use crate::policy::Policy;
@@ -104,8 +105,8 @@ impl<'a> ClosedLoopCost<'a> {
         c_bar_out.fill(0.0);
         let mut x_bar = DMatrixViewMut::from_slice(x_bar_s, n, b);
         // Stage cost: ∂g/∂x = 2Qx, ∂g/∂u = 2Ru, scaled by each column's cotangent.
-        x_bar.gemm(2.0, self.q, &x, 0.0);
-        self.u_bar.gemm(2.0, self.r, &self.u, 0.0);
+        kernels::gemm(2.0, self.q, &x, 0.0, &mut x_bar);
+        kernels::gemm(2.0, self.r, &self.u, 0.0, &mut self.u_bar);
         for (j, &cb) in c_bar.iter().enumerate() {
             x_bar.column_mut(j).scale_mut(cb);
             self.u_bar.column_mut(j).scale_mut(cb);
@@ -127,8 +128,8 @@ impl OdeSystem for ClosedLoopCost<'_> {
         self.policy.forward(x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
         self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b));
-        self.qx.gemm(1.0, self.q, &x, 0.0);
-        self.ru.gemm(1.0, self.r, &self.u, 0.0);
+        kernels::gemm(1.0, self.q, &x, 0.0, &mut self.qx);
+        kernels::gemm(1.0, self.r, &self.u, 0.0, &mut self.ru);
         for (j, c) in dc.iter_mut().enumerate() {
             *c = x.column(j).dot(&self.qx.column(j)) + self.u.column(j).dot(&self.ru.column(j));
         }

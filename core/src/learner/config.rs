@@ -35,10 +35,7 @@ impl std::str::FromStr for Method {
             "ct" => Ok(Self::Ct),
             "dt" => Ok(Self::Dt),
             "ce" => Ok(Self::Ce),
-            _ => Err(CoreError::InvalidDimension {
-                field: "method",
-                reason: format!("unknown method `{s}` (expected ct, dt or ce)"),
-            }),
+            _ => Err(CoreError::UnknownName { field: "method", value: s.into(), expected: "ct, dt or ce" }),
         }
     }
 }

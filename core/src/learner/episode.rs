@@ -70,7 +70,19 @@ impl Learner {
         };
         let step = gradient.map(|g| PolicyStep::new(g, policy.params().len(), config.policy_lr));
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
-        Ok(Self { buffer: ReplayBuffer::new(n, m), config, q, r, horizon, regression, policy, step, ce: None, rng, episodes: 0 })
+        Ok(Self {
+            buffer: ReplayBuffer::new(n, m),
+            config,
+            q,
+            r,
+            horizon,
+            regression,
+            policy,
+            step,
+            ce: None,
+            rng,
+            episodes: 0,
+        })
     }
 
     /// The current policy (CT and DT).
@@ -103,7 +115,12 @@ impl Learner {
             }
         };
         let std = self.config.exploration_std;
-        u.iter_mut().for_each(|v| *v += { let z: f64 = StandardNormal.sample(&mut self.rng); std * z });
+        u.iter_mut().for_each(|v| {
+            *v += {
+                let z: f64 = StandardNormal.sample(&mut self.rng);
+                std * z
+            }
+        });
         u
     }
 
@@ -125,7 +142,7 @@ impl Learner {
         let model = self.regression.fit(&self.buffer, target, &mut self.rng)?;
         match (&mut self.step, self.config.method) {
             (_, Method::Ce) => {
-                self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, &model.wx, &model.wu)?);
+                self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, model.wx(), model.wu())?);
             }
             (Some(step), _) => {
                 let lr = self.config.policy_lr / (1.0 + self.episodes as f64 / self.config.lr_decay_episodes);
@@ -158,7 +175,8 @@ impl Learner {
     /// One full episode of Algorithm 1 on the simulated `env`.
     pub fn run_episode(&mut self, env: &mut Environment) -> Result<EpisodeOutcome> {
         let intervals = self.config.intervals;
-        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(self.episodes as u64));
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(self.config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(self.episodes as u64));
         let rollout = env.rollout(&intervals, &mut |t, x| self.act(t, x), &mut rng)?;
         let hs: Vec<f64> = rollout.transitions.iter().map(|t| t.h).collect();
         let samples = hs.len();
@@ -167,7 +185,8 @@ impl Learner {
         self.observe(rollout.transitions)?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
-        let outcome = EpisodeOutcome { episode: self.episodes, eval_cost, train_seconds, samples, intervals: (lo, mean, hi) };
+        let outcome =
+            EpisodeOutcome { episode: self.episodes, eval_cost, train_seconds, samples, intervals: (lo, mean, hi) };
         self.episodes += 1;
         Ok(outcome)
     }

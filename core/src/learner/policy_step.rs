@@ -63,7 +63,11 @@ impl PolicyStep {
                     used += 1;
                 }
                 Ok(_)
-                | Err(CoreError::Diverged { .. } | CoreError::StepSizeTooSmall { .. } | CoreError::MaxStepsExceeded { .. }) => {
+                | Err(
+                    CoreError::Diverged { .. }
+                    | CoreError::StepSizeTooSmall { .. }
+                    | CoreError::MaxStepsExceeded { .. },
+                ) => {
                     self.skipped += 1;
                 }
                 Err(e) => return Err(e),

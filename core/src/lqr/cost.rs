@@ -65,3 +65,43 @@ pub(crate) fn gramian_integral(f: &DMatrix<f64>, qc: &DMatrix<f64>, horizon: f64
     }
     p
 }
+
+/// E[J] of the sampled-data loop u = K x(t_k) held over consecutive intervals of length `h`
+/// (the last one clipped at T), x0 ~ N(0, I): what a consistent-dt environment measures.
+///
+/// Per interval the exact cost matrix is Qd = ∫₀ʰ e^{Mᵀs} diag(Q, R) e^{Ms} ds with
+/// M = [[A, B], [0, 0]], so J = tr P₀ with P_k = [I; K]ᵀQd[I; K] + Φ_clᵀP_{k+1}Φ_cl.
+pub fn sampled_data_cost(task: &LqrTask, k: &DMatrix<f64>, h: f64) -> crate::error::Result<f64> {
+    crate::error::positive("h", h)?;
+    let (n, m) = (task.n(), task.m());
+    let horizon = task.horizon;
+    let full = ((horizon / h) + 1e-9).floor() as usize;
+    let rest = horizon - full as f64 * h;
+    let mut lengths = vec![h; full];
+    if rest > 1e-9 * horizon {
+        lengths.push(rest);
+    }
+    let mut mm = DMatrix::zeros(n + m, n + m);
+    mm.view_mut((0, 0), (n, n)).copy_from(&task.a);
+    mm.view_mut((0, n), (n, m)).copy_from(&task.b);
+    let mut w = DMatrix::zeros(n + m, n + m);
+    w.view_mut((0, 0), (n, n)).copy_from(&task.q);
+    w.view_mut((n, n), (m, m)).copy_from(&task.r);
+    let mut lift = DMatrix::zeros(n + m, n);
+    lift.view_mut((0, 0), (n, n)).copy_from(&DMatrix::identity(n, n));
+    lift.view_mut((n, 0), (m, n)).copy_from(k);
+    let per_interval = |len: f64| -> crate::error::Result<(DMatrix<f64>, DMatrix<f64>)> {
+        let step = super::ZohStep::new(task, len)?;
+        let phi_cl = &step.phi + &step.gamma * k;
+        let cost = lift.transpose() * gramian_integral(&mm, &w, len) * &lift;
+        Ok((phi_cl, cost))
+    };
+    let regular = per_interval(h)?;
+    let mut p = DMatrix::zeros(n, n);
+    for &len in lengths.iter().rev() {
+        let (phi_cl, cost) = if len == h { regular.clone() } else { per_interval(len)? };
+        p = cost + phi_cl.transpose() * p * phi_cl;
+    }
+    let j = p.trace();
+    Ok(if j.is_finite() { j } else { f64::INFINITY })
+}

@@ -6,7 +6,7 @@ mod static_gain;
 mod task;
 mod zoh;
 
-pub use cost::{affine_policy_cost, linear_policy_cost};
+pub use cost::{affine_policy_cost, linear_policy_cost, sampled_data_cost};
 pub use riccati::{CertaintyEquivalentGain, RiccatiOptimum};
 pub use static_gain::StaticOptimum;
 pub use task::LqrTask;

@@ -145,9 +145,9 @@ impl CertaintyEquivalentGain {
         }
         match integrate(&mut sys, &opts, 0.0, task.horizon, &mut y, &mut NoObserver) {
             Ok(_) => Ok(DMatrixView::from_slice(&y, n, n).trace()),
-            Err(CoreError::Diverged { .. } | CoreError::StepSizeTooSmall { .. } | CoreError::MaxStepsExceeded { .. }) => {
-                Ok(f64::INFINITY)
-            }
+            Err(
+                CoreError::Diverged { .. } | CoreError::StepSizeTooSmall { .. } | CoreError::MaxStepsExceeded { .. },
+            ) => Ok(f64::INFINITY),
             Err(e) => Err(e),
         }
     }

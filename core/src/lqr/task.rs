@@ -46,7 +46,10 @@ impl LqrTask {
         nonzero("m", m)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7469_6d65_6c65_7373);
         let mut normal = |rows: usize, cols: usize, std: f64| {
-            DMatrix::from_fn(rows, cols, |_, _| { let z: f64 = StandardNormal.sample(&mut rng); std * z })
+            DMatrix::from_fn(rows, cols, |_, _| {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                std * z
+            })
         };
         let a = normal(n, n, a_scale / (n as f64).sqrt());
         let b = normal(n, m, 1.0 / (m as f64).sqrt());

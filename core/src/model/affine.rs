@@ -2,6 +2,8 @@
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 
+use crate::kernels;
+
 /// A differentiable map (X, U) → Y on batches (columns): a dynamics model.
 pub trait Dynamics: Send + Sync + std::fmt::Debug {
     /// State dimension n.
@@ -22,21 +24,44 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
 }
 
 /// y = Wx·x + Wu·u + w0.
+///
+/// The transposes are kept alongside so the VJP (Wxᵀ·Ȳ, in every adjoint right-hand side)
+/// is a plain product on a constant matrix.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AffineModel {
-    /// State weight (n×n): Â, or F for a one-step model.
-    pub wx: DMatrix<f64>,
-    /// Input weight (n×m): B̂, or G.
-    pub wu: DMatrix<f64>,
-    /// Bias (n).
-    pub bias: DVector<f64>,
+    wx: DMatrix<f64>,
+    wu: DMatrix<f64>,
+    bias: DVector<f64>,
+    wx_t: DMatrix<f64>,
+    wu_t: DMatrix<f64>,
 }
 
 impl AffineModel {
     /// The model with no bias.
     pub fn new(wx: DMatrix<f64>, wu: DMatrix<f64>) -> Self {
         let n = wx.nrows();
-        Self { wx, wu, bias: DVector::zeros(n) }
+        Self::with_bias(wx, wu, DVector::zeros(n))
+    }
+
+    /// The model with a bias w0.
+    pub fn with_bias(wx: DMatrix<f64>, wu: DMatrix<f64>, bias: DVector<f64>) -> Self {
+        let (wx_t, wu_t) = (wx.transpose(), wu.transpose());
+        Self { wx, wu, bias, wx_t, wu_t }
+    }
+
+    /// State weight (n×n): Â, or F for a one-step model.
+    pub fn wx(&self) -> &DMatrix<f64> {
+        &self.wx
+    }
+
+    /// Input weight (n×m): B̂, or G.
+    pub fn wu(&self) -> &DMatrix<f64> {
+        &self.wu
+    }
+
+    /// Bias (n).
+    pub fn bias(&self) -> &DVector<f64> {
+        &self.bias
     }
 }
 
@@ -50,8 +75,8 @@ impl Dynamics for AffineModel {
     }
 
     fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>) {
-        y.gemm(1.0, &self.wx, &x, 0.0);
-        y.gemm(1.0, &self.wu, &u, 1.0);
+        kernels::gemm(1.0, &self.wx, &x, 0.0, &mut y);
+        kernels::gemm(1.0, &self.wu, &u, 1.0, &mut y);
         for mut col in y.column_iter_mut() {
             col += &self.bias;
         }
@@ -65,7 +90,7 @@ impl Dynamics for AffineModel {
         mut x_bar: DMatrixViewMut<f64>,
         mut u_bar: DMatrixViewMut<f64>,
     ) {
-        x_bar.gemm_tr(1.0, &self.wx, &y_bar, 1.0);
-        u_bar.gemm_tr(1.0, &self.wu, &y_bar, 1.0);
+        kernels::gemm(1.0, &self.wx_t, &y_bar, 1.0, &mut x_bar);
+        kernels::gemm(1.0, &self.wu_t, &y_bar, 1.0, &mut u_bar);
     }
 }

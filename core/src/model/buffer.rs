@@ -36,7 +36,8 @@ impl ReplayBuffer {
 
     /// Appends a transition after checking its shape and that it is finite.
     pub fn push(&mut self, tr: Transition) -> Result<()> {
-        let shape_ok = tr.x.len() == self.n && tr.xdot.len() == self.n && tr.x_next.len() == self.n && tr.u.len() == self.m;
+        let shape_ok =
+            tr.x.len() == self.n && tr.xdot.len() == self.n && tr.x_next.len() == self.n && tr.u.len() == self.m;
         if !shape_ok {
             return Err(CoreError::InvalidDimension {
                 field: "transition",

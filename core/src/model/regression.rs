@@ -57,7 +57,11 @@ impl LinearRegression {
             }
             FitMethod::Ridge { lambda } => {
                 if !(lambda >= 0.0 && lambda.is_finite()) {
-                    return Err(CoreError::InvalidParameter { field: "ridge_lambda", value: lambda, reason: "must be >= 0" });
+                    return Err(CoreError::InvalidParameter {
+                        field: "ridge_lambda",
+                        value: lambda,
+                        reason: "must be >= 0",
+                    });
                 }
             }
         }
@@ -84,11 +88,11 @@ impl LinearRegression {
     /// The current model.
     pub fn model(&self) -> AffineModel {
         let (n, m) = (self.n, self.m);
-        AffineModel {
-            wx: self.weights.columns(0, n).into_owned(),
-            wu: self.weights.columns(n, m).into_owned(),
-            bias: if self.bias { self.weights.column(n + m).into_owned() } else { DVector::zeros(n) },
-        }
+        AffineModel::with_bias(
+            self.weights.columns(0, n).into_owned(),
+            self.weights.columns(n, m).into_owned(),
+            if self.bias { self.weights.column(n + m).into_owned() } else { DVector::zeros(n) },
+        )
     }
 
     fn features_into(&self, tr: &Transition, z: &mut [f64]) {
@@ -154,7 +158,10 @@ impl LinearRegression {
             // residual = W z − y; ∇ = (2/M) residual zᵀ
             residual.copy_from(&y);
             residual.gemm(1.0, &self.weights, &z, -1.0);
-            grad.gemm(2.0 / batch as f64, &residual, &z.transpose(), 0.0);
+            grad.fill(0.0);
+            for j in 0..batch {
+                grad.ger(2.0 / batch as f64, &residual.column(j), &z.column(j), 1.0);
+            }
             let progress = step as f64 / steps as f64;
             adam.lr = lr * (0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
             adam.step(self.weights.as_mut_slice(), grad.as_slice());

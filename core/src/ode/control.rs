@@ -38,6 +38,9 @@ pub struct PiController {
     pub h_max: f64,
     /// Budget of attempted steps (accepted + rejected).
     pub max_steps: usize,
+    /// Measure the error on the first k components only (a seminorm, Kidger et al. 2021):
+    /// the adjoint's parameter-gradient channels are pure quadratures and need no step control.
+    pub norm_components: Option<usize>,
 }
 
 impl PiController {
@@ -53,6 +56,7 @@ impl PiController {
             h_min: 1e-12,
             h_max: f64::INFINITY,
             max_steps: 100_000,
+            norm_components: None,
         }
     }
 

@@ -92,11 +92,17 @@ struct Workspace {
     k: Vec<Vec<f64>>,
     stage: Vec<f64>,
     y_new: Vec<f64>,
+    err: Vec<f64>,
 }
 
 impl Workspace {
     fn new(tab: &Tableau, dim: usize) -> Self {
-        Self { k: vec![vec![0.0; dim]; tab.stages()], stage: vec![0.0; dim], y_new: vec![0.0; dim] }
+        Self {
+            k: vec![vec![0.0; dim]; tab.stages()],
+            stage: vec![0.0; dim],
+            y_new: vec![0.0; dim],
+            err: vec![0.0; dim],
+        }
     }
 
     /// Evaluates stages 1.. (stage 0 must already hold F(t, y)) and the new state.
@@ -124,20 +130,25 @@ impl Workspace {
     }
 
     /// The scaled RMS norm of the embedded error estimate.
-    fn error_norm(&self, e: &[f64], h: f64, y: &[f64], rtol: f64, atol: f64) -> f64 {
-        let mut acc = 0.0;
-        for idx in 0..y.len() {
-            let mut err = 0.0;
-            for (i, &ei) in e.iter().enumerate() {
-                if ei != 0.0 {
-                    err += ei * self.k[i][idx];
-                }
+    fn error_norm(&mut self, e: &[f64], h: f64, y: &[f64], rtol: f64, atol: f64, components: usize) -> f64 {
+        let components = components.min(y.len());
+        let err = &mut self.err[..components];
+        err.fill(0.0);
+        for (i, &ei) in e.iter().enumerate() {
+            if ei != 0.0 {
+                axpy(h * ei, &self.k[i][..components], err);
             }
-            let scale = atol + rtol * y[idx].abs().max(self.y_new[idx].abs());
-            let r = h * err / scale;
-            acc += r * r;
         }
-        (acc / y.len().max(1) as f64).sqrt()
+        let acc: f64 = err
+            .iter()
+            .zip(&y[..components])
+            .zip(&self.y_new[..components])
+            .map(|((e, y0), y1)| {
+                let r = e / (atol + rtol * y0.abs().max(y1.abs()));
+                r * r
+            })
+            .sum();
+        (acc / components.max(1) as f64).sqrt()
     }
 }
 
@@ -218,7 +229,8 @@ fn adaptive_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
         let h_try = if last { t1 - t } else { h };
         ws.step(sys, tab, t, h_try, y);
         stats.rhs_evals += tab.stages() - 1;
-        let err = ws.error_norm(e, h_try, y, pi.tol.rtol, pi.tol.atol);
+        let components = pi.norm_components.unwrap_or(y.len());
+        let err = ws.error_norm(e, h_try, y, pi.tol.rtol, pi.tol.atol, components);
         if err <= 1.0 && ws.y_new.iter().all(|v| v.is_finite()) {
             observer.accept(t, h_try, y, &ws.y_new, &ws.k);
             y.copy_from_slice(&ws.y_new);

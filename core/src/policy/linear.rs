@@ -4,6 +4,7 @@ use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 
 use super::{add_row_sums, Policy};
 use crate::error::{nonzero, Result};
+use crate::kernels;
 
 /// u = Kx (+ k0); parameters are K (column-major, m×n) followed by k0 when biased.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,7 +58,7 @@ impl Policy for LinearPolicy {
     }
 
     fn forward(&self, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, _scratch: &mut [f64]) {
-        u.gemm(1.0, &self.gain(), &x, 0.0);
+        kernels::gemm(1.0, &self.gain(), &x, 0.0, &mut u);
         if self.bias {
             let k0 = &self.params[self.m * self.n..];
             for mut col in u.column_iter_mut() {
@@ -77,11 +78,10 @@ impl Policy for LinearPolicy {
         _scratch: &mut [f64],
     ) {
         let (m, n) = (self.m, self.n);
-        x_bar.gemm_tr(1.0, &self.gain(), &u_bar, 1.0);
+        kernels::gemm_tn(1.0, &self.gain(), &u_bar, 1.0, &mut x_bar);
         let (k_bar, k0_bar) = p_bar.split_at_mut(m * n);
         let mut k_bar = DMatrixViewMut::from_slice(k_bar, m, n);
-        // K̄ += Ū Xᵀ
-        k_bar.gemm(1.0, &u_bar, &x.transpose(), 1.0);
+        kernels::gemm_nt(1.0, &u_bar, &x, 1.0, &mut k_bar);
         if self.bias {
             add_row_sums(&u_bar, k0_bar);
         }

@@ -7,6 +7,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use super::{add_row_sums, Policy};
 use crate::error::{nonzero, Result};
+use crate::kernels;
 
 /// Parameters: W1 (h×n), b1 (h), W2 (m×h), b2 (m), each column-major, in that order.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,7 +47,7 @@ impl MlpPolicy {
         let (o1, o2, _) = self.offsets();
         let w1 = DMatrixView::from_slice(&self.params[..o1], self.hidden, self.n);
         let b1 = &self.params[o1..o2];
-        h.gemm(1.0, &w1, x, 0.0);
+        kernels::gemm(1.0, &w1, x, 0.0, h);
         for mut col in h.column_iter_mut() {
             for (z, b) in col.iter_mut().zip(b1) {
                 *z = (*z + b).tanh();
@@ -82,7 +83,7 @@ impl Policy for MlpPolicy {
         let mut h = DMatrixViewMut::from_slice(&mut scratch[..self.hidden * batch], self.hidden, batch);
         self.hidden_layer(&x, &mut h);
         let w2 = DMatrixView::from_slice(&self.params[o2..o3], self.m, self.hidden);
-        u.gemm(1.0, &w2, &h, 0.0);
+        kernels::gemm(1.0, &w2, &h, 0.0, &mut u);
         let b2 = &self.params[o3..];
         for mut col in u.column_iter_mut() {
             for (c, b) in col.iter_mut().zip(b2) {
@@ -110,20 +111,20 @@ impl Policy for MlpPolicy {
         let (w2_bar, b2_bar) = rest.split_at_mut(o3 - o2);
         // Output layer: W̄2 += Ū Hᵀ, b̄2 += Σ Ū.
         let mut w2_bar = DMatrixViewMut::from_slice(w2_bar, m, hd);
-        w2_bar.gemm(1.0, &u_bar, &h.transpose(), 1.0);
+        kernels::gemm_nt(1.0, &u_bar, &h, 1.0, &mut w2_bar);
         add_row_sums(&u_bar, b2_bar);
         // Z̄ = (W2ᵀŪ) ⊙ (1 − H²).
         let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, hd);
         let mut z_bar = DMatrixViewMut::from_slice(z_buf, hd, batch);
-        z_bar.gemm_tr(1.0, &w2, &u_bar, 0.0);
+        kernels::gemm_tn(1.0, &w2, &u_bar, 0.0, &mut z_bar);
         for (zb, hv) in z_bar.iter_mut().zip(h.iter()) {
             *zb *= 1.0 - hv * hv;
         }
         let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, n);
-        w1_bar.gemm(1.0, &z_bar, &x.transpose(), 1.0);
+        kernels::gemm_nt(1.0, &z_bar, &x, 1.0, &mut w1_bar);
         add_row_sums(&z_bar, b1_bar);
         let w1 = DMatrixView::from_slice(&self.params[..o1], hd, n);
-        x_bar.gemm_tr(1.0, &w1, &z_bar, 1.0);
+        kernels::gemm_tn(1.0, &w1, &z_bar, 1.0, &mut x_bar);
     }
 
     fn clone_box(&self) -> Box<dyn Policy> {

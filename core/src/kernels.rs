@@ -1,0 +1,282 @@
+//! Small dense matrix products for the right-hand-side hot path.
+//!
+//! The products inside every ODE right-hand side are skinny (64×64 times 64×8). A blocked
+//! BLAS kernel repacks the constant left matrix on every call, which cost as much as the
+//! arithmetic here (measured with perf: 21 % of a gradient in `pack`), and nalgebra's
+//! `gemm_tr` falls back to dot products. These kernels keep an 8-row register block (8×4 with
+//! AVX2, 8×8 with AVX-512, enough independent FMA chains to hide their latency) and read the
+//! operands in place; on x86-64 the feature-gated copy is chosen at run time.
+
+use std::cell::RefCell;
+
+use nalgebra::{Dyn, Matrix, RawStorage, RawStorageMut};
+
+const ROWS: usize = 8;
+
+/// A column-major matrix operand read in place.
+type Operand<'a> = (&'a [f64], usize, usize);
+
+fn contiguous<S: RawStorage<f64, Dyn, Dyn>>(m: &Matrix<f64, Dyn, Dyn, S>) -> Option<Operand<'_>> {
+    let (rows, cols) = m.shape();
+    let (rs, cs) = m.strides();
+    if rs == 1 && (cs == rows || cols <= 1) {
+        // SAFETY: unit row stride and column stride == rows means the rows·cols entries are
+        // one contiguous allocation owned by `m`, borrowed for the returned lifetime.
+        Some((unsafe { std::slice::from_raw_parts(m.as_ptr(), rows * cols) }, rows, cols))
+    } else {
+        None
+    }
+}
+
+fn contiguous_mut<S: RawStorageMut<f64, Dyn, Dyn>>(
+    m: &mut Matrix<f64, Dyn, Dyn, S>,
+) -> Option<(&mut [f64], usize, usize)> {
+    let (rows, cols) = m.shape();
+    let (rs, cs) = m.strides();
+    if rs == 1 && (cs == rows || cols <= 1) {
+        // SAFETY: as in `contiguous`, with the unique borrow of `m`.
+        Some((unsafe { std::slice::from_raw_parts_mut(m.as_mut_ptr(), rows * cols) }, rows, cols))
+    } else {
+        None
+    }
+}
+
+#[inline(always)]
+fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+/// c = α·a·b + β·c for column-major slices: a is rows×inner, b inner×cols, c rows×cols.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_body<const FMA: bool, const COLS: usize>(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: usize,
+    inner: usize,
+    cols: usize,
+) {
+    let store = |acc: f64, out: &mut f64| *out = if beta == 0.0 { alpha * acc } else { alpha * acc + beta * *out };
+    let mut j = 0;
+    while j < cols {
+        let cw = (cols - j).min(COLS);
+        let mut i = 0;
+        while i < rows {
+            let rw = (rows - i).min(ROWS);
+            if rw == ROWS && cw == COLS {
+                let mut acc = [[0.0f64; ROWS]; COLS];
+                let bcols: [&[f64]; COLS] = std::array::from_fn(|cc| &b[(j + cc) * inner..(j + cc + 1) * inner]);
+                for k in 0..inner {
+                    let acol: &[f64; ROWS] = a[k * rows + i..k * rows + i + ROWS].try_into().expect("block width");
+                    for cc in 0..COLS {
+                        let bv = bcols[cc][k];
+                        for r in 0..ROWS {
+                            acc[cc][r] = madd::<FMA>(acol[r], bv, acc[cc][r]);
+                        }
+                    }
+                }
+                for (cc, block) in acc.iter().enumerate() {
+                    let out = &mut c[(j + cc) * rows + i..(j + cc) * rows + i + ROWS];
+                    for (o, v) in out.iter_mut().zip(block) {
+                        store(*v, o);
+                    }
+                }
+            } else {
+                for cc in j..j + cw {
+                    for r in i..i + rw {
+                        let mut acc = 0.0;
+                        for k in 0..inner {
+                            acc = madd::<FMA>(a[k * rows + r], b[cc * inner + k], acc);
+                        }
+                        store(acc, &mut c[cc * rows + r]);
+                    }
+                }
+            }
+            i += rw;
+        }
+        j += cw;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_avx2(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: usize,
+    inner: usize,
+    cols: usize,
+) {
+    gemm_body::<true, 4>(alpha, a, b, beta, c, rows, inner, cols)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_avx512(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: usize,
+    inner: usize,
+    cols: usize,
+) {
+    // 8 columns: eight independent FMA chains hide the FMA latency with one zmm per column.
+    gemm_body::<true, 8>(alpha, a, b, beta, c, rows, inner, cols);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn gemm_slices(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: usize, inner: usize, cols: usize) {
+    debug_assert!(a.len() >= rows * inner && b.len() >= inner * cols && c.len() >= rows * cols);
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { gemm_avx512(alpha, a, b, beta, c, rows, inner, cols) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { gemm_avx2(alpha, a, b, beta, c, rows, inner, cols) };
+    }
+    gemm_body::<false, 4>(alpha, a, b, beta, c, rows, inner, cols)
+}
+
+thread_local! {
+    /// Reused space for transposed operands, so no product allocates after warm-up.
+    static TRANSPOSED: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+}
+
+fn with_transpose<R>(m: Operand<'_>, f: impl FnOnce(&[f64]) -> R) -> R {
+    let (data, rows, cols) = m;
+    TRANSPOSED.with(|cell| {
+        let mut t = cell.borrow_mut();
+        t.resize(rows * cols, 0.0);
+        for j in 0..cols {
+            for i in 0..rows {
+                t[i * cols + j] = data[j * rows + i];
+            }
+        }
+        f(&t)
+    })
+}
+
+/// C = α·A·B + β·C.
+pub fn gemm<SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, Dyn, Dyn, SA>,
+    b: &Matrix<f64, Dyn, Dyn, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, Dyn, Dyn, SC>,
+) where
+    SA: nalgebra::Storage<f64, Dyn, Dyn>,
+    SB: nalgebra::Storage<f64, Dyn, Dyn>,
+    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
+{
+    assert_eq!((a.nrows(), b.ncols()), c.shape(), "gemm output shape");
+    assert_eq!(a.ncols(), b.nrows(), "gemm inner dimension");
+    match (contiguous(a), contiguous(b)) {
+        (Some((ad, rows, inner)), Some((bd, _, cols))) => match contiguous_mut(c) {
+            Some((cd, _, _)) => gemm_slices(alpha, ad, bd, beta, cd, rows, inner, cols),
+            None => c.gemm(alpha, a, b, beta),
+        },
+        _ => c.gemm(alpha, a, b, beta),
+    }
+}
+
+/// C = α·Aᵀ·B + β·C.
+pub fn gemm_tn<SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, Dyn, Dyn, SA>,
+    b: &Matrix<f64, Dyn, Dyn, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, Dyn, Dyn, SC>,
+) where
+    SA: nalgebra::Storage<f64, Dyn, Dyn>,
+    SB: nalgebra::Storage<f64, Dyn, Dyn>,
+    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
+{
+    assert_eq!((a.ncols(), b.ncols()), c.shape(), "gemm_tn output shape");
+    assert_eq!(a.nrows(), b.nrows(), "gemm_tn inner dimension");
+    match (contiguous(a), contiguous(b)) {
+        (Some(am), Some((bd, inner, cols))) => match contiguous_mut(c) {
+            Some((cd, rows, _)) => with_transpose(am, |at| gemm_slices(alpha, at, bd, beta, cd, rows, inner, cols)),
+            None => c.gemm_tr(alpha, a, b, beta),
+        },
+        _ => c.gemm_tr(alpha, a, b, beta),
+    }
+}
+
+/// C = α·A·Bᵀ + β·C.
+pub fn gemm_nt<SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, Dyn, Dyn, SA>,
+    b: &Matrix<f64, Dyn, Dyn, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, Dyn, Dyn, SC>,
+) where
+    SA: nalgebra::Storage<f64, Dyn, Dyn>,
+    SB: nalgebra::Storage<f64, Dyn, Dyn>,
+    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
+{
+    assert_eq!((a.nrows(), b.nrows()), c.shape(), "gemm_nt output shape");
+    assert_eq!(a.ncols(), b.ncols(), "gemm_nt inner dimension");
+    match (contiguous(a), contiguous(b)) {
+        (Some((ad, rows, inner)), Some(bm)) => match contiguous_mut(c) {
+            Some((cd, _, cols)) => with_transpose(bm, |bt| gemm_slices(alpha, ad, bt, beta, cd, rows, inner, cols)),
+            None => c.gemm(alpha, a, &b.transpose(), beta),
+        },
+        _ => c.gemm(alpha, a, &b.transpose(), beta),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    fn sample(rows: usize, cols: usize, seed: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(rows, cols, |i, j| (((i * 31 + j * 17 + seed * 7) % 23) as f64 - 11.0) / 7.0)
+    }
+
+    #[test]
+    fn kernels_match_nalgebra_for_every_block_remainder() {
+        for &(rows, inner, cols) in &[(64, 64, 8), (8, 64, 8), (9, 5, 7), (1, 1, 1), (17, 3, 5), (3, 17, 2)] {
+            let a = sample(rows, inner, 1);
+            let b = sample(inner, cols, 2);
+            let c0 = sample(rows, cols, 3);
+            let mut c = c0.clone();
+            gemm(0.7, &a, &b, -0.3, &mut c);
+            assert!((&c - (&a * &b * 0.7 + &c0 * -0.3)).amax() < 1e-12);
+            let at = a.transpose();
+            let mut c = c0.clone();
+            gemm_tn(1.5, &at, &b, 1.0, &mut c);
+            assert!((&c - (&a * &b * 1.5 + &c0)).amax() < 1e-12);
+            let bt = b.transpose();
+            let mut c = c0.clone();
+            gemm_nt(-1.0, &a, &bt, 0.0, &mut c);
+            assert!((&c + &a * &b).amax() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn beta_zero_ignores_garbage_in_the_output() {
+        let a = sample(8, 4, 1);
+        let b = sample(4, 4, 2);
+        let mut c = DMatrix::from_element(8, 4, f64::NAN);
+        gemm(1.0, &a, &b, 0.0, &mut c);
+        assert!(c.iter().all(|v| v.is_finite()));
+    }
+}
