@@ -11,8 +11,6 @@ use std::cell::RefCell;
 
 use nalgebra::{Dyn, Matrix, RawStorage, RawStorageMut};
 
-const ROWS: usize = 8;
-
 /// A column-major matrix operand read in place.
 type Operand<'a> = (&'a [f64], usize, usize);
 
@@ -50,10 +48,44 @@ fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
-/// c = α·a·b + β·c for column-major slices: a is rows×inner, b inner×cols, c rows×cols.
+/// One R×C block of c = α·a·b + β·c at rows i.., columns j.. (column-major slices).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_body<const FMA: bool, const COLS: usize>(
+fn block<const FMA: bool, const R: usize, const C: usize>(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: usize,
+    inner: usize,
+    (i, j): (usize, usize),
+) {
+    let mut acc = [[0.0f64; R]; C];
+    let bcols: [&[f64]; C] = std::array::from_fn(|cc| &b[(j + cc) * inner..(j + cc + 1) * inner]);
+    for k in 0..inner {
+        let acol: &[f64; R] = a[k * rows + i..k * rows + i + R].try_into().expect("block height");
+        for cc in 0..C {
+            let bv = bcols[cc][k];
+            for r in 0..R {
+                acc[cc][r] = madd::<FMA>(acol[r], bv, acc[cc][r]);
+            }
+        }
+    }
+    for (cc, column) in acc.iter().enumerate() {
+        let out = &mut c[(j + cc) * rows + i..(j + cc) * rows + i + R];
+        for (o, v) in out.iter_mut().zip(column) {
+            *o = if beta == 0.0 { alpha * v } else { alpha * v + beta * *o };
+        }
+    }
+}
+
+/// c = α·a·b + β·c for column-major slices: a is rows×inner, b inner×cols, c rows×cols.
+///
+/// Full R×C register blocks first, then 8-row blocks, then single entries.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
@@ -63,45 +95,35 @@ fn gemm_body<const FMA: bool, const COLS: usize>(
     inner: usize,
     cols: usize,
 ) {
-    let store = |acc: f64, out: &mut f64| *out = if beta == 0.0 { alpha * acc } else { alpha * acc + beta * *out };
     let mut j = 0;
     while j < cols {
-        let cw = (cols - j).min(COLS);
+        let width = if cols - j >= C { C } else { 1 };
         let mut i = 0;
         while i < rows {
-            let rw = (rows - i).min(ROWS);
-            if rw == ROWS && cw == COLS {
-                let mut acc = [[0.0f64; ROWS]; COLS];
-                let bcols: [&[f64]; COLS] = std::array::from_fn(|cc| &b[(j + cc) * inner..(j + cc + 1) * inner]);
-                for k in 0..inner {
-                    let acol: &[f64; ROWS] = a[k * rows + i..k * rows + i + ROWS].try_into().expect("block width");
-                    for cc in 0..COLS {
-                        let bv = bcols[cc][k];
-                        for r in 0..ROWS {
-                            acc[cc][r] = madd::<FMA>(acol[r], bv, acc[cc][r]);
-                        }
-                    }
-                }
-                for (cc, block) in acc.iter().enumerate() {
-                    let out = &mut c[(j + cc) * rows + i..(j + cc) * rows + i + ROWS];
-                    for (o, v) in out.iter_mut().zip(block) {
-                        store(*v, o);
-                    }
-                }
+            let left = rows - i;
+            let height = if width == C && left >= R {
+                block::<FMA, R, C>(alpha, a, b, beta, c, rows, inner, (i, j));
+                R
+            } else if width == C && left >= 8 {
+                block::<FMA, 8, C>(alpha, a, b, beta, c, rows, inner, (i, j));
+                8
+            } else if width == 1 && left >= 8 {
+                block::<FMA, 8, 1>(alpha, a, b, beta, c, rows, inner, (i, j));
+                8
             } else {
-                for cc in j..j + cw {
-                    for r in i..i + rw {
-                        let mut acc = 0.0;
-                        for k in 0..inner {
-                            acc = madd::<FMA>(a[k * rows + r], b[cc * inner + k], acc);
-                        }
-                        store(acc, &mut c[cc * rows + r]);
+                for cc in j..j + width {
+                    let mut acc = 0.0;
+                    for k in 0..inner {
+                        acc = madd::<FMA>(a[k * rows + i], b[cc * inner + k], acc);
                     }
+                    let out = &mut c[cc * rows + i];
+                    *out = if beta == 0.0 { alpha * acc } else { alpha * acc + beta * *out };
                 }
-            }
-            i += rw;
+                1
+            };
+            i += height;
         }
-        j += cw;
+        j += width;
     }
 }
 
@@ -118,7 +140,7 @@ unsafe fn gemm_avx2(
     inner: usize,
     cols: usize,
 ) {
-    gemm_body::<true, 4>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<true, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -134,8 +156,8 @@ unsafe fn gemm_avx512(
     inner: usize,
     cols: usize,
 ) {
-    // 8 columns: eight independent FMA chains hide the FMA latency with one zmm per column.
-    gemm_body::<true, 8>(alpha, a, b, beta, c, rows, inner, cols);
+    // 16×4: eight independent FMA chains in zmm registers, two A loads per four broadcasts.
+    gemm_body::<true, 16, 4>(alpha, a, b, beta, c, rows, inner, cols);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -151,7 +173,7 @@ fn gemm_slices(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows:
         // SAFETY: the CPU supports the features the function was compiled for.
         return unsafe { gemm_avx2(alpha, a, b, beta, c, rows, inner, cols) };
     }
-    gemm_body::<false, 4>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<false, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 thread_local! {
@@ -253,7 +275,9 @@ mod tests {
 
     #[test]
     fn kernels_match_nalgebra_for_every_block_remainder() {
-        for &(rows, inner, cols) in &[(64, 64, 8), (8, 64, 8), (9, 5, 7), (1, 1, 1), (17, 3, 5), (3, 17, 2)] {
+        for &(rows, inner, cols) in
+            &[(64, 64, 8), (8, 64, 8), (9, 5, 7), (1, 1, 1), (17, 3, 5), (3, 17, 2), (40, 7, 9), (24, 9, 13)]
+        {
             let a = sample(rows, inner, 1);
             let b = sample(inner, cols, 2);
             let c0 = sample(rows, cols, 3);

@@ -112,6 +112,18 @@ fn time_episode(
     Ok(median(times))
 }
 
+/// The dt where DT's time crosses CT's, interpolated in log-log between adjacent measured dt.
+fn crossover(rows: &[(f64, f64, f64)]) -> Option<f64> {
+    let mut sorted = rows.to_vec();
+    sorted.sort_by(|a, b| b.0.total_cmp(&a.0));
+    sorted.windows(2).find_map(|w| {
+        let (d0, c0, t0) = w[0];
+        let (d1, c1, t1) = w[1];
+        let (g0, g1) = ((t0 / c0).ln(), (t1 / c1).ln());
+        (g0 < 0.0 && g1 >= 0.0).then(|| (d0.ln() + (d1.ln() - d0.ln()) * (-g0 / (g1 - g0))).exp())
+    })
+}
+
 fn parse_size(s: &str) -> Result<(usize, usize)> {
     let err = || crate::cli::UsageError { field: "sizes", reason: format!("`{s}` is not n:m") };
     let (n, m) = s.split_once(':').ok_or_else(err)?;
@@ -207,14 +219,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 fine.2 / fine.1
             );
         }
-        let crossover = rows
-            .iter()
-            .filter(|r| r.1 < r.2)
-            .map(|r| r.0)
-            .fold(None, |acc: Option<f64>, d| Some(acc.map_or(d, |a| a.max(d))));
-        match crossover {
-            Some(d) => println!("({n}, {m}): CT is cheaper than DT for every dt <= {d} measured here\n"),
-            None => println!("({n}, {m}): DT was cheaper at every dt measured\n"),
+        match crossover(&rows) {
+            Some(d) => println!("({n}, {m}): CT becomes cheaper than DT below dt ≈ {d:.4} (log-log interpolation)\n"),
+            None => println!("({n}, {m}): no crossover between the dt measured\n"),
         }
     }
     Ok(())

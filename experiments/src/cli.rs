@@ -1,6 +1,6 @@
 //! Command-line interface: flags, validation (exit 2 naming the field), dispatch.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -39,6 +39,18 @@ enum Command {
     Bench(crate::bench::BenchArgs),
     /// Print each task's difficulty J(0)/J* and static-gain ceiling J_static/J*.
     Tasks(TasksArgs),
+    /// Redraw the figures and print the summary table of an existing results.json.
+    Plot(PlotArgs),
+}
+
+/// Flags of `plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// The results.json to read.
+    results: PathBuf,
+    /// Where to write the figures (default: next to the results file).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// Flags shared by both experiments.
@@ -214,6 +226,14 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Exp2(args) => run_experiment(&args, Experiment::Exp2),
         Command::Bench(args) => crate::bench::run(&args),
         Command::Tasks(args) => crate::references::print_tasks(args.n, args.m, args.seeds),
+        Command::Plot(args) => {
+            let results = crate::results::read(&args.results)?;
+            let out = args.out.clone().unwrap_or_else(|| args.results.parent().unwrap_or(Path::new(".")).to_path_buf());
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            crate::figures::draw_all(&results, &out)?;
+            crate::results::print_summary(&results);
+            Ok(())
+        }
     }
 }
 

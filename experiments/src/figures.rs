@@ -199,7 +199,10 @@ fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
         .configure_mesh()
         .x_desc("dt")
         .y_desc("seconds (median over seeds)")
-        .y_label_formatter(&|v| format!("{v:.3}"))
+        .light_line_style(TRANSPARENT)
+        .x_labels(6)
+        .x_label_formatter(&|v| format!("{}", (v * 1000.0).round() / 1000.0))
+        .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
     let mut methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();

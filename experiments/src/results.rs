@@ -137,25 +137,32 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Reads a results.json written by `write_all` (or by the stack's launcher).
+pub fn read(path: &Path) -> Result<ExperimentResults> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
 /// Prints the medians over seeds of the final eval/optimum, regret and training time.
 pub fn print_summary(results: &ExperimentResults) {
-    let mut groups: Vec<(String, usize, usize, f64, f64)> = Vec::new();
+    let mut groups: Vec<(String, usize, usize, f64, f64, String)> = Vec::new();
     for r in &results.runs {
-        let key = (r.method.clone(), r.n, r.m, r.dt, r.err);
+        let key = (r.method.clone(), r.n, r.m, r.dt, r.err, r.intervals.clone());
         if !groups.contains(&key) {
             groups.push(key);
         }
     }
     println!(
-        "| method | (n, m) | dt | e | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode | ZOH eval/J* |"
+        "| method | (n, m) | dt | intervals | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode | ZOH eval/J* |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    for (method, n, m, dt, err) in groups {
+    for (method, n, m, dt, err, intervals) in groups {
         let runs: Vec<&RunResult> = results
             .runs
             .iter()
-            .filter(|r| r.method == method && r.n == n && r.m == m && r.dt == dt && r.err == err)
+            .filter(|r| r.method == method && (r.n, r.m, r.dt, r.err) == (n, m, dt, err) && r.intervals == intervals)
             .collect();
+        let setting = if intervals == "exponential" { "exponential".to_string() } else { format!("e = {err}") };
         let ratio = median(runs.iter().map(|r| r.final_ratio()));
         let vs_static =
             median(runs.iter().map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum)));
@@ -168,7 +175,7 @@ pub fn print_summary(results: &ExperimentResults) {
         );
         let zoh = if zoh.is_nan() { "-".to_string() } else { format!("{zoh:.4}") };
         println!(
-            "| {method} | ({n}, {m}) | {dt} | {err} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} | {zoh} |"
+            "| {method} | ({n}, {m}) | {dt} | {setting} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} | {zoh} |"
         );
     }
 }

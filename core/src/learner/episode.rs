@@ -13,7 +13,7 @@ use crate::error::Result;
 use crate::evaluate::evaluate_policy;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
-use crate::model::{FitMethod, LinearRegression, ReplayBuffer, Transition};
+use crate::model::{FitMethod, LinearRegression, Prior, ReplayBuffer, Transition};
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::policy::{LinearPolicy, MlpPolicy, Policy};
 
@@ -30,6 +30,8 @@ pub struct EpisodeOutcome {
     pub samples: usize,
     /// Smallest, mean and largest control interval seen this episode.
     pub intervals: (f64, f64, f64),
+    /// Policy gradient steps skipped so far because the model rollout diverged.
+    pub skipped_steps: usize,
 }
 
 /// An agent: buffer, model regression, policy and its optimiser.
@@ -58,7 +60,8 @@ impl Learner {
             PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
         };
         let fit = if config.method == Method::Ce { FitMethod::Ridge { lambda: 1e-6 } } else { config.fit };
-        let regression = LinearRegression::new(n, m, config.model_bias, fit)?;
+        let prior = if config.method == Method::Dt { Prior::Identity } else { Prior::Zero };
+        let regression = LinearRegression::new(n, m, config.model_bias, fit, prior)?;
         let mut pi = PiController::new(config.tolerances.rtol, config.tolerances.atol);
         pi.max_steps = 10_000;
         let opts = SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(pi) };
@@ -185,8 +188,15 @@ impl Learner {
         self.observe(rollout.transitions)?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
-        let outcome =
-            EpisodeOutcome { episode: self.episodes, eval_cost, train_seconds, samples, intervals: (lo, mean, hi) };
+        let skipped_steps = self.step.as_ref().map_or(0, |s| s.skipped);
+        let outcome = EpisodeOutcome {
+            episode: self.episodes,
+            eval_cost,
+            train_seconds,
+            samples,
+            intervals: (lo, mean, hi),
+            skipped_steps,
+        };
         self.episodes += 1;
         Ok(outcome)
     }

@@ -4,6 +4,7 @@ use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
 
 use super::LqrTask;
 use crate::error::{CoreError, Result};
+use crate::kernels;
 use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions};
 
 /// −Ṗ = AᵀP + PA − PBR⁻¹BᵀP + Q, P(T) = 0, written in reversed time s = T − t.
@@ -24,9 +25,9 @@ impl OdeSystem for RiccatiOde<'_> {
         let l = &self.r_inv * &g;
         let mut out = DMatrixViewMut::from_slice(dydt, n, n);
         out.copy_from(&self.task.q);
-        out.gemm_tr(1.0, &self.task.a, &p, 1.0);
-        out.gemm(1.0, &p, &self.task.a, 1.0);
-        out.gemm_tr(-1.0, &g, &l, 1.0);
+        kernels::gemm_tn(1.0, &self.task.a, &p, 1.0, &mut out);
+        kernels::gemm(1.0, &p, &self.task.a, 1.0, &mut out);
+        kernels::gemm_tn(-1.0, &g, &l, 1.0, &mut out);
     }
 }
 
@@ -109,9 +110,9 @@ impl OdeSystem for GainCostOde<'_> {
         let rk = &self.task.r * &self.k;
         let mut out = DMatrixViewMut::from_slice(dydt, n, n);
         out.copy_from(&self.task.q);
-        out.gemm_tr(1.0, &self.k, &rk, 1.0);
-        out.gemm_tr(1.0, &self.a_cl, &p, 1.0);
-        out.gemm(1.0, &p, &self.a_cl, 1.0);
+        kernels::gemm_tn(1.0, &self.k, &rk, 1.0, &mut out);
+        kernels::gemm_tn(1.0, &self.a_cl, &p, 1.0, &mut out);
+        kernels::gemm(1.0, &p, &self.a_cl, 1.0, &mut out);
     }
 }
 

@@ -32,10 +32,23 @@ impl Default for FitMethod {
     }
 }
 
+/// Where the fit is pulled when the data do not determine it (directions the data never excited).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Prior {
+    /// W0 = 0: for ẋ = f(x, u), "no dynamics".
+    Zero,
+    /// W0 = [I, 0, 0]: for x_{k+1} = F x_k + G u_k, "the state persists". Shrinking a one-step
+    /// model towards zero instead would claim unexcited states vanish in one step.
+    Identity,
+}
+
 /// Regresses a target (ẋ, or x_{k+1}) on features z = (x, u, 1); keeps its weights between fits.
+///
+/// Ridge minimises ‖Y − WZ‖² + λ‖W − W0‖²; Adam starts from W0.
 #[derive(Debug, Clone)]
 pub struct LinearRegression {
     method: FitMethod,
+    prior: Prior,
     n: usize,
     m: usize,
     bias: bool,
@@ -46,7 +59,7 @@ pub struct LinearRegression {
 
 impl LinearRegression {
     /// A regression for states of dimension `n` and controls of dimension `m`, starting at W = 0.
-    pub fn new(n: usize, m: usize, bias: bool, method: FitMethod) -> Result<Self> {
+    pub fn new(n: usize, m: usize, bias: bool, method: FitMethod, prior: Prior) -> Result<Self> {
         crate::error::nonzero("n", n)?;
         crate::error::nonzero("m", m)?;
         match method {
@@ -65,7 +78,11 @@ impl LinearRegression {
                 }
             }
         }
-        Ok(Self { method, n, m, bias, weights: DMatrix::zeros(n, n + m + 1), adam: None })
+        let mut weights = DMatrix::zeros(n, n + m + 1);
+        if prior == Prior::Identity {
+            weights.view_mut((0, 0), (n, n)).fill_with_identity();
+        }
+        Ok(Self { method, prior, n, m, bias, weights, adam: None })
     }
 
     /// Fits on every transition in `buffer`, with `target` picking ẋ or x_{k+1}.
@@ -119,11 +136,21 @@ impl LinearRegression {
             gram[(i, i)] += penalty;
         }
         gram[(d - 1, d - 1)] = if self.bias { gram[(d - 1, d - 1)] + penalty } else { 1.0 };
-        let rhs = &z * y.transpose();
+        let mut rhs = &z * y.transpose();
+        if self.prior == Prior::Identity {
+            // + λ W0ᵀ with W0 = [I, 0, 0]
+            for i in 0..self.n {
+                rhs[(i, i)] += penalty;
+            }
+        }
+        if !gram.iter().chain(rhs.iter()).all(|v| v.is_finite()) {
+            return Err(CoreError::NonFinite { field: "ridge regression data (the rollouts diverged)" });
+        }
         let solution = match gram.clone().cholesky() {
             Some(chol) => chol.solve(&rhs),
             None => gram
-                .svd(true, true)
+                .try_svd(true, true, f64::EPSILON, 10_000)
+                .ok_or(CoreError::Singular { what: "ridge regression Gram matrix" })?
                 .solve(&rhs, 1e-12 * scale.max(1.0))
                 .map_err(|_| CoreError::Singular { what: "ridge regression Gram matrix" })?,
         };
