@@ -1,0 +1,14 @@
+//! timeless-msgs: the wire contract between timeless processes.
+//!
+//! Every message is a serde type encoded as CBOR (self-describing: Python reads it with `cbor2`,
+//! no generated code) and carries a [`Header`]: schema version, sequence number, the source's
+//! sim time and wall time. Key expressions live under `timeless/<ns>/…` and are built only by
+//! [`Keys`]. Decoding never panics: malformed bytes are a [`DecodeError`].
+
+mod codec;
+mod keys;
+mod types;
+
+pub use codec::{decode, encode, DecodeError};
+pub use keys::{KeyError, Keys, NODES};
+pub use types::*;

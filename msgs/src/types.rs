@@ -1,0 +1,332 @@
+//! The message types. Field names are the wire format: change them only with SCHEMA_VERSION.
+
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use serde::{Deserialize, Serialize};
+
+use crate::codec::DecodeError;
+
+/// The wire schema version this build speaks.
+pub const SCHEMA_VERSION: u16 = 1;
+
+/// What every message carries.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Wire schema version.
+    pub schema: u16,
+    /// Per-publisher sequence number.
+    pub seq: u64,
+    /// The source's sim time (seconds since the episode started).
+    pub sim_time: f64,
+    /// The source's wall time (nanoseconds since the Unix epoch).
+    pub wall_time_ns: u64,
+}
+
+impl Header {
+    /// A header stamped with the current wall time.
+    pub fn new(seq: u64, sim_time: f64) -> Self {
+        let wall_time_ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        Self { schema: SCHEMA_VERSION, seq, sim_time, wall_time_ns }
+    }
+}
+
+/// A message with a header and invariants checked on decode.
+pub trait Message {
+    /// The header.
+    fn header(&self) -> &Header;
+    /// Checks the invariants decoding cannot (finiteness, shapes).
+    fn validate(&self) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+fn finite(field: &'static str, values: &[f64]) -> Result<(), DecodeError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(DecodeError::NonFinite(field))
+    }
+}
+
+macro_rules! message {
+    ($t:ty) => {
+        impl Message for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        }
+    };
+    ($t:ty, |$s:ident| $body:block) => {
+        impl Message for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn validate(&$s) -> Result<(), DecodeError> $body
+        }
+    };
+}
+
+/// `plant/state`: ground truth at sim time t (viz and evaluation only; the controller never reads it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantState {
+    /// Header.
+    pub header: Header,
+    /// Episode index.
+    pub episode: u64,
+    /// Sim time.
+    pub t: f64,
+    /// State.
+    pub x: Vec<f64>,
+    /// Control being applied.
+    pub u: Vec<f64>,
+    /// State derivative f(x, u).
+    pub xdot: Vec<f64>,
+}
+message!(PlantState, |self| {
+    finite("t", &[self.t])?;
+    finite("x", &self.x)?;
+    finite("u", &self.u)?;
+    finite("xdot", &self.xdot)
+});
+
+/// `perception/obs`: a plant sample delivered after a latency.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// Header (seq is the observation index within the episode).
+    pub header: Header,
+    /// Episode index.
+    pub episode: u64,
+    /// When the plant was sampled.
+    pub t_sample: f64,
+    /// State at t_sample.
+    pub x: Vec<f64>,
+    /// Control applied at t_sample.
+    pub u_applied: Vec<f64>,
+    /// State derivative at t_sample.
+    pub xdot: Vec<f64>,
+    /// Age of the sample when delivered (seconds, in the clock's time).
+    pub latency: f64,
+}
+message!(Observation, |self| {
+    finite("t_sample", &[self.t_sample, self.latency])?;
+    finite("x", &self.x)?;
+    finite("u_applied", &self.u_applied)?;
+    finite("xdot", &self.xdot)
+});
+
+/// `controller/cmd`: the control to hold from time t on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Header.
+    pub header: Header,
+    /// Episode index.
+    pub episode: u64,
+    /// The observation this answers (its header.seq); `None` for a watchdog command.
+    pub obs_seq: Option<u64>,
+    /// Sim time from which the command holds.
+    pub t: f64,
+    /// The control.
+    pub u: Vec<f64>,
+    /// Version of the policy that computed it.
+    pub policy_version: u64,
+}
+message!(Command, |self| {
+    finite("t", &[self.t])?;
+    finite("u", &self.u)
+});
+
+/// The policy families on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum PolicyKind {
+    /// u = Kx (+ k0): params K column-major (m×n), then k0 if biased.
+    Linear {
+        /// State dimension.
+        n: usize,
+        /// Control dimension.
+        m: usize,
+        /// Whether k0 follows K.
+        bias: bool,
+    },
+    /// u = W2 tanh(W1 x + b1) + b2: params W1, b1, W2, b2, each column-major.
+    Mlp {
+        /// State dimension.
+        n: usize,
+        /// Control dimension.
+        m: usize,
+        /// Hidden width.
+        hidden: usize,
+    },
+    /// u = K(t)x, K linear between knots: params are the gains at each knot, concatenated.
+    TimeVaryingLinear {
+        /// State dimension.
+        n: usize,
+        /// Control dimension.
+        m: usize,
+        /// Knot times, increasing.
+        knots: Vec<f64>,
+    },
+}
+
+impl PolicyKind {
+    /// The number of parameters this kind needs.
+    pub fn n_params(&self) -> usize {
+        match self {
+            Self::Linear { n, m, bias } => m * n + if *bias { *m } else { 0 },
+            Self::Mlp { n, m, hidden } => hidden * n + hidden + m * hidden + m,
+            Self::TimeVaryingLinear { n, m, knots } => knots.len() * m * n,
+        }
+    }
+}
+
+/// `learner/policy`: a versioned policy, swapped atomically by the controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyMsg {
+    /// Header.
+    pub header: Header,
+    /// Monotonic version (0 is the initial policy).
+    pub version: u64,
+    /// The family and shape.
+    pub kind: PolicyKind,
+    /// Flat parameters.
+    pub params: Vec<f64>,
+    /// Standard deviation of the exploration noise the controller adds.
+    pub exploration_std: f64,
+}
+message!(PolicyMsg, |self| {
+    finite("params", &self.params)?;
+    finite("exploration_std", &[self.exploration_std])?;
+    if self.params.len() != self.kind.n_params() {
+        return Err(DecodeError::Malformed(format!(
+            "policy has {} parameters, its kind needs {}",
+            self.params.len(),
+            self.kind.n_params()
+        )));
+    }
+    Ok(())
+});
+
+/// What happened to an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EpisodeKind {
+    /// The plant was reset.
+    Reset,
+    /// Collection starts (perception begins sampling).
+    Start,
+    /// Collection ended (perception delivered every sample).
+    End,
+    /// The experiment is over; nodes may exit.
+    Shutdown,
+}
+
+/// `episode`: episode events.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeEvent {
+    /// Header.
+    pub header: Header,
+    /// Episode index.
+    pub episode: u64,
+    /// The event.
+    pub kind: EpisodeKind,
+    /// The policy version the episode runs with.
+    pub policy_version: u64,
+    /// Observations delivered (End only).
+    pub samples: u64,
+}
+message!(EpisodeEvent);
+
+/// `eval`: the true cost of a published policy, computed by the plant (which knows A, B).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Eval {
+    /// Header.
+    pub header: Header,
+    /// The episode after which the policy was published.
+    pub episode: u64,
+    /// The policy evaluated.
+    pub policy_version: u64,
+    /// Its expected cost, applied continuously.
+    pub eval_cost: f64,
+    /// J* (Riccati optimum).
+    pub optimum: f64,
+    /// The best static linear gain's cost.
+    pub static_optimum: f64,
+    /// J(u = 0).
+    pub zero_cost: f64,
+    /// The learner's method (`ct`, `dt`, `ce`).
+    pub method: String,
+}
+message!(Eval);
+
+/// `clock` (sim-time mode): the plant's time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Clock {
+    /// Header.
+    pub header: Header,
+    /// Sim time.
+    pub t: f64,
+}
+message!(Clock);
+
+/// Which clock a stack runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClockMode {
+    /// Real time: latency and intervals come from the processes and the transport.
+    WallClock,
+    /// The plant is the clock and advances in lockstep with commands.
+    SimTime,
+}
+
+/// Reply of `plant/spec`: everything an agent may know about the task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantSpec {
+    /// Header.
+    pub header: Header,
+    /// State dimension.
+    pub n: usize,
+    /// Control dimension.
+    pub m: usize,
+    /// Episode horizon T.
+    pub horizon: f64,
+    /// State cost Q, column-major n×n.
+    pub q: Vec<f64>,
+    /// Control cost R, column-major m×m.
+    pub r: Vec<f64>,
+    /// x0 ~ N(0, x0_std² I).
+    pub x0_std: f64,
+    /// Nominal control interval.
+    pub dt: f64,
+    /// Which simulator answers.
+    pub simulator: String,
+    /// The clock.
+    pub mode: ClockMode,
+}
+message!(PlantSpec, |self| {
+    if self.q.len() != self.n * self.n || self.r.len() != self.m * self.m {
+        return Err(DecodeError::Malformed("q or r has the wrong size".into()));
+    }
+    finite("q", &self.q)?;
+    finite("r", &self.r)
+});
+
+/// Query of `plant/spec` and `plant/reset`: which episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRequest {
+    /// Header.
+    pub header: Header,
+    /// Episode index.
+    pub episode: u64,
+}
+message!(EpisodeRequest);
+
+/// Query of `plant/sample` (sim time): advance to t and reply with the state there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleRequest {
+    /// Header.
+    pub header: Header,
+    /// Episode index.
+    pub episode: u64,
+    /// The time to sample at (≥ the plant's time).
+    pub t: f64,
+    /// Lockstep: wait until the command answering this observation has arrived.
+    pub wait_for_obs: Option<u64>,
+}
+message!(SampleRequest, |self| { finite("t", &[self.t]) });

@@ -1,0 +1,86 @@
+//! The wire contract: round trips, malformed input, key expressions.
+
+use timeless_msgs::*;
+
+fn obs() -> Observation {
+    Observation {
+        header: Header::new(7, 0.25),
+        episode: 3,
+        t_sample: 0.25,
+        x: vec![1.0, -2.0, 0.5],
+        u_applied: vec![0.1],
+        xdot: vec![0.0, 1.0, 2.0],
+        latency: 0.004,
+    }
+}
+
+fn policy() -> PolicyMsg {
+    PolicyMsg {
+        header: Header::new(1, 0.0),
+        version: 4,
+        kind: PolicyKind::Linear { n: 3, m: 1, bias: false },
+        params: vec![0.1, 0.2, 0.3],
+        exploration_std: 1.0,
+    }
+}
+
+#[test]
+fn every_message_round_trips() {
+    let o = obs();
+    assert_eq!(decode::<Observation>(&encode(&o)).unwrap(), o);
+    let p = policy();
+    assert_eq!(decode::<PolicyMsg>(&encode(&p)).unwrap(), p);
+    let c = Command { header: Header::new(2, 0.3), episode: 3, obs_seq: Some(7), t: 0.3, u: vec![0.5], policy_version: 4 };
+    assert_eq!(decode::<Command>(&encode(&c)).unwrap(), c);
+    let e = EpisodeEvent { header: Header::new(0, 0.0), episode: 1, kind: EpisodeKind::Start, policy_version: 2, samples: 0 };
+    assert_eq!(decode::<EpisodeEvent>(&encode(&e)).unwrap(), e);
+}
+
+#[test]
+fn random_and_truncated_bytes_are_errors_never_panics() {
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for len in 0..200 {
+        let bytes: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+        let _ = decode::<Observation>(&bytes);
+        let _ = decode::<PolicyMsg>(&bytes);
+        let _ = decode::<Command>(&bytes);
+        let _ = decode::<PlantSpec>(&bytes);
+    }
+    let good = encode(&obs());
+    for cut in 0..good.len() {
+        assert!(decode::<Observation>(&good[..cut]).is_err(), "prefix of {cut} bytes decoded");
+    }
+    // A different message type with the same bytes is rejected, not misread.
+    assert!(decode::<PolicyMsg>(&good).is_err());
+}
+
+#[test]
+fn schema_mismatch_and_non_finite_values_are_rejected() {
+    let mut o = obs();
+    o.header.schema = SCHEMA_VERSION + 1;
+    assert!(matches!(decode::<Observation>(&encode(&o)), Err(DecodeError::Schema { .. })));
+    let mut o = obs();
+    o.x[1] = f64::NAN;
+    assert!(matches!(decode::<Observation>(&encode(&o)), Err(DecodeError::NonFinite("x"))));
+    let mut p = policy();
+    p.params.push(1.0);
+    assert!(matches!(decode::<PolicyMsg>(&encode(&p)), Err(DecodeError::Malformed(_))));
+}
+
+#[test]
+fn key_expressions_live_under_one_namespace() {
+    let keys = Keys::new("lab/run1").unwrap();
+    assert_eq!(keys.obs(), "timeless/lab/run1/perception/obs");
+    assert_eq!(keys.alive("plant"), "timeless/lab/run1/alive/plant");
+    assert_eq!(keys.node_of(&keys.alive("learner")), Some("learner"));
+    assert_eq!(keys.node_of("timeless/other/alive/learner"), None);
+    for bad in ["", "/a", "a/", "a//b", "a*", "a b", "$x"] {
+        assert!(Keys::new(bad).is_err(), "{bad:?} accepted");
+    }
+}
