@@ -5,9 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use timeless_core::intervals::IntervalKind;
-use timeless_core::learner::{GradientMethod, LearnerConfig, Method, PolicyKind};
-use timeless_core::model::FitMethod;
-use timeless_core::ode::Tolerances;
+use timeless_core::learner::{LearnerConfig, Method};
 
 use crate::grid::{Experiment, GridSpec};
 
@@ -81,90 +79,7 @@ pub struct ExpArgs {
     #[arg(long)]
     threads: Option<usize>,
     #[command(flatten)]
-    learner: LearnerArgs,
-}
-
-/// Learner settings shared by every run of the grid (defaults: `LearnerConfig::new`).
-#[derive(Debug, Args)]
-pub struct LearnerArgs {
-    /// Model fit: `ridge` (least squares) or `adam` (Algorithm 2's minibatch gradient descent).
-    #[arg(long, default_value = "ridge")]
-    fit: String,
-    /// Adam steps per model fit (with --fit adam).
-    #[arg(long, default_value_t = 500)]
-    fit_steps: usize,
-    /// Policy gradient steps per episode (N_steps of Algorithm 3).
-    #[arg(long, default_value_t = 50)]
-    policy_steps: usize,
-    /// Initial states x0 per policy gradient step.
-    #[arg(long, default_value_t = 8)]
-    batch: usize,
-    /// Adam learning rate of the policy.
-    #[arg(long, default_value_t = 0.3)]
-    policy_lr: f64,
-    /// Policy learning rate after e episodes: policy_lr / (1 + e / lr_decay_episodes).
-    #[arg(long, default_value_t = 30.0)]
-    lr_decay_episodes: f64,
-    /// Standard deviation of the exploration noise added to every control while collecting.
-    #[arg(long, default_value_t = 1.0)]
-    exploration_std: f64,
-    /// CT gradient: `adjoint` (continuous adjoint) or `backprop` (through the solver steps).
-    #[arg(long, default_value = "adjoint")]
-    gradient: String,
-    /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0) or `mlp:H` (tanh network, H hidden units).
-    #[arg(long, default_value = "linear")]
-    policy: String,
-    /// CT solver relative tolerance.
-    #[arg(long, default_value_t = 1e-6)]
-    rtol: f64,
-    /// CT solver absolute tolerance.
-    #[arg(long, default_value_t = 1e-8)]
-    atol: f64,
-}
-
-impl LearnerArgs {
-    /// Applies these settings to a learner configuration, validating each.
-    pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
-        config.fit = match self.fit.as_str() {
-            "ridge" => FitMethod::Ridge { lambda: 1e-6 },
-            "adam" => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
-            other => return Err(UsageError { field: "fit", reason: format!("`{other}` is not ridge or adam") }.into()),
-        };
-        config.gradient = match self.gradient.as_str() {
-            "adjoint" => GradientMethod::Adjoint,
-            "backprop" => GradientMethod::Backprop,
-            other => {
-                return Err(
-                    UsageError { field: "gradient", reason: format!("`{other}` is not adjoint or backprop") }.into()
-                )
-            }
-        };
-        config.policy = match self.policy.as_str() {
-            "linear" => PolicyKind::Linear { bias: false },
-            "affine" => PolicyKind::Linear { bias: true },
-            other => match other.strip_prefix("mlp:").map(str::parse::<usize>) {
-                Some(Ok(hidden)) if hidden > 0 => PolicyKind::Mlp { hidden },
-                _ => {
-                    return Err(UsageError {
-                        field: "policy",
-                        reason: format!("`{other}` is not linear, affine or mlp:H"),
-                    }
-                    .into())
-                }
-            },
-        };
-        config.policy_steps = self.policy_steps;
-        config.batch = self.batch;
-        config.policy_lr = self.policy_lr;
-        config.lr_decay_episodes = self.lr_decay_episodes;
-        config.exploration_std = self.exploration_std;
-        config.tolerances = Tolerances { rtol: self.rtol, atol: self.atol };
-        if self.fit_steps == 0 {
-            return Err(UsageError { field: "fit-steps", reason: "must be at least 1".into() }.into());
-        }
-        config.validate().map_err(|e| UsageError { field: "learner", reason: e.to_string() })?;
-        Ok(())
-    }
+    learner: timeless_core::learner::LearnerArgs,
 }
 
 /// Flags of `tasks`.

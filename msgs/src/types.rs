@@ -195,6 +195,11 @@ pub struct PolicyMsg {
 message!(PolicyMsg, |self| {
     finite("params", &self.params)?;
     finite("exploration_std", &[self.exploration_std])?;
+    if let PolicyKind::TimeVaryingLinear { knots, .. } = &self.kind {
+        if knots.is_empty() || knots.windows(2).any(|w| !(w[0] < w[1])) {
+            return Err(DecodeError::Malformed("knots must be non-empty and increasing".into()));
+        }
+    }
     if self.params.len() != self.kind.n_params() {
         return Err(DecodeError::Malformed(format!(
             "policy has {} parameters, its kind needs {}",

@@ -30,9 +30,16 @@ fn every_message_round_trips() {
     assert_eq!(decode::<Observation>(&encode(&o)).unwrap(), o);
     let p = policy();
     assert_eq!(decode::<PolicyMsg>(&encode(&p)).unwrap(), p);
-    let c = Command { header: Header::new(2, 0.3), episode: 3, obs_seq: Some(7), t: 0.3, u: vec![0.5], policy_version: 4 };
+    let c =
+        Command { header: Header::new(2, 0.3), episode: 3, obs_seq: Some(7), t: 0.3, u: vec![0.5], policy_version: 4 };
     assert_eq!(decode::<Command>(&encode(&c)).unwrap(), c);
-    let e = EpisodeEvent { header: Header::new(0, 0.0), episode: 1, kind: EpisodeKind::Start, policy_version: 2, samples: 0 };
+    let e = EpisodeEvent {
+        header: Header::new(0, 0.0),
+        episode: 1,
+        kind: EpisodeKind::Start,
+        policy_version: 2,
+        samples: 0,
+    };
     assert_eq!(decode::<EpisodeEvent>(&encode(&e)).unwrap(), e);
 }
 

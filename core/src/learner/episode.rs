@@ -93,6 +93,42 @@ impl Learner {
         &*self.policy
     }
 
+    /// CE's current gain, once a model has been fitted.
+    pub fn certainty_equivalent(&self) -> Option<&CertaintyEquivalentGain> {
+        self.ce.as_ref()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LearnerConfig {
+        &self.config
+    }
+
+    /// Restores a checkpoint: the buffer, the policy parameters and the episode count.
+    ///
+    /// The model is refitted from the buffer at the next `train`; optimiser moments restart.
+    pub fn restore(&mut self, transitions: Vec<Transition>, params: &[f64], episodes: usize) -> Result<()> {
+        if params.len() != self.policy.params().len() {
+            return Err(crate::CoreError::InvalidDimension {
+                field: "checkpoint params",
+                reason: format!("expected {} entries, got {}", self.policy.params().len(), params.len()),
+            });
+        }
+        self.buffer = ReplayBuffer::new(self.buffer.n(), self.buffer.m());
+        self.observe(transitions)?;
+        self.policy.params_mut().copy_from_slice(params);
+        self.episodes = episodes;
+        if self.config.method == Method::Ce && !self.buffer.is_empty() {
+            let model = self.regression.fit(&self.buffer, |tr| &tr.xdot, &mut self.rng)?;
+            self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, model.wx(), model.wu())?);
+        }
+        Ok(())
+    }
+
+    /// Marks one more episode done (for agents fed by `observe` + `train` instead of `run_episode`).
+    pub fn finish_episode(&mut self) {
+        self.episodes += 1;
+    }
+
     /// The replay buffer.
     pub fn buffer(&self) -> &ReplayBuffer {
         &self.buffer

@@ -3,10 +3,14 @@
 //! All three share data collection, the replay buffer, model fitting and the optimiser; only
 //! the policy-learning step differs (Section 4.1.2).
 
+#[cfg(feature = "cli")]
+mod args;
 mod config;
 mod episode;
 mod policy_step;
 
+#[cfg(feature = "cli")]
+pub use args::LearnerArgs;
 pub use config::{GradientMethod, LearnerConfig, Method, PolicyKind};
 pub use episode::{EpisodeOutcome, Learner};
 pub use policy_step::PolicyStep;

@@ -87,11 +87,10 @@ pub struct CertaintyEquivalentGain {
     pub model_optimum: RiccatiOptimum,
 }
 
-/// −Ṗ = A_clᵀP + PA_cl + Q + KᵀRK with K(t) from a model's Riccati gain, in reversed time.
+/// −Ṗ = A_clᵀP + PA_cl + Q + KᵀRK for a time-varying gain K(t), in reversed time.
 struct GainCostOde<'a> {
     task: &'a LqrTask,
-    gain: &'a RiccatiOptimum,
-    p_model: Vec<f64>,
+    gain: &'a mut dyn FnMut(f64, &mut DMatrix<f64>),
     k: DMatrix<f64>,
     a_cl: DMatrix<f64>,
 }
@@ -103,7 +102,7 @@ impl OdeSystem for GainCostOde<'_> {
 
     fn rhs(&mut self, s: f64, y: &[f64], dydt: &mut [f64]) {
         let n = self.task.n();
-        self.gain.gain_into(self.task.horizon - s, &mut self.p_model, &mut self.k);
+        (self.gain)(self.task.horizon - s, &mut self.k);
         self.a_cl.copy_from(&self.task.a);
         self.a_cl.gemm(1.0, &self.task.b, &self.k, 1.0);
         let p = DMatrixView::from_slice(y, n, n);
@@ -132,13 +131,22 @@ impl CertaintyEquivalentGain {
     /// The expected cost on the true `task` of applying this gain continuously.
     pub fn true_cost(&self, task: &LqrTask) -> Result<f64> {
         let n = task.n();
-        let mut sys = GainCostOde {
-            task,
-            gain: &self.model_optimum,
-            p_model: vec![0.0; n * n],
-            k: DMatrix::zeros(task.m(), n),
-            a_cl: DMatrix::zeros(n, n),
-        };
+        let mut p_model = vec![0.0; n * n];
+        time_varying_gain_cost(task, &mut |t, k| self.model_optimum.gain_into(t, &mut p_model, k))
+    }
+
+    /// K(t) of the model.
+    pub fn gain(&self, t: f64) -> DMatrix<f64> {
+        self.model_optimum.gain(t)
+    }
+}
+
+/// E[J] of u = K(t)x on the true `task`, x0 ~ N(0, I), from the Lyapunov differential equation;
+/// `gain(t, k)` writes K(t) into k (m×n). +∞ if the closed loop diverges.
+pub fn time_varying_gain_cost(task: &LqrTask, gain: &mut dyn FnMut(f64, &mut DMatrix<f64>)) -> Result<f64> {
+    {
+        let n = task.n();
+        let mut sys = GainCostOde { task, gain, k: DMatrix::zeros(task.m(), n), a_cl: DMatrix::zeros(n, n) };
         let mut y = vec![0.0; n * n];
         let mut opts = SolveOptions::dopri5(1e-8, 1e-10);
         if let crate::ode::StepControl::Adaptive(pi) = &mut opts.control {
@@ -151,10 +159,5 @@ impl CertaintyEquivalentGain {
             ) => Ok(f64::INFINITY),
             Err(e) => Err(e),
         }
-    }
-
-    /// K(t) of the model.
-    pub fn gain(&self, t: f64) -> DMatrix<f64> {
-        self.model_optimum.gain(t)
     }
 }

@@ -1,0 +1,84 @@
+//! The learner's settings as command-line flags (feature `cli`).
+
+use super::{GradientMethod, LearnerConfig, PolicyKind};
+use crate::error::{CoreError, Result};
+use crate::model::FitMethod;
+use crate::ode::Tolerances;
+
+/// The learner's settings as command-line flags (defaults: `LearnerConfig::new`), shared by
+/// `timeless-exp` and the learner node so every setting has one name everywhere.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LearnerArgs {
+    /// Model fit: `ridge` (least squares) or `adam` (Algorithm 2's minibatch gradient descent).
+    #[arg(long, default_value = "ridge")]
+    pub fit: String,
+    /// Adam steps per model fit (with --fit adam).
+    #[arg(long, default_value_t = 500)]
+    pub fit_steps: usize,
+    /// Policy gradient steps per episode (N_steps of Algorithm 3).
+    #[arg(long, default_value_t = 50)]
+    pub policy_steps: usize,
+    /// Initial states x0 per policy gradient step.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Adam learning rate of the policy.
+    #[arg(long, default_value_t = 0.3)]
+    pub policy_lr: f64,
+    /// Policy learning rate after e episodes: policy_lr / (1 + e / lr_decay_episodes).
+    #[arg(long, default_value_t = 30.0)]
+    pub lr_decay_episodes: f64,
+    /// Standard deviation of the exploration noise added to every control while collecting.
+    #[arg(long, default_value_t = 1.0)]
+    pub exploration_std: f64,
+    /// CT gradient: `adjoint` (continuous adjoint) or `backprop` (through the solver steps).
+    #[arg(long, default_value = "adjoint")]
+    pub gradient: String,
+    /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0) or `mlp:H` (tanh network, H hidden units).
+    #[arg(long, default_value = "linear")]
+    pub policy: String,
+    /// CT solver relative tolerance.
+    #[arg(long, default_value_t = 1e-6)]
+    pub rtol: f64,
+    /// CT solver absolute tolerance.
+    #[arg(long, default_value_t = 1e-8)]
+    pub atol: f64,
+}
+
+impl LearnerArgs {
+    /// Applies these settings to a learner configuration, validating each.
+    pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
+        let unknown = |field: &'static str, value: &str, expected: &'static str| CoreError::UnknownName {
+            field,
+            value: value.to_string(),
+            expected,
+        };
+        config.fit = match self.fit.as_str() {
+            "ridge" => FitMethod::Ridge { lambda: 1e-6 },
+            "adam" => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
+            other => return Err(unknown("fit", other, "ridge or adam")),
+        };
+        config.gradient = match self.gradient.as_str() {
+            "adjoint" => GradientMethod::Adjoint,
+            "backprop" => GradientMethod::Backprop,
+            other => return Err(unknown("gradient", other, "adjoint or backprop")),
+        };
+        config.policy = match self.policy.as_str() {
+            "linear" => PolicyKind::Linear { bias: false },
+            "affine" => PolicyKind::Linear { bias: true },
+            other => match other.strip_prefix("mlp:").map(str::parse::<usize>) {
+                Some(Ok(hidden)) if hidden > 0 => PolicyKind::Mlp { hidden },
+                _ => return Err(unknown("policy", other, "linear, affine or mlp:H")),
+            },
+        };
+        config.policy_steps = self.policy_steps;
+        config.batch = self.batch;
+        config.policy_lr = self.policy_lr;
+        config.lr_decay_episodes = self.lr_decay_episodes;
+        config.exploration_std = self.exploration_std;
+        config.tolerances = Tolerances { rtol: self.rtol, atol: self.atol };
+        if let FitMethod::Adam { steps, .. } = config.fit {
+            crate::error::nonzero("fit_steps", steps)?;
+        }
+        config.validate()
+    }
+}

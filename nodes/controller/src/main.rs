@@ -1,0 +1,18 @@
+//! `timeless-controller`: applies the latest policy to each observation.
+
+use clap::Parser;
+
+/// Applies the latest policy to each observation (with a watchdog and a safe command).
+#[derive(Debug, Parser)]
+#[command(name = "timeless-controller", version, about)]
+struct Cli {
+    #[command(flatten)]
+    config: timeless_controller::ControllerConfig,
+}
+
+#[tokio::main]
+async fn main() -> std::process::ExitCode {
+    timeless_node::init_logging();
+    let cli = Cli::parse();
+    timeless_node::exit_code(timeless_controller::run(cli.config).await)
+}

@@ -1,0 +1,153 @@
+//! The `Plant` trait — what another simulator implements — and the LQR plant.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Condvar, Mutex};
+
+use anyhow::Result;
+use nalgebra::{DMatrix, DVector};
+use timeless_core::evaluate::evaluate_policy;
+use timeless_core::lqr::{time_varying_gain_cost, LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
+use timeless_node::ControlLaw;
+
+/// The optimum, the best static gain's cost and J(u = 0), for normalising evaluations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct References {
+    /// J*.
+    pub optimum: f64,
+    /// The best static linear gain's cost.
+    pub static_optimum: f64,
+    /// J(u = 0).
+    pub zero_cost: f64,
+}
+
+/// A simulator the plant node can drive: zero-order hold between commands.
+pub trait Plant: Send {
+    /// The simulator's name (reported in `plant/spec`).
+    fn name(&self) -> &str;
+    /// State dimension.
+    fn n(&self) -> usize;
+    /// Control dimension.
+    fn m(&self) -> usize;
+    /// Episode horizon T.
+    fn horizon(&self) -> f64;
+    /// The stage cost's Q and R.
+    fn cost(&self) -> (&DMatrix<f64>, &DMatrix<f64>);
+    /// Starts an episode from x0 with u = 0.
+    fn reset(&mut self, x0: &[f64]);
+    /// Holds `u` from now on.
+    fn set_control(&mut self, u: &[f64]);
+    /// Advances by `h` seconds holding the current control.
+    fn advance(&mut self, h: f64) -> Result<()>;
+    /// The state.
+    fn state(&self) -> &[f64];
+    /// The control being held.
+    fn control(&self) -> &[f64];
+    /// ẋ = f(x, u) now.
+    fn derivative(&self) -> Vec<f64>;
+    /// The true expected cost of a control law, if this simulator can compute it.
+    fn evaluate(&self, law: &ControlLaw) -> Option<f64>;
+    /// Normalising references, if known (may block until computed).
+    fn references(&self) -> Option<References>;
+}
+
+/// ẋ = Ax + Bu from `LqrTask::random(n, m, seed)`, stepped exactly by the ZOH exponential.
+pub struct LqrPlant {
+    task: LqrTask,
+    x: DVector<f64>,
+    u: DVector<f64>,
+    zoh: HashMap<u64, ZohStep>,
+    refs: Arc<(Mutex<Option<References>>, Condvar)>,
+}
+
+impl LqrPlant {
+    /// The plant of task (n, m, seed); its references are computed on a background thread.
+    pub fn new(n: usize, m: usize, seed: u64) -> Result<Self> {
+        let task = LqrTask::random(n, m, seed)?;
+        let refs = Arc::new((Mutex::new(None), Condvar::new()));
+        let (task_bg, refs_bg) = (task.clone(), refs.clone());
+        std::thread::spawn(move || {
+            let computed = RiccatiOptimum::solve(&task_bg).and_then(|ric| {
+                let st = StaticOptimum::solve(&task_bg, &ric)?;
+                Ok(References { optimum: ric.cost, static_optimum: st.cost, zero_cost: task_bg.zero_cost() })
+            });
+            match computed {
+                Ok(r) => {
+                    *refs_bg.0.lock().expect("references lock") = Some(r);
+                    refs_bg.1.notify_all();
+                }
+                Err(e) => tracing::error!("computing the task's references failed: {e}"),
+            }
+        });
+        Ok(Self { x: DVector::zeros(n), u: DVector::zeros(m), task, zoh: HashMap::new(), refs })
+    }
+
+    /// The task.
+    pub fn task(&self) -> &LqrTask {
+        &self.task
+    }
+}
+
+impl Plant for LqrPlant {
+    fn name(&self) -> &str {
+        "lqr"
+    }
+    fn n(&self) -> usize {
+        self.task.n()
+    }
+    fn m(&self) -> usize {
+        self.task.m()
+    }
+    fn horizon(&self) -> f64 {
+        self.task.horizon
+    }
+    fn cost(&self) -> (&DMatrix<f64>, &DMatrix<f64>) {
+        (&self.task.q, &self.task.r)
+    }
+    fn reset(&mut self, x0: &[f64]) {
+        self.x = DVector::from_column_slice(x0);
+        self.u.fill(0.0);
+    }
+    fn set_control(&mut self, u: &[f64]) {
+        self.u.copy_from_slice(u);
+    }
+    fn advance(&mut self, h: f64) -> Result<()> {
+        if h <= 0.0 {
+            return Ok(());
+        }
+        if self.zoh.len() > 256 {
+            self.zoh.clear();
+        }
+        let task = &self.task;
+        let step = match self.zoh.entry(h.to_bits()) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(v) => v.insert(ZohStep::new(task, h)?),
+        };
+        self.x = step.apply(&self.x, &self.u);
+        Ok(())
+    }
+    fn state(&self) -> &[f64] {
+        self.x.as_slice()
+    }
+    fn control(&self) -> &[f64] {
+        self.u.as_slice()
+    }
+    fn derivative(&self) -> Vec<f64> {
+        self.task.derivative(self.x.as_slice(), self.u.as_slice())
+    }
+    fn evaluate(&self, law: &ControlLaw) -> Option<f64> {
+        match law {
+            ControlLaw::Feedback(p) => Some(evaluate_policy(&self.task, &**p)),
+            ControlLaw::TimeVarying { knots, gains } => time_varying_gain_cost(&self.task, &mut |t, k| {
+                k.copy_from(&timeless_node::interpolate_gain(knots, gains, t));
+            })
+            .ok(),
+        }
+    }
+    fn references(&self) -> Option<References> {
+        // Blocks until the background computation finishes (≈ 15 s for (64, 8)).
+        let (lock, ready) = &*self.refs;
+        let guard = lock.lock().ok()?;
+        let (guard, _) = ready.wait_timeout_while(guard, std::time::Duration::from_secs(120), |r| r.is_none()).ok()?;
+        *guard
+    }
+}
