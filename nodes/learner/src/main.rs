@@ -1,0 +1,18 @@
+//! `timeless-learner`: the agent.
+
+use clap::Parser;
+
+/// The agent: runs episodes, fits the model, trains and publishes the policy, checkpoints.
+#[derive(Debug, Parser)]
+#[command(name = "timeless-learner", version, about)]
+struct Cli {
+    #[command(flatten)]
+    config: timeless_learner::LearnerNodeConfig,
+}
+
+#[tokio::main]
+async fn main() -> std::process::ExitCode {
+    timeless_node::init_logging();
+    let cli = Cli::parse();
+    timeless_node::exit_code(timeless_learner::run(cli.config).await)
+}
