@@ -82,7 +82,8 @@ fn flag_value(node: &str, key: &str, v: &toml::Value) -> Result<Option<String>> 
 impl LaunchFile {
     /// Reads and checks a launch file.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("invalid value for `launch file`: cannot read {}", path.display()))?;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("invalid value for `launch file`: cannot read {}", path.display()))?;
         Self::parse(&text).with_context(|| format!("in {}", path.display()))
     }
 
@@ -97,7 +98,12 @@ impl LaunchFile {
                 bail!("invalid value for `dt`: {dt} (must be > 0)");
             }
         }
-        let tables = [("plant", raw.plant), ("perception", raw.perception), ("controller", raw.controller), ("learner", raw.learner)];
+        let tables = [
+            ("plant", raw.plant),
+            ("perception", raw.perception),
+            ("controller", raw.controller),
+            ("learner", raw.learner),
+        ];
         let mut nodes = Vec::new();
         for (name, table) in tables {
             let table = table.unwrap_or_default();

@@ -63,7 +63,9 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     }
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
-        None => std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?,
+        None => {
+            std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?
+        }
     };
     for node in &file.nodes {
         let bin = bin_dir.join(format!("timeless-{}", node.name));
@@ -85,26 +87,32 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             let port = if file.port == 0 { free_port()? } else { file.port };
             let endpoint = format!("tcp/127.0.0.1:{port}");
             let mut config = zenoh::Config::default();
-            let set = |c: &mut zenoh::Config, k: &str, v: &str| c.insert_json5(k, v).map_err(|e| anyhow!("zenoh config `{k}`: {e}"));
+            let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+                c.insert_json5(k, v).map_err(|e| anyhow!("zenoh config `{k}`: {e}"))
+            };
             set(&mut config, "mode", "\"router\"")?;
             set(&mut config, "scouting/multicast/enabled", "false")?;
             set(&mut config, "listen/endpoints", &format!("[\"{endpoint}\"]"))?;
             set(&mut config, "connect/endpoints", "[]")?;
-            let router = zenoh::open(config).await.map_err(|e| anyhow!("{e}")).context("starting the embedded router")?;
+            let router =
+                zenoh::open(config).await.map_err(|e| anyhow!("{e}")).context("starting the embedded router")?;
             eprintln!("[launch] embedded zenoh router on {endpoint}");
             (endpoint, Some(router))
         }
     };
     let session = {
         let mut config = zenoh::Config::default();
-        let set = |c: &mut zenoh::Config, k: &str, v: &str| c.insert_json5(k, v).map_err(|e| anyhow!("zenoh config `{k}`: {e}"));
+        let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+            c.insert_json5(k, v).map_err(|e| anyhow!("zenoh config `{k}`: {e}"))
+        };
         set(&mut config, "mode", "\"client\"")?;
         set(&mut config, "scouting/multicast/enabled", "false")?;
         set(&mut config, "connect/endpoints", &format!("[\"{endpoint}\"]"))?;
         zenoh::open(config).await.map_err(|e| anyhow!("{e}")).context("connecting the launcher")?
     };
     let keys = timeless_msgs::Keys::new(&file.ns).map_err(|e| anyhow!("{e}"))?;
-    let alive = session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(|e| anyhow!("{e}"))?;
+    let alive =
+        session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(|e| anyhow!("{e}"))?;
 
     let (exit_tx, mut exit_rx) = mpsc::unbounded_channel::<Exit>();
     let (pid_tx, mut pid_rx) = mpsc::unbounded_channel::<(String, u32)>();
@@ -131,6 +139,8 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let mut pids: Vec<(String, u32)> = Vec::new();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(120);
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    // Streams created once: a signal between two polls of a select loop is not lost.
+    let mut int = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
     let outcome: Result<Exit, &'static str> = loop {
         tokio::select! {
             sample = alive.recv_async() => {
@@ -155,7 +165,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             }
             Some(exit) = exit_rx.recv() => break Ok(exit),
             _ = tokio::time::sleep_until(deadline), if up.len() < file.nodes.len() => break Err("not every node came up within 120 s"),
-            _ = tokio::signal::ctrl_c() => break Err("interrupted"),
+            _ = int.recv() => break Err("interrupted"),
             _ = term.recv() => break Err("terminated"),
         }
     };
@@ -177,7 +187,10 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Ok(Exit::Failed { node, code }) => {
-            eprintln!("[launch] node `{node}` died ({}); stopped the stack", code.map_or("killed by a signal".into(), |c| format!("exit code {c}")));
+            eprintln!(
+                "[launch] node `{node}` died ({}); stopped the stack",
+                code.map_or("killed by a signal".into(), |c| format!("exit code {c}"))
+            );
             Ok(if code == Some(2) { ExitCode::from(2) } else { ExitCode::FAILURE })
         }
         Err("interrupted") | Err("terminated") => {
@@ -197,7 +210,8 @@ async fn stop_all(pids: &[(String, u32)]) {
     let deadline = tokio::time::Instant::now() + Duration::from_millis(1500);
     loop {
         // SAFETY: signal 0 only checks that the process exists.
-        let alive: Vec<_> = pids.iter().filter(|(_, pid)| unsafe { libc::kill(*pid as i32, 0) } == 0 && !is_zombie(*pid)).collect();
+        let alive: Vec<_> =
+            pids.iter().filter(|(_, pid)| unsafe { libc::kill(*pid as i32, 0) } == 0 && !is_zombie(*pid)).collect();
         if alive.is_empty() {
             return;
         }
@@ -214,7 +228,9 @@ async fn stop_all(pids: &[(String, u32)]) {
 }
 
 fn is_zombie(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).map(|s| s.split_whitespace().nth(2) == Some("Z")).unwrap_or(true)
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| s.split_whitespace().nth(2) == Some("Z"))
+        .unwrap_or(true)
 }
 
 /// Starts one node, forwards its output, restarts it per its policy.

@@ -15,9 +15,14 @@ use crate::CommonArgs;
 
 /// Logs to stderr, `RUST_LOG` style (default `info`).
 pub fn init_logging() {
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn".into());
-    let _ =
-        tracing_subscriber::fmt().with_env_filter(filter).with_target(false).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_target(false)
+        .with_ansi(ansi)
+        .with_writer(std::io::stderr)
+        .try_init();
 }
 
 /// A node of the stack.
@@ -32,22 +37,16 @@ pub struct Node {
     pub clock: ClockMode,
     malformed: Arc<AtomicU64>,
     seq: AtomicU64,
-    _token: LivelinessToken,
+    token: std::sync::Mutex<Option<LivelinessToken>>,
 }
 
 impl Node {
-    /// Opens the session and declares the liveliness token `timeless/<ns>/alive/<name>`.
+    /// Opens the session; [`Node::announce`] declares the liveliness token once the node's
+    /// subscriptions exist.
     pub async fn start(name: &str, args: &CommonArgs) -> Result<Self> {
         let keys = Keys::new(&args.ns).map_err(|e| anyhow!("invalid value for `ns`: {e}"))?;
         let config = args.zenoh_config()?;
         let session = zenoh::open(config).await.map_err(|e| anyhow!("{e}")).context("opening the zenoh session")?;
-        let token = session
-            .liveliness()
-            .declare_token(keys.alive(name))
-            .await
-            .map_err(|e| anyhow!("{e}"))
-            .context("declaring the liveliness token")?;
-        tracing::info!(node = name, ns = args.ns, "up");
         Ok(Self {
             name: name.to_string(),
             session,
@@ -55,8 +54,48 @@ impl Node {
             clock: args.clock.into(),
             malformed: Arc::new(AtomicU64::new(0)),
             seq: AtomicU64::new(0),
-            _token: token,
+            token: std::sync::Mutex::new(None),
         })
+    }
+
+    /// Declares `timeless/<ns>/alive/<name>`. Call it after declaring the node's subscribers:
+    /// the token travels the same link after them, so whoever sees it can publish to the node.
+    pub async fn announce(&self) -> Result<()> {
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(self.keys.alive(&self.name))
+            .await
+            .map_err(|e| anyhow!("{e}"))
+            .context("declaring the liveliness token")?;
+        *self.token.lock().expect("token lock") = Some(token);
+        tracing::info!(node = self.name, "up");
+        Ok(())
+    }
+
+    /// Waits until every node in `names` has announced itself.
+    pub async fn wait_for_nodes(&self, names: &[&str], timeout: Duration) -> Result<()> {
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(self.keys.alive_all())
+            .history(true)
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        let mut missing: std::collections::HashSet<&str> = names.iter().copied().collect();
+        let deadline = tokio::time::Instant::now() + timeout;
+        while !missing.is_empty() {
+            let sample = tokio::time::timeout_at(deadline, sub.recv_async())
+                .await
+                .map_err(|_| anyhow!("nodes {missing:?} did not come up within {timeout:?}"))?
+                .map_err(|e| anyhow!("{e}"))?;
+            if sample.kind() == zenoh::sample::SampleKind::Put {
+                if let Some(node) = self.keys.node_of(sample.key_expr().as_str()) {
+                    missing.remove(node);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// A fresh header with this node's next sequence number.

@@ -176,10 +176,13 @@ pub async fn run(config: ControllerConfig) -> Result<()> {
         None
     };
 
+    node.announce().await?;
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    // Streams created once: a signal between two polls of a select loop is not lost.
+    let mut int = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
     tokio::select! {
         _ = shutdown_rx.wait_for(|s| *s) => {}
-        _ = tokio::signal::ctrl_c() => {}
+        _ = int.recv() => {}
         _ = term.recv() => {}
     }
     for t in [Some(policy_task), Some(events_task), Some(obs_task), watchdog_task].into_iter().flatten() {

@@ -22,8 +22,8 @@ use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerArgs, LearnerConfig, Method, PolicyKind as CorePolicyKind};
 use timeless_core::model::Transition;
 use timeless_msgs::{
-    ClockMode, Command, EpisodeEvent, EpisodeKind, EpisodeRequest, Eval, Observation, PlantSpec, PlantState, PolicyKind,
-    PolicyMsg,
+    ClockMode, Command, EpisodeEvent, EpisodeKind, EpisodeRequest, Eval, Observation, PlantSpec, PlantState,
+    PolicyKind, PolicyMsg,
 };
 use timeless_node::{CommonArgs, Node};
 use tokio::sync::mpsc;
@@ -102,11 +102,14 @@ pub async fn run(config: LearnerNodeConfig) -> Result<()> {
 
     let (tx, mut rx) = mpsc::unbounded_channel::<Event>();
     let tasks = subscribe(&node, tx).await?;
+    node.announce().await?;
+    node.wait_for_nodes(&["plant", "perception", "controller"], Duration::from_secs(120)).await?;
     publish_policy(&node, &learner, &core_config, state.version, &spec).await?;
     println!("episode  eval_cost      optimum        ratio    interval min/mean/max (ms)  samples");
     for episode in state.episodes..config.episodes {
         let reset = EpisodeRequest { header: node.header(0.0), episode };
-        let _: PlantState = node.query(&node.keys.reset(), &reset, Duration::from_secs(30)).await.context("plant/reset")?;
+        let _: PlantState =
+            node.query(&node.keys.reset(), &reset, Duration::from_secs(30)).await.context("plant/reset")?;
         let start = EpisodeEvent {
             header: node.header(0.0),
             episode,
@@ -121,7 +124,8 @@ pub async fn run(config: LearnerNodeConfig) -> Result<()> {
         };
         let (obs, cmds, samples) = collect(&mut rx, episode, timeout).await?;
         let transitions = transitions(&obs, &cmds, method);
-        let hs: Vec<f64> = obs.windows(2).map(|w| (w[1].t_sample + w[1].latency) - (w[0].t_sample + w[0].latency)).collect();
+        let hs: Vec<f64> =
+            obs.windows(2).map(|w| (w[1].t_sample + w[1].latency) - (w[0].t_sample + w[0].latency)).collect();
         state.transitions.extend(transitions.iter().cloned());
         learner.observe(transitions)?;
         let train_seconds = learner.train()?;
@@ -285,7 +289,13 @@ async fn wait_eval(rx: &mut mpsc::UnboundedReceiver<Event>, version: u64) -> Res
     }
 }
 
-async fn publish_policy(node: &Node, learner: &Learner, config: &LearnerConfig, version: u64, spec: &PlantSpec) -> Result<()> {
+async fn publish_policy(
+    node: &Node,
+    learner: &Learner,
+    config: &LearnerConfig,
+    version: u64,
+    spec: &PlantSpec,
+) -> Result<()> {
     let (n, m) = (spec.n, spec.m);
     let (kind, params) = match (config.method, learner.certainty_equivalent()) {
         (Method::Ce, Some(ce)) => {
@@ -307,7 +317,8 @@ async fn publish_policy(node: &Node, learner: &Learner, config: &LearnerConfig, 
 }
 
 fn write_results(config: &LearnerNodeConfig, spec: &PlantSpec, method: Method, state: &Checkpoint) -> Result<()> {
-    let mut csv = String::from("episode,eval_cost,optimum,ratio,train_seconds,samples,interval_min,interval_mean,interval_max\n");
+    let mut csv =
+        String::from("episode,eval_cost,optimum,ratio,train_seconds,samples,interval_min,interval_mean,interval_max\n");
     for r in &state.rows {
         csv.push_str(&format!(
             "{},{},{},{},{},{},{},{},{}\n",

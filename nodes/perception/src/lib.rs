@@ -90,11 +90,14 @@ pub async fn run(config: PerceptionConfig) -> Result<()> {
         None
     };
     let events = node.session.declare_subscriber(node.keys.episode()).await.map_err(z)?;
+    node.announce().await?;
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    // Streams created once: a signal between two polls of a select loop is not lost.
+    let mut int = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
     loop {
         let sample = tokio::select! {
             s = events.recv_async() => match s { Ok(s) => s, Err(_) => break },
-            _ = tokio::signal::ctrl_c() => break,
+            _ = int.recv() => break,
             _ = term.recv() => break,
         };
         let Some(ev) = node.decode::<EpisodeEvent>("episode", &sample.payload().to_bytes()) else { continue };
@@ -147,7 +150,7 @@ async fn episode_sim(
     episode: u64,
 ) -> Result<u64> {
     let mut rng = rng_for(config.seed, episode);
-    let (mut t, mut delivered, mut waiting) = (0.0, 0u64, None);
+    let (mut t, mut delivered, mut waiting, mut index) = (0.0, 0u64, None, 0u64);
     let end = spec.horizon * (1.0 - 1e-9);
     while t < end {
         let sample_at = (t - config.latency).max(0.0);
@@ -156,8 +159,9 @@ async fn episode_sim(
         let dropped = config.drop > 0.0 && rng.random::<f64>() < config.drop;
         waiting = None;
         if !dropped {
+            // The id is the episode-local index: deterministic, unlike the publisher's counter.
             let obs = Observation {
-                header: node.header(t),
+                header: timeless_msgs::Header::new(index, t),
                 episode,
                 t_sample: state.t,
                 x: state.x,
@@ -169,6 +173,7 @@ async fn episode_sim(
             node.put(&node.keys.obs(), &obs).await?;
             delivered += 1;
         }
+        index += 1;
         t += schedule.sample(&mut rng);
     }
     // The plant must hold the last command too before the next episode's reset.
@@ -196,7 +201,7 @@ async fn episode_wall(
     let mut rng = rng_for(config.seed, episode);
     let start = tokio::time::Instant::now();
     let mut next = start;
-    let mut delivered = 0u64;
+    let (mut delivered, mut index) = (0u64, 0u64);
     loop {
         tokio::time::sleep_until(next).await;
         let Some(state) = latest.lock().await.clone() else {
@@ -221,7 +226,7 @@ async fn episode_wall(
             let now_ns = timeless_msgs::Header::new(0, 0.0).wall_time_ns;
             let age = now_ns.saturating_sub(state.header.wall_time_ns) as f64 * 1e-9;
             let obs = Observation {
-                header: node.header(state.t + age),
+                header: timeless_msgs::Header::new(index, state.t + age),
                 episode,
                 t_sample: state.t,
                 x: state.x,
@@ -232,6 +237,7 @@ async fn episode_wall(
             node.put(&node.keys.obs(), &obs).await?;
             delivered += 1;
         }
+        index += 1;
         next += Duration::from_secs_f64(schedule.sample(&mut rng));
     }
     Ok(delivered)

@@ -311,6 +311,7 @@ pub async fn run(config: PlantConfig) -> Result<()> {
         })
     };
 
+    node.announce().await?;
     wait_for_shutdown(&node).await?;
     for task in
         [Some(cmd_task), Some(spec_task), Some(reset_task), sample_task, ticker, Some(eval_task)].into_iter().flatten()
@@ -355,6 +356,8 @@ async fn lockstep_sample(sim: &Mutex<SimState>, arrived: &Notify, req: &SampleRe
 pub(crate) async fn wait_for_shutdown(node: &Node) -> Result<()> {
     let sub = node.session.declare_subscriber(node.keys.episode()).await.map_err(|e| anyhow!("{e}"))?;
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    // Streams created once: a signal between two polls of a select loop is not lost.
+    let mut int = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
     loop {
         tokio::select! {
             sample = sub.recv_async() => {
@@ -365,7 +368,7 @@ pub(crate) async fn wait_for_shutdown(node: &Node) -> Result<()> {
                     }
                 }
             }
-            _ = tokio::signal::ctrl_c() => return Ok(()),
+            _ = int.recv() => return Ok(()),
             _ = term.recv() => return Ok(()),
         }
     }

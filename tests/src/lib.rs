@@ -1,0 +1,181 @@
+//! Helpers for the end-to-end tests: find the binaries, write launch files, watch output.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// The folder holding the workspace's binaries (the test executable lives in its `deps/`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable");
+    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
+    for name in ["timeless-launch", "timeless-plant", "timeless-perception", "timeless-controller", "timeless-learner"]
+    {
+        assert!(
+            dir.join(name).exists(),
+            "{} missing: run `cargo build --release --workspace` before the tests (see README)",
+            dir.join(name).display()
+        );
+    }
+    dir
+}
+
+/// A fresh scratch folder and a namespace unique to this test and process.
+pub fn scratch(test: &str) -> (PathBuf, String) {
+    let ns = format!("e2e-{test}-{}", std::process::id());
+    let dir = std::env::temp_dir().join(&ns);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    (dir, ns)
+}
+
+/// A launch file for a small sim-time or wall-clock stack.
+pub fn launch_file(dir: &Path, name: &str, clock: &str, extra: &str) -> PathBuf {
+    let text = format!(
+        r#"name = "{name}"
+clock = "{clock}"
+dt = 0.01
+
+[plant]
+n = 4
+m = 2
+seed = 3
+
+[perception]
+intervals = "uniform"
+err = 2.0
+seed = 1
+
+[controller]
+seed = 2
+
+[learner]
+method = "ct"
+episodes = 15
+seed = 3
+err = 2.0
+{extra}
+"#
+    );
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).expect("launch file");
+    path
+}
+
+/// A running launcher whose output lines arrive on a channel.
+pub struct Launched {
+    /// The launcher process.
+    pub child: Child,
+    lines: mpsc::Receiver<String>,
+    /// Every line seen so far.
+    pub seen: Vec<String>,
+}
+
+impl Launched {
+    /// Starts `timeless-launch FILE --ns NS --runs-dir DIR [args]`.
+    pub fn start(file: &Path, ns: &str, runs: &Path, args: &[&str]) -> Self {
+        let mut child = Command::new(bin_dir().join("timeless-launch"))
+            .arg(file)
+            .args(["--ns", ns, "--runs-dir"])
+            .arg(runs)
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("starting timeless-launch");
+        let (tx, lines) = mpsc::channel();
+        for stream in [
+            Box::new(child.stdout.take().unwrap()) as Box<dyn std::io::Read + Send>,
+            Box::new(child.stderr.take().unwrap()),
+        ] {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Self { child, lines, seen: Vec::new() }
+    }
+
+    /// Waits for a line containing `needle` (the event), up to `timeout`.
+    pub fn wait_for(&mut self, needle: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if line.contains(needle) {
+                        return line;
+                    }
+                }
+                Err(_) => panic!("no line with {needle:?} within {timeout:?}; output:\n{}", self.seen.join("\n")),
+            }
+        }
+    }
+
+    /// Waits for the launcher to exit (collecting the rest of its output), up to `timeout`.
+    pub fn finish(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            while let Ok(line) = self.lines.try_recv() {
+                self.seen.push(line);
+            }
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                // Drain what the reader threads still hold.
+                while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
+                    self.seen.push(line);
+                }
+                return status;
+            }
+            assert!(Instant::now() < deadline, "launcher still running after {timeout:?}:\n{}", self.seen.join("\n"));
+            if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(50)) {
+                self.seen.push(line);
+            }
+        }
+    }
+
+    /// All output so far, one string.
+    pub fn output(&self) -> String {
+        self.seen.join("\n")
+    }
+}
+
+/// Pids of live processes whose command line contains `needle` (the unique namespace).
+pub fn processes_with(needle: &str) -> Vec<(u32, String)> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else { continue };
+        let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+        let zombie = std::fs::read_to_string(entry.path().join("stat"))
+            .map(|s| s.split_whitespace().nth(2) == Some("Z"))
+            .unwrap_or(true);
+        if text.contains(needle) && !zombie && pid != std::process::id() {
+            found.push((pid, text));
+        }
+    }
+    found
+}
+
+/// The eval.csv of the newest run in `runs`: (eval_cost, ratio, interval_min, interval_max) per episode.
+pub fn eval_rows(runs: &Path) -> Vec<(f64, f64, f64, f64)> {
+    let text = std::fs::read_to_string(runs.join("latest").join("eval.csv")).expect("eval.csv");
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            (f[1], f[3], f[6], f[8])
+        })
+        .collect()
+}
+
+/// Sends a signal to a process.
+pub fn signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on a pid this test found; no memory is touched.
+    unsafe { libc::kill(pid as i32, sig) };
+}
