@@ -38,6 +38,33 @@ fn timestamp() -> String {
     format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
 }
 
+/// Checks that every node binary exists; under `cargo run`, builds the missing ones first.
+fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
+    let missing: Vec<String> =
+        file.nodes.iter().map(|n| format!("timeless-{}", n.name)).filter(|b| !bin_dir.join(b).exists()).collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    let Some(cargo) = std::env::var_os("CARGO") else {
+        bail!("{} not found in {}: build them (cargo build --release --workspace)", missing.join(", "), bin_dir.display());
+    };
+    eprintln!("[launch] building {}", missing.join(", "));
+    let release = bin_dir.file_name().is_some_and(|n| n == "release");
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.arg("build");
+    if release {
+        cmd.arg("--release");
+    }
+    for b in &missing {
+        cmd.args(["-p", b]);
+    }
+    let status = cmd.status().context("running cargo build")?;
+    if !status.success() {
+        bail!("cargo build of {} failed", missing.join(", "));
+    }
+    Ok(())
+}
+
 fn free_port() -> Result<u16> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
     Ok(listener.local_addr()?.port())
@@ -67,12 +94,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?
         }
     };
-    for node in &file.nodes {
-        let bin = bin_dir.join(format!("timeless-{}", node.name));
-        if !bin.exists() {
-            bail!("{} not found: build the workspace first (cargo build --release --workspace)", bin.display());
-        }
-    }
+    ensure_binaries(&file, &bin_dir)?;
     let run_dir = cli.runs_dir.join(format!("{}-{}", file.name, timestamp()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let latest = cli.runs_dir.join("latest");

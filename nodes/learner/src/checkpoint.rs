@@ -26,6 +26,9 @@ pub struct EpisodeRow {
     pub interval_mean: f64,
     /// Largest control interval.
     pub interval_max: f64,
+    /// Wall seconds from Start to End (sim time: the stack's speed).
+    #[serde(default)]
+    pub collect_seconds: f64,
 }
 
 /// Everything needed to resume.

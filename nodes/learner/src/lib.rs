@@ -122,7 +122,9 @@ pub async fn run(config: LearnerNodeConfig) -> Result<()> {
             ClockMode::SimTime => Duration::from_secs(120),
             ClockMode::WallClock => Duration::from_secs_f64(spec.horizon + 15.0),
         };
+        let collect_start = std::time::Instant::now();
         let (obs, cmds, samples) = collect(&mut rx, episode, timeout).await?;
+        let collect_seconds = collect_start.elapsed().as_secs_f64();
         let transitions = transitions(&obs, &cmds, method);
         let hs: Vec<f64> =
             obs.windows(2).map(|w| (w[1].t_sample + w[1].latency) - (w[0].t_sample + w[0].latency)).collect();
@@ -144,6 +146,7 @@ pub async fn run(config: LearnerNodeConfig) -> Result<()> {
             interval_min: if hs.is_empty() { 0.0 } else { lo },
             interval_mean: mean,
             interval_max: hi,
+            collect_seconds,
         };
         println!(
             "{:>7}  {:<13.6} {:<13.6} {:<8.4} {:>6.2} / {:>6.2} / {:>6.2}           {}",
@@ -321,7 +324,7 @@ fn write_results(config: &LearnerNodeConfig, spec: &PlantSpec, method: Method, s
         String::from("episode,eval_cost,optimum,ratio,train_seconds,samples,interval_min,interval_mean,interval_max\n");
     for r in &state.rows {
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{}\n",
             r.episode,
             r.eval_cost,
             r.optimum,
@@ -330,7 +333,8 @@ fn write_results(config: &LearnerNodeConfig, spec: &PlantSpec, method: Method, s
             r.samples,
             r.interval_min,
             r.interval_mean,
-            r.interval_max
+            r.interval_max,
+            r.collect_seconds
         ));
     }
     checkpoint::write_atomic(&config.out.join("eval.csv"), csv.as_bytes())?;

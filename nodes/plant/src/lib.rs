@@ -5,5 +5,5 @@
 mod plant;
 mod sim;
 
-pub use plant::{LqrPlant, Plant, References};
+pub use plant::{evaluate_on, LqrPlant, Plant, References, ReferencesHandle};
 pub use sim::{run, PlantConfig};

@@ -46,8 +46,23 @@ pub trait Plant: Send {
     fn derivative(&self) -> Vec<f64>;
     /// The true expected cost of a control law, if this simulator can compute it.
     fn evaluate(&self, law: &ControlLaw) -> Option<f64>;
-    /// Normalising references, if known (may block until computed).
-    fn references(&self) -> Option<References>;
+    /// A handle that yields the normalising references (blocking until computed) without
+    /// holding the plant: the LQR references take ≈ 15 s for (64, 8).
+    fn references(&self) -> ReferencesHandle;
+}
+
+/// Waits for references computed in the background.
+#[derive(Debug, Clone)]
+pub struct ReferencesHandle(Arc<(Mutex<Option<References>>, Condvar)>);
+
+impl ReferencesHandle {
+    /// Blocks until the references are known (at most two minutes).
+    pub fn wait(&self) -> Option<References> {
+        let (lock, ready) = &*self.0;
+        let guard = lock.lock().ok()?;
+        let (guard, _) = ready.wait_timeout_while(guard, std::time::Duration::from_secs(120), |r| r.is_none()).ok()?;
+        *guard
+    }
 }
 
 /// ẋ = Ax + Bu from `LqrTask::random(n, m, seed)`, stepped exactly by the ZOH exponential.
@@ -135,19 +150,20 @@ impl Plant for LqrPlant {
         self.task.derivative(self.x.as_slice(), self.u.as_slice())
     }
     fn evaluate(&self, law: &ControlLaw) -> Option<f64> {
-        match law {
-            ControlLaw::Feedback(p) => Some(evaluate_policy(&self.task, &**p)),
-            ControlLaw::TimeVarying { knots, gains } => time_varying_gain_cost(&self.task, &mut |t, k| {
-                k.copy_from(&timeless_node::interpolate_gain(knots, gains, t));
-            })
-            .ok(),
-        }
+        evaluate_on(&self.task, law)
     }
-    fn references(&self) -> Option<References> {
-        // Blocks until the background computation finishes (≈ 15 s for (64, 8)).
-        let (lock, ready) = &*self.refs;
-        let guard = lock.lock().ok()?;
-        let (guard, _) = ready.wait_timeout_while(guard, std::time::Duration::from_secs(120), |r| r.is_none()).ok()?;
-        *guard
+    fn references(&self) -> ReferencesHandle {
+        ReferencesHandle(self.refs.clone())
+    }
+}
+
+/// The true expected cost of a control law on an LQR task, applied continuously.
+pub fn evaluate_on(task: &LqrTask, law: &ControlLaw) -> Option<f64> {
+    match law {
+        ControlLaw::Feedback(p) => Some(evaluate_policy(task, &**p)),
+        ControlLaw::TimeVarying { knots, gains } => time_varying_gain_cost(task, &mut |t, k| {
+            k.copy_from(&timeless_node::interpolate_gain(knots, gains, t));
+        })
+        .ok(),
     }
 }

@@ -68,6 +68,8 @@ struct SimState {
     pending: Vec<Command>,
     /// Sim time: observations of this episode whose command has arrived.
     answered: std::collections::HashSet<u64>,
+    /// Wall clock: observation-to-application delay of every command (seconds).
+    delays: Vec<f64>,
 }
 
 impl SimState {
@@ -133,6 +135,7 @@ pub async fn run(config: PlantConfig) -> Result<()> {
         started: Instant::now(),
         pending: Vec::new(),
         answered: Default::default(),
+        delays: Vec::new(),
     }));
     let arrived = Arc::new(Notify::new());
     let z = |e: zenoh::Error| anyhow!("{e}");
@@ -168,6 +171,9 @@ pub async fn run(config: PlantConfig) -> Result<()> {
                             tracing::error!("advancing the plant: {e}");
                         }
                         s.plant.set_control(&cmd.u);
+                        if cmd.obs_seq.is_some() {
+                            s.delays.push(now - cmd.t);
+                        }
                     }
                 }
             }
@@ -283,11 +289,13 @@ pub async fn run(config: PlantConfig) -> Result<()> {
                 };
                 let sim = sim.clone();
                 let evaluated = tokio::task::spawn_blocking(move || {
-                    let s = sim.blocking_lock();
-                    let cost = s.plant.evaluate(&law);
-                    drop(s);
-                    let refs = sim.blocking_lock().plant.references();
-                    (cost, refs)
+                    // Evaluate on a copy of the task: the simulation must not wait for this.
+                    let (plant_refs, task) = {
+                        let s = sim.blocking_lock();
+                        (s.plant.references(), s.plant.task().clone())
+                    };
+                    let cost = crate::plant::evaluate_on(&task, &law);
+                    (cost, plant_refs.wait())
                 })
                 .await;
                 let Ok((Some(eval_cost), Some(refs))) = evaluated else {
@@ -313,6 +321,7 @@ pub async fn run(config: PlantConfig) -> Result<()> {
 
     node.announce().await?;
     wait_for_shutdown(&node).await?;
+    log_delays(&sim.lock().await.delays);
     for task in
         [Some(cmd_task), Some(spec_task), Some(reset_task), sample_task, ticker, Some(eval_task)].into_iter().flatten()
     {
@@ -323,6 +332,25 @@ pub async fn run(config: PlantConfig) -> Result<()> {
         Err(node) => tracing::info!(malformed = node.malformed(), "shutting down"),
     }
     Ok(())
+}
+
+/// Logs the observation-to-application delay of the commands (wall clock).
+fn log_delays(delays: &[f64]) {
+    if delays.is_empty() {
+        return;
+    }
+    let mut d = delays.to_vec();
+    d.sort_by(f64::total_cmp);
+    let q = |p: f64| d[((d.len() - 1) as f64 * p).round() as usize] * 1e3;
+    let late = d.iter().filter(|&&x| x > 1e-3).count();
+    tracing::info!(
+        "command delay (observation to application): n={} p50={:.3}ms p99={:.3}ms max={:.3}ms late(>1ms)={}",
+        d.len(),
+        q(0.5),
+        q(0.99),
+        q(1.0),
+        late
+    );
 }
 
 /// Sim time: waits for the command answering `wait_for_obs`, then advances to `req.t`.
