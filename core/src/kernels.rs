@@ -195,6 +195,50 @@ fn with_transpose<R>(m: Operand<'_>, f: impl FnOnce(&[f64]) -> R) -> R {
     })
 }
 
+/// Which operand is read transposed.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    /// A·B.
+    NN,
+    /// Aᵀ·B.
+    TN,
+    /// A·Bᵀ.
+    NT,
+}
+
+fn product<SA, SB, SC>(
+    layout: Layout,
+    alpha: f64,
+    a: &Matrix<f64, Dyn, Dyn, SA>,
+    b: &Matrix<f64, Dyn, Dyn, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, Dyn, Dyn, SC>,
+) where
+    SA: nalgebra::Storage<f64, Dyn, Dyn>,
+    SB: nalgebra::Storage<f64, Dyn, Dyn>,
+    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
+{
+    let (rows, inner_a) = if layout == Layout::TN { (a.ncols(), a.nrows()) } else { a.shape() };
+    let (inner_b, cols) = if layout == Layout::NT { (b.ncols(), b.nrows()) } else { b.shape() };
+    assert_eq!(inner_a, inner_b, "inner dimensions of the product");
+    assert_eq!((rows, cols), c.shape(), "output shape of the product");
+    if let (Some(am), Some(bm)) = (contiguous(a), contiguous(b)) {
+        if let Some((cd, _, _)) = contiguous_mut(c) {
+            let mut run = |ad: &[f64], bd: &[f64]| gemm_slices(alpha, ad, bd, beta, cd, rows, inner_a, cols);
+            return match layout {
+                Layout::NN => run(am.0, bm.0),
+                Layout::TN => with_transpose(am, |at| run(at, bm.0)),
+                Layout::NT => with_transpose(bm, |bt| run(am.0, bt)),
+            };
+        }
+    }
+    match layout {
+        Layout::NN => c.gemm(alpha, a, b, beta),
+        Layout::TN => c.gemm_tr(alpha, a, b, beta),
+        Layout::NT => c.gemm(alpha, a, &b.transpose(), beta),
+    }
+}
+
 /// C = α·A·B + β·C.
 pub fn gemm<SA, SB, SC>(
     alpha: f64,
@@ -207,15 +251,7 @@ pub fn gemm<SA, SB, SC>(
     SB: nalgebra::Storage<f64, Dyn, Dyn>,
     SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
 {
-    assert_eq!((a.nrows(), b.ncols()), c.shape(), "gemm output shape");
-    assert_eq!(a.ncols(), b.nrows(), "gemm inner dimension");
-    match (contiguous(a), contiguous(b)) {
-        (Some((ad, rows, inner)), Some((bd, _, cols))) => match contiguous_mut(c) {
-            Some((cd, _, _)) => gemm_slices(alpha, ad, bd, beta, cd, rows, inner, cols),
-            None => c.gemm(alpha, a, b, beta),
-        },
-        _ => c.gemm(alpha, a, b, beta),
-    }
+    product(Layout::NN, alpha, a, b, beta, c)
 }
 
 /// C = α·Aᵀ·B + β·C.
@@ -230,15 +266,7 @@ pub fn gemm_tn<SA, SB, SC>(
     SB: nalgebra::Storage<f64, Dyn, Dyn>,
     SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
 {
-    assert_eq!((a.ncols(), b.ncols()), c.shape(), "gemm_tn output shape");
-    assert_eq!(a.nrows(), b.nrows(), "gemm_tn inner dimension");
-    match (contiguous(a), contiguous(b)) {
-        (Some(am), Some((bd, inner, cols))) => match contiguous_mut(c) {
-            Some((cd, rows, _)) => with_transpose(am, |at| gemm_slices(alpha, at, bd, beta, cd, rows, inner, cols)),
-            None => c.gemm_tr(alpha, a, b, beta),
-        },
-        _ => c.gemm_tr(alpha, a, b, beta),
-    }
+    product(Layout::TN, alpha, a, b, beta, c)
 }
 
 /// C = α·A·Bᵀ + β·C.
@@ -253,15 +281,7 @@ pub fn gemm_nt<SA, SB, SC>(
     SB: nalgebra::Storage<f64, Dyn, Dyn>,
     SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
 {
-    assert_eq!((a.nrows(), b.nrows()), c.shape(), "gemm_nt output shape");
-    assert_eq!(a.ncols(), b.ncols(), "gemm_nt inner dimension");
-    match (contiguous(a), contiguous(b)) {
-        (Some((ad, rows, inner)), Some(bm)) => match contiguous_mut(c) {
-            Some((cd, _, cols)) => with_transpose(bm, |bt| gemm_slices(alpha, ad, bt, beta, cd, rows, inner, cols)),
-            None => c.gemm(alpha, a, &b.transpose(), beta),
-        },
-        _ => c.gemm(alpha, a, &b.transpose(), beta),
-    }
+    product(Layout::NT, alpha, a, b, beta, c)
 }
 
 #[cfg(test)]

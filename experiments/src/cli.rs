@@ -75,6 +75,9 @@ pub struct ExpArgs {
     /// Output folder for results.json, results.csv and the figures.
     #[arg(long, default_value = "out")]
     out: PathBuf,
+    /// exp2 only: run every cell over the real processes (sim-time stacks via timeless-launch).
+    #[arg(long)]
+    stack: bool,
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -161,7 +164,14 @@ fn run_experiment(args: &ExpArgs, experiment: Experiment) -> Result<()> {
         rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("starting the thread pool")?;
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating output folder {}", args.out.display()))?;
-    let results = crate::grid::run(&spec)?;
+    let results = if args.stack {
+        if experiment != Experiment::Exp2 {
+            return Err(UsageError { field: "stack", reason: "only exp2 runs over the stack".into() }.into());
+        }
+        crate::stack::run(&spec, &args.out)?
+    } else {
+        crate::grid::run(&spec)?
+    };
     crate::results::write_all(&results, &args.out)?;
     crate::figures::draw_all(&results, &args.out)?;
     crate::results::print_summary(&results);

@@ -51,12 +51,17 @@ pub struct GridSpec {
 
 /// One cell of the grid.
 #[derive(Debug, Clone, Copy)]
-struct RunSpec {
-    method: Method,
-    n: usize,
-    m: usize,
-    intervals: IntervalDistribution,
-    seed: u64,
+pub struct RunSpec {
+    /// The learner.
+    pub method: Method,
+    /// State dimension.
+    pub n: usize,
+    /// Control dimension.
+    pub m: usize,
+    /// Control intervals.
+    pub intervals: IntervalDistribution,
+    /// Task seed.
+    pub seed: u64,
 }
 
 impl GridSpec {
@@ -80,7 +85,8 @@ impl GridSpec {
         }
     }
 
-    fn runs(&self) -> Vec<RunSpec> {
+    /// Every cell of the grid, largest tasks first.
+    pub fn runs(&self) -> Vec<RunSpec> {
         let mut runs = Vec::new();
         for (n, m, intervals) in self.settings() {
             for &method in &self.methods {

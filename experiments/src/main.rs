@@ -7,6 +7,7 @@ mod grid;
 mod peak_alloc;
 mod references;
 mod results;
+mod stack;
 
 use std::process::ExitCode;
 

@@ -46,7 +46,11 @@ fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
         return Ok(());
     }
     let Some(cargo) = std::env::var_os("CARGO") else {
-        bail!("{} not found in {}: build them (cargo build --release --workspace)", missing.join(", "), bin_dir.display());
+        bail!(
+            "{} not found in {}: build them (cargo build --release --workspace)",
+            missing.join(", "),
+            bin_dir.display()
+        );
     };
     eprintln!("[launch] building {}", missing.join(", "));
     let release = bin_dir.file_name().is_some_and(|n| n == "release");

@@ -1,0 +1,79 @@
+//! `exp2 --stack`: Experiment 2 over the real processes (sim time), through `timeless-launch`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{anyhow, bail, Context, Result};
+
+use crate::grid::GridSpec;
+use crate::results::{ExperimentResults, RunResult};
+
+/// The launcher next to this executable, built first when run under `cargo run`.
+fn launcher() -> Result<PathBuf> {
+    let dir =
+        std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?;
+    let bin = dir.join("timeless-launch");
+    if !bin.exists() {
+        let cargo = std::env::var_os("CARGO")
+            .ok_or_else(|| anyhow!("{} not found: cargo build --release --workspace", bin.display()))?;
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "-p", "timeless-launch"]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        if !cmd.status().context("building timeless-launch")?.success() {
+            bail!("building timeless-launch failed");
+        }
+    }
+    Ok(bin)
+}
+
+/// Runs every cell of the grid as a sim-time stack, one after the other.
+pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
+    let launcher = launcher()?;
+    let dir = out.join("stack");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let runs = spec.runs();
+    let mut results = Vec::with_capacity(runs.len());
+    for (i, run) in runs.iter().enumerate() {
+        let name = format!(
+            "{}-n{}-m{}-{}-e{}-s{}",
+            run.method.name(),
+            run.n,
+            run.m,
+            run.intervals.kind,
+            run.intervals.err,
+            run.seed
+        );
+        let file = dir.join(format!("{name}.toml"));
+        let kind = run.intervals.kind.to_string();
+        let text = format!(
+            "name = \"{name}\"\nclock = \"sim\"\ndt = {dt}\n\n[plant]\nn = {n}\nm = {m}\nseed = {seed}\n\n[perception]\nintervals = \"{kind}\"\nerr = {err}\nseed = {seed}\n\n[controller]\nseed = {seed}\n\n[learner]\nmethod = \"{method}\"\nepisodes = {episodes}\nseed = {seed}\nerr = {err}\nintervals = \"{kind}\"\n",
+            dt = run.intervals.dt,
+            n = run.n,
+            m = run.m,
+            seed = run.seed,
+            err = run.intervals.err,
+            method = run.method.name(),
+            episodes = spec.episodes,
+        );
+        std::fs::write(&file, text)?;
+        eprintln!("[{}/{}] {name}", i + 1, runs.len());
+        let ns = format!("exp-{}-{name}", std::process::id()).replace('.', "_");
+        let output = Command::new(&launcher)
+            .arg(&file)
+            .args(["--ns", &ns, "--runs-dir"])
+            .arg(dir.join("runs"))
+            .output()
+            .context("running timeless-launch")?;
+        std::fs::write(dir.join(format!("{name}.log")), [output.stdout.as_slice(), output.stderr.as_slice()].concat())?;
+        if !output.status.success() {
+            bail!("{name} failed ({}); see {}", output.status, dir.join(format!("{name}.log")).display());
+        }
+        let one = crate::results::read(&dir.join("runs/latest/results.json"))?;
+        let mut run_result: RunResult = one.runs.into_iter().next().ok_or_else(|| anyhow!("{name}: empty results"))?;
+        run_result.intervals = kind;
+        results.push(run_result);
+    }
+    Ok(ExperimentResults { experiment: "exp2-stack".into(), runs: results })
+}
