@@ -199,3 +199,20 @@ fn bad_values_exit_2_naming_the_field() {
     assert!(run.output().contains("launch file"), "{}", run.output());
     assert!(processes_with(&ns).is_empty());
 }
+
+#[test]
+fn the_controller_watchdog_sends_the_safe_command_when_observations_stop() {
+    let (dir, ns) = scratch("watchdog");
+    let file = launch_file(&dir, "watchdog", "wall", "");
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--episodes", "100"]);
+    run.wait_for("[learner]       0 ", Duration::from_secs(120));
+    // Freeze perception: observations stop, but no process dies.
+    let (pid, _) =
+        processes_with(&ns).into_iter().find(|(_, c)| c.contains("timeless-perception")).expect("perception");
+    signal(pid, libc::SIGSTOP);
+    run.wait_for("safe command", Duration::from_secs(10));
+    signal(pid, libc::SIGCONT);
+    signal(run.child.id(), libc::SIGINT);
+    run.finish(Duration::from_secs(10));
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
