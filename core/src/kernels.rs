@@ -239,50 +239,40 @@ fn product<SA, SB, SC>(
     }
 }
 
-/// C = α·A·B + β·C.
-pub fn gemm<SA, SB, SC>(
-    alpha: f64,
-    a: &Matrix<f64, Dyn, Dyn, SA>,
-    b: &Matrix<f64, Dyn, Dyn, SB>,
-    beta: f64,
-    c: &mut Matrix<f64, Dyn, Dyn, SC>,
-) where
-    SA: nalgebra::Storage<f64, Dyn, Dyn>,
-    SB: nalgebra::Storage<f64, Dyn, Dyn>,
-    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
-{
-    product(Layout::NN, alpha, a, b, beta, c)
+macro_rules! product_fn {
+    ($(#[$doc:meta])* $name:ident, $layout:expr) => {
+        $(#[$doc])*
+        pub fn $name<SA, SB, SC>(
+            alpha: f64,
+            a: &Matrix<f64, Dyn, Dyn, SA>,
+            b: &Matrix<f64, Dyn, Dyn, SB>,
+            beta: f64,
+            c: &mut Matrix<f64, Dyn, Dyn, SC>,
+        ) where
+            SA: nalgebra::Storage<f64, Dyn, Dyn>,
+            SB: nalgebra::Storage<f64, Dyn, Dyn>,
+            SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
+        {
+            product($layout, alpha, a, b, beta, c)
+        }
+    };
 }
 
-/// C = α·Aᵀ·B + β·C.
-pub fn gemm_tn<SA, SB, SC>(
-    alpha: f64,
-    a: &Matrix<f64, Dyn, Dyn, SA>,
-    b: &Matrix<f64, Dyn, Dyn, SB>,
-    beta: f64,
-    c: &mut Matrix<f64, Dyn, Dyn, SC>,
-) where
-    SA: nalgebra::Storage<f64, Dyn, Dyn>,
-    SB: nalgebra::Storage<f64, Dyn, Dyn>,
-    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
-{
-    product(Layout::TN, alpha, a, b, beta, c)
-}
-
-/// C = α·A·Bᵀ + β·C.
-pub fn gemm_nt<SA, SB, SC>(
-    alpha: f64,
-    a: &Matrix<f64, Dyn, Dyn, SA>,
-    b: &Matrix<f64, Dyn, Dyn, SB>,
-    beta: f64,
-    c: &mut Matrix<f64, Dyn, Dyn, SC>,
-) where
-    SA: nalgebra::Storage<f64, Dyn, Dyn>,
-    SB: nalgebra::Storage<f64, Dyn, Dyn>,
-    SC: nalgebra::StorageMut<f64, Dyn, Dyn>,
-{
-    product(Layout::NT, alpha, a, b, beta, c)
-}
+product_fn!(
+    /// C = α·A·B + β·C.
+    gemm,
+    Layout::NN
+);
+product_fn!(
+    /// C = α·Aᵀ·B + β·C.
+    gemm_tn,
+    Layout::TN
+);
+product_fn!(
+    /// C = α·A·Bᵀ + β·C.
+    gemm_nt,
+    Layout::NT
+);
 
 #[cfg(test)]
 mod tests {

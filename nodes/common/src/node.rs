@@ -178,6 +178,14 @@ impl Node {
         Err(last.unwrap_or_else(|| anyhow!("no reply from plant/spec")))
     }
 
+    /// Closes a node shared by tasks: the session closes when the last handle is gone.
+    pub async fn finish(node: Arc<Self>) {
+        match Arc::try_unwrap(node) {
+            Ok(node) => node.shutdown().await,
+            Err(node) => tracing::info!(malformed = node.malformed(), "shutting down"),
+        }
+    }
+
     /// Logs the malformed-message count and closes the session.
     pub async fn shutdown(self) {
         tracing::info!(node = self.name, malformed = self.malformed(), "shutting down");

@@ -188,9 +188,6 @@ pub async fn run(config: ControllerConfig) -> Result<()> {
     for t in [Some(policy_task), Some(events_task), Some(obs_task), watchdog_task].into_iter().flatten() {
         t.abort();
     }
-    match Arc::try_unwrap(node) {
-        Ok(node) => node.shutdown().await,
-        Err(node) => tracing::info!(malformed = node.malformed(), "shutting down"),
-    }
+    Node::finish(node).await;
     Ok(())
 }

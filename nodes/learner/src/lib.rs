@@ -180,10 +180,7 @@ pub async fn run(config: LearnerNodeConfig) -> Result<()> {
     for t in tasks {
         t.abort();
     }
-    match Arc::try_unwrap(node) {
-        Ok(node) => node.shutdown().await,
-        Err(node) => tracing::info!(malformed = node.malformed(), "shutting down"),
-    }
+    Node::finish(node).await;
     Ok(())
 }
 

@@ -130,10 +130,7 @@ pub async fn run(config: PerceptionConfig) -> Result<()> {
     if let Some(t) = state_task {
         t.abort();
     }
-    match Arc::try_unwrap(node) {
-        Ok(node) => node.shutdown().await,
-        Err(node) => tracing::info!(malformed = node.malformed(), "shutting down"),
-    }
+    Node::finish(node).await;
     Ok(())
 }
 

@@ -327,10 +327,7 @@ pub async fn run(config: PlantConfig) -> Result<()> {
     {
         task.abort();
     }
-    match Arc::try_unwrap(node) {
-        Ok(node) => node.shutdown().await,
-        Err(node) => tracing::info!(malformed = node.malformed(), "shutting down"),
-    }
+    Node::finish(node).await;
     Ok(())
 }
 
