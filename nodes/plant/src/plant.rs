@@ -72,6 +72,18 @@ pub struct LqrPlant {
     u: DVector<f64>,
     zoh: HashMap<u64, ZohStep>,
     refs: Arc<(Mutex<Option<References>>, Condvar)>,
+    /// Wall clock: time advances in whole quanta (the rest is carried), by binary powers of
+    /// exp(M·quantum), M = [[A, B], [0, 0]]: ≤ 40 matrix–vector products instead of one matrix
+    /// exponential per event.
+    quantum: Option<TimeQuantum>,
+}
+
+/// Cached powers exp(M·2^j·q) for quantised exact steps.
+struct TimeQuantum {
+    q: f64,
+    carry: f64,
+    powers: Vec<DMatrix<f64>>,
+    z: DVector<f64>,
 }
 
 impl LqrPlant {
@@ -81,6 +93,12 @@ impl LqrPlant {
         let refs = Arc::new((Mutex::new(None), Condvar::new()));
         let (task_bg, refs_bg) = (task.clone(), refs.clone());
         std::thread::spawn(move || {
+            // The references are bookkeeping: never let them take a core from the control loop.
+            // SAFETY: setpriority on this thread's own tid; no memory is touched.
+            unsafe {
+                let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                libc::setpriority(libc::PRIO_PROCESS, tid, 19);
+            }
             let computed = RiccatiOptimum::solve(&task_bg).and_then(|ric| {
                 let st = StaticOptimum::solve(&task_bg, &ric)?;
                 Ok(References { optimum: ric.cost, static_optimum: st.cost, zero_cost: task_bg.zero_cost() })
@@ -93,7 +111,23 @@ impl LqrPlant {
                 Err(e) => tracing::error!("computing the task's references failed: {e}"),
             }
         });
-        Ok(Self { x: DVector::zeros(n), u: DVector::zeros(m), task, zoh: HashMap::new(), refs })
+        Ok(Self { x: DVector::zeros(n), u: DVector::zeros(m), task, zoh: HashMap::new(), refs, quantum: None })
+    }
+
+    /// Advance time in whole multiples of `q` seconds (the remainder carries over), for cheap
+    /// exact steps of arbitrary real-time intervals.
+    pub fn with_time_quantum(mut self, q: f64) -> Result<Self> {
+        let (n, m) = (self.task.n(), self.task.m());
+        let mut block = DMatrix::zeros(n + m, n + m);
+        block.view_mut((0, 0), (n, n)).copy_from(&self.task.a);
+        block.view_mut((0, n), (n, m)).copy_from(&self.task.b);
+        let mut powers = vec![(block * q).exp()];
+        for j in 1..40 {
+            let next = &powers[j - 1] * &powers[j - 1];
+            powers.push(next);
+        }
+        self.quantum = Some(TimeQuantum { q, carry: 0.0, powers, z: DVector::zeros(n + m) });
+        Ok(self)
     }
 
     /// The task.
@@ -121,12 +155,30 @@ impl Plant for LqrPlant {
     fn reset(&mut self, x0: &[f64]) {
         self.x = DVector::from_column_slice(x0);
         self.u.fill(0.0);
+        if let Some(tq) = &mut self.quantum {
+            tq.carry = 0.0;
+        }
     }
     fn set_control(&mut self, u: &[f64]) {
         self.u.copy_from_slice(u);
     }
     fn advance(&mut self, h: f64) -> Result<()> {
         if h <= 0.0 {
+            return Ok(());
+        }
+        if let Some(tq) = &mut self.quantum {
+            tq.carry += h;
+            let steps = (tq.carry / tq.q).floor() as u64;
+            tq.carry -= steps as f64 * tq.q;
+            let n = self.x.len();
+            tq.z.rows_mut(0, n).copy_from(&self.x);
+            tq.z.rows_mut(n, self.u.len()).copy_from(&self.u);
+            for (j, power) in tq.powers.iter().enumerate() {
+                if steps >> j & 1 == 1 {
+                    tq.z = power * &tq.z;
+                }
+            }
+            self.x.copy_from(&tq.z.rows(0, n));
             return Ok(());
         }
         if self.zoh.len() > 256 {
@@ -165,5 +217,35 @@ pub fn evaluate_on(task: &LqrTask, law: &ControlLaw) -> Option<f64> {
             k.copy_from(&timeless_node::interpolate_gain(knots, gains, t));
         })
         .ok(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantised_steps_match_the_exact_exponential_and_carry_the_remainder() {
+        let mut exact = LqrPlant::new(4, 2, 1).unwrap();
+        let mut fast = LqrPlant::new(4, 2, 1).unwrap().with_time_quantum(1e-6).unwrap();
+        let x0 = [1.0, -0.5, 0.25, 2.0];
+        exact.reset(&x0);
+        fast.reset(&x0);
+        exact.set_control(&[0.3, -0.7]);
+        fast.set_control(&[0.3, -0.7]);
+        // 0.0123456789 s = 12345 µs + 0.6789 µs carried; then 0.3211 µs more completes a quantum.
+        fast.advance(0.012_345_678_9).unwrap();
+        exact.advance(0.012_345).unwrap();
+        let err = |a: &LqrPlant, b: &LqrPlant| {
+            a.state().iter().zip(b.state()).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
+        };
+        assert!(err(&fast, &exact) < 1e-10, "{}", err(&fast, &exact));
+        fast.advance(0.000_000_321_1 + 1e-12).unwrap();
+        exact.advance(0.000_001).unwrap();
+        assert!(err(&fast, &exact) < 1e-10, "{}", err(&fast, &exact));
+        // A long interval uses many powers.
+        fast.advance(0.987_654).unwrap();
+        exact.advance(0.987_654).unwrap();
+        assert!(err(&fast, &exact) < 1e-8 * exact.state().iter().map(|v| v.abs()).fold(1.0, f64::max));
     }
 }

@@ -111,7 +111,11 @@ fn state_msg(node: &Node, sim: &SimState) -> PlantState {
 pub async fn run(config: PlantConfig) -> Result<()> {
     config.validate()?;
     let node = Arc::new(Node::start("plant", &config.common).await?);
-    let plant = LqrPlant::new(config.n, config.m, config.seed)?;
+    let plant = match node.clock {
+        // Real time: events at arbitrary instants, stepped in exact 1 µs quanta.
+        ClockMode::WallClock => LqrPlant::new(config.n, config.m, config.seed)?.with_time_quantum(1e-6)?,
+        ClockMode::SimTime => LqrPlant::new(config.n, config.m, config.seed)?,
+    };
     let (n, m) = (config.n, config.m);
     let spec = {
         let (q, r) = plant.cost();
