@@ -318,7 +318,7 @@ async fn publish_policy(
 
 fn write_results(config: &LearnerNodeConfig, spec: &PlantSpec, method: Method, state: &Checkpoint) -> Result<()> {
     let mut csv =
-        String::from("episode,eval_cost,optimum,ratio,train_seconds,samples,interval_min,interval_mean,interval_max\n");
+        String::from("episode,eval_cost,optimum,ratio,train_seconds,samples,interval_min,interval_mean,interval_max,collect_seconds\n");
     for r in &state.rows {
         csv.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{}\n",
