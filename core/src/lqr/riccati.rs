@@ -144,20 +144,18 @@ impl CertaintyEquivalentGain {
 /// E[J] of u = K(t)x on the true `task`, x0 ~ N(0, I), from the Lyapunov differential equation;
 /// `gain(t, k)` writes K(t) into k (m×n). +∞ if the closed loop diverges.
 pub fn time_varying_gain_cost(task: &LqrTask, gain: &mut dyn FnMut(f64, &mut DMatrix<f64>)) -> Result<f64> {
-    {
-        let n = task.n();
-        let mut sys = GainCostOde { task, gain, k: DMatrix::zeros(task.m(), n), a_cl: DMatrix::zeros(n, n) };
-        let mut y = vec![0.0; n * n];
-        let mut opts = SolveOptions::dopri5(1e-8, 1e-10);
-        if let crate::ode::StepControl::Adaptive(pi) = &mut opts.control {
-            pi.max_steps = 20_000;
+    let n = task.n();
+    let mut sys = GainCostOde { task, gain, k: DMatrix::zeros(task.m(), n), a_cl: DMatrix::zeros(n, n) };
+    let mut y = vec![0.0; n * n];
+    let mut opts = SolveOptions::dopri5(1e-8, 1e-10);
+    if let crate::ode::StepControl::Adaptive(pi) = &mut opts.control {
+        pi.max_steps = 20_000;
+    }
+    match integrate(&mut sys, &opts, 0.0, task.horizon, &mut y, &mut NoObserver) {
+        Ok(_) => Ok(DMatrixView::from_slice(&y, n, n).trace()),
+        Err(CoreError::Diverged { .. } | CoreError::StepSizeTooSmall { .. } | CoreError::MaxStepsExceeded { .. }) => {
+            Ok(f64::INFINITY)
         }
-        match integrate(&mut sys, &opts, 0.0, task.horizon, &mut y, &mut NoObserver) {
-            Ok(_) => Ok(DMatrixView::from_slice(&y, n, n).trace()),
-            Err(
-                CoreError::Diverged { .. } | CoreError::StepSizeTooSmall { .. } | CoreError::MaxStepsExceeded { .. },
-            ) => Ok(f64::INFINITY),
-            Err(e) => Err(e),
-        }
+        Err(e) => Err(e),
     }
 }

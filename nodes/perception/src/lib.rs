@@ -175,12 +175,7 @@ async fn episode_sim(
     }
     // The plant must hold the last command too before the next episode's reset.
     if let Some(k) = waiting {
-        let req = SampleRequest {
-            header: node.header(spec.horizon),
-            episode,
-            t: spec.horizon.max(t.min(spec.horizon)),
-            wait_for_obs: Some(k),
-        };
+        let req = SampleRequest { header: node.header(spec.horizon), episode, t: spec.horizon, wait_for_obs: Some(k) };
         let _: PlantState = node.query(&node.keys.sample(), &req, Duration::from_secs(60)).await?;
     }
     Ok(delivered)

@@ -187,11 +187,10 @@ pub async fn run(config: PlantConfig) -> Result<()> {
     // plant/spec.
     let spec_q = node.session.declare_queryable(node.keys.spec()).await.map_err(z)?;
     let spec_task = {
-        let (node, spec) = (node.clone(), spec.clone());
+        let spec = spec.clone();
         tokio::spawn(async move {
             while let Ok(query) = spec_q.recv_async().await {
                 let _ = query.reply(query.key_expr().clone(), timeless_msgs::encode(&spec)).await;
-                let _ = &node;
             }
         })
     };
