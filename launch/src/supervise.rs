@@ -141,6 +141,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(|e| anyhow!("{e}"))?;
 
     let (exit_tx, mut exit_rx) = mpsc::unbounded_channel::<Exit>();
+    let stopping = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (pid_tx, mut pid_rx) = mpsc::unbounded_channel::<(String, u32)>();
     let mut supervisors = Vec::new();
     for node in file.nodes.clone() {
@@ -156,6 +157,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             run_dir: run_dir.clone(),
             exit_tx: exit_tx.clone(),
             pid_tx: pid_tx.clone(),
+            stopping: stopping.clone(),
         };
         supervisors.push(tokio::spawn(ctx.supervise()));
     }
@@ -199,10 +201,34 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         pids.retain(|(n, _)| n != &p.0);
         pids.push(p);
     }
-    for s in &supervisors {
-        s.abort();
+    // One death often takes others with it (their queries fail): name every node that died
+    // around the same moment, not just whichever exit was reaped first.
+    let mut also_failed = Vec::new();
+    if let Ok(Exit::Failed { .. }) = &outcome {
+        let grace = tokio::time::Instant::now() + Duration::from_millis(300);
+        while let Ok(Some(exit)) = tokio::time::timeout_at(grace, exit_rx.recv()).await {
+            if let Exit::Failed { node, code } = exit {
+                also_failed.push((node, code));
+            }
+        }
+    }
+    // Stop: no more restarts; children that got Shutdown exit by themselves, the rest get
+    // SIGTERM then SIGKILL; then wait for the supervisors so every last log line is forwarded.
+    stopping.store(true, std::sync::atomic::Ordering::SeqCst);
+    if matches!(outcome, Ok(Exit::Done)) {
+        let settle = tokio::time::Instant::now() + Duration::from_millis(1000);
+        for s in &mut supervisors {
+            let _ = tokio::time::timeout_at(settle, s).await;
+        }
+        supervisors.retain(|s| !s.is_finished());
     }
     stop_all(&pids).await;
+    let flush = tokio::time::Instant::now() + Duration::from_millis(300);
+    for s in &mut supervisors {
+        if s.is_finished() || tokio::time::timeout_at(flush, &mut *s).await.is_err() {
+            s.abort();
+        }
+    }
     let _ = session.close().await;
     for file_name in ["results.json", "eval.csv"] {
         let _ = std::fs::copy(run_dir.join("learner").join(file_name), run_dir.join(file_name));
@@ -227,13 +253,13 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
-/// SIGTERM to every child, SIGKILL to those still running after 1.5 s.
+/// SIGTERM to every child, SIGKILL to those still running after 1.4 s.
 async fn stop_all(pids: &[(String, u32)]) {
     for (_, pid) in pids {
         // SAFETY: kill(2) on a child pid we started; no memory is touched.
         unsafe { libc::kill(*pid as i32, libc::SIGTERM) };
     }
-    let deadline = tokio::time::Instant::now() + Duration::from_millis(1500);
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(1400);
     loop {
         // SAFETY: signal 0 only checks that the process exists.
         let alive: Vec<_> =
@@ -267,6 +293,7 @@ struct Supervisor {
     run_dir: PathBuf,
     exit_tx: mpsc::UnboundedSender<Exit>,
     pid_tx: mpsc::UnboundedSender<(String, u32)>,
+    stopping: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Supervisor {
@@ -345,6 +372,7 @@ impl Supervisor {
                 return;
             }
             match self.node.restart {
+                _ if self.stopping.load(std::sync::atomic::Ordering::SeqCst) => return,
                 Restart::OnFailure(max) if restarts < max && code != Some(2) => {
                     restarts += 1;
                     eprintln!("[launch] {name} died ({code:?}); restart {restarts}/{max}");
