@@ -216,3 +216,23 @@ fn the_controller_watchdog_sends_the_safe_command_when_observations_stop() {
     run.finish(Duration::from_secs(10));
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
+
+#[test]
+fn connect_uses_an_external_router_instead_of_the_embedded_one() {
+    let (dir, ns) = scratch("connect");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let _router = rt.block_on(async {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("mode", "\"router\"").unwrap();
+        config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        config.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+        zenoh::open(config).await.unwrap()
+    });
+    let file = launch_file(&dir, "connect", "sim", "");
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--episodes", "2", "--connect", &endpoint]);
+    assert!(run.finish(Duration::from_secs(120)).success(), "{}", run.output());
+    assert!(!run.output().contains("embedded zenoh router"), "{}", run.output());
+    assert_eq!(eval_rows(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
+}
