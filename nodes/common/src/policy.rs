@@ -62,32 +62,70 @@ impl ControlLaw {
     }
 
     /// u = π(t, x).
+    ///
+    /// Runs in the controller's observation callback: the returned vector is the only
+    /// allocation (the linear policy needs no scratch, and no gain matrix is interpolated).
     pub fn control(&self, t: f64, x: &[f64]) -> Vec<f64> {
+        let xv = DMatrixView::from_slice(x, x.len(), 1);
         match self {
             Self::Feedback(p) => {
                 let m = p.n_outputs();
-                let mut u = DMatrix::zeros(m, 1);
+                let mut u = vec![0.0; m];
                 let mut scratch = vec![0.0; p.scratch_len(1)];
-                p.forward(DMatrixView::from_slice(x, x.len(), 1), u.as_view_mut(), &mut scratch);
-                u.as_slice().to_vec()
+                p.forward(xv, nalgebra::DMatrixViewMut::from_slice(&mut u, m, 1), &mut scratch);
+                u
             }
             Self::TimeVarying { knots, gains } => {
-                let k = interpolate(knots, gains, t);
-                (k * nalgebra::DVector::from_column_slice(x)).as_slice().to_vec()
+                // u = (1 − w)·K_i x + w·K_{i+1} x, the same as interpolating K first.
+                let m = gains[0].nrows();
+                let mut u = vec![0.0; m];
+                let mut out = nalgebra::DMatrixViewMut::from_slice(&mut u, m, 1);
+                let (i, w) = bracket(knots, t);
+                out.gemm(1.0 - w, &gains[i], &xv, 0.0);
+                if w > 0.0 {
+                    out.gemm(w, &gains[i + 1], &xv, 1.0);
+                }
+                u
             }
         }
     }
 }
 
-/// K(t) linear between knots, constant outside.
-pub fn interpolate(knots: &[f64], gains: &[DMatrix<f64>], t: f64) -> DMatrix<f64> {
+/// The knot interval of t and the weight of its right end (0 outside the knots: constant there).
+fn bracket(knots: &[f64], t: f64) -> (usize, f64) {
     let i = knots.partition_point(|&s| s <= t);
     if i == 0 {
-        return gains[0].clone();
+        (0, 0.0)
+    } else if i >= knots.len() {
+        (knots.len() - 1, 0.0)
+    } else {
+        (i - 1, (t - knots[i - 1]) / (knots[i] - knots[i - 1]))
     }
-    if i >= knots.len() {
-        return gains[knots.len() - 1].clone();
+}
+
+/// K(t) linear between knots, constant outside.
+pub fn interpolate(knots: &[f64], gains: &[DMatrix<f64>], t: f64) -> DMatrix<f64> {
+    match bracket(knots, t) {
+        (i, w) if w > 0.0 => &gains[i] * (1.0 - w) + &gains[i + 1] * w,
+        (i, _) => gains[i].clone(),
     }
-    let w = (t - knots[i - 1]) / (knots[i] - knots[i - 1]);
-    &gains[i - 1] * (1.0 - w) + &gains[i] * w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_varying_control_equals_the_interpolated_gain_times_x() {
+        let knots = vec![0.0, 0.5, 1.0];
+        let gains: Vec<DMatrix<f64>> =
+            (0..3).map(|g| DMatrix::from_fn(2, 3, |i, j| (g * 7 + i * 3 + j) as f64 * 0.1 - 0.4)).collect();
+        let law = ControlLaw::TimeVarying { knots: knots.clone(), gains: gains.clone() };
+        let x = [0.3, -1.2, 0.7];
+        for &t in &[-0.1, 0.0, 0.2, 0.5, 0.8, 1.0, 1.3] {
+            let expected = interpolate(&knots, &gains, t) * nalgebra::DVector::from_column_slice(&x);
+            let got = law.control(t, &x);
+            assert!(got.iter().zip(expected.iter()).all(|(a, b)| (a - b).abs() < 1e-12), "t = {t}");
+        }
+    }
 }
