@@ -1,22 +1,36 @@
 //! The true environment of Algorithm 1: exact ZOH rollouts with irregular control intervals.
 
-use std::collections::HashMap;
-
 use nalgebra::DVector;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::Result;
 use crate::intervals::IntervalDistribution;
-use crate::lqr::{LqrTask, ZohStep};
+use crate::lqr::LqrTask;
 use crate::model::Transition;
+use crate::simulator::{LqrSimulator, Simulator};
 
 /// The simulated plant: holds each control for its interval and steps exactly.
 #[derive(Debug, Clone)]
 pub struct Environment {
     /// The true task (the agent only sees its Q, R, T and the reset distribution).
     pub task: LqrTask,
-    zoh_cache: HashMap<u64, ZohStep>,
+    sim: LqrSimulatorBox,
+}
+
+/// The simulator, boxed so the environment stays `Debug` and `Clone`.
+struct LqrSimulatorBox(LqrSimulator);
+
+impl std::fmt::Debug for LqrSimulatorBox {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LqrSimulator")
+    }
+}
+
+impl Clone for LqrSimulatorBox {
+    fn clone(&self) -> Self {
+        Self(LqrSimulator::new(self.0.task().clone()))
+    }
 }
 
 /// What one episode of data collection saw.
@@ -31,18 +45,8 @@ pub struct Rollout {
 impl Environment {
     /// An environment simulating `task`.
     pub fn new(task: LqrTask) -> Self {
-        Self { task, zoh_cache: HashMap::new() }
-    }
-
-    fn zoh(&mut self, h: f64) -> Result<&ZohStep> {
-        if self.zoh_cache.len() > 64 {
-            self.zoh_cache.clear();
-        }
-        let task = &self.task;
-        match self.zoh_cache.entry(h.to_bits()) {
-            std::collections::hash_map::Entry::Occupied(e) => Ok(e.into_mut()),
-            std::collections::hash_map::Entry::Vacant(v) => Ok(v.insert(ZohStep::new(task, h)?)),
-        }
+        let sim = LqrSimulatorBox(LqrSimulator::new(task.clone()));
+        Self { task, sim }
     }
 
     /// Rolls out one episode from x0 ~ N(0, I): at each decision time t the agent's
@@ -63,8 +67,12 @@ impl Environment {
         while horizon - t > tail {
             let h = intervals.sample(rng).min(horizon - t);
             let u = act(t, &x);
-            let xdot = &self.task.a * &x + &self.task.b * &u;
-            let x_next = self.zoh(h)?.apply(&x, &u);
+            let sim = &mut self.sim.0;
+            sim.reset(x.as_slice());
+            sim.set_control(u.as_slice());
+            let xdot = DVector::from_vec(sim.derivative());
+            sim.advance(h)?;
+            let x_next = DVector::from_column_slice(sim.state());
             out.cost += self.task.stage_cost(x.as_slice(), u.as_slice()) * h;
             out.transitions.push(Transition {
                 t,

@@ -7,10 +7,10 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{CoreError, Result};
 use crate::gradient::ClosedLoopCost;
-use crate::lqr::{affine_policy_cost, LqrTask};
+use crate::lqr::{affine_policy_cost, time_varying_gain_cost, LqrTask};
 use crate::model::AffineModel;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
-use crate::policy::Policy;
+use crate::policy::{ControlLaw, Policy};
 
 /// A Monte-Carlo estimate: mean and its standard error.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +27,19 @@ pub fn evaluate_policy(task: &LqrTask, policy: &dyn Policy) -> f64 {
     match policy.as_affine() {
         Some((k, k0)) => affine_policy_cost(task, &k, &k0),
         None => monte_carlo_cost(task, policy, 512, 0).map(|e| e.mean).unwrap_or(f64::INFINITY),
+    }
+}
+
+/// E[J] of any control law applied continuously on the true task (+∞ if it diverges).
+pub fn evaluate_law(task: &LqrTask, law: &ControlLaw) -> f64 {
+    match law {
+        ControlLaw::Feedback(p) => evaluate_policy(task, &**p),
+        ControlLaw::TimeVarying { .. } => {
+            time_varying_gain_cost(task, &mut |t, k| {
+                law.gain_at(t, k);
+            })
+            .unwrap_or(f64::INFINITY)
+        }
     }
 }
 

@@ -1,18 +1,21 @@
 //! Distributions of the control interval: how inconsistent time discretisation is simulated.
 
 use rand::Rng;
-use rand_distr::{Distribution, Exp};
+use rand_distr::{Distribution, Exp, Normal};
 
 use crate::error::{positive, CoreError, Result};
 
 /// The family an interval is drawn from.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum IntervalKind {
     /// U[dt/e, dt·e] (the paper's Experiment 2; e = 1 is consistent).
     Uniform,
     /// Exponential with mean dt (harsher: no lower bound).
     Exponential,
+    /// N(dt, (jitter·dt)²), truncated below at dt/10.
+    Normal,
 }
 
 impl std::str::FromStr for IntervalKind {
@@ -21,9 +24,12 @@ impl std::str::FromStr for IntervalKind {
         match s {
             "uniform" => Ok(Self::Uniform),
             "exponential" => Ok(Self::Exponential),
-            _ => {
-                Err(CoreError::UnknownName { field: "intervals", value: s.into(), expected: "uniform or exponential" })
-            }
+            "normal" => Ok(Self::Normal),
+            _ => Err(CoreError::UnknownName {
+                field: "intervals",
+                value: s.into(),
+                expected: "uniform, exponential or normal",
+            }),
         }
     }
 }
@@ -33,6 +39,7 @@ impl std::fmt::Display for IntervalKind {
         f.write_str(match self {
             Self::Uniform => "uniform",
             Self::Exponential => "exponential",
+            Self::Normal => "normal",
         })
     }
 }
@@ -46,6 +53,9 @@ pub struct IntervalDistribution {
     pub err: f64,
     /// The family.
     pub kind: IntervalKind,
+    /// Relative standard deviation (normal only).
+    #[serde(default)]
+    pub jitter: f64,
 }
 
 /// Exponential draws are floored here so an episode always ends.
@@ -58,7 +68,15 @@ impl IntervalDistribution {
         if !(err.is_finite() && err >= 1.0) {
             return Err(CoreError::InvalidParameter { field: "err", value: err, reason: "must be finite and >= 1" });
         }
-        Ok(Self { dt, err, kind })
+        Ok(Self { dt, err, kind, jitter: 0.0 })
+    }
+
+    /// N(dt, (jitter·dt)²) intervals, truncated below at dt/10.
+    pub fn normal(dt: f64, jitter: f64) -> Result<Self> {
+        if !(jitter.is_finite() && jitter >= 0.0) {
+            return Err(CoreError::InvalidParameter { field: "jitter", value: jitter, reason: "must be finite and >= 0" });
+        }
+        Ok(Self { jitter, ..Self::new(IntervalKind::Normal, dt, 1.0)? })
     }
 
     /// Consistent intervals of exactly dt.
@@ -74,6 +92,10 @@ impl IntervalDistribution {
             IntervalKind::Exponential => {
                 let exp = Exp::new(1.0 / self.dt).expect("dt validated > 0");
                 exp.sample(rng).max(MIN_INTERVAL)
+            }
+            IntervalKind::Normal => {
+                let normal = Normal::new(self.dt, self.jitter * self.dt).expect("jitter validated >= 0");
+                normal.sample(rng).max(self.dt / 10.0)
             }
         }
     }

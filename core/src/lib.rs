@@ -16,5 +16,8 @@ pub mod model;
 pub mod ode;
 pub mod optim;
 pub mod policy;
+pub mod record;
+pub mod seeds;
+pub mod simulator;
 
 pub use error::{CoreError, Result};

@@ -1,7 +1,7 @@
 //! The Adam optimiser (Kingma & Ba), shared by model fitting and policy learning.
 
-/// Adam state for a flat parameter vector.
-#[derive(Debug, Clone, PartialEq)]
+/// Adam state for a flat parameter vector (serialisable: a checkpoint keeps the moments).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Adam {
     /// Learning rate α.
     pub lr: f64,
@@ -32,6 +32,16 @@ impl Adam {
             *v = self.beta2 * *v + (1.0 - self.beta2) * g * g;
             *p -= self.lr * (*m / bc1) / ((*v / bc2).sqrt() + self.eps);
         }
+    }
+
+    /// Number of parameters.
+    pub fn len(&self) -> usize {
+        self.m.len()
+    }
+
+    /// Whether there are no parameters.
+    pub fn is_empty(&self) -> bool {
+        self.m.is_empty()
     }
 
     /// Number of steps taken.

@@ -67,11 +67,12 @@ pub struct ExpArgs {
     #[arg(long)]
     quick: bool,
     /// Methods to run, comma separated: ct (continuous time), dt (discrete-time baseline), ce (certainty equivalence).
-    #[arg(long, default_value = "ct,dt,ce", value_delimiter = ',')]
-    methods: Vec<String>,
-    /// Interval distribution for the inconsistent runs: uniform U[dt/e, dt·e] or exponential (mean dt).
-    #[arg(long, default_value = "uniform")]
-    intervals: String,
+    #[arg(long, value_enum, default_value = "ct,dt,ce", value_delimiter = ',')]
+    methods: Vec<Method>,
+    /// Interval distribution for the inconsistent runs: uniform U[dt/e, dt·e], exponential (mean dt)
+    /// or normal (N(dt, (0.25·dt)²)).
+    #[arg(long, value_enum, default_value = "uniform")]
+    intervals: IntervalKind,
     /// Output folder for results.json, results.csv and the figures.
     #[arg(long, default_value = "out")]
     out: PathBuf,
@@ -104,19 +105,11 @@ impl ExpArgs {
         if self.seeds == 0 {
             return Err(UsageError { field: "seeds", reason: "must be at least 1".into() }.into());
         }
-        let methods = self
-            .methods
-            .iter()
-            .map(|m| m.trim().parse::<Method>())
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| UsageError { field: "methods", reason: e.to_string() })?;
+        let methods = self.methods.clone();
         if methods.is_empty() {
             return Err(UsageError { field: "methods", reason: "name at least one method".into() }.into());
         }
-        let intervals: IntervalKind = self
-            .intervals
-            .parse()
-            .map_err(|e: timeless_core::CoreError| UsageError { field: "intervals", reason: e.to_string() })?;
+        let intervals = self.intervals;
         let episodes = self.episodes.unwrap_or(if self.quick { 10 } else { 30 });
         if episodes == 0 {
             return Err(UsageError { field: "episodes", reason: "must be at least 1".into() }.into());

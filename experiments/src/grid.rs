@@ -79,6 +79,10 @@ impl GridSpec {
                     IntervalKind::Exponential => {
                         vec![valid(IntervalKind::Uniform, 0.01, 1.0), valid(IntervalKind::Exponential, 0.01, 1.0)]
                     }
+                    IntervalKind::Normal => vec![
+                        valid(IntervalKind::Uniform, 0.01, 1.0),
+                        IntervalDistribution::normal(0.01, 0.25).expect("valid"),
+                    ],
                 };
                 [(8, 8), (64, 8)].iter().flat_map(|&(n, m)| intervals.iter().map(move |&iv| (n, m, iv))).collect()
             }

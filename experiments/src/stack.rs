@@ -5,6 +5,8 @@ use std::process::Command;
 
 use anyhow::{anyhow, bail, Context, Result};
 
+use timeless_launch::{Clock, LaunchSpec};
+
 use crate::grid::GridSpec;
 use crate::results::{ExperimentResults, RunResult};
 
@@ -47,17 +49,22 @@ pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
         );
         let file = dir.join(format!("{name}.toml"));
         let kind = run.intervals.kind.to_string();
-        let text = format!(
-            "name = \"{name}\"\nclock = \"sim\"\ndt = {dt}\n\n[plant]\nn = {n}\nm = {m}\nseed = {seed}\n\n[perception]\nintervals = \"{kind}\"\nerr = {err}\nseed = {seed}\n\n[controller]\nseed = {seed}\n\n[learner]\nmethod = \"{method}\"\nepisodes = {episodes}\nseed = {seed}\nerr = {err}\nintervals = \"{kind}\"\n",
-            dt = run.intervals.dt,
-            n = run.n,
-            m = run.m,
-            seed = run.seed,
-            err = run.intervals.err,
-            method = run.method.name(),
-            episodes = spec.episodes,
-        );
-        std::fs::write(&file, text)?;
+        let seed = run.seed as i64;
+        LaunchSpec::new(&name, Clock::Sim)
+            .dt(run.intervals.dt)
+            .set("plant", "n", run.n as i64)
+            .set("plant", "m", run.m as i64)
+            .set("plant", "seed", seed)
+            .set("perception", "intervals", kind.as_str())
+            .set("perception", "err", run.intervals.err)
+            .set("perception", "seed", seed)
+            .set("controller", "seed", seed)
+            .set("learner", "method", run.method.name())
+            .set("learner", "episodes", spec.episodes as i64)
+            .set("learner", "seed", seed)
+            .set("learner", "err", run.intervals.err)
+            .set("learner", "intervals", kind.as_str())
+            .write(&file)?;
         eprintln!("[{}/{}] {name}", i + 1, runs.len());
         let ns = format!("exp-{}-{name}", std::process::id()).replace('.', "_");
         let output = Command::new(&launcher)

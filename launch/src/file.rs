@@ -1,69 +1,107 @@
-//! The launch file: one table per node whose keys mirror the node's flags.
+//! The launch file: one typed schema, read and written here (tests and experiments write
+//! theirs through [`LaunchSpec`] too). A node's table keys are that node's flags.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
-use serde::Deserialize;
+use anyhow::{Context, Result};
+use clap::ValueEnum;
+use serde::{Deserialize, Serialize};
 use timeless_msgs::NODES;
+use timeless_node::UsageError;
 
-/// When a node that died is started again.
+/// The stack's clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Real time.
+    #[default]
+    Wall,
+    /// The plant is the clock: lockstep, deterministic.
+    Sim,
+}
+
+impl Clock {
+    /// The flag spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wall => "wall",
+            Self::Sim => "sim",
+        }
+    }
+}
+
+/// When a node that died (or got stuck) is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Restart {
     /// Never: the launcher stops everything and exits non-zero.
     Never,
-    /// After a non-zero exit, up to a count.
+    /// After a failure, up to a count.
     OnFailure(u32),
 }
 
-/// One node of the launch file.
+/// Restarts per node unless its table says otherwise.
+pub const DEFAULT_MAX_RESTARTS: u32 = 3;
+
+/// A launch file as written: what [`LaunchSpec::parse`] reads and [`LaunchSpec::to_toml`] writes.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchSpec {
+    /// Run name (runs/<name>-<timestamp>/).
+    pub name: String,
+    /// Namespace (default: the name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ns: Option<String>,
+    /// Embedded router port on 127.0.0.1 (0: a free one).
+    #[serde(default)]
+    pub port: u16,
+    /// `wall` or `sim`.
+    #[serde(default)]
+    pub clock: Clock,
+    /// Passed to every node that has a --dt flag (plant, perception).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
+    /// The plant's flags (+ `restart`, `max_restarts`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<toml::Table>,
+    /// Perception's flags.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perception: Option<toml::Table>,
+    /// The controller's flags.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<toml::Table>,
+    /// The learner's flags.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learner: Option<toml::Table>,
+}
+
+/// One node to start.
 #[derive(Debug, Clone)]
 pub struct NodeSpec {
     /// `plant`, `perception`, `controller` or `learner`.
     pub name: String,
-    /// Flags, in file order of keys (`key = v` becomes `--key v`).
+    /// Flags (`key = v` becomes `--key v`).
     pub flags: Vec<(String, String)>,
     /// Restart policy.
     pub restart: Restart,
 }
 
-/// A parsed launch file.
+/// A checked launch file.
 #[derive(Debug, Clone)]
 pub struct LaunchFile {
-    /// Run name (runs/<name>-<timestamp>/).
+    /// Run name.
     pub name: String,
-    /// Namespace (default: the name).
+    /// Namespace.
     pub ns: String,
     /// Embedded router port (0: a free one).
     pub port: u16,
-    /// `wall` or `sim`.
-    pub clock: String,
+    /// The clock.
+    pub clock: Clock,
     /// The nodes, in start order.
     pub nodes: Vec<NodeSpec>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Raw {
-    name: String,
-    ns: Option<String>,
-    #[serde(default)]
-    port: u16,
-    #[serde(default = "wall")]
-    clock: String,
-    /// Passed to every node that has a --dt flag (plant, perception).
-    dt: Option<f64>,
-    plant: Option<toml::Table>,
-    perception: Option<toml::Table>,
-    controller: Option<toml::Table>,
-    learner: Option<toml::Table>,
-}
-
-fn wall() -> String {
-    "wall".into()
-}
-
-fn flag_value(node: &str, key: &str, v: &toml::Value) -> Result<Option<String>> {
+fn flag_value(node: &str, key: &str, v: &toml::Value) -> Result<Option<String>, UsageError> {
     Ok(Some(match v {
         toml::Value::String(s) => s.clone(),
         toml::Value::Integer(i) => i.to_string(),
@@ -73,57 +111,87 @@ fn flag_value(node: &str, key: &str, v: &toml::Value) -> Result<Option<String>> 
         toml::Value::Array(items) => items
             .iter()
             .map(|i| flag_value(node, key, i).map(|o| o.unwrap_or_default()))
-            .collect::<Result<Vec<_>>>()?
+            .collect::<Result<Vec<_>, _>>()?
             .join(","),
-        _ => bail!("invalid value for `{node}.{key}`: tables and dates are not flags"),
+        _ => return Err(UsageError::new(format!("{node}.{key}"), "tables and dates are not flags")),
     }))
 }
 
-impl LaunchFile {
-    /// Reads and checks a launch file.
-    pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("invalid value for `launch file`: cannot read {}", path.display()))?;
-        Self::parse(&text).with_context(|| format!("in {}", path.display()))
+impl LaunchSpec {
+    /// A launch file named `name` on `clock`, with empty node tables.
+    pub fn new(name: &str, clock: Clock) -> Self {
+        Self { name: name.into(), clock, ..Self::default() }
     }
 
-    /// Parses launch-file text.
-    pub fn parse(text: &str) -> Result<Self> {
-        let raw: Raw = toml::from_str(text).map_err(|e| anyhow::anyhow!("invalid value in launch file: {e}"))?;
-        if !matches!(raw.clock.as_str(), "wall" | "sim") {
-            bail!("invalid value for `clock`: `{}` (expected wall or sim)", raw.clock);
-        }
-        if let Some(dt) = raw.dt {
+    /// Sets the nominal interval.
+    pub fn dt(mut self, dt: f64) -> Self {
+        self.dt = Some(dt);
+        self
+    }
+
+    /// Sets `key = value` in a node's table.
+    pub fn set(mut self, node: &str, key: &str, value: impl Into<toml::Value>) -> Self {
+        let table = match node {
+            "plant" => &mut self.plant,
+            "perception" => &mut self.perception,
+            "controller" => &mut self.controller,
+            "learner" => &mut self.learner,
+            other => panic!("no node `{other}` in a launch file"),
+        };
+        table.get_or_insert_with(Default::default).insert(key.into(), value.into());
+        self
+    }
+
+    /// The TOML text.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a launch spec is always representable in TOML")
+    }
+
+    /// Writes the TOML text to `path`.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        std::fs::write(path, self.to_toml()).with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// Parses and checks launch-file text.
+    pub fn parse(text: &str) -> Result<LaunchFile> {
+        let raw: Self = toml::from_str(text).map_err(|e| UsageError::new("launch file", e.to_string()))?;
+        raw.check()
+    }
+
+    /// Checks every value, naming the first bad one.
+    pub fn check(self) -> Result<LaunchFile> {
+        if let Some(dt) = self.dt {
             if !(dt.is_finite() && dt > 0.0) {
-                bail!("invalid value for `dt`: {dt} (must be > 0)");
+                return Err(UsageError::new("dt", format!("{dt} (must be > 0)")).into());
             }
         }
-        let tables = [
-            ("plant", raw.plant),
-            ("perception", raw.perception),
-            ("controller", raw.controller),
-            ("learner", raw.learner),
-        ];
+        let tables =
+            [("plant", self.plant), ("perception", self.perception), ("controller", self.controller), ("learner", self.learner)];
         let mut nodes = Vec::new();
         for (name, table) in tables {
             let table = table.unwrap_or_default();
-            let mut restart = Restart::Never;
-            let mut max_restarts = 3u32;
+            let (mut on_failure, mut max_restarts) = (true, DEFAULT_MAX_RESTARTS);
             let mut flags = BTreeMap::new();
             for (key, value) in &table {
                 match key.as_str() {
                     "restart" => {
-                        restart = match value.as_str() {
-                            Some("never") => Restart::Never,
-                            Some("on-failure") => Restart::OnFailure(0),
-                            _ => bail!("invalid value for `{name}.restart`: expected \"never\" or \"on-failure\""),
+                        on_failure = match value.as_str() {
+                            Some("never") => false,
+                            Some("on-failure") => true,
+                            _ => {
+                                return Err(UsageError::new(
+                                    format!("{name}.restart"),
+                                    "expected \"never\" or \"on-failure\"",
+                                )
+                                .into())
+                            }
                         }
                     }
                     "max_restarts" => {
                         max_restarts = value
                             .as_integer()
                             .and_then(|i| u32::try_from(i).ok())
-                            .ok_or_else(|| anyhow::anyhow!("invalid value for `{name}.max_restarts`: a count"))?;
+                            .ok_or_else(|| UsageError::new(format!("{name}.max_restarts"), "a count"))?;
                     }
                     _ => {
                         if let Some(v) = flag_value(name, key, value)? {
@@ -132,18 +200,59 @@ impl LaunchFile {
                     }
                 }
             }
-            if let (Some(dt), "plant" | "perception") = (raw.dt, name) {
+            if let (Some(dt), "plant" | "perception") = (self.dt, name) {
                 flags.entry("dt".into()).or_insert(dt.to_string());
             }
-            let restart = match restart {
-                Restart::OnFailure(_) => Restart::OnFailure(max_restarts),
-                r => r,
-            };
+            let restart = if on_failure { Restart::OnFailure(max_restarts) } else { Restart::Never };
             nodes.push(NodeSpec { name: name.to_string(), flags: flags.into_iter().collect(), restart });
         }
         debug_assert_eq!(nodes.len(), NODES.len());
-        let ns = raw.ns.unwrap_or_else(|| raw.name.clone());
-        timeless_msgs::Keys::new(&ns).map_err(|e| anyhow::anyhow!("invalid value for `ns`: {e}"))?;
-        Ok(Self { name: raw.name, ns, port: raw.port, clock: raw.clock, nodes })
+        let ns = self.ns.unwrap_or_else(|| self.name.clone());
+        timeless_msgs::Keys::new(&ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
+        Ok(LaunchFile { name: self.name, ns, port: self.port, clock: self.clock, nodes })
+    }
+}
+
+impl LaunchFile {
+    /// Reads and checks a launch file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| UsageError::new("launch file", format!("cannot read {}: {e}", path.display())))?;
+        LaunchSpec::parse(&text).with_context(|| format!("in {}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_written_spec_reads_back_with_default_restarts_and_dt_passed_down() {
+        let spec = LaunchSpec::new("t", Clock::Sim)
+            .dt(0.02)
+            .set("plant", "n", 4)
+            .set("learner", "restart", "never")
+            .set("perception", "err", 2.0);
+        let file = LaunchSpec::parse(&spec.to_toml()).unwrap();
+        assert_eq!((file.clock, file.ns.as_str()), (Clock::Sim, "t"));
+        let plant = &file.nodes[0];
+        assert_eq!(plant.flags, vec![("dt".into(), "0.02".into()), ("n".into(), "4".into())]);
+        assert_eq!(plant.restart, Restart::OnFailure(DEFAULT_MAX_RESTARTS));
+        assert_eq!(file.nodes[3].restart, Restart::Never);
+        assert!(file.nodes[2].flags.is_empty());
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        for (text, field) in [
+            ("name = \"x\"\ndt = -1.0", "`dt`"),
+            ("name = \"x\"\nclock = \"lunar\"", "launch file"),
+            ("name = \"x\"\n[plant]\nrestart = \"always\"", "`plant.restart`"),
+            ("name = \"x\"\nns = \"a b\"", "`ns`"),
+            ("name = \"x\"\n[plant]\nx = { a = 1 }", "`plant.x`"),
+        ] {
+            let err = format!("{:#}", LaunchSpec::parse(text).unwrap_err());
+            assert!(err.contains(field), "{text}: {err}");
+        }
     }
 }

@@ -41,7 +41,7 @@ impl Keys {
         format!("{}/{suffix}", self.root)
     }
 
-    /// Ground-truth plant state (viz and evaluation only).
+    /// The plant's state (wall clock: periodic; sim time: each due sample).
     pub fn plant_state(&self) -> String {
         self.key("plant/state")
     }
@@ -65,21 +65,29 @@ impl Keys {
     pub fn eval(&self) -> String {
         self.key("eval")
     }
-    /// The sim-time clock.
-    pub fn clock(&self) -> String {
-        self.key("clock")
+    /// Sim time: perception's schedule of due samples for the plant.
+    pub fn schedule(&self) -> String {
+        self.key("perception/schedule")
     }
     /// Queryable: the plant's specification.
     pub fn spec(&self) -> String {
         self.key("plant/spec")
     }
-    /// Queryable: reset the plant for an episode.
-    pub fn reset(&self) -> String {
-        self.key("plant/reset")
+    /// Queryable: the learner's position in the run (episode, attempt).
+    pub fn position(&self) -> String {
+        self.key("learner/position")
     }
-    /// Queryable (sim time): advance the plant to a time and sample it.
-    pub fn sample(&self) -> String {
-        self.key("plant/sample")
+    /// A node's heartbeat.
+    pub fn heartbeat(&self, node: &str) -> String {
+        self.key(&format!("heartbeat/{node}"))
+    }
+    /// Every heartbeat of the namespace.
+    pub fn heartbeat_all(&self) -> String {
+        self.key("heartbeat/*")
+    }
+    /// The node name of a heartbeat key of this namespace.
+    pub fn node_of_heartbeat<'a>(&self, key: &'a str) -> Option<&'a str> {
+        key.strip_prefix(&self.root)?.strip_prefix("/heartbeat/")
     }
     /// A node's liveliness token.
     pub fn alive(&self, node: &str) -> String {

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::codec::DecodeError;
 
 /// The wire schema version this build speaks.
-pub const SCHEMA_VERSION: u16 = 1;
+pub const SCHEMA_VERSION: u16 = 2;
 
 /// What every message carries.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,14 +66,19 @@ macro_rules! message {
     };
 }
 
-/// `plant/state`: ground truth at sim time t (viz and evaluation only; the controller never reads it).
+/// `plant/state`: the plant at time t. Wall clock: published at the state rate; sim time: one
+/// per due sample of perception's schedule (`index`), then one final state at T (`index: None`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlantState {
     /// Header.
     pub header: Header,
     /// Episode index.
     pub episode: u64,
-    /// Sim time.
+    /// The episode attempt (a retried episode has a new one).
+    pub attempt: u64,
+    /// Sim time: the schedule index this sample answers; `None` for periodic and final states.
+    pub index: Option<u64>,
+    /// Episode time.
     pub t: f64,
     /// State.
     pub x: Vec<f64>,
@@ -96,6 +101,8 @@ pub struct Observation {
     pub header: Header,
     /// Episode index.
     pub episode: u64,
+    /// The episode attempt.
+    pub attempt: u64,
     /// When the plant was sampled.
     pub t_sample: f64,
     /// State at t_sample.
@@ -121,6 +128,8 @@ pub struct Command {
     pub header: Header,
     /// Episode index.
     pub episode: u64,
+    /// The episode attempt.
+    pub attempt: u64,
     /// The observation this answers (its header.seq); `None` for a watchdog command.
     pub obs_seq: Option<u64>,
     /// Sim time from which the command holds.
@@ -213,11 +222,9 @@ message!(PolicyMsg, |self| {
 /// What happened to an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum EpisodeKind {
-    /// The plant was reset.
-    Reset,
-    /// Collection starts (perception begins sampling).
+    /// The learner starts (or retries) an episode: the plant resets, perception draws its schedule.
     Start,
-    /// Collection ended (perception delivered every sample).
+    /// Collection ended: perception delivered every sample (sent by perception).
     End,
     /// The experiment is over; nodes may exit.
     Shutdown,
@@ -230,6 +237,8 @@ pub struct EpisodeEvent {
     pub header: Header,
     /// Episode index.
     pub episode: u64,
+    /// The attempt: a new value for each (re)start of an episode; messages of other attempts are stale.
+    pub attempt: u64,
     /// The event.
     pub kind: EpisodeKind,
     /// The policy version the episode runs with.
@@ -260,16 +269,6 @@ pub struct Eval {
     pub method: String,
 }
 message!(Eval);
-
-/// `clock` (sim-time mode): the plant's time.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Clock {
-    /// Header.
-    pub header: Header,
-    /// Sim time.
-    pub t: f64,
-}
-message!(Clock);
 
 /// Which clock a stack runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -322,16 +321,77 @@ pub struct EpisodeRequest {
 }
 message!(EpisodeRequest);
 
-/// Query of `plant/sample` (sim time): advance to t and reply with the state there.
+/// One due sample of perception's schedule (sim time).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Due {
+    /// Observation index within the episode (counts dropped samples too).
+    pub index: u64,
+    /// When the plant is sampled.
+    pub sample_at: f64,
+    /// When the observation is delivered (the controller's command holds from then).
+    pub deliver_at: f64,
+}
+
+/// `perception/schedule` (sim time): every sample perception will deliver this attempt, so the
+/// plant can push each due sample instead of being asked for it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SampleRequest {
+pub struct Schedule {
     /// Header.
     pub header: Header,
     /// Episode index.
     pub episode: u64,
-    /// The time to sample at (≥ the plant's time).
-    pub t: f64,
-    /// Lockstep: wait until the command answering this observation has arrived.
-    pub wait_for_obs: Option<u64>,
+    /// The episode attempt.
+    pub attempt: u64,
+    /// The due samples, in time order.
+    pub due: Vec<Due>,
 }
-message!(SampleRequest, |self| { finite("t", &[self.t]) });
+message!(Schedule, |self| {
+    for d in &self.due {
+        finite("due", &[d.sample_at, d.deliver_at])?;
+        if !(d.sample_at >= 0.0 && d.deliver_at >= d.sample_at) {
+            return Err(DecodeError::Malformed("a due sample must have 0 <= sample_at <= deliver_at".into()));
+        }
+    }
+    if self.due.windows(2).any(|w| !(w[0].index < w[1].index && w[0].deliver_at <= w[1].deliver_at)) {
+        return Err(DecodeError::Malformed("due samples must be in index and time order".into()));
+    }
+    Ok(())
+});
+
+/// Reply of `learner/position`: where the run is (a node that restarts asks it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunPosition {
+    /// Header.
+    pub header: Header,
+    /// The episode running or next.
+    pub episode: u64,
+    /// Its attempt.
+    pub attempt: u64,
+    /// The policy version it runs with.
+    pub policy_version: u64,
+}
+message!(RunPosition);
+
+/// `heartbeat/<node>`: a node's progress, ten times a second, from its shell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Heartbeat {
+    /// Header.
+    pub header: Header,
+    /// The node's name.
+    pub node: String,
+    /// Its process id (the launcher matches it against the child it started).
+    pub pid: u32,
+    /// Events handled so far.
+    pub handled: u64,
+    /// Events waiting in the node's queue.
+    pub queued: u64,
+    /// Payloads that did not decode.
+    pub malformed: u64,
+    /// Well-formed messages that did not fit the node's state.
+    pub rejected: u64,
+    /// Milliseconds the node has spent in the event it is handling (0 when idle).
+    pub busy_ms: u64,
+    /// Above this, the node counts as stuck (`None`: it may legitimately work for long).
+    pub max_busy_ms: Option<u64>,
+}
+message!(Heartbeat);

@@ -6,6 +6,7 @@ fn obs() -> Observation {
     Observation {
         header: Header::new(7, 0.25),
         episode: 3,
+        attempt: 9,
         t_sample: 0.25,
         x: vec![1.0, -2.0, 0.5],
         u_applied: vec![0.1],
@@ -30,17 +31,64 @@ fn every_message_round_trips() {
     assert_eq!(decode::<Observation>(&encode(&o)).unwrap(), o);
     let p = policy();
     assert_eq!(decode::<PolicyMsg>(&encode(&p)).unwrap(), p);
-    let c =
-        Command { header: Header::new(2, 0.3), episode: 3, obs_seq: Some(7), t: 0.3, u: vec![0.5], policy_version: 4 };
+    let c = Command {
+        header: Header::new(2, 0.3),
+        episode: 3,
+        attempt: 9,
+        obs_seq: Some(7),
+        t: 0.3,
+        u: vec![0.5],
+        policy_version: 4,
+    };
     assert_eq!(decode::<Command>(&encode(&c)).unwrap(), c);
     let e = EpisodeEvent {
         header: Header::new(0, 0.0),
         episode: 1,
+        attempt: 5,
         kind: EpisodeKind::Start,
         policy_version: 2,
         samples: 0,
     };
     assert_eq!(decode::<EpisodeEvent>(&encode(&e)).unwrap(), e);
+    let s = schedule();
+    assert_eq!(decode::<Schedule>(&encode(&s)).unwrap(), s);
+    let h = Heartbeat {
+        header: Header::new(3, 0.0),
+        node: "plant".into(),
+        pid: 42,
+        handled: 10,
+        queued: 1,
+        malformed: 2,
+        rejected: 3,
+        busy_ms: 0,
+        max_busy_ms: Some(1000),
+    };
+    assert_eq!(decode::<Heartbeat>(&encode(&h)).unwrap(), h);
+}
+
+fn schedule() -> Schedule {
+    Schedule {
+        header: Header::new(0, 0.0),
+        episode: 1,
+        attempt: 5,
+        due: vec![
+            Due { index: 0, sample_at: 0.0, deliver_at: 0.0 },
+            Due { index: 2, sample_at: 0.01, deliver_at: 0.012 },
+        ],
+    }
+}
+
+#[test]
+fn a_schedule_out_of_order_or_delivering_before_sampling_is_rejected() {
+    let mut s = schedule();
+    s.due.swap(0, 1);
+    assert!(matches!(decode::<Schedule>(&encode(&s)), Err(DecodeError::Malformed(_))));
+    let mut s = schedule();
+    s.due[1].deliver_at = 0.005;
+    assert!(matches!(decode::<Schedule>(&encode(&s)), Err(DecodeError::Malformed(_))));
+    let mut s = schedule();
+    s.due[1].sample_at = f64::INFINITY;
+    assert!(decode::<Schedule>(&encode(&s)).is_err());
 }
 
 #[test]
@@ -87,6 +135,7 @@ fn key_expressions_live_under_one_namespace() {
     assert_eq!(keys.alive("plant"), "timeless/lab/run1/alive/plant");
     assert_eq!(keys.node_of(&keys.alive("learner")), Some("learner"));
     assert_eq!(keys.node_of("timeless/other/alive/learner"), None);
+    assert_eq!(keys.node_of_heartbeat(&keys.heartbeat("plant")), Some("plant"));
     for bad in ["", "/a", "a/", "a//b", "a*", "a b", "$x"] {
         assert!(Keys::new(bad).is_err(), "{bad:?} accepted");
     }

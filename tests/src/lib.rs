@@ -6,6 +6,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+pub use timeless_launch::{Clock, LaunchSpec};
+
 /// The folder holding the workspace's binaries (the test executable lives in its `deps/`).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable");
@@ -30,36 +32,27 @@ pub fn scratch(test: &str) -> (PathBuf, String) {
     (dir, ns)
 }
 
-/// A launch file for a small sim-time or wall-clock stack.
-pub fn launch_file(dir: &Path, name: &str, clock: &str, extra: &str) -> PathBuf {
-    let text = format!(
-        r#"name = "{name}"
-clock = "{clock}"
-dt = 0.01
+/// The small stack every test starts from: (4, 2), e = 2, CT, 15 episodes.
+pub fn small_stack(name: &str, clock: Clock) -> LaunchSpec {
+    LaunchSpec::new(name, clock)
+        .dt(0.01)
+        .set("plant", "n", 4)
+        .set("plant", "m", 2)
+        .set("plant", "seed", 3)
+        .set("perception", "intervals", "uniform")
+        .set("perception", "err", 2.0)
+        .set("perception", "seed", 1)
+        .set("controller", "seed", 2)
+        .set("learner", "method", "ct")
+        .set("learner", "episodes", 15)
+        .set("learner", "seed", 3)
+        .set("learner", "err", 2.0)
+}
 
-[plant]
-n = 4
-m = 2
-seed = 3
-
-[perception]
-intervals = "uniform"
-err = 2.0
-seed = 1
-
-[controller]
-seed = 2
-
-[learner]
-method = "ct"
-episodes = 15
-seed = 3
-err = 2.0
-{extra}
-"#
-    );
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, text).expect("launch file");
+/// Writes `spec` into `dir` and returns its path.
+pub fn write_launch(dir: &Path, spec: &LaunchSpec) -> PathBuf {
+    let path = dir.join(format!("{}.toml", spec.name));
+    spec.write(&path).expect("launch file");
     path
 }
 

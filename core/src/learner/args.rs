@@ -1,17 +1,30 @@
 //! The learner's settings as command-line flags (feature `cli`).
 
 use super::{GradientMethod, LearnerConfig, PolicyKind};
-use crate::error::{CoreError, Result};
+use crate::error::Result;
 use crate::model::FitMethod;
 use crate::ode::Tolerances;
+
+/// How the model is fitted, as a flag.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FitArg {
+    /// Closed-form ridge least squares.
+    Ridge,
+    /// Algorithm 2's minibatch Adam.
+    Adam,
+}
+
+fn parse_policy(s: &str) -> std::result::Result<PolicyKind, String> {
+    s.parse().map_err(|e: crate::CoreError| e.to_string())
+}
 
 /// The learner's settings as command-line flags (defaults: `LearnerConfig::new`), shared by
 /// `timeless-exp` and the learner node so every setting has one name everywhere.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LearnerArgs {
     /// Model fit: `ridge` (least squares) or `adam` (Algorithm 2's minibatch gradient descent).
-    #[arg(long, default_value = "ridge")]
-    pub fit: String,
+    #[arg(long, value_enum, default_value = "ridge")]
+    pub fit: FitArg,
     /// Adam steps per model fit (with --fit adam).
     #[arg(long, default_value_t = 500)]
     pub fit_steps: usize,
@@ -31,11 +44,11 @@ pub struct LearnerArgs {
     #[arg(long, default_value_t = 1.0)]
     pub exploration_std: f64,
     /// CT gradient: `adjoint` (continuous adjoint) or `backprop` (through the solver steps).
-    #[arg(long, default_value = "adjoint")]
-    pub gradient: String,
+    #[arg(long, value_enum, default_value = "adjoint")]
+    pub gradient: GradientMethod,
     /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0) or `mlp:H` (tanh network, H hidden units).
-    #[arg(long, default_value = "linear")]
-    pub policy: String,
+    #[arg(long, default_value = "linear", value_parser = parse_policy)]
+    pub policy: PolicyKind,
     /// CT solver relative tolerance.
     #[arg(long, default_value_t = 1e-6)]
     pub rtol: f64,
@@ -47,29 +60,12 @@ pub struct LearnerArgs {
 impl LearnerArgs {
     /// Applies these settings to a learner configuration, validating each.
     pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
-        let unknown = |field: &'static str, value: &str, expected: &'static str| CoreError::UnknownName {
-            field,
-            value: value.to_string(),
-            expected,
+        config.fit = match self.fit {
+            FitArg::Ridge => FitMethod::Ridge { lambda: 1e-6 },
+            FitArg::Adam => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
         };
-        config.fit = match self.fit.as_str() {
-            "ridge" => FitMethod::Ridge { lambda: 1e-6 },
-            "adam" => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
-            other => return Err(unknown("fit", other, "ridge or adam")),
-        };
-        config.gradient = match self.gradient.as_str() {
-            "adjoint" => GradientMethod::Adjoint,
-            "backprop" => GradientMethod::Backprop,
-            other => return Err(unknown("gradient", other, "adjoint or backprop")),
-        };
-        config.policy = match self.policy.as_str() {
-            "linear" => PolicyKind::Linear { bias: false },
-            "affine" => PolicyKind::Linear { bias: true },
-            other => match other.strip_prefix("mlp:").map(str::parse::<usize>) {
-                Some(Ok(hidden)) if hidden > 0 => PolicyKind::Mlp { hidden },
-                _ => return Err(unknown("policy", other, "linear, affine or mlp:H")),
-            },
-        };
+        config.gradient = self.gradient;
+        config.policy = self.policy;
         config.policy_steps = self.policy_steps;
         config.batch = self.batch;
         config.policy_lr = self.policy_lr;

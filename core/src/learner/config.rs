@@ -7,6 +7,7 @@ use crate::ode::Tolerances;
 
 /// Which agent learns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// Continuous time: fit ẋ = f_θ(x, u), gradient through an ODE solve (Algorithm 3).
@@ -28,6 +29,35 @@ impl Method {
     }
 }
 
+impl PolicyKind {
+    /// The flag spelling: `linear`, `affine` or `mlp:H`.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Linear { bias: false } => "linear".into(),
+            Self::Linear { bias: true } => "affine".into(),
+            Self::Mlp { hidden } => format!("mlp:{hidden}"),
+        }
+    }
+}
+
+impl std::str::FromStr for PolicyKind {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "linear" => Ok(Self::Linear { bias: false }),
+            "affine" => Ok(Self::Linear { bias: true }),
+            other => match other.strip_prefix("mlp:").map(str::parse::<usize>) {
+                Some(Ok(hidden)) if hidden > 0 => Ok(Self::Mlp { hidden }),
+                _ => Err(CoreError::UnknownName {
+                    field: "policy",
+                    value: other.into(),
+                    expected: "linear, affine or mlp:H with H >= 1",
+                }),
+            },
+        }
+    }
+}
+
 impl std::str::FromStr for Method {
     type Err = CoreError;
     fn from_str(s: &str) -> Result<Self> {
@@ -42,6 +72,7 @@ impl std::str::FromStr for Method {
 
 /// How the continuous-time learner differentiates through the solve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum GradientMethod {
     /// The continuous adjoint over checkpointed dense output.

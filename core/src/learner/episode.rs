@@ -13,7 +13,8 @@ use crate::error::Result;
 use crate::evaluate::evaluate_policy;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
-use crate::model::{FitMethod, LinearRegression, Prior, ReplayBuffer, Transition};
+use crate::model::{FitMethod, LinearRegression, Prior, RegressionState, ReplayBuffer, Transition};
+use crate::optim::Adam;
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::policy::{LinearPolicy, MlpPolicy, Policy};
 
@@ -32,6 +33,51 @@ pub struct EpisodeOutcome {
     pub intervals: (f64, f64, f64),
     /// Policy gradient steps skipped so far because the model rollout diverged.
     pub skipped_steps: usize,
+}
+
+/// A ChaCha8 stream's exact position.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RngState {
+    /// The 32-byte seed.
+    pub seed: [u8; 32],
+    /// The stream number.
+    pub stream: u64,
+    /// The word position (u128, split for JSON).
+    pub word_pos: (u64, u64),
+}
+
+impl RngState {
+    /// The position of `rng`.
+    pub fn of(rng: &ChaCha8Rng) -> Self {
+        let pos = rng.get_word_pos();
+        Self { seed: rng.get_seed(), stream: rng.get_stream(), word_pos: ((pos >> 64) as u64, pos as u64) }
+    }
+
+    /// An RNG at this position.
+    pub fn rng(&self) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(((self.word_pos.0 as u128) << 64) | self.word_pos.1 as u128);
+        rng
+    }
+}
+
+/// Everything a learner needs to continue exactly where it stopped, except its buffer (which a
+/// checkpoint appends to instead of rewriting).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LearnerSnapshot {
+    /// Episodes completed.
+    pub episodes: usize,
+    /// Policy parameters.
+    pub params: Vec<f64>,
+    /// The policy optimiser's moments (CT and DT).
+    pub optimizer: Option<Adam>,
+    /// Policy steps skipped so far.
+    pub skipped: usize,
+    /// The model regression.
+    pub regression: RegressionState,
+    /// The learner's own random stream.
+    pub rng: RngState,
 }
 
 /// An agent: buffer, model regression, policy and its optimiser.
@@ -103,22 +149,38 @@ impl Learner {
         &self.config
     }
 
-    /// Restores a checkpoint: the buffer, the policy parameters and the episode count.
-    ///
-    /// The model is refitted from the buffer at the next `train`; optimiser moments restart.
-    pub fn restore(&mut self, transitions: Vec<Transition>, params: &[f64], episodes: usize) -> Result<()> {
-        if params.len() != self.policy.params().len() {
+    /// The resumable state (with [`Learner::buffer`], everything that matters).
+    pub fn snapshot(&self) -> LearnerSnapshot {
+        LearnerSnapshot {
+            episodes: self.episodes,
+            params: self.policy.params().to_vec(),
+            optimizer: self.step.as_ref().map(|s| s.optimizer().clone()),
+            skipped: self.step.as_ref().map_or(0, |s| s.skipped),
+            regression: self.regression.state(),
+            rng: RngState::of(&self.rng),
+        }
+    }
+
+    /// Continues from a snapshot and its buffer: the same calls then give bit-identical results.
+    pub fn resume(&mut self, snapshot: LearnerSnapshot, transitions: Vec<Transition>) -> Result<()> {
+        if snapshot.params.len() != self.policy.params().len() {
             return Err(crate::CoreError::InvalidDimension {
                 field: "checkpoint params",
-                reason: format!("expected {} entries, got {}", self.policy.params().len(), params.len()),
+                reason: format!("expected {} entries, got {}", self.policy.params().len(), snapshot.params.len()),
             });
         }
         self.buffer = ReplayBuffer::new(self.buffer.n(), self.buffer.m());
         self.observe(transitions)?;
-        self.policy.params_mut().copy_from_slice(params);
-        self.episodes = episodes;
-        if self.config.method == Method::Ce && !self.buffer.is_empty() {
-            let model = self.regression.fit(&self.buffer, |tr| &tr.xdot, &mut self.rng)?;
+        self.policy.params_mut().copy_from_slice(&snapshot.params);
+        if let (Some(step), Some(adam)) = (&mut self.step, snapshot.optimizer) {
+            step.restore(adam, snapshot.skipped)?;
+        }
+        self.regression.set_state(snapshot.regression)?;
+        self.rng = snapshot.rng.rng();
+        self.episodes = snapshot.episodes;
+        self.ce = None;
+        if self.config.method == Method::Ce && self.episodes > 0 {
+            let model = self.regression.model();
             self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, model.wx(), model.wu())?);
         }
         Ok(())

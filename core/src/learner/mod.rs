@@ -10,7 +10,7 @@ mod episode;
 mod policy_step;
 
 #[cfg(feature = "cli")]
-pub use args::LearnerArgs;
+pub use args::{FitArg, LearnerArgs};
 pub use config::{GradientMethod, LearnerConfig, Method, PolicyKind};
-pub use episode::{EpisodeOutcome, Learner};
+pub use episode::{EpisodeOutcome, Learner, LearnerSnapshot, RngState};
 pub use policy_step::PolicyStep;

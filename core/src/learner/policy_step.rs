@@ -31,6 +31,24 @@ impl PolicyStep {
         Self { gradient, adam: Adam::new(n_params, lr), grad: vec![0.0; n_params], skipped: 0 }
     }
 
+    /// The optimiser's state (a checkpoint keeps it).
+    pub fn optimizer(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// Restores the optimiser's state and the skipped count.
+    pub fn restore(&mut self, adam: Adam, skipped: usize) -> Result<()> {
+        if adam.len() != self.grad.len() {
+            return Err(CoreError::InvalidDimension {
+                field: "checkpoint optimiser",
+                reason: format!("expected {} moments, got {}", self.grad.len(), adam.len()),
+            });
+        }
+        self.adam = adam;
+        self.skipped = skipped;
+        Ok(())
+    }
+
     /// `steps` Adam steps, each on a fresh batch of x0 ~ N(0, I); returns the mean model cost.
     #[allow(clippy::too_many_arguments)]
     pub fn improve<R: Rng>(

@@ -6,4 +6,4 @@ mod regression;
 
 pub use affine::{AffineModel, Dynamics};
 pub use buffer::{ReplayBuffer, Transition};
-pub use regression::{FitMethod, LinearRegression, Prior};
+pub use regression::{FitMethod, LinearRegression, Prior, RegressionState};

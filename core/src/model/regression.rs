@@ -42,6 +42,15 @@ pub enum Prior {
     Identity,
 }
 
+/// The regression's resumable state.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RegressionState {
+    /// W, column-major.
+    pub weights: Vec<f64>,
+    /// Adam's moments (Adam fits only).
+    pub adam: Option<Adam>,
+}
+
 /// Regresses a target (ẋ, or x_{k+1}) on features z = (x, u, 1); keeps its weights between fits.
 ///
 /// Ridge minimises ‖Y − WZ‖² + λ‖W − W0‖²; Adam starts from W0.
@@ -100,6 +109,24 @@ impl LinearRegression {
             FitMethod::Adam { steps, batch, lr } => self.fit_adam(buffer.items(), target, steps, batch, lr, rng),
         }
         Ok(self.model())
+    }
+
+    /// What a checkpoint must keep: the weights (Adam warm-starts from them) and Adam's moments.
+    pub fn state(&self) -> RegressionState {
+        RegressionState { weights: self.weights.as_slice().to_vec(), adam: self.adam.clone() }
+    }
+
+    /// Restores [`LinearRegression::state`].
+    pub fn set_state(&mut self, state: RegressionState) -> Result<()> {
+        if state.weights.len() != self.weights.len() {
+            return Err(CoreError::InvalidDimension {
+                field: "regression weights",
+                reason: format!("expected {} entries, got {}", self.weights.len(), state.weights.len()),
+            });
+        }
+        self.weights.as_mut_slice().copy_from_slice(&state.weights);
+        self.adam = state.adam;
+        Ok(())
     }
 
     /// The current model.

@@ -3,9 +3,11 @@
 //! Batches are the columns of a matrix. Nothing here allocates per call: these run inside
 //! every ODE right-hand side; scratch space is passed in by the caller.
 
+mod law;
 mod linear;
 mod mlp;
 
+pub use law::ControlLaw;
 pub use linear::LinearPolicy;
 pub use mlp::MlpPolicy;
 

@@ -1,124 +1,217 @@
-//! `stack-bench`: the stack's transport and real-time figures, printed as a table.
+//! `stack-bench`: the stack's transport and real-time figures, each beside a raw-Zenoh baseline
+//! measured in the same run with the same method.
 //!
-//! 1. Latency added per hop, publish → subscriber callback, for an observation with a 64-dim
-//!    state (CBOR-encoded as the nodes do), through the embedded router (client → router →
-//!    client, the stack's path) and peer to peer.
-//! 2. Wall clock at 1 kHz, (64, 8), no injected latency: the plant's observation-to-application
-//!    delay of every command, and the fraction later than 1 ms.
-//! 3. Sim time: control steps per second of the whole stack for (8, 8).
+//! 1. Hop latency: ping-pong between two processes, one Observation of a 64-dim state
+//!    (CBOR, as the nodes send it) at a time, one-way = RTT/2. The pong process is either raw
+//!    Zenoh (a callback that republishes the bytes on an express publisher) or the stack's
+//!    path (the node shell: decode, queue, state machine, encode, publish). Client → router →
+//!    client and peer → peer.
+//! 2. Sim time, (8, 8): control steps per second of the whole stack (three messages per
+//!    step), with the ceiling three raw hops allow.
+//! 3. Wall clock at 1 kHz, (64, 8): the plant's observation-to-application delay of every
+//!    command and the fraction later than 1 ms.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::{Arc, Mutex};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
-use clap::Parser;
-use timeless_msgs::{decode, encode, Header, Observation};
+use clap::{Parser, Subcommand, ValueEnum};
+use timeless_launch::{Clock, LaunchSpec};
+use timeless_msgs::{encode, Header, Observation};
+use timeless_node::{ClockArg, CommonArgs, Event, Lane, Machine, Mode, SessionConfig, Shell};
+use zenoh::Wait;
 
-/// Benchmarks of the timeless stack.
+/// Benchmarks of the timeless stack against raw Zenoh.
 #[derive(Debug, Parser)]
 #[command(name = "stack-bench", version, about)]
 struct Cli {
-    /// Messages per latency measurement.
-    #[arg(long, default_value_t = 20_000)]
+    #[command(subcommand)]
+    role: Option<Role>,
+    /// Round trips per latency measurement.
+    #[arg(long, default_value_t = 5_000)]
     messages: usize,
-    /// Seconds of 1 kHz control (one episode is 1 s).
+    /// Seconds of 1 kHz control (one episode is 1 s); 0 skips it.
     #[arg(long, default_value_t = 10)]
     seconds: u64,
-    /// Episodes of the sim-time throughput run.
+    /// Episodes of each sim-time throughput run; 0 skips it.
     #[arg(long, default_value_t = 30)]
     sim_episodes: u64,
 }
 
-fn config(mode: &str, listen: Option<&str>, connect: Option<&str>) -> Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).map_err(|e| anyhow!("{k}: {e}"));
-    set(&mut c, "mode", format!("\"{mode}\""))?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    set(&mut c, "listen/endpoints", listen.map_or("[]".into(), |l| format!("[\"{l}\"]")))?;
-    set(&mut c, "connect/endpoints", connect.map_or("[]".into(), |l| format!("[\"{l}\"]")))?;
-    Ok(c)
+#[derive(Debug, Subcommand)]
+enum Role {
+    /// (internal) The pong side of a latency measurement.
+    Pong {
+        /// Raw Zenoh or the stack's shell.
+        #[arg(long, value_enum)]
+        path: PongPath,
+        /// client (through the router) or peer.
+        #[arg(long, value_enum)]
+        mode: Mode,
+        /// The endpoint to connect to.
+        #[arg(long)]
+        connect: String,
+    },
 }
 
-fn free_port() -> Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+/// What answers the pings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PongPath {
+    /// A Zenoh callback republishing the bytes.
+    Raw,
+    /// The node shell with a one-state machine.
+    Stack,
+}
+
+const NS: &str = "bench";
+
+fn keys() -> timeless_msgs::Keys {
+    timeless_msgs::Keys::new(NS).expect("valid")
+}
+
+fn pong_key() -> String {
+    format!("timeless/{NS}/pong")
+}
+
+/// Echoes every observation: the smallest machine, so the figure is the shell's own cost.
+struct Echo;
+
+impl Machine for Echo {
+    type In = Observation;
+    type Out = Observation;
+    fn handle(&mut self, _now: f64, event: Event<Observation>, out: &mut Vec<Observation>) {
+        if let Event::Input(obs) = event {
+            out.push(obs);
+        }
+    }
+}
+
+fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
+    let config = match mode {
+        Mode::Peer => SessionConfig::peer(&[], &[connect]),
+        _ => SessionConfig::client(connect),
+    };
+    match path {
+        PongPath::Raw => {
+            let session = config.open()?;
+            let publisher =
+                session.declare_publisher(pong_key()).express(true).wait().map_err(|e| anyhow!("{e}"))?;
+            let _sub = session
+                .declare_subscriber(keys().obs())
+                .callback(move |sample| {
+                    let _ = publisher.put(sample.payload().clone()).wait();
+                })
+                .wait()
+                .map_err(|e| anyhow!("{e}"))?;
+            // Until the bench kills it.
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
+        }
+        PongPath::Stack => {
+            let args = CommonArgs {
+                connect: config.connect.clone(),
+                listen: vec![],
+                mode,
+                zenoh_config: None,
+                ns: NS.into(),
+                clock: ClockArg::Wall,
+            };
+            let mut shell = Shell::open("pong", &args)?;
+            shell.subscribe::<Observation>(&keys().obs(), |o| o)?;
+            let out = shell.publisher(&pong_key(), Lane::Control)?;
+            shell.run(&mut Echo, |obs, io| {
+                io.publish(out, &obs);
+                Ok(())
+            })
+        }
+    }
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
-/// One-way latency publish → callback (µs), p50 and p99, both sessions in this process.
-async fn hop_latency(messages: usize, via_router: bool) -> Result<(f64, f64)> {
-    let port = free_port()?;
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let (_router, pub_cfg, sub_cfg) = if via_router {
-        let router = zenoh::open(config("router", Some(&ep), None)?).await.map_err(|e| anyhow!("{e}"))?;
-        (Some(router), config("client", None, Some(&ep))?, config("client", None, Some(&ep))?)
-    } else {
-        (None, config("peer", None, Some(&ep))?, config("peer", Some(&ep), None)?)
-    };
-    let sub_session = zenoh::open(sub_cfg).await.map_err(|e| anyhow!("{e}"))?;
-    let pub_session = zenoh::open(pub_cfg).await.map_err(|e| anyhow!("{e}"))?;
-    let key = "timeless/bench/perception/obs";
-    let origin = Instant::now();
-    let latencies = Arc::new(Mutex::new(Vec::with_capacity(messages)));
-    let sink = latencies.clone();
-    let _sub = sub_session
-        .declare_subscriber(key)
-        .callback(move |sample| {
-            let now = origin.elapsed().as_secs_f64();
-            if let Ok(obs) = decode::<Observation>(&sample.payload().to_bytes()) {
-                sink.lock().expect("lock").push((now - obs.t_sample) * 1e6);
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("{e}"))?;
-    let publisher = pub_session.declare_publisher(key).await.map_err(|e| anyhow!("{e}"))?;
-    let mut obs = Observation {
-        header: Header::new(0, 0.0),
-        episode: 0,
-        t_sample: 0.0,
-        x: (0..64).map(|i| i as f64 * 0.1).collect(),
-        u_applied: vec![0.0; 8],
-        xdot: vec![0.0; 64],
-        latency: 0.0,
-    };
-    // Warm up until the subscription has propagated.
-    let warm = Instant::now();
-    while latencies.lock().expect("lock").is_empty() {
-        obs.t_sample = origin.elapsed().as_secs_f64();
-        publisher.put(encode(&obs)).await.map_err(|e| anyhow!("{e}"))?;
-        tokio::time::sleep(Duration::from_millis(5)).await;
-        if warm.elapsed() > Duration::from_secs(10) {
-            bail!("the subscriber never received a message");
+/// One-way latency (µs) p50 and p99 of `messages` ping-pongs with a pong process on `path`.
+fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    // The ping side hosts the router (client mode) or listens as a peer.
+    let (_router, session) = match mode {
+        Mode::Peer => (None, SessionConfig::peer(&[&endpoint], &[]).open()?),
+        _ => {
+            let router = SessionConfig::router(&endpoint).open()?;
+            (Some(router), SessionConfig::client(&endpoint).open()?)
         }
-    }
-    latencies.lock().expect("lock").clear();
-    let mut next = tokio::time::Instant::now();
-    for i in 0..messages {
-        // 5 kHz: above the control rates measured here, without queueing behind each other.
-        next += Duration::from_micros(200);
-        tokio::time::sleep_until(next).await;
-        obs.header.seq = i as u64;
-        obs.t_sample = origin.elapsed().as_secs_f64();
-        publisher.put(encode(&obs)).await.map_err(|e| anyhow!("{e}"))?;
-    }
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let mut l = latencies.lock().expect("lock").clone();
-    if l.len() < messages * 9 / 10 {
-        bail!("only {} of {messages} messages arrived", l.len());
-    }
-    l.sort_by(f64::total_cmp);
-    Ok((percentile(&l, 0.5), percentile(&l, 0.99)))
+    };
+    let mode_name = if mode == Mode::Peer { "peer" } else { "client" };
+    let path_name = if path == PongPath::Raw { "raw" } else { "stack" };
+    let mut child = Command::new(std::env::current_exe()?)
+        .args(["pong", "--path", path_name, "--mode", mode_name, "--connect", &endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("starting the pong process")?;
+    let result = (|| {
+        let publisher = session.declare_publisher(keys().obs()).express(true).wait().map_err(|e| anyhow!("{e}"))?;
+        let (tx, rx) = flume::unbounded::<Instant>();
+        let _sub = session
+            .declare_subscriber(pong_key())
+            .callback(move |_| {
+                let _ = tx.send(Instant::now());
+            })
+            .wait()
+            .map_err(|e| anyhow!("{e}"))?;
+        let obs = Observation {
+            header: Header::new(0, 0.0),
+            episode: 0,
+            attempt: 0,
+            t_sample: 0.0,
+            x: (0..64).map(|i| i as f64 * 0.1).collect(),
+            u_applied: vec![0.0; 8],
+            xdot: vec![0.0; 64],
+            latency: 0.0,
+        };
+        let bytes = encode(&obs);
+        // Warm up until the pong answers (its subscription has propagated).
+        let warm = Instant::now();
+        loop {
+            publisher.put(bytes.clone()).wait().map_err(|e| anyhow!("{e}"))?;
+            if rx.recv_timeout(Duration::from_millis(20)).is_ok() {
+                break;
+            }
+            if warm.elapsed() > Duration::from_secs(20) {
+                bail!("the pong process never answered");
+            }
+        }
+        for _ in 0..200 {
+            publisher.put(bytes.clone()).wait().map_err(|e| anyhow!("{e}"))?;
+            let _ = rx.recv_timeout(Duration::from_secs(1));
+        }
+        while rx.try_recv().is_ok() {}
+        let mut one_way = Vec::with_capacity(messages);
+        for _ in 0..messages {
+            let sent = Instant::now();
+            publisher.put(bytes.clone()).wait().map_err(|e| anyhow!("{e}"))?;
+            let back = rx.recv_timeout(Duration::from_secs(1)).map_err(|_| anyhow!("a pong was lost"))?;
+            one_way.push((back - sent).as_secs_f64() * 1e6 / 2.0);
+            // One round trip at a time, 1 ms apart: latency, not throughput.
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        one_way.sort_by(f64::total_cmp);
+        Ok((percentile(&one_way, 0.5), percentile(&one_way, 0.99)))
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    result
 }
 
-fn launch(dir: &Path, name: &str, text: &str) -> Result<(String, PathBuf)> {
-    let file = dir.join(format!("{name}.toml"));
-    std::fs::write(&file, text)?;
+fn launch(dir: &Path, spec: &LaunchSpec) -> Result<(String, PathBuf)> {
+    let file = dir.join(format!("{}.toml", spec.name));
+    spec.write(&file)?;
     let bin = std::env::current_exe()?.parent().ok_or_else(|| anyhow!("no exe folder"))?.join("timeless-launch");
-    let runs = dir.join("runs");
+    let runs = dir.join(format!("runs-{}", spec.name));
     let out = Command::new(bin).arg(&file).arg("--runs-dir").arg(&runs).output().context("running timeless-launch")?;
     let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     if !out.status.success() {
@@ -127,29 +220,18 @@ fn launch(dir: &Path, name: &str, text: &str) -> Result<(String, PathBuf)> {
     Ok((text, runs.join("latest")))
 }
 
-#[tokio::main]
-async fn main() -> Result<()> {
-    let cli = Cli::parse();
-    println!("## Hop latency, publish → callback, 64-dim observation (CBOR), loopback, {} messages\n", cli.messages);
-    println!("| path | p50 µs | p99 µs |");
-    println!("|---|---|---|");
-    for (name, via_router) in [("client → router → client (the stack)", true), ("peer → peer", false)] {
-        let (p50, p99) = hop_latency(cli.messages, via_router).await?;
-        println!("| {name} | {p50:.1} | {p99:.1} |");
-    }
-    let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let common = |name: &str, clock: &str, dt: f64, n: usize, m: usize, episodes: u64| {
-        format!(
-            "name = \"{name}\"\nclock = \"{clock}\"\ndt = {dt}\n[plant]\nn = {n}\nm = {m}\n[perception]\nerr = 1.0\n[learner]\nmethod = \"ct\"\nepisodes = {episodes}\npolicy_steps = 10\n"
-        )
-    };
-    println!("\n## Wall clock at 1 kHz, (64, 8), no injected latency, {} s of control\n", cli.seconds);
-    let (out, _) = launch(&dir, "khz", &common("khz", "wall", 0.001, 64, 8, cli.seconds))?;
-    let line = out.lines().find(|l| l.contains("command delay")).ok_or_else(|| anyhow!("no delay line:\n{out}"))?;
-    println!("{}", line.split("command delay").nth(1).map(|s| format!("command delay{s}")).unwrap_or_default());
-    println!("\n## Sim time, (8, 8), {} episodes: control steps per second of the whole stack\n", cli.sim_episodes);
-    let (_, run) = launch(&dir, "sim", &common("sim", "sim", 0.01, 8, 8, cli.sim_episodes))?;
+fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64) -> LaunchSpec {
+    LaunchSpec::new(name, clock)
+        .dt(dt)
+        .set("plant", "n", n)
+        .set("plant", "m", m)
+        .set("perception", "err", 2.0)
+        .set("learner", "episodes", episodes)
+        .set("learner", "policy_steps", 10)
+}
+
+/// Steps per second of a sim-time run: delivered observations over collection seconds.
+fn steps_per_second(run: &Path) -> Result<f64> {
     let csv = std::fs::read_to_string(run.join("eval.csv"))?;
     let (mut steps, mut seconds) = (0.0, 0.0);
     for line in csv.lines().skip(1) {
@@ -157,7 +239,70 @@ async fn main() -> Result<()> {
         steps += f[5];
         seconds += f[9];
     }
-    println!("{steps:.0} control steps in {seconds:.3} s of collection: {:.0} steps/s", steps / seconds);
+    Ok(steps / seconds)
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    if let Some(Role::Pong { path, mode, connect }) = cli.role {
+        return pong(path, mode, &connect);
+    }
+    println!(
+        "## Hop latency, one-way (RTT/2), ping-pong between two processes, 64-dim observation (CBOR, {} B), {} round trips\n",
+        encode(&Observation {
+            header: Header::new(0, 0.0),
+            episode: 0,
+            attempt: 0,
+            t_sample: 0.0,
+            x: (0..64).map(|i| i as f64 * 0.1).collect(),
+            u_applied: vec![0.0; 8],
+            xdot: vec![0.0; 64],
+            latency: 0.0
+        })
+        .len(),
+        cli.messages
+    );
+    println!("| path | raw p50 µs | raw p99 µs | stack p50 µs | stack p99 µs | p50 ratio | p99 ratio |");
+    println!("|---|---|---|---|---|---|---|");
+    let mut raw_client_p50 = f64::NAN;
+    let mut raw_peer_p50 = f64::NAN;
+    for (name, mode) in [("client → router → client", Mode::Client), ("peer → peer", Mode::Peer)] {
+        let (r50, r99) = latency(cli.messages, mode, PongPath::Raw)?;
+        let (s50, s99) = latency(cli.messages, mode, PongPath::Stack)?;
+        if mode == Mode::Client {
+            raw_client_p50 = r50;
+        } else {
+            raw_peer_p50 = r50;
+        }
+        println!("| {name} | {r50:.1} | {r99:.1} | {s50:.1} | {s99:.1} | {:.2} | {:.2} |", s50 / r50, s99 / r99);
+    }
+    let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    if cli.sim_episodes > 0 {
+        println!("\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n", cli.sim_episodes);
+        println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
+        println!("|---|---|---|---|");
+        let episodes = cli.sim_episodes as i64;
+        let (_, run) = launch(&dir, &stack_spec("sim-client", Clock::Sim, 0.01, 8, 8, episodes))?;
+        let client = steps_per_second(&run)?;
+        let ceiling = 1e6 / (3.0 * raw_client_p50);
+        println!("| clients of the router | {client:.0} | {ceiling:.0} | {:.2} |", client / ceiling);
+        let mut peer = stack_spec("sim-peer", Clock::Sim, 0.01, 8, 8, episodes);
+        for node in ["plant", "perception", "controller", "learner"] {
+            peer = peer.set(node, "mode", "peer").set(node, "listen", "tcp/127.0.0.1:0");
+        }
+        let (_, run) = launch(&dir, &peer)?;
+        let peer_rate = steps_per_second(&run)?;
+        let ceiling = 1e6 / (3.0 * raw_peer_p50);
+        println!("| peer links | {peer_rate:.0} | {ceiling:.0} | {:.2} |", peer_rate / ceiling);
+    }
+    if cli.seconds > 0 {
+        println!("\n## Wall clock at 1 kHz, (64, 8), {} s of control\n", cli.seconds);
+        let spec = stack_spec("khz", Clock::Wall, 0.001, 64, 8, cli.seconds as i64).set("perception", "err", 1.0);
+        let (out, _) = launch(&dir, &spec)?;
+        let line = out.lines().find(|l| l.contains("command delay")).ok_or_else(|| anyhow!("no delay line:\n{out}"))?;
+        println!("{}", line.split("command delay").nth(1).map(|s| format!("command delay{s}")).unwrap_or_default());
+    }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

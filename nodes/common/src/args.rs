@@ -1,8 +1,11 @@
-//! Flags every node takes.
+//! Flags every node takes (Zenoh examples' `CommonArgs`).
 
-use anyhow::{Context, Result};
+use std::path::PathBuf;
+
 use clap::{Args, ValueEnum};
 use timeless_msgs::ClockMode;
+
+use crate::config::{Mode, SessionConfig};
 
 /// Which clock the stack runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -22,7 +25,7 @@ impl From<ClockArg> for ClockMode {
     }
 }
 
-/// Connection and namespace flags shared by every node.
+/// Connection, namespace and clock flags shared by every node.
 #[derive(Debug, Clone, Args)]
 pub struct CommonArgs {
     /// Zenoh endpoints to connect to (the launcher's embedded router by default).
@@ -31,43 +34,29 @@ pub struct CommonArgs {
     /// Zenoh endpoints to listen on (none by default: nothing listens unless asked).
     #[arg(long, value_delimiter = ',')]
     pub listen: Vec<String>,
-    /// Zenoh mode: `client` (through the router) or `peer`.
-    #[arg(long, default_value = "client")]
-    pub mode: String,
+    /// Zenoh mode: `client` (through the router) or `peer` (direct links).
+    #[arg(long, value_enum, default_value = "client")]
+    pub mode: Mode,
     /// A Zenoh configuration file (JSON5); the ZENOH_CONFIG environment variable also works.
     #[arg(long)]
-    pub zenoh_config: Option<std::path::PathBuf>,
+    pub zenoh_config: Option<PathBuf>,
     /// Namespace: every key lives under timeless/<ns>/.
     #[arg(long, default_value = "default")]
     pub ns: String,
-    /// Clock: `wall` (real time) or `sim` (plant is the clock, lockstep).
+    /// Clock: `wall` (real time) or `sim` (the plant is the clock, lockstep).
     #[arg(long, value_enum, default_value = "wall")]
     pub clock: ClockArg,
 }
 
 impl CommonArgs {
-    /// The Zenoh configuration these flags describe.
-    pub fn zenoh_config(&self) -> Result<zenoh::Config> {
-        let mut config = match (&self.zenoh_config, std::env::var_os("ZENOH_CONFIG")) {
-            (Some(path), _) => zenoh::Config::from_file(path)
-                .map_err(|e| anyhow::anyhow!("{e}"))
-                .with_context(|| format!("reading zenoh config {}", path.display()))?,
-            (None, Some(_)) => zenoh::Config::from_env().map_err(|e| anyhow::anyhow!("{e}")).context("ZENOH_CONFIG")?,
-            (None, None) => zenoh::Config::default(),
-        };
-        if !matches!(self.mode.as_str(), "client" | "peer" | "router") {
-            anyhow::bail!("invalid value for `mode`: `{}` (expected client, peer or router)", self.mode);
+    /// The session these flags describe.
+    pub fn session(&self) -> SessionConfig {
+        SessionConfig {
+            mode: self.mode,
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            file: self.zenoh_config.clone(),
+            batching: true,
         }
-        let set = |config: &mut zenoh::Config, key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh config `{key}`: {e}"))
-        };
-        set(&mut config, "mode", format!("\"{}\"", self.mode))?;
-        set(&mut config, "scouting/multicast/enabled", "false".into())?;
-        let list = |v: &[String]| format!("[{}]", v.iter().map(|e| format!("\"{e}\"")).collect::<Vec<_>>().join(","));
-        if !self.connect.is_empty() {
-            set(&mut config, "connect/endpoints", list(&self.connect))?;
-        }
-        set(&mut config, "listen/endpoints", list(&self.listen))?;
-        Ok(config)
     }
 }

@@ -1,30 +1,33 @@
-//! timeless-node: what every timeless node shares (Zenoh's `CommonArgs` pattern).
+//! timeless-node: the one Zenoh shell every timeless node runs in.
 //!
-//! Opening a session on explicit loopback endpoints with multicast scouting off, the
-//! liveliness token that makes a node's presence and death visible, typed publishing and
-//! decoding that logs and counts malformed messages instead of panicking, and the conversion
-//! from wire policies to `timeless-core` policies.
+//! A node is a synchronous [`Machine`] (events and the time in, messages out, no I/O), built by
+//! its `main` and handed to a [`Shell`], which owns the session, typed subscriptions and
+//! queryables, publishers, the liveliness token, the heartbeat and the shutdown path. The one
+//! Zenoh configuration builder ([`SessionConfig`]) and the wire ↔ core policy mapping live here too.
 
 mod args;
-mod node;
-mod policy;
+mod config;
+mod error;
+mod gate;
+mod machine;
+mod shell;
+pub mod wire;
 
 pub use args::{ClockArg, CommonArgs};
-pub use node::{init_logging, Node};
-pub use policy::{interpolate as interpolate_gain, ControlLaw, PolicyError};
+pub use config::{Mode, SessionConfig};
+pub use error::{exit_code, is_usage, UsageError};
+pub use gate::{EpisodeGate, StartVerdict};
+pub use machine::{Event, Machine, Rejections};
+pub use shell::{Io, Lane, PubId, QueryId, Shell};
 
-/// Maps a node's result to its exit code: 0, 2 for invalid input (a message naming the field), 1 otherwise.
-pub fn exit_code(result: anyhow::Result<()>) -> std::process::ExitCode {
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(err) => {
-            let text = format!("{err:#}");
-            eprintln!("error: {text}");
-            if text.starts_with("invalid value for") || err.downcast_ref::<timeless_core::CoreError>().is_some() {
-                std::process::ExitCode::from(2)
-            } else {
-                std::process::ExitCode::FAILURE
-            }
-        }
-    }
+/// Logs to stderr, `RUST_LOG` style (default `info`).
+pub fn init_logging() {
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn".into());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_target(false)
+        .with_ansi(ansi)
+        .with_writer(std::io::stderr)
+        .try_init();
 }

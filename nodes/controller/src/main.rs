@@ -2,7 +2,7 @@
 
 use clap::Parser;
 
-/// Applies the latest policy to each observation (with a watchdog and a safe command).
+/// Applies the episode's policy to each observation (with a watchdog and a safe command).
 #[derive(Debug, Parser)]
 #[command(name = "timeless-controller", version, about)]
 struct Cli {
@@ -10,9 +10,8 @@ struct Cli {
     config: timeless_controller::ControllerConfig,
 }
 
-#[tokio::main]
-async fn main() -> std::process::ExitCode {
+fn main() -> std::process::ExitCode {
     timeless_node::init_logging();
     let cli = Cli::parse();
-    timeless_node::exit_code(timeless_controller::run(cli.config).await)
+    timeless_node::exit_code(timeless_controller::run(cli.config))
 }

@@ -1,11 +1,14 @@
-//! The learner's checkpoint: buffer, policy and progress, written atomically.
+//! The learner's checkpoint: a small state file rewritten atomically, and the replay buffer
+//! appended to (never rewritten), so a checkpoint costs what the episode added.
 
-use std::io::Write;
+use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use timeless_core::learner::LearnerSnapshot;
 use timeless_core::model::Transition;
+use timeless_core::simulator::References;
 
 /// One evaluated episode (a row of eval.csv).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -20,37 +23,41 @@ pub struct EpisodeRow {
     pub train_seconds: f64,
     /// Observations delivered.
     pub samples: u64,
-    /// Smallest, mean and largest control interval.
+    /// Smallest control interval.
     pub interval_min: f64,
     /// Mean control interval.
     pub interval_mean: f64,
     /// Largest control interval.
     pub interval_max: f64,
     /// Wall seconds from Start to End (sim time: the stack's speed).
-    #[serde(default)]
     pub collect_seconds: f64,
+    /// Attempts this episode needed (1 unless it was retried).
+    pub attempts: u64,
 }
 
-/// Everything needed to resume.
+/// Everything but the buffer: enough, with the buffer, to continue bit for bit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Checkpoint {
+pub struct State {
     /// Episodes completed.
     pub episodes: u64,
     /// Version of the last published policy.
     pub version: u64,
-    /// Policy parameters.
-    pub params: Vec<f64>,
-    /// The replay buffer.
-    pub transitions: Vec<Transition>,
+    /// The learner (policy, optimiser moments, model, RNG).
+    pub learner: LearnerSnapshot,
     /// Evaluations so far.
     pub rows: Vec<EpisodeRow>,
-    /// (optimum, static optimum, zero cost) once known.
-    pub references: Option<(f64, f64, f64)>,
+    /// The plant's references, once known.
+    pub references: Option<References>,
+    /// Transitions in the buffer file that belong to this state.
+    pub buffer_len: u64,
+    /// Bytes of the buffer file that belong to this state (a torn append beyond is cut off).
+    pub buffer_bytes: u64,
 }
 
-/// The checkpoint file in `dir`.
-pub fn path(dir: &Path) -> PathBuf {
-    dir.join("checkpoint.json")
+/// The checkpoint in one folder.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    dir: PathBuf,
 }
 
 /// Writes `bytes` to `path` atomically: temp file, fsync, rename, fsync the folder.
@@ -60,8 +67,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
     {
         let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes).context("writing the checkpoint")?;
-        f.sync_all().context("fsync of the checkpoint")?;
+        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().with_context(|| format!("fsync of {}", tmp.display()))?;
     }
     std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
     if let Ok(d) = std::fs::File::open(dir) {
@@ -71,18 +78,72 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 impl Checkpoint {
-    /// Saves into `dir`.
-    pub fn save(&self, dir: &Path) -> Result<()> {
-        write_atomic(&path(dir), &serde_json::to_vec(self).context("serialising the checkpoint")?)
+    /// The checkpoint in `dir`.
+    pub fn new(dir: &Path) -> Self {
+        Self { dir: dir.to_path_buf() }
     }
 
-    /// Loads from `dir`, if a checkpoint exists.
-    pub fn load(dir: &Path) -> Result<Option<Self>> {
-        let p = path(dir);
+    fn state_path(&self) -> PathBuf {
+        self.dir.join("state.json")
+    }
+
+    /// The append-only buffer file.
+    pub fn buffer_path(&self) -> PathBuf {
+        self.dir.join("buffer.cbor")
+    }
+
+    /// Appends an episode's transitions, then commits the state that includes them.
+    pub fn save(&self, state: &mut State, new: &[Transition]) -> Result<()> {
+        std::fs::create_dir_all(&self.dir).with_context(|| format!("creating {}", self.dir.display()))?;
+        let path = self.buffer_path();
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .read(true)
+            .write(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        // Whatever lies beyond the committed length is a torn append of a run that died.
+        f.set_len(state.buffer_bytes)?;
+        f.seek(std::io::SeekFrom::Start(state.buffer_bytes))?;
+        let mut frame = Vec::new();
+        ciborium::into_writer(&new, &mut frame).context("encoding transitions")?;
+        f.write_all(&(frame.len() as u32).to_le_bytes())?;
+        f.write_all(&frame)?;
+        f.sync_all().context("fsync of the buffer")?;
+        state.buffer_bytes += 4 + frame.len() as u64;
+        state.buffer_len += new.len() as u64;
+        write_atomic(&self.state_path(), &serde_json::to_vec(state).context("serialising the checkpoint")?)
+    }
+
+    /// The committed state and buffer, if a checkpoint exists.
+    pub fn load(&self) -> Result<Option<(State, Vec<Transition>)>> {
+        let p = self.state_path();
         if !p.exists() {
             return Ok(None);
         }
         let text = std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
-        Ok(Some(serde_json::from_slice(&text).with_context(|| format!("parsing {}", p.display()))?))
+        let state: State = serde_json::from_slice(&text).with_context(|| format!("parsing {}", p.display()))?;
+        let mut bytes = Vec::new();
+        if state.buffer_bytes > 0 {
+            let mut f = std::fs::File::open(self.buffer_path()).context("opening the buffer")?;
+            f.read_to_end(&mut bytes)?;
+        }
+        if (bytes.len() as u64) < state.buffer_bytes {
+            bail!("the buffer holds {} bytes, the checkpoint needs {}", bytes.len(), state.buffer_bytes);
+        }
+        let mut rest = &bytes[..state.buffer_bytes as usize];
+        let mut transitions = Vec::new();
+        while !rest.is_empty() {
+            let len = u32::from_le_bytes(rest[..4].try_into().context("a torn frame header")?) as usize;
+            let frame = rest.get(4..4 + len).context("a torn frame")?;
+            let mut more: Vec<Transition> = ciborium::from_reader(frame).context("decoding the buffer")?;
+            transitions.append(&mut more);
+            rest = &rest[4 + len..];
+        }
+        if transitions.len() as u64 != state.buffer_len {
+            bail!("the buffer holds {} transitions, the checkpoint {}", transitions.len(), state.buffer_len);
+        }
+        Ok(Some((state, transitions)))
     }
 }

@@ -10,9 +10,8 @@ struct Cli {
     config: timeless_learner::LearnerNodeConfig,
 }
 
-#[tokio::main]
-async fn main() -> std::process::ExitCode {
+fn main() -> std::process::ExitCode {
     timeless_node::init_logging();
     let cli = Cli::parse();
-    timeless_node::exit_code(timeless_learner::run(cli.config).await)
+    timeless_node::exit_code(timeless_learner::run(cli.config))
 }

@@ -10,9 +10,8 @@ struct Cli {
     config: timeless_perception::PerceptionConfig,
 }
 
-#[tokio::main]
-async fn main() -> std::process::ExitCode {
+fn main() -> std::process::ExitCode {
     timeless_node::init_logging();
     let cli = Cli::parse();
-    timeless_node::exit_code(timeless_perception::run(cli.config).await)
+    timeless_node::exit_code(timeless_perception::run(cli.config))
 }

@@ -1,9 +1,75 @@
-//! The plant node: simulates a [`Plant`] between command arrivals, answers `plant/spec`,
-//! `plant/reset` and (sim time) `plant/sample`, publishes `plant/state` (and `clock`), and
-//! evaluates every published policy on the true dynamics (`eval`).
+//! The plant node: a [`Simulator`](timeless_core::simulator::Simulator) behind the plant contract.
+//! It answers `plant/spec`, resets on each Start, pushes each due sample (sim time) or its state
+//! at a fixed rate (wall clock) on `plant/state`, applies `controller/cmd`, and publishes the
+//! true cost of every policy it sees on `eval`.
 
-mod plant;
-mod sim;
+mod config;
+mod machine;
+#[cfg(test)]
+mod tests;
 
-pub use plant::{evaluate_on, LqrPlant, Plant, References, ReferencesHandle};
-pub use sim::{run, PlantConfig};
+pub use config::{PlantConfig, SimulatorArg};
+pub use machine::{Job, PlantIn, PlantMachine, PlantOut};
+
+use anyhow::Result;
+use timeless_core::lqr::LqrTask;
+use timeless_core::simulator::{LqrSimulator, Simulator};
+use timeless_msgs::{ClockMode, Command, EpisodeEvent, PolicyMsg, Schedule};
+use timeless_node::{Lane, Shell};
+
+/// The simulator the flags name.
+pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<Box<dyn Simulator>> {
+    Ok(match config.simulator {
+        SimulatorArg::Lqr => {
+            let sim = LqrSimulator::new(LqrTask::random(config.n, config.m, config.seed)?);
+            match clock {
+                // Real time: events at arbitrary instants, stepped in exact 1 µs quanta.
+                ClockMode::WallClock => Box::new(sim.with_time_quantum(1e-6)?),
+                ClockMode::SimTime => Box::new(sim),
+            }
+        }
+    })
+}
+
+/// Runs the plant node until Shutdown, SIGINT or SIGTERM.
+pub fn run(config: PlantConfig) -> Result<()> {
+    config.validate()?;
+    let mut shell = Shell::open("plant", &config.common)?;
+    let clock = shell.clock;
+    let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, config.seed, config.dt, config.state_rate);
+    let keys = shell.keys.clone();
+    shell.subscribe::<EpisodeEvent>(&keys.episode(), PlantIn::Episode)?;
+    shell.subscribe::<Schedule>(&keys.schedule(), PlantIn::Schedule)?;
+    shell.subscribe::<Command>(&keys.cmd(), PlantIn::Cmd)?;
+    shell.subscribe::<PolicyMsg>(&keys.policy(), PlantIn::Policy)?;
+    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.spec(), |_, q| PlantIn::Spec(q))?;
+    let state = shell.publisher(&keys.plant_state(), Lane::Control)?;
+    let eval = shell.publisher(&keys.eval(), Lane::Bulk)?;
+    shell.run(&mut machine, |out, io| match out {
+        PlantOut::State(s) => Ok(io.publish(state, &s)),
+        PlantOut::Eval(e) => Ok(io.publish(eval, &e)),
+        PlantOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
+        PlantOut::Job(job) => Ok(io.spawn(job.0)),
+    })?;
+    log_delays(&machine.delays);
+    Ok(())
+}
+
+/// Logs the delivery-to-application delay of the commands (wall clock).
+fn log_delays(delays: &[f64]) {
+    if delays.is_empty() {
+        return;
+    }
+    let mut d = delays.to_vec();
+    d.sort_by(f64::total_cmp);
+    let q = |p: f64| d[((d.len() - 1) as f64 * p).round() as usize] * 1e3;
+    let late = d.iter().filter(|&&x| x > 1e-3).count();
+    tracing::info!(
+        "command delay (observation to application): n={} p50={:.3}ms p99={:.3}ms max={:.3}ms late(>1ms)={}",
+        d.len(),
+        q(0.5),
+        q(0.99),
+        q(1.0),
+        late
+    );
+}

@@ -2,7 +2,7 @@
 
 use clap::Parser;
 
-/// The simulated LQR plant: exact zero-order hold between commands; the clock in sim-time mode.
+/// The simulated plant: exact zero-order hold between commands; the clock in sim-time mode.
 #[derive(Debug, Parser)]
 #[command(name = "timeless-plant", version, about)]
 struct Cli {
@@ -10,9 +10,8 @@ struct Cli {
     config: timeless_plant::PlantConfig,
 }
 
-#[tokio::main]
-async fn main() -> std::process::ExitCode {
+fn main() -> std::process::ExitCode {
     timeless_node::init_logging();
     let cli = Cli::parse();
-    timeless_node::exit_code(timeless_plant::run(cli.config).await)
+    timeless_node::exit_code(timeless_plant::run(cli.config))
 }

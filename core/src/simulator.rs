@@ -1,18 +1,20 @@
-//! The `Plant` trait — what another simulator implements — and the LQR plant.
+//! The plant simulator: one implementation, used in process by the experiments and over the
+//! wire by the plant node. Another simulator is one more type implementing [`Simulator`].
 
 use std::collections::HashMap;
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::Arc;
 
-use anyhow::Result;
 use nalgebra::{DMatrix, DVector};
-use timeless_core::evaluate::evaluate_policy;
-use timeless_core::lqr::{time_varying_gain_cost, LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
-use timeless_node::ControlLaw;
 
-/// The optimum, the best static gain's cost and J(u = 0), for normalising evaluations.
-#[derive(Debug, Clone, Copy, PartialEq)]
+use crate::error::{positive, Result};
+use crate::evaluate::evaluate_law;
+use crate::lqr::{LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
+use crate::policy::ControlLaw;
+
+/// The costs an evaluation is normalised by.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct References {
-    /// J*.
+    /// J* (the optimum over all policies).
     pub optimum: f64,
     /// The best static linear gain's cost.
     pub static_optimum: f64,
@@ -20,13 +22,32 @@ pub struct References {
     pub zero_cost: f64,
 }
 
-/// A simulator the plant node can drive: zero-order hold between commands.
-pub trait Plant: Send {
+/// What knows the true cost of a control law on a simulator's task (run off the simulation).
+pub trait Evaluate: Send + Sync {
+    /// The true expected cost of `law` applied continuously (+∞ if it diverges).
+    fn cost(&self, law: &ControlLaw) -> f64;
+    /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
+    fn references(&self) -> Result<References>;
+}
+
+impl Evaluate for LqrTask {
+    fn cost(&self, law: &ControlLaw) -> f64 {
+        evaluate_law(self, law)
+    }
+    fn references(&self) -> Result<References> {
+        let ric = RiccatiOptimum::solve(self)?;
+        let st = StaticOptimum::solve(self, &ric)?;
+        Ok(References { optimum: ric.cost, static_optimum: st.cost, zero_cost: self.zero_cost() })
+    }
+}
+
+/// A simulator a plant can drive: zero-order hold between control changes.
+pub trait Simulator: Send {
     /// The simulator's name (reported in `plant/spec`).
     fn name(&self) -> &str;
-    /// State dimension.
+    /// State dimension n.
     fn n(&self) -> usize;
-    /// Control dimension.
+    /// Control dimension m.
     fn m(&self) -> usize;
     /// Episode horizon T.
     fn horizon(&self) -> f64;
@@ -36,7 +57,7 @@ pub trait Plant: Send {
     fn reset(&mut self, x0: &[f64]);
     /// Holds `u` from now on.
     fn set_control(&mut self, u: &[f64]);
-    /// Advances by `h` seconds holding the current control.
+    /// Advances by `h` ≥ 0 seconds holding the current control.
     fn advance(&mut self, h: f64) -> Result<()>;
     /// The state.
     fn state(&self) -> &[f64];
@@ -44,37 +65,20 @@ pub trait Plant: Send {
     fn control(&self) -> &[f64];
     /// ẋ = f(x, u) now.
     fn derivative(&self) -> Vec<f64>;
-    /// The true expected cost of a control law, if this simulator can compute it.
-    fn evaluate(&self, law: &ControlLaw) -> Option<f64>;
-    /// A handle that yields the normalising references (blocking until computed) without
-    /// holding the plant: the LQR references take ≈ 15 s for (64, 8).
-    fn references(&self) -> ReferencesHandle;
+    /// The evaluator of this simulator's task, if it has one.
+    fn evaluator(&self) -> Option<Arc<dyn Evaluate>>;
 }
 
-/// Waits for references computed in the background.
-#[derive(Debug, Clone)]
-pub struct ReferencesHandle(Arc<(Mutex<Option<References>>, Condvar)>);
-
-impl ReferencesHandle {
-    /// Blocks until the references are known (at most two minutes).
-    pub fn wait(&self) -> Option<References> {
-        let (lock, ready) = &*self.0;
-        let guard = lock.lock().ok()?;
-        let (guard, _) = ready.wait_timeout_while(guard, std::time::Duration::from_secs(120), |r| r.is_none()).ok()?;
-        *guard
-    }
-}
-
-/// ẋ = Ax + Bu from `LqrTask::random(n, m, seed)`, stepped exactly by the ZOH exponential.
-pub struct LqrPlant {
+/// ẋ = Ax + Bu stepped exactly by the ZOH exponential of each interval (cached by interval).
+///
+/// With a time quantum, intervals are whole multiples of it (the remainder carries over) and a
+/// step costs at most 40 matrix–vector products by binary powers of exp(M·q), instead of a
+/// matrix exponential per event: what a wall-clock plant needs at 1 kHz.
+pub struct LqrSimulator {
     task: LqrTask,
     x: DVector<f64>,
     u: DVector<f64>,
     zoh: HashMap<u64, ZohStep>,
-    refs: Arc<(Mutex<Option<References>>, Condvar)>,
-    /// Wall clock: time advances in whole quanta (the rest is carried), by binary powers of
-    /// exp(M·quantum), M = [[A, B], [0, 0]]: ≤ 40 matrix–vector products instead of one matrix
-    /// exponential per event.
     quantum: Option<TimeQuantum>,
 }
 
@@ -86,37 +90,16 @@ struct TimeQuantum {
     z: DVector<f64>,
 }
 
-impl LqrPlant {
-    /// The plant of task (n, m, seed); its references are computed on a background thread.
-    pub fn new(n: usize, m: usize, seed: u64) -> Result<Self> {
-        let task = LqrTask::random(n, m, seed)?;
-        let refs = Arc::new((Mutex::new(None), Condvar::new()));
-        let (task_bg, refs_bg) = (task.clone(), refs.clone());
-        std::thread::spawn(move || {
-            // The references are bookkeeping: never let them take a core from the control loop.
-            // SAFETY: setpriority on this thread's own tid; no memory is touched.
-            unsafe {
-                let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-                libc::setpriority(libc::PRIO_PROCESS, tid, 19);
-            }
-            let computed = RiccatiOptimum::solve(&task_bg).and_then(|ric| {
-                let st = StaticOptimum::solve(&task_bg, &ric)?;
-                Ok(References { optimum: ric.cost, static_optimum: st.cost, zero_cost: task_bg.zero_cost() })
-            });
-            match computed {
-                Ok(r) => {
-                    *refs_bg.0.lock().expect("references lock") = Some(r);
-                    refs_bg.1.notify_all();
-                }
-                Err(e) => tracing::error!("computing the task's references failed: {e}"),
-            }
-        });
-        Ok(Self { x: DVector::zeros(n), u: DVector::zeros(m), task, zoh: HashMap::new(), refs, quantum: None })
+impl LqrSimulator {
+    /// The simulator of `task`, stepping each interval exactly.
+    pub fn new(task: LqrTask) -> Self {
+        let (n, m) = (task.n(), task.m());
+        Self { x: DVector::zeros(n), u: DVector::zeros(m), task, zoh: HashMap::new(), quantum: None }
     }
 
-    /// Advance time in whole multiples of `q` seconds (the remainder carries over), for cheap
-    /// exact steps of arbitrary real-time intervals.
+    /// Advance time in whole multiples of `q` seconds, the remainder carried to the next step.
     pub fn with_time_quantum(mut self, q: f64) -> Result<Self> {
+        positive("time quantum", q)?;
         let (n, m) = (self.task.n(), self.task.m());
         let mut block = DMatrix::zeros(n + m, n + m);
         block.view_mut((0, 0), (n, n)).copy_from(&self.task.a);
@@ -136,7 +119,7 @@ impl LqrPlant {
     }
 }
 
-impl Plant for LqrPlant {
+impl Simulator for LqrSimulator {
     fn name(&self) -> &str {
         "lqr"
     }
@@ -153,7 +136,7 @@ impl Plant for LqrPlant {
         (&self.task.q, &self.task.r)
     }
     fn reset(&mut self, x0: &[f64]) {
-        self.x = DVector::from_column_slice(x0);
+        self.x.copy_from_slice(x0);
         self.u.fill(0.0);
         if let Some(tq) = &mut self.quantum {
             tq.carry = 0.0;
@@ -163,7 +146,7 @@ impl Plant for LqrPlant {
         self.u.copy_from_slice(u);
     }
     fn advance(&mut self, h: f64) -> Result<()> {
-        if h <= 0.0 {
+        if !(h > 0.0) {
             return Ok(());
         }
         if let Some(tq) = &mut self.quantum {
@@ -201,22 +184,8 @@ impl Plant for LqrPlant {
     fn derivative(&self) -> Vec<f64> {
         self.task.derivative(self.x.as_slice(), self.u.as_slice())
     }
-    fn evaluate(&self, law: &ControlLaw) -> Option<f64> {
-        evaluate_on(&self.task, law)
-    }
-    fn references(&self) -> ReferencesHandle {
-        ReferencesHandle(self.refs.clone())
-    }
-}
-
-/// The true expected cost of a control law on an LQR task, applied continuously.
-pub fn evaluate_on(task: &LqrTask, law: &ControlLaw) -> Option<f64> {
-    match law {
-        ControlLaw::Feedback(p) => Some(evaluate_policy(task, &**p)),
-        ControlLaw::TimeVarying { knots, gains } => time_varying_gain_cost(task, &mut |t, k| {
-            k.copy_from(&timeless_node::interpolate_gain(knots, gains, t));
-        })
-        .ok(),
+    fn evaluator(&self) -> Option<Arc<dyn Evaluate>> {
+        Some(Arc::new(self.task.clone()))
     }
 }
 
@@ -226,8 +195,9 @@ mod tests {
 
     #[test]
     fn quantised_steps_match_the_exact_exponential_and_carry_the_remainder() {
-        let mut exact = LqrPlant::new(4, 2, 1).unwrap();
-        let mut fast = LqrPlant::new(4, 2, 1).unwrap().with_time_quantum(1e-6).unwrap();
+        let task = LqrTask::random(4, 2, 1).unwrap();
+        let mut exact = LqrSimulator::new(task.clone());
+        let mut fast = LqrSimulator::new(task).with_time_quantum(1e-6).unwrap();
         let x0 = [1.0, -0.5, 0.25, 2.0];
         exact.reset(&x0);
         fast.reset(&x0);
@@ -236,7 +206,7 @@ mod tests {
         // 0.0123456789 s = 12345 µs + 0.6789 µs carried; then 0.3211 µs more completes a quantum.
         fast.advance(0.012_345_678_9).unwrap();
         exact.advance(0.012_345).unwrap();
-        let err = |a: &LqrPlant, b: &LqrPlant| {
+        let err = |a: &LqrSimulator, b: &LqrSimulator| {
             a.state().iter().zip(b.state()).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
         };
         assert!(err(&fast, &exact) < 1e-10, "{}", err(&fast, &exact));

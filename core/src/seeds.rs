@@ -1,0 +1,67 @@
+//! Every random stream of a run, derived in one place from (seed, stream, episode, index).
+//!
+//! A node or an in-process experiment never seeds an RNG by hand: it names the stream it
+//! draws from. The streams are independent of process timing and of retries, so a retried
+//! episode draws exactly what the first attempt drew.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The named random streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stream {
+    /// The plant's initial state x0 of an episode.
+    InitialState,
+    /// Perception's delivery intervals and drops of an episode.
+    Schedule,
+    /// The controller's exploration noise for one observation.
+    Exploration,
+}
+
+impl Stream {
+    fn tag(self) -> u64 {
+        match self {
+            Self::InitialState => 0x7830_5f73_7461_7465,
+            Self::Schedule => 0x7363_6865_6475_6c65,
+            Self::Exploration => 0x6578_706c_6f72_6521,
+        }
+    }
+}
+
+/// SplitMix64's finaliser: a bijective mix, so distinct inputs never collide.
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The RNG of `stream` for (seed, episode, index); `index` is 0 for per-episode streams.
+pub fn rng(seed: u64, stream: Stream, episode: u64, index: u64) -> ChaCha8Rng {
+    let key = mix(mix(mix(seed ^ stream.tag()).wrapping_add(episode)).wrapping_add(index));
+    ChaCha8Rng::seed_from_u64(key)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    #[test]
+    fn streams_are_reproducible_and_distinct() {
+        let draw = |s, e, k| rng(7, s, e, k).random::<u64>();
+        assert_eq!(draw(Stream::Schedule, 3, 0), draw(Stream::Schedule, 3, 0));
+        let all = [
+            draw(Stream::Schedule, 3, 0),
+            draw(Stream::InitialState, 3, 0),
+            draw(Stream::Exploration, 3, 0),
+            draw(Stream::Schedule, 4, 0),
+            draw(Stream::Exploration, 3, 1),
+            rng(8, Stream::Schedule, 3, 0).random::<u64>(),
+        ];
+        for i in 0..all.len() {
+            for j in 0..i {
+                assert_ne!(all[i], all[j], "streams {i} and {j} coincide");
+            }
+        }
+    }
+}

@@ -1,0 +1,439 @@
+//! The one Zenoh shell: runs any [`Machine`] over Zenoh. Typed subscriptions and queryables
+//! feed one bounded queue; one thread runs the machine; publishers are declared once; one
+//! liveliness token, one heartbeat, one shutdown path.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+use timeless_msgs::{decode, encode, ClockMode, Header, Heartbeat, Keys, Message};
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::SampleKind;
+use zenoh::{Session, Wait};
+
+use crate::machine::{Event, Machine};
+use crate::CommonArgs;
+
+/// Events waiting for the machine; a full queue blocks Zenoh's delivery (back-pressure).
+const QUEUE: usize = 4096;
+
+/// A publisher declared on the shell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubId(usize);
+
+/// A query waiting for the machine's reply.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct QueryId(u64);
+
+impl QueryId {
+    /// A query id for machine tests (no query behind it).
+    pub fn for_tests(id: u64) -> Self {
+        Self(id)
+    }
+}
+
+/// How a publisher's messages travel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lane {
+    /// The control path: express (never batched), high priority, so a flood on the default
+    /// priority does not queue in front of it.
+    Control,
+    /// Everything else: Zenoh's defaults.
+    Bulk,
+}
+
+enum Queued<I> {
+    In(I),
+    Peer(String, bool),
+    Stop,
+}
+
+/// Shared counters the heartbeat reads while the machine runs.
+#[derive(Debug, Default)]
+struct Counters {
+    handled: AtomicU64,
+    malformed: AtomicU64,
+    rejected: AtomicU64,
+    /// Microseconds since the shell started at which the current event began (0: idle).
+    busy_since_us: AtomicU64,
+}
+
+/// A node's shell, generic over its machine's input type.
+pub struct Shell<I: Send + 'static> {
+    /// The node's name.
+    pub name: String,
+    /// Key expressions of the namespace.
+    pub keys: Keys,
+    /// The stack's clock.
+    pub clock: ClockMode,
+    session: Session,
+    tx: flume::Sender<Queued<I>>,
+    rx: flume::Receiver<Queued<I>>,
+    subscribers: Vec<Subscriber<()>>,
+    queryables: Vec<Queryable<()>>,
+    publishers: Vec<Publisher<'static>>,
+    pending: Arc<std::sync::Mutex<HashMap<u64, Query>>>,
+    next_query: Arc<AtomicU64>,
+    counters: Arc<Counters>,
+    max_busy: Option<Duration>,
+    started: Instant,
+}
+
+/// What a machine's outputs are routed through.
+pub struct Io<'a, I: Send + 'static> {
+    publishers: &'a [Publisher<'static>],
+    pending: &'a std::sync::Mutex<HashMap<u64, Query>>,
+    tx: &'a flume::Sender<Queued<I>>,
+}
+
+impl<I: Send + 'static> Io<'_, I> {
+    /// Publishes a message.
+    pub fn publish<T: Serialize>(&mut self, id: PubId, msg: &T) {
+        let publisher = &self.publishers[id.0];
+        if let Err(e) = publisher.put(encode(msg)).wait() {
+            tracing::warn!("publishing on {}: {e}", publisher.key_expr());
+        }
+    }
+
+    /// Replies to a query (once; the query is then finished).
+    pub fn reply<T: Serialize>(&mut self, id: QueryId, msg: &T) {
+        let query = self.pending.lock().expect("query table").remove(&id.0);
+        if let Some(query) = query {
+            if let Err(e) = query.reply(query.key_expr().clone(), encode(msg)).wait() {
+                tracing::warn!("replying on {}: {e}", query.key_expr());
+            }
+        }
+    }
+
+    /// Runs `job` on its own thread; its result comes back as an input.
+    pub fn spawn(&mut self, job: impl FnOnce() -> I + Send + 'static) {
+        let tx = self.tx.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(Queued::In(job()));
+        });
+    }
+}
+
+fn decode_or_count<T: DeserializeOwned + Message>(what: &str, bytes: &[u8], malformed: &AtomicU64) -> Option<T> {
+    match decode::<T>(bytes) {
+        Ok(msg) => Some(msg),
+        Err(err) => {
+            let count = malformed.fetch_add(1, Ordering::Relaxed) + 1;
+            if count <= 10 || count % 1000 == 0 {
+                tracing::warn!(what, count, "dropped malformed message: {err}");
+            }
+            None
+        }
+    }
+}
+
+impl<I: Send + 'static> Shell<I> {
+    /// Opens the node's session. Declare subscriptions, queryables and publishers, then `run`.
+    pub fn open(name: &str, args: &CommonArgs) -> Result<Self> {
+        let keys = Keys::new(&args.ns).map_err(|e| crate::UsageError::new("ns", e.to_string()))?;
+        let session = args.session().open()?;
+        let (tx, rx) = flume::bounded(QUEUE);
+        Ok(Self {
+            name: name.to_string(),
+            keys,
+            clock: args.clock.into(),
+            session,
+            tx,
+            rx,
+            subscribers: Vec::new(),
+            queryables: Vec::new(),
+            publishers: Vec::new(),
+            pending: Default::default(),
+            next_query: Default::default(),
+            counters: Default::default(),
+            max_busy: Some(Duration::from_secs(1)),
+            started: Instant::now(),
+        })
+    }
+
+    /// The session (for what the shell does not wrap).
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// Above this time in one event the launcher counts the node as stuck (`None`: never).
+    pub fn max_busy(&mut self, limit: Option<Duration>) {
+        self.max_busy = limit;
+    }
+
+    /// Delivers every decodable message on `key` to the machine as `wrap(msg)`; counts the rest.
+    pub fn subscribe<T>(&mut self, key: &str, wrap: fn(T) -> I) -> Result<()>
+    where
+        T: DeserializeOwned + Message + Send + 'static,
+    {
+        let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
+        let sub = self
+            .session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if let Some(msg) = decode_or_count::<T>(&what, &sample.payload().to_bytes(), &counters.malformed) {
+                    let _ = tx.send(Queued::In(wrap(msg)));
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("{e}"))
+            .with_context(|| format!("subscribing to {key}"))?;
+        self.subscribers.push(sub);
+        Ok(())
+    }
+
+    /// Delivers every decodable query on `key` as `wrap(request, id)`; the machine replies with
+    /// [`Io::reply`]. Undecodable queries get an error reply and are counted.
+    pub fn serve<Q>(&mut self, key: &str, wrap: fn(Q, QueryId) -> I) -> Result<()>
+    where
+        Q: DeserializeOwned + Message + Send + 'static,
+    {
+        let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
+        let (pending, next) = (self.pending.clone(), self.next_query.clone());
+        let queryable = self
+            .session
+            .declare_queryable(key)
+            .callback(move |query| {
+                let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+                match decode_or_count::<Q>(&what, &bytes, &counters.malformed) {
+                    Some(req) => {
+                        let id = next.fetch_add(1, Ordering::Relaxed);
+                        let mut table = pending.lock().expect("query table");
+                        // A machine that never answers must not make the table grow without bound.
+                        if table.len() > 1024 {
+                            table.clear();
+                        }
+                        table.insert(id, query);
+                        drop(table);
+                        let _ = tx.send(Queued::In(wrap(req, QueryId(id))));
+                    }
+                    None => {
+                        let _ = query.reply_err("malformed request").wait();
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("{e}"))
+            .with_context(|| format!("serving {key}"))?;
+        self.queryables.push(queryable);
+        Ok(())
+    }
+
+    /// Declares a publisher once.
+    pub fn publisher(&mut self, key: &str, lane: Lane) -> Result<PubId> {
+        let builder = self.session.declare_publisher(key.to_string());
+        let builder = match lane {
+            Lane::Control => builder.express(true).priority(Priority::DataHigh).congestion_control(CongestionControl::Drop),
+            Lane::Bulk => builder,
+        };
+        let publisher = builder.wait().map_err(|e| anyhow!("{e}")).with_context(|| format!("declaring {key}"))?;
+        self.publishers.push(publisher);
+        Ok(PubId(self.publishers.len() - 1))
+    }
+
+    /// Delivers the other nodes' liveliness changes as [`Event::Peer`].
+    pub fn watch_peers(&mut self) -> Result<()> {
+        let (tx, keys, me) = (self.tx.clone(), self.keys.clone(), self.name.clone());
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(self.keys.alive_all())
+            .history(true)
+            .callback(move |sample| {
+                if let Some(node) = keys.node_of(sample.key_expr().as_str()) {
+                    if node != me {
+                        let _ = tx.send(Queued::Peer(node.to_string(), sample.kind() == SampleKind::Put));
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("{e}"))?;
+        self.subscribers.push(sub);
+        Ok(())
+    }
+
+    /// Sends a query before the machine runs and decodes the first good reply, retrying until
+    /// `patience` has passed (a node started before the one it asks keeps asking).
+    pub fn query<Q: Serialize, R: DeserializeOwned + Message>(
+        &self,
+        key: &str,
+        request: &Q,
+        patience: Duration,
+    ) -> Result<R> {
+        let deadline = Instant::now() + patience;
+        loop {
+            let replies = self
+                .session
+                .get(key)
+                .payload(encode(request))
+                .timeout(Duration::from_millis(500))
+                .wait()
+                .map_err(|e| anyhow!("{e}"))
+                .with_context(|| format!("querying {key}"))?;
+            while let Ok(reply) = replies.recv() {
+                if let Ok(sample) = reply.result() {
+                    if let Some(msg) = decode_or_count::<R>(key, &sample.payload().to_bytes(), &self.counters.malformed)
+                    {
+                        return Ok(msg);
+                    }
+                }
+            }
+            if Instant::now() >= deadline {
+                bail!("no reply from {key} within {patience:?} (is that node running?)");
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Asks the plant for its specification (waiting for it to start, up to 2.5 minutes).
+    pub fn plant_spec(&self) -> Result<timeless_msgs::PlantSpec> {
+        let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
+        self.query(&self.keys.spec(), &req, Duration::from_secs(150))
+    }
+
+    /// Runs `machine` until it finishes, SIGINT or SIGTERM; `route` turns its outputs into I/O
+    /// (an error there stops the node with that error).
+    pub fn run<M: Machine<In = I>>(
+        self,
+        machine: &mut M,
+        mut route: impl FnMut(M::Out, &mut Io<I>) -> Result<()>,
+    ) -> Result<()> {
+        let stop = Arc::new(AtomicBool::new(false));
+        watch_signals(self.tx.clone(), stop.clone())?;
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(self.keys.alive(&self.name))
+            .wait()
+            .map_err(|e| anyhow!("{e}"))
+            .context("declaring the liveliness token")?;
+        let beat = self.heartbeat(stop.clone())?;
+        tracing::info!(node = self.name, "up");
+        let mut io = Io { publishers: &self.publishers, pending: &self.pending, tx: &self.tx };
+        let mut outs = Vec::new();
+        let mut event = Some(Event::Start);
+        let mut failure = None;
+        'run: loop {
+            let now = self.started.elapsed().as_secs_f64();
+            if let Some(ev) = event.take() {
+                self.counters.busy_since_us.store(((now * 1e6) as u64).max(1), Ordering::Relaxed);
+                machine.handle(now, ev, &mut outs);
+                self.counters.busy_since_us.store(0, Ordering::Relaxed);
+                self.counters.handled.fetch_add(1, Ordering::Relaxed);
+                self.counters.rejected.store(machine.rejected(), Ordering::Relaxed);
+                for out in outs.drain(..) {
+                    if let Err(e) = route(out, &mut io) {
+                        failure = Some(e);
+                        break 'run;
+                    }
+                }
+            }
+            if machine.finished() || stop.load(Ordering::Relaxed) {
+                break;
+            }
+            let next = match machine.deadline() {
+                Some(d) if d <= self.started.elapsed().as_secs_f64() => Ok(Queued::In(None)),
+                Some(d) => match self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)) {
+                    Ok(q) => Ok(q.map_in(Some)),
+                    Err(flume::RecvTimeoutError::Timeout) => Ok(Queued::In(None)),
+                    Err(flume::RecvTimeoutError::Disconnected) => Err(()),
+                },
+                None => self.rx.recv().map(|q| q.map_in(Some)).map_err(|_| ()),
+            };
+            event = match next {
+                Ok(Queued::In(Some(input))) => Some(Event::Input(input)),
+                Ok(Queued::In(None)) => Some(Event::Tick),
+                Ok(Queued::Peer(node, up)) => Some(Event::Peer { node, up }),
+                Ok(Queued::Stop) | Err(()) => break,
+            };
+        }
+        stop.store(true, Ordering::Relaxed);
+        let _ = beat.join();
+        tracing::info!(
+            node = self.name,
+            malformed = self.counters.malformed.load(Ordering::Relaxed),
+            rejected = machine.rejected(),
+            handled = self.counters.handled.load(Ordering::Relaxed),
+            "shutting down"
+        );
+        drop(token);
+        let Self { session, subscribers, queryables, publishers, .. } = self;
+        drop((subscribers, queryables, publishers));
+        let _ = session.close().wait();
+        failure.map_or(Ok(()), Err)
+    }
+
+    /// Publishes `heartbeat/<name>` ten times a second from its own thread, so a busy machine
+    /// still reports, and a stopped process (SIGSTOP, a deadlock) falls silent.
+    fn heartbeat(&self, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
+        let publisher = self
+            .session
+            .declare_publisher(self.keys.heartbeat(&self.name))
+            .priority(Priority::InteractiveLow)
+            .wait()
+            .map_err(|e| anyhow!("{e}"))?;
+        let (counters, rx, name, started) = (self.counters.clone(), self.rx.clone(), self.name.clone(), self.started);
+        let max_busy_ms = self.max_busy.map(|d| d.as_millis() as u64);
+        Ok(std::thread::Builder::new().name("heartbeat".into()).spawn(move || {
+            let mut seq = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                let since = counters.busy_since_us.load(Ordering::Relaxed);
+                let now_us = started.elapsed().as_micros() as u64;
+                let beat = Heartbeat {
+                    header: Header::new(seq, 0.0),
+                    node: name.clone(),
+                    pid: std::process::id(),
+                    handled: counters.handled.load(Ordering::Relaxed),
+                    queued: rx.len() as u64,
+                    malformed: counters.malformed.load(Ordering::Relaxed),
+                    rejected: counters.rejected.load(Ordering::Relaxed),
+                    busy_ms: if since == 0 { 0 } else { now_us.saturating_sub(since) / 1000 },
+                    max_busy_ms,
+                };
+                let _ = publisher.put(encode(&beat)).wait();
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        })?)
+    }
+}
+
+impl<I> Queued<I> {
+    fn map_in<J>(self, f: impl FnOnce(I) -> J) -> Queued<J> {
+        match self {
+            Self::In(i) => Queued::In(f(i)),
+            Self::Peer(n, up) => Queued::Peer(n, up),
+            Self::Stop => Queued::Stop,
+        }
+    }
+}
+
+/// SIGINT and SIGTERM stop the machine; if it does not return within 1.5 s (stuck in an
+/// event), the process exits anyway, so every node stops within 2 s in every state.
+fn watch_signals<I: Send + 'static>(tx: flume::Sender<Queued<I>>, stop: Arc<AtomicBool>) -> Result<()> {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let (mut term, mut int) = runtime.block_on(async {
+        use tokio::signal::unix::{signal, SignalKind};
+        Ok::<_, std::io::Error>((signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?))
+    })?;
+    std::thread::Builder::new().name("signals".into()).spawn(move || {
+        runtime.block_on(async {
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = int.recv() => {}
+            }
+        });
+        stop.store(true, Ordering::Relaxed);
+        let _ = tx.try_send(Queued::Stop);
+        std::thread::sleep(Duration::from_millis(1500));
+        tracing::warn!("did not stop within 1.5 s of the signal: exiting");
+        std::process::exit(0);
+    })?;
+    Ok(())
+}

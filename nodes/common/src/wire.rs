@@ -1,0 +1,86 @@
+//! Wire ↔ core policies: the one mapping, in both directions.
+
+use nalgebra::DMatrix;
+use thiserror::Error;
+use timeless_core::learner::{Learner, Method, PolicyKind as CorePolicyKind};
+use timeless_core::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy};
+use timeless_msgs::{Header, PolicyKind, PolicyMsg};
+
+/// Knots of certainty equivalence's published time-varying gain, over [0, T].
+pub const CE_KNOTS: usize = 101;
+
+/// A wire policy that cannot be used here.
+#[derive(Debug, Error)]
+pub enum PolicyError {
+    /// Its dimensions do not match the plant.
+    #[error("policy is for (n, m) = ({0}, {1}), the plant is ({2}, {3})")]
+    Shape(usize, usize, usize, usize),
+    /// The core rejected it.
+    #[error(transparent)]
+    Core(#[from] timeless_core::CoreError),
+}
+
+/// The control law of a wire policy, for a plant of dimensions (n, m).
+pub fn law_from_msg(msg: &PolicyMsg, n: usize, m: usize) -> Result<ControlLaw, PolicyError> {
+    let check = |pn: usize, pm: usize| if (pn, pm) == (n, m) { Ok(()) } else { Err(PolicyError::Shape(pn, pm, n, m)) };
+    Ok(match &msg.kind {
+        PolicyKind::Linear { n: pn, m: pm, bias } => {
+            check(*pn, *pm)?;
+            let mut p = LinearPolicy::zeros(n, m, *bias)?;
+            p.params_mut().copy_from_slice(&msg.params);
+            ControlLaw::Feedback(Box::new(p))
+        }
+        PolicyKind::Mlp { n: pn, m: pm, hidden } => {
+            check(*pn, *pm)?;
+            let mut p = MlpPolicy::new(n, m, *hidden, 0)?;
+            p.params_mut().copy_from_slice(&msg.params);
+            ControlLaw::Feedback(Box::new(p))
+        }
+        PolicyKind::TimeVaryingLinear { n: pn, m: pm, knots } => {
+            check(*pn, *pm)?;
+            let gains = msg.params.chunks(m * n).map(|c| DMatrix::from_column_slice(m, n, c)).collect();
+            ControlLaw::TimeVarying { knots: knots.clone(), gains }
+        }
+    })
+}
+
+/// The wire form of a learner's current controller (CE: its gain at [`CE_KNOTS`] knots).
+pub fn policy_msg(header: Header, version: u64, learner: &Learner, horizon: f64) -> PolicyMsg {
+    let config = learner.config();
+    let (n, m) = (learner.policy().n_inputs(), learner.policy().n_outputs());
+    let (kind, params) = match (config.method, learner.certainty_equivalent()) {
+        (Method::Ce, Some(ce)) => {
+            let knots: Vec<f64> = (0..CE_KNOTS).map(|i| horizon * i as f64 / (CE_KNOTS - 1) as f64).collect();
+            let params = knots.iter().flat_map(|&t| ce.gain(t).as_slice().to_vec()).collect();
+            (PolicyKind::TimeVaryingLinear { n, m, knots }, params)
+        }
+        (Method::Ce, None) => (PolicyKind::Linear { n, m, bias: false }, vec![0.0; m * n]),
+        _ => {
+            let kind = match config.policy {
+                CorePolicyKind::Linear { bias } => PolicyKind::Linear { n, m, bias },
+                CorePolicyKind::Mlp { hidden } => PolicyKind::Mlp { n, m, hidden },
+            };
+            (kind, learner.policy().params().to_vec())
+        }
+    };
+    PolicyMsg { header, version, kind, params, exploration_std: config.exploration_std }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use timeless_core::intervals::IntervalDistribution;
+    use timeless_core::learner::LearnerConfig;
+
+    #[test]
+    fn a_learners_policy_survives_the_wire_and_computes_the_same_control() {
+        let config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
+        let mut learner = Learner::new(config, DMatrix::identity(3, 3), DMatrix::identity(2, 2), 1.0).unwrap();
+        let _ = &mut learner;
+        let msg = policy_msg(Header::new(0, 0.0), 3, &learner, 1.0);
+        let decoded = timeless_msgs::decode::<PolicyMsg>(&timeless_msgs::encode(&msg)).unwrap();
+        let law = law_from_msg(&decoded, 3, 2).unwrap();
+        assert_eq!(law.control(0.0, &[1.0, 2.0, 3.0]), vec![0.0, 0.0]);
+        assert!(matches!(law_from_msg(&decoded, 4, 2), Err(PolicyError::Shape(3, 2, 4, 2))));
+    }
+}

@@ -1,0 +1,214 @@
+//! The controller's state machine.
+
+use std::collections::BTreeMap;
+
+use rand_distr::{Distribution, StandardNormal};
+use timeless_core::policy::ControlLaw;
+use timeless_core::seeds::{self, Stream};
+use timeless_msgs::{ClockMode, Command, EpisodeEvent, EpisodeKind, Header, Observation, PolicyMsg};
+use timeless_node::{wire, EpisodeGate, Event, Machine, Rejections, StartVerdict};
+
+/// What the controller reacts to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerIn {
+    /// A policy from the learner.
+    Policy(PolicyMsg),
+    /// Start, End or Shutdown.
+    Episode(EpisodeEvent),
+    /// An observation from perception.
+    Obs(Observation),
+}
+
+/// What the controller emits.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerOut {
+    /// `controller/cmd`.
+    Cmd(Command),
+}
+
+/// The controller node's machine.
+pub struct ControllerMachine {
+    clock: ClockMode,
+    n: usize,
+    m: usize,
+    seed: u64,
+    watchdog: f64,
+    gate: EpisodeGate,
+    policies: BTreeMap<u64, (ControlLaw, f64)>,
+    running: bool,
+    last_obs: f64,
+    tripped: bool,
+    seq: u64,
+    scratch: Vec<f64>,
+    rejections: Rejections,
+    shutdown: bool,
+}
+
+/// Policies kept: the current episode's, the next one's, and one spare for a late swap.
+const KEPT_POLICIES: usize = 3;
+
+impl ControllerMachine {
+    /// A controller for a plant of dimensions (n, m); the watchdog trips after `watchdog` seconds.
+    pub fn new(clock: ClockMode, n: usize, m: usize, seed: u64, watchdog: f64) -> Self {
+        Self {
+            clock,
+            n,
+            m,
+            seed,
+            watchdog,
+            gate: EpisodeGate::new(),
+            policies: BTreeMap::new(),
+            running: false,
+            last_obs: 0.0,
+            tripped: false,
+            seq: 0,
+            scratch: Vec::new(),
+            rejections: Rejections::default(),
+            shutdown: false,
+        }
+    }
+
+    fn header(&mut self, t: f64) -> Header {
+        self.seq += 1;
+        Header::new(self.seq, t)
+    }
+
+    fn policy(&mut self, msg: PolicyMsg) {
+        if !self.gate.admits_version(msg.version) {
+            return self.rejections.reject("policy", format_args!("version {} is not this run's", msg.version));
+        }
+        match wire::law_from_msg(&msg, self.n, self.m) {
+            Ok(law) => {
+                if !self.policies.contains_key(&msg.version) {
+                    tracing::info!(version = msg.version, "policy received");
+                }
+                self.policies.insert(msg.version, (law, msg.exploration_std));
+                while self.policies.len() > KEPT_POLICIES {
+                    self.policies.pop_first();
+                }
+            }
+            Err(e) => self.rejections.reject("policy", format_args!("{e}")),
+        }
+    }
+
+    /// The law the current episode runs with. Sim time: exactly its version (determinism);
+    /// wall clock: the newest at or below it, else zero.
+    fn law(&self) -> Option<(u64, &ControlLaw, f64)> {
+        let version = self.gate.version()?;
+        match self.clock {
+            ClockMode::SimTime => self.policies.get(&version).map(|(l, s)| (version, l, *s)),
+            ClockMode::WallClock => self.policies.range(..=version).next_back().map(|(v, (l, s))| (*v, l, *s)),
+        }
+    }
+
+    fn observe(&mut self, now: f64, obs: Observation, out: &mut Vec<ControllerOut>) {
+        if obs.x.len() != self.n {
+            return self.rejections.reject("observation", format_args!("{} state entries, n = {}", obs.x.len(), self.n));
+        }
+        if !self.gate.is_current(obs.episode, obs.attempt) {
+            return self.rejections.reject("observation", format_args!("episode {} attempt {}", obs.episode, obs.attempt));
+        }
+        let mut u = vec![0.0; self.m];
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let chosen = self.law().map(|(version, law, std)| {
+            law.control_into(obs.t_sample, &obs.x, &mut u, &mut scratch);
+            (version, std)
+        });
+        self.scratch = scratch;
+        let version = match chosen {
+            Some((version, std)) => {
+                if std > 0.0 {
+                    let mut rng = seeds::rng(self.seed, Stream::Exploration, obs.episode, obs.header.seq);
+                    for v in &mut u {
+                        let z: f64 = StandardNormal.sample(&mut rng);
+                        *v += std * z;
+                    }
+                }
+                version
+            }
+            None if self.clock == ClockMode::SimTime => {
+                let v = self.gate.version();
+                return self.rejections.reject("observation", format_args!("policy {v:?} has not arrived"));
+            }
+            None => 0,
+        };
+        if !u.iter().all(|v| v.is_finite()) {
+            tracing::warn!(version, "policy produced a non-finite control; sending the safe command");
+            u.fill(0.0);
+        }
+        self.last_obs = now;
+        self.tripped = false;
+        let t = obs.t_sample + obs.latency;
+        let header = self.header(t);
+        out.push(ControllerOut::Cmd(Command {
+            header,
+            episode: obs.episode,
+            attempt: obs.attempt,
+            obs_seq: Some(obs.header.seq),
+            t,
+            u,
+            policy_version: version,
+        }));
+    }
+}
+
+impl Machine for ControllerMachine {
+    type In = ControllerIn;
+    type Out = ControllerOut;
+
+    fn handle(&mut self, now: f64, event: Event<ControllerIn>, out: &mut Vec<ControllerOut>) {
+        match event {
+            Event::Input(ControllerIn::Policy(p)) => self.policy(p),
+            Event::Input(ControllerIn::Episode(ev)) => match ev.kind {
+                EpisodeKind::Start => match self.gate.start(ev.episode, ev.attempt, ev.policy_version) {
+                    StartVerdict::Follow => {
+                        self.running = true;
+                        self.last_obs = now;
+                        self.tripped = false;
+                    }
+                    StartVerdict::Same => {}
+                    StartVerdict::Foreign => {
+                        self.rejections.reject("Start", format_args!("foreign episode {}", ev.episode))
+                    }
+                },
+                EpisodeKind::End if self.gate.is_current(ev.episode, ev.attempt) => self.running = false,
+                EpisodeKind::End => {}
+                EpisodeKind::Shutdown if self.gate.admits_shutdown(ev.episode) => self.shutdown = true,
+                EpisodeKind::Shutdown => {
+                    self.rejections.reject("Shutdown", format_args!("foreign episode {}", ev.episode))
+                }
+            },
+            Event::Input(ControllerIn::Obs(obs)) => self.observe(now, obs, out),
+            Event::Tick => {
+                let Some((episode, attempt)) = self.gate.current() else { return };
+                if self.running && !self.tripped && now - self.last_obs >= self.watchdog {
+                    tracing::warn!(episode, "no observation for {:.3} s: safe command", self.watchdog);
+                    self.tripped = true;
+                    let header = self.header(0.0);
+                    out.push(ControllerOut::Cmd(Command {
+                        header,
+                        episode,
+                        attempt,
+                        obs_seq: None,
+                        t: 0.0,
+                        u: vec![0.0; self.m],
+                        policy_version: 0,
+                    }));
+                }
+            }
+            Event::Start | Event::Peer { .. } => {}
+        }
+    }
+
+    fn deadline(&self) -> Option<f64> {
+        (self.clock == ClockMode::WallClock && self.running && !self.tripped).then_some(self.last_obs + self.watchdog)
+    }
+
+    fn finished(&self) -> bool {
+        self.shutdown
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rejections.count()
+    }
+}

@@ -1,0 +1,132 @@
+//! Every transition of the controller's machine, without Zenoh.
+
+use timeless_msgs::*;
+use timeless_node::{Event, Machine};
+
+use crate::{ControllerIn, ControllerMachine, ControllerOut};
+
+fn policy(version: u64, gain: f64, n: usize, std: f64) -> ControllerIn {
+    ControllerIn::Policy(PolicyMsg {
+        header: Header::new(0, 0.0),
+        version,
+        kind: PolicyKind::Linear { n, m: 1, bias: false },
+        params: vec![gain; n],
+        exploration_std: std,
+    })
+}
+
+fn event(kind: EpisodeKind, episode: u64, attempt: u64, version: u64) -> ControllerIn {
+    ControllerIn::Episode(EpisodeEvent {
+        header: Header::new(0, 0.0),
+        episode,
+        attempt,
+        kind,
+        policy_version: version,
+        samples: 0,
+    })
+}
+
+fn obs(episode: u64, attempt: u64, k: u64, x: Vec<f64>) -> ControllerIn {
+    ControllerIn::Obs(Observation {
+        header: Header::new(k, 0.1),
+        episode,
+        attempt,
+        t_sample: 0.1,
+        x,
+        u_applied: vec![0.0],
+        xdot: vec![0.0, 0.0],
+        latency: 0.01,
+    })
+}
+
+fn feed(c: &mut ControllerMachine, now: f64, input: ControllerIn) -> Vec<Command> {
+    let mut out = Vec::new();
+    c.handle(now, Event::Input(input), &mut out);
+    out.into_iter().map(|ControllerOut::Cmd(c)| c).collect()
+}
+
+#[test]
+fn the_episode_runs_with_the_version_its_start_names() {
+    let mut c = ControllerMachine::new(ClockMode::SimTime, 2, 1, 0, 0.05);
+    feed(&mut c, 0.0, policy(3, -1.0, 2, 0.0));
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 3, 1, 3));
+    feed(&mut c, 0.0, policy(4, -2.0, 2, 0.0));
+    let cmds = feed(&mut c, 0.0, obs(3, 1, 0, vec![1.0, 2.0]));
+    assert_eq!(cmds.len(), 1);
+    assert_eq!(cmds[0].u, vec![-3.0], "version 3, not the newer 4");
+    assert_eq!((cmds[0].policy_version, cmds[0].obs_seq, cmds[0].t), (3, Some(0), 0.11));
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 4, 2, 4));
+    assert_eq!(feed(&mut c, 0.0, obs(4, 2, 0, vec![1.0, 2.0]))[0].u, vec![-6.0]);
+    assert_eq!(c.rejected(), 0);
+}
+
+#[test]
+fn sim_time_without_the_episodes_policy_sends_nothing() {
+    let mut c = ControllerMachine::new(ClockMode::SimTime, 2, 1, 0, 0.05);
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
+    assert!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0])).is_empty());
+    assert_eq!(c.rejected(), 1);
+    feed(&mut c, 0.0, policy(0, 0.5, 2, 0.0));
+    assert_eq!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0]))[0].u, vec![1.5]);
+}
+
+#[test]
+fn exploration_noise_is_a_function_of_seed_episode_and_observation_only() {
+    let run = |seed, attempt| {
+        let mut c = ControllerMachine::new(ClockMode::SimTime, 2, 1, seed, 0.05);
+        feed(&mut c, 0.0, policy(0, 0.0, 2, 1.0));
+        feed(&mut c, 0.0, event(EpisodeKind::Start, 0, attempt, 0));
+        (0..3).map(|k| feed(&mut c, 0.0, obs(0, attempt, k, vec![0.0, 0.0]))[0].u[0]).collect::<Vec<_>>()
+    };
+    assert_eq!(run(1, 1), run(1, 99), "a retried attempt draws the same noise");
+    assert_ne!(run(1, 1), run(2, 1));
+    let u = run(1, 1);
+    assert!(u[0] != u[1] && u.iter().all(|v| v.abs() < 6.0));
+}
+
+#[test]
+fn foreign_stale_and_wrong_dimension_inputs_are_rejected() {
+    let mut c = ControllerMachine::new(ClockMode::SimTime, 2, 1, 0, 0.05);
+    feed(&mut c, 0.0, policy(0, 1.0, 2, 0.0));
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
+    assert!(feed(&mut c, 0.0, obs(0, 0, 0, vec![1.0, 2.0])).is_empty(), "stale attempt");
+    assert!(feed(&mut c, 0.0, obs(9, 1, 0, vec![1.0, 2.0])).is_empty(), "foreign episode");
+    assert!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0])).is_empty(), "wrong dimension");
+    feed(&mut c, 0.0, policy(0, 1.0, 3, 0.0));
+    feed(&mut c, 0.0, policy(1_000, 1.0, 2, 0.0));
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 1_000, 1, 1_000));
+    feed(&mut c, 0.0, event(EpisodeKind::Shutdown, 77, 0, 0));
+    assert_eq!(c.rejected(), 7);
+    assert!(!c.finished());
+    assert_eq!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0]))[0].u, vec![3.0], "still the run's policy");
+    feed(&mut c, 0.0, event(EpisodeKind::Shutdown, 1, 0, 0));
+    assert!(c.finished());
+}
+
+#[test]
+fn a_non_finite_control_becomes_the_safe_command() {
+    let mut c = ControllerMachine::new(ClockMode::WallClock, 2, 1, 0, 0.05);
+    feed(&mut c, 0.0, policy(0, 1e308, 2, 0.0));
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
+    assert_eq!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1e308, 1e308]))[0].u, vec![0.0]);
+}
+
+#[test]
+fn the_wall_clock_watchdog_trips_once_per_silence_and_only_during_an_episode() {
+    let mut c = ControllerMachine::new(ClockMode::WallClock, 2, 1, 0, 0.05);
+    assert_eq!(c.deadline(), None);
+    feed(&mut c, 1.0, event(EpisodeKind::Start, 0, 1, 0));
+    assert_eq!(c.deadline(), Some(1.05));
+    let cmds = feed(&mut c, 1.02, obs(0, 1, 0, vec![1.0, 2.0]));
+    assert_eq!(cmds[0].u, vec![0.0], "no policy yet on the wall clock: zero");
+    assert_eq!(c.deadline(), Some(1.07));
+    let mut out = Vec::new();
+    c.handle(1.07, Event::Tick, &mut out);
+    let [ControllerOut::Cmd(safe)] = out.as_slice() else { panic!("{out:?}") };
+    assert_eq!((safe.obs_seq, &safe.u), (None, &vec![0.0]));
+    assert_eq!(c.deadline(), None, "tripped: once per silence");
+    feed(&mut c, 1.2, obs(0, 1, 1, vec![1.0, 2.0]));
+    assert_eq!(c.deadline(), Some(1.25));
+    feed(&mut c, 1.21, event(EpisodeKind::End, 0, 1, 0));
+    assert_eq!(c.deadline(), None, "no watchdog between episodes");
+}

@@ -1,0 +1,56 @@
+//! Flags of the learner node.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use timeless_core::intervals::IntervalKind;
+use timeless_core::learner::{LearnerArgs, Method};
+use timeless_node::{CommonArgs, UsageError};
+
+/// Flags of the learner node.
+#[derive(Debug, Clone, Args)]
+pub struct LearnerNodeConfig {
+    /// Connection, namespace and clock.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// The agent: ct (continuous time), dt (discrete-time baseline), ce (certainty equivalence).
+    #[arg(long, value_enum, default_value = "ct")]
+    pub method: Method,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 30)]
+    pub episodes: u64,
+    /// Seed of the learner's randomness (also recorded as the run's seed).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder: eval.csv, results.json, the checkpoint (state.json, buffer.cbor).
+    #[arg(long, default_value = "runs/learner")]
+    pub out: PathBuf,
+    /// Resume from the checkpoint in --out (the launcher passes it when it restarts the learner).
+    #[arg(long)]
+    pub resume: bool,
+    /// Retry the episode in flight after this many seconds without progress.
+    #[arg(long, default_value_t = 3.0)]
+    pub retry_after: f64,
+    /// Recorded in results.json: the perception's interval error rate e.
+    #[arg(long, default_value_t = 1.0)]
+    pub err: f64,
+    /// Recorded in results.json: the perception's interval family.
+    #[arg(long, value_enum, default_value = "uniform")]
+    pub intervals: IntervalKind,
+    /// The learner's settings.
+    #[command(flatten)]
+    pub learner: LearnerArgs,
+}
+
+impl LearnerNodeConfig {
+    /// Checks the node's own values (the learner settings are checked by core).
+    pub fn validate(&self) -> Result<(), UsageError> {
+        if self.episodes == 0 {
+            return Err(UsageError::new("episodes", "must be at least 1"));
+        }
+        if !(self.retry_after.is_finite() && self.retry_after > 0.0) {
+            return Err(UsageError::new("retry-after", format!("{} (must be > 0)", self.retry_after)));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,418 @@
+//! The learner's state machine: Algorithm 1 over the stack, with retries.
+//!
+//! Per episode: publish the policy, then Start(episode, attempt); collect observations and
+//! commands of that attempt until perception's End and every sample it counted; fit the model
+//! and train (inline); publish the next policy; wait for the plant's evaluation; checkpoint.
+//! If the attempt stalls (no progress for `retry_after`), or a node it needs goes away, the
+//! episode is started again as a new attempt: every random stream depends on the episode only,
+//! so in sim time a retried episode collects exactly what the first attempt would have.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+
+use timeless_core::learner::{Learner, Method};
+use timeless_core::model::Transition;
+use timeless_core::simulator::References;
+use timeless_msgs::{
+    ClockMode, Command, EpisodeEvent, EpisodeKind, Eval, Header, Observation, PolicyMsg, RunPosition,
+};
+use timeless_node::{wire, Event, Machine, QueryId, Rejections};
+
+use crate::checkpoint::EpisodeRow;
+
+/// What the learner reacts to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LearnerIn {
+    /// An observation.
+    Obs(Observation),
+    /// A command.
+    Cmd(Command),
+    /// An episode event (perception's End).
+    Episode(EpisodeEvent),
+    /// The plant's evaluation of a policy.
+    Eval(Eval),
+    /// A `learner/position` query.
+    Position(QueryId),
+}
+
+/// An episode done: what the checkpoint, eval.csv and results.json need.
+#[derive(Debug)]
+pub struct Completed {
+    /// The row.
+    pub row: EpisodeRow,
+    /// The transitions this episode added to the buffer.
+    pub transitions: Vec<Transition>,
+    /// The published policy version.
+    pub version: u64,
+    /// The learner after this episode (policy, optimiser, model, RNG).
+    pub snapshot: timeless_core::learner::LearnerSnapshot,
+    /// The plant's references.
+    pub references: References,
+}
+
+/// What the learner emits.
+#[derive(Debug)]
+pub enum LearnerOut {
+    /// `learner/policy`.
+    Policy(PolicyMsg),
+    /// `episode` Start or Shutdown.
+    Episode(EpisodeEvent),
+    /// The reply to a position query.
+    Position(QueryId, RunPosition),
+    /// An episode is done: checkpoint it and report it.
+    Completed(Box<Completed>),
+}
+
+#[derive(Debug, Default)]
+struct Collection {
+    obs: BTreeMap<u64, Observation>,
+    cmds: HashMap<u64, Command>,
+    samples: Option<u64>,
+    started_at: f64,
+    ended_at: f64,
+    last_progress: f64,
+    /// Wall clock: after End, commands still in flight get this long.
+    grace_until: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    WaitingForNodes,
+    Collecting,
+    WaitingEval { last_publish: f64 },
+    Done,
+}
+
+/// The nodes an episode needs.
+pub const NEEDED: [&str; 3] = ["plant", "perception", "controller"];
+/// Wall clock: how long after End commands may still arrive.
+const COMMAND_GRACE: f64 = 0.2;
+/// How often a policy is re-sent while its evaluation is awaited.
+const EVAL_RESEND: f64 = 2.0;
+/// Attempts of one episode before the run fails.
+pub const MAX_ATTEMPTS: u64 = 25;
+
+/// The learner node's machine.
+pub struct LearnerMachine {
+    learner: Learner,
+    clock: ClockMode,
+    horizon: f64,
+    episodes: u64,
+    retry_after: f64,
+    /// The episode running (or next), and the version of the policy it runs with.
+    pub episode: u64,
+    version: u64,
+    attempt: u64,
+    attempts: u64,
+    phase: Phase,
+    up: BTreeSet<String>,
+    interrupted: bool,
+    collection: Collection,
+    train_seconds: f64,
+    pending: Option<(EpisodeRow, Vec<Transition>)>,
+    seq: u64,
+    rejections: Rejections,
+    /// Why the run failed, if it did.
+    pub failure: Option<String>,
+}
+
+impl LearnerMachine {
+    /// A learner resuming after `episodes_done` episodes and policy `version`; attempts are
+    /// numbered from `attempt_base` (unique per process, so a restarted learner's never clash).
+    pub fn new(
+        learner: Learner,
+        clock: ClockMode,
+        horizon: f64,
+        episodes: u64,
+        version: u64,
+        retry_after: f64,
+        attempt_base: u64,
+    ) -> Self {
+        let episode = learner.episodes() as u64;
+        Self {
+            learner,
+            clock,
+            horizon,
+            episodes,
+            retry_after,
+            episode,
+            version,
+            attempt: attempt_base,
+            attempts: 0,
+            phase: Phase::WaitingForNodes,
+            up: BTreeSet::new(),
+            interrupted: false,
+            collection: Collection::default(),
+            train_seconds: 0.0,
+            pending: None,
+            seq: 0,
+            rejections: Rejections::default(),
+            failure: None,
+        }
+    }
+
+    /// The learner inside (for the checkpoint).
+    pub fn learner(&self) -> &Learner {
+        &self.learner
+    }
+
+    fn header(&mut self, t: f64) -> Header {
+        self.seq += 1;
+        Header::new(self.seq, t)
+    }
+
+    fn all_up(&self) -> bool {
+        NEEDED.iter().all(|n| self.up.contains(*n))
+    }
+
+    fn publish_policy(&mut self, out: &mut Vec<LearnerOut>) {
+        let header = self.header(0.0);
+        out.push(LearnerOut::Policy(wire::policy_msg(header, self.version, &self.learner, self.horizon)));
+    }
+
+    /// Publishes the policy, then Start of a new attempt of the current episode.
+    fn begin(&mut self, now: f64, out: &mut Vec<LearnerOut>) {
+        if self.episode >= self.episodes {
+            return self.finish(out);
+        }
+        self.attempts += 1;
+        if self.attempts > MAX_ATTEMPTS {
+            self.failure = Some(format!("episode {} failed {MAX_ATTEMPTS} attempts", self.episode));
+            self.phase = Phase::Done;
+            return;
+        }
+        self.attempt += 1;
+        self.publish_policy(out);
+        let header = self.header(0.0);
+        out.push(LearnerOut::Episode(EpisodeEvent {
+            header,
+            episode: self.episode,
+            attempt: self.attempt,
+            kind: EpisodeKind::Start,
+            policy_version: self.version,
+            samples: 0,
+        }));
+        self.collection = Collection { started_at: now, last_progress: now, ..Default::default() };
+        self.interrupted = false;
+        self.phase = Phase::Collecting;
+    }
+
+    fn retry(&mut self, now: f64, why: &str, out: &mut Vec<LearnerOut>) {
+        tracing::warn!(episode = self.episode, attempt = self.attempts, "{why}: retrying the episode");
+        self.begin(now, out);
+    }
+
+    fn finish(&mut self, out: &mut Vec<LearnerOut>) {
+        let header = self.header(0.0);
+        out.push(LearnerOut::Episode(EpisodeEvent {
+            header,
+            episode: self.episodes,
+            attempt: self.attempt,
+            kind: EpisodeKind::Shutdown,
+            policy_version: self.version,
+            samples: 0,
+        }));
+        self.phase = Phase::Done;
+    }
+
+    fn current(&self, episode: u64, attempt: u64) -> bool {
+        self.phase == Phase::Collecting && episode == self.episode && attempt == self.attempt
+    }
+
+    fn complete_if_ready(&mut self, now: f64, out: &mut Vec<LearnerOut>) {
+        let c = &self.collection;
+        let Some(samples) = c.samples else { return };
+        if (c.obs.len() as u64) < samples {
+            return;
+        }
+        let cmds_in = c.obs.keys().all(|k| c.cmds.contains_key(k));
+        let waited = c.grace_until.is_some_and(|g| now >= g);
+        if !(cmds_in || (self.clock == ClockMode::WallClock && waited)) {
+            return;
+        }
+        let method = self.learner.config().method;
+        let obs: Vec<&Observation> = c.obs.values().collect();
+        let transitions = transitions(&obs, &c.cmds, method);
+        let hs: Vec<f64> =
+            obs.windows(2).map(|w| (w[1].t_sample + w[1].latency) - (w[0].t_sample + w[0].latency)).collect();
+        let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+        let row = EpisodeRow {
+            episode: self.episode,
+            eval_cost: f64::NAN,
+            optimum: f64::NAN,
+            train_seconds: 0.0,
+            samples,
+            interval_min: if hs.is_empty() { 0.0 } else { lo },
+            interval_mean: hs.iter().sum::<f64>() / hs.len().max(1) as f64,
+            interval_max: hi,
+            collect_seconds: c.ended_at - c.started_at,
+            attempts: self.attempts,
+        };
+        let trained = self.learner.observe(transitions.clone()).and_then(|()| self.learner.train());
+        match trained {
+            Ok(seconds) => self.train_seconds = seconds,
+            Err(e) => {
+                self.failure = Some(format!("episode {}: training failed: {e}", self.episode));
+                self.phase = Phase::Done;
+                return;
+            }
+        }
+        self.learner.finish_episode();
+        self.version += 1;
+        self.pending = Some((row, transitions));
+        self.publish_policy(out);
+        self.phase = Phase::WaitingEval { last_publish: now };
+    }
+
+    fn evaluated(&mut self, now: f64, eval: Eval, out: &mut Vec<LearnerOut>) {
+        if !matches!(self.phase, Phase::WaitingEval { .. }) || eval.policy_version != self.version {
+            return; // an evaluation another learner incarnation asked for, or a re-send
+        }
+        let Some((mut row, transitions)) = self.pending.take() else { return };
+        row.eval_cost = eval.eval_cost;
+        row.optimum = eval.optimum;
+        row.train_seconds = self.train_seconds;
+        let references =
+            References { optimum: eval.optimum, static_optimum: eval.static_optimum, zero_cost: eval.zero_cost };
+        let snapshot = self.learner.snapshot();
+        let version = self.version;
+        out.push(LearnerOut::Completed(Box::new(Completed { row, transitions, version, snapshot, references })));
+        self.episode += 1;
+        self.attempts = 0;
+        self.begin(now, out);
+    }
+}
+
+/// Consecutive observations as transitions; u is what the method regresses on.
+pub fn transitions(obs: &[&Observation], cmds: &HashMap<u64, Command>, method: Method) -> Vec<Transition> {
+    obs.windows(2)
+        .filter_map(|w| {
+            let (a, b) = (w[0], w[1]);
+            // CT and CE fit ẋ(t) = f(x, u) at the sample instant: the control in effect then.
+            // DT fits x_{k+1} = F x_k + G u_k: the command computed for this observation.
+            let u = match method {
+                Method::Dt => cmds.get(&a.header.seq).map(|c| c.u.clone())?,
+                Method::Ct | Method::Ce => a.u_applied.clone(),
+            };
+            Some(Transition {
+                t: a.t_sample,
+                h: b.t_sample - a.t_sample,
+                x: a.x.clone(),
+                u,
+                xdot: a.xdot.clone(),
+                x_next: b.x.clone(),
+            })
+        })
+        .collect()
+}
+
+impl Machine for LearnerMachine {
+    type In = LearnerIn;
+    type Out = LearnerOut;
+
+    fn handle(&mut self, now: f64, event: Event<LearnerIn>, out: &mut Vec<LearnerOut>) {
+        match event {
+            Event::Start => {
+                if self.episode >= self.episodes {
+                    self.finish(out);
+                }
+            }
+            Event::Peer { node, up } => {
+                if !NEEDED.contains(&node.as_str()) {
+                    return;
+                }
+                if up {
+                    self.up.insert(node.clone());
+                } else {
+                    self.up.remove(&node);
+                    tracing::warn!(node, "lost");
+                }
+                match self.phase {
+                    Phase::WaitingForNodes if self.all_up() => self.begin(now, out),
+                    Phase::Collecting if !up => self.interrupted = true,
+                    Phase::Collecting if self.interrupted && self.all_up() => {
+                        self.retry(now, &format!("{node} is back"), out)
+                    }
+                    // A plant that restarted lost the evaluation it was working on: ask again.
+                    Phase::WaitingEval { .. } if up && node == "plant" => {
+                        self.publish_policy(out);
+                        self.phase = Phase::WaitingEval { last_publish: now };
+                    }
+                    _ => {}
+                }
+            }
+            Event::Tick => match self.phase {
+                Phase::Collecting if self.collection.grace_until.is_some_and(|g| now >= g) => {
+                    self.complete_if_ready(now, out)
+                }
+                Phase::Collecting if !self.interrupted && now - self.collection.last_progress >= self.retry_after => {
+                    let why = format!("no progress for {:.1} s", now - self.collection.last_progress);
+                    self.retry(now, &why, out)
+                }
+                Phase::WaitingEval { last_publish } if now - last_publish >= EVAL_RESEND => {
+                    self.publish_policy(out);
+                    self.phase = Phase::WaitingEval { last_publish: now };
+                }
+                _ => {}
+            },
+            Event::Input(input) => match input {
+                LearnerIn::Obs(o) if self.current(o.episode, o.attempt) => {
+                    self.collection.obs.entry(o.header.seq).or_insert(o);
+                    self.collection.last_progress = now;
+                    self.complete_if_ready(now, out);
+                }
+                LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.obs_seq.is_some() => {
+                    self.collection.cmds.entry(c.obs_seq.expect("checked")).or_insert(c);
+                    self.collection.last_progress = now;
+                    self.complete_if_ready(now, out);
+                }
+                LearnerIn::Episode(e) if e.kind == EpisodeKind::End && self.current(e.episode, e.attempt) => {
+                    if self.collection.samples.is_none() {
+                        self.collection.samples = Some(e.samples);
+                        self.collection.ended_at = now;
+                        self.collection.last_progress = now;
+                        if self.clock == ClockMode::WallClock {
+                            self.collection.grace_until = Some(now + COMMAND_GRACE);
+                        }
+                    }
+                    self.complete_if_ready(now, out);
+                }
+                LearnerIn::Episode(e) if e.kind == EpisodeKind::End => {
+                    self.rejections.reject("End", format_args!("episode {} attempt {}", e.episode, e.attempt))
+                }
+                LearnerIn::Episode(_) => {} // our own Start and Shutdown come back
+                LearnerIn::Eval(e) => self.evaluated(now, e, out),
+                LearnerIn::Position(q) => {
+                    let header = self.header(0.0);
+                    let pos =
+                        RunPosition { header, episode: self.episode, attempt: self.attempt, policy_version: self.version };
+                    out.push(LearnerOut::Position(q, pos));
+                }
+                LearnerIn::Obs(o) => {
+                    self.rejections.reject("observation", format_args!("episode {} attempt {}", o.episode, o.attempt))
+                }
+                LearnerIn::Cmd(c) => {
+                    self.rejections.reject("command", format_args!("episode {} attempt {}", c.episode, c.attempt))
+                }
+            },
+        }
+    }
+
+    fn deadline(&self) -> Option<f64> {
+        match self.phase {
+            Phase::Collecting => {
+                let stall = self.collection.last_progress + self.retry_after;
+                Some(self.collection.grace_until.map_or(stall, |g| g.min(stall)))
+            }
+            Phase::WaitingEval { last_publish } => Some(last_publish + EVAL_RESEND),
+            Phase::WaitingForNodes | Phase::Done => None,
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.phase == Phase::Done
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rejections.count()
+    }
+}

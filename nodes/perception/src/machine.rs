@@ -1,0 +1,286 @@
+//! Perception's state machine.
+//!
+//! Sim time: on Start it draws the attempt's whole schedule from its seeded stream and sends
+//! it to the plant, which pushes each due sample; each sample becomes an observation; the
+//! plant's final state ends the episode. Wall clock: it keeps the freshest plant state and
+//! delivers it at each scheduled instant, `latency` later, until the plant reaches T.
+
+use std::collections::VecDeque;
+
+use rand::Rng;
+use timeless_core::intervals::IntervalDistribution;
+use timeless_core::seeds::{self, Stream};
+use timeless_msgs::{ClockMode, Due, EpisodeEvent, EpisodeKind, Header, Observation, PlantState, Schedule};
+use timeless_node::{EpisodeGate, Event, Machine, Rejections, StartVerdict};
+
+/// What perception reacts to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PerceptionIn {
+    /// Start or Shutdown from the learner.
+    Episode(EpisodeEvent),
+    /// The plant's state or due sample.
+    State(PlantState),
+}
+
+/// What perception emits.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PerceptionOut {
+    /// `perception/obs`.
+    Obs(Observation),
+    /// `perception/schedule` (sim time).
+    Schedule(Schedule),
+    /// `episode` End.
+    End(EpisodeEvent),
+}
+
+#[derive(Debug)]
+struct Attempt {
+    episode: u64,
+    attempt: u64,
+    policy_version: u64,
+    started_at: f64,
+    /// Sim time: the schedule and the next due sample.
+    due: Vec<Due>,
+    next: usize,
+    /// Wall clock: the next delivery, the freshest state (and when it arrived), observations
+    /// waiting out their latency, the drawn stream, the observation index.
+    next_delivery: f64,
+    latest: Option<(PlantState, f64)>,
+    waiting: VecDeque<(f64, Observation)>,
+    rng: rand_chacha::ChaCha8Rng,
+    index: u64,
+    delivered: u64,
+    ended: bool,
+}
+
+/// The perception node's machine.
+pub struct PerceptionMachine {
+    clock: ClockMode,
+    intervals: IntervalDistribution,
+    latency: f64,
+    drop: f64,
+    seed: u64,
+    horizon: f64,
+    gate: EpisodeGate,
+    run: Option<Attempt>,
+    seq: u64,
+    rejections: Rejections,
+    shutdown: bool,
+}
+
+/// Wall clock: an episode whose plant never reports ends this long after T.
+const GIVE_UP_AFTER_T: f64 = 5.0;
+
+impl PerceptionMachine {
+    /// A perception for episodes of horizon T.
+    pub fn new(
+        clock: ClockMode,
+        intervals: IntervalDistribution,
+        latency: f64,
+        drop: f64,
+        seed: u64,
+        horizon: f64,
+    ) -> Self {
+        Self {
+            clock,
+            intervals,
+            latency,
+            drop,
+            seed,
+            horizon,
+            gate: EpisodeGate::new(),
+            run: None,
+            seq: 0,
+            rejections: Rejections::default(),
+            shutdown: false,
+        }
+    }
+
+    fn header(&mut self, t: f64) -> Header {
+        self.seq += 1;
+        Header::new(self.seq, t)
+    }
+
+    /// The attempt's schedule: (index, sample time, delivery time) of every delivered sample.
+    pub fn draw_schedule(&self, episode: u64) -> Vec<Due> {
+        let mut rng = seeds::rng(self.seed, Stream::Schedule, episode, 0);
+        let (mut t, mut index, mut due) = (0.0, 0u64, Vec::new());
+        let end = self.horizon * (1.0 - 1e-9);
+        while t < end {
+            let dropped = self.drop > 0.0 && rng.random::<f64>() < self.drop;
+            if !dropped {
+                due.push(Due { index, sample_at: (t - self.latency).max(0.0), deliver_at: t });
+            }
+            index += 1;
+            t += self.intervals.sample(&mut rng);
+        }
+        due
+    }
+
+    fn start(&mut self, now: f64, ev: &EpisodeEvent, out: &mut Vec<PerceptionOut>) {
+        match self.gate.start(ev.episode, ev.attempt, ev.policy_version) {
+            StartVerdict::Same => return,
+            StartVerdict::Foreign => {
+                return self.rejections.reject("Start", format_args!("foreign episode {}", ev.episode))
+            }
+            StartVerdict::Follow => {}
+        }
+        let due = if self.clock == ClockMode::SimTime { self.draw_schedule(ev.episode) } else { Vec::new() };
+        self.run = Some(Attempt {
+            episode: ev.episode,
+            attempt: ev.attempt,
+            policy_version: ev.policy_version,
+            started_at: now,
+            due: due.clone(),
+            next: 0,
+            next_delivery: now,
+            latest: None,
+            waiting: VecDeque::new(),
+            rng: seeds::rng(self.seed, Stream::Schedule, ev.episode, 0),
+            index: 0,
+            delivered: 0,
+            ended: false,
+        });
+        if self.clock == ClockMode::SimTime {
+            let header = self.header(0.0);
+            out.push(PerceptionOut::Schedule(Schedule { header, episode: ev.episode, attempt: ev.attempt, due }));
+        }
+    }
+
+    fn end(&mut self, out: &mut Vec<PerceptionOut>) {
+        let header = self.header(self.horizon);
+        let Some(run) = &mut self.run else { return };
+        run.ended = true;
+        out.push(PerceptionOut::End(EpisodeEvent {
+            header,
+            episode: run.episode,
+            attempt: run.attempt,
+            kind: EpisodeKind::End,
+            policy_version: run.policy_version,
+            samples: run.delivered,
+        }));
+    }
+
+    fn state(&mut self, now: f64, state: PlantState, out: &mut Vec<PerceptionOut>) {
+        let current = self.run.as_ref().is_some_and(|r| !r.ended) && self.gate.is_current(state.episode, state.attempt);
+        if !current {
+            // Periodic states of a finished episode are normal on the wall clock: not a rejection.
+            if !(self.clock == ClockMode::WallClock && self.gate.is_current(state.episode, state.attempt)) {
+                self.rejections.reject("plant state", format_args!("episode {} attempt {}", state.episode, state.attempt));
+            }
+            return;
+        }
+        let run = self.run.as_mut().expect("checked");
+        match (self.clock, state.index) {
+            (ClockMode::SimTime, Some(k)) => {
+                let Some(due) = run.due.get(run.next).copied().filter(|d| d.index == k) else {
+                    return self.rejections.reject("plant sample", format_args!("{k} is not the next due sample"));
+                };
+                run.next += 1;
+                run.delivered += 1;
+                out.push(PerceptionOut::Obs(Observation {
+                    header: Header::new(k, due.deliver_at),
+                    episode: run.episode,
+                    attempt: run.attempt,
+                    t_sample: state.t,
+                    latency: due.deliver_at - state.t,
+                    x: state.x,
+                    u_applied: state.u,
+                    xdot: state.xdot,
+                }));
+            }
+            (ClockMode::SimTime, None) => {
+                if run.next < run.due.len() {
+                    return self.rejections.reject("final state", format_args!("{} samples still due", run.due.len() - run.next));
+                }
+                self.end(out);
+            }
+            (ClockMode::WallClock, _) => run.latest = Some((state, now)),
+        }
+    }
+
+    fn tick(&mut self, now: f64, out: &mut Vec<PerceptionOut>) {
+        let (horizon, latency, drop) = (self.horizon, self.latency, self.drop);
+        let Some(run) = &mut self.run else { return };
+        if self.clock != ClockMode::WallClock || run.ended {
+            return;
+        }
+        while run.waiting.front().is_some_and(|(at, _)| *at <= now) {
+            let (_, mut obs) = run.waiting.pop_front().expect("checked");
+            obs.latency += latency;
+            out.push(PerceptionOut::Obs(obs));
+        }
+        if now < run.next_delivery {
+            return;
+        }
+        run.next_delivery += self.intervals.sample(&mut run.rng);
+        let ended = match &run.latest {
+            Some((state, _)) if state.t >= horizon => run.waiting.is_empty(),
+            Some((state, received)) => {
+                let dropped = drop > 0.0 && run.rng.random::<f64>() < drop;
+                if !dropped {
+                    let obs = Observation {
+                        header: Header::new(run.index, state.t),
+                        episode: run.episode,
+                        attempt: run.attempt,
+                        t_sample: state.t,
+                        latency: now - received,
+                        x: state.x.clone(),
+                        u_applied: state.u.clone(),
+                        xdot: state.xdot.clone(),
+                    };
+                    run.delivered += 1;
+                    if latency > 0.0 {
+                        run.waiting.push_back((now + latency, obs));
+                    } else {
+                        out.push(PerceptionOut::Obs(obs));
+                    }
+                }
+                run.index += 1;
+                false
+            }
+            None if now - run.started_at > horizon + GIVE_UP_AFTER_T => {
+                tracing::error!(episode = run.episode, "the plant never reported this episode");
+                true
+            }
+            None => false,
+        };
+        if ended {
+            self.end(out);
+        }
+    }
+}
+
+impl Machine for PerceptionMachine {
+    type In = PerceptionIn;
+    type Out = PerceptionOut;
+
+    fn handle(&mut self, now: f64, event: Event<PerceptionIn>, out: &mut Vec<PerceptionOut>) {
+        match event {
+            Event::Input(PerceptionIn::Episode(ev)) => match ev.kind {
+                EpisodeKind::Start => self.start(now, &ev, out),
+                EpisodeKind::Shutdown if self.gate.admits_shutdown(ev.episode) => self.shutdown = true,
+                EpisodeKind::Shutdown => {
+                    self.rejections.reject("Shutdown", format_args!("foreign episode {}", ev.episode))
+                }
+                EpisodeKind::End => {}
+            },
+            Event::Input(PerceptionIn::State(s)) => self.state(now, s, out),
+            Event::Tick => self.tick(now, out),
+            Event::Start | Event::Peer { .. } => {}
+        }
+    }
+
+    fn deadline(&self) -> Option<f64> {
+        let run = self.run.as_ref().filter(|r| self.clock == ClockMode::WallClock && !r.ended)?;
+        Some(run.waiting.front().map_or(run.next_delivery, |(at, _)| at.min(run.next_delivery)))
+    }
+
+    fn finished(&self) -> bool {
+        self.shutdown
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rejections.count()
+    }
+}

@@ -1,0 +1,56 @@
+//! Flags of the plant node.
+
+use clap::{Args, ValueEnum};
+use timeless_node::{CommonArgs, UsageError};
+
+/// The simulators the plant node can run (the seam for another one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SimulatorArg {
+    /// ẋ = Ax + Bu from `LqrTask::random(n, m, seed)`, stepped exactly.
+    Lqr,
+}
+
+/// Flags of the plant node.
+#[derive(Debug, Clone, Args)]
+pub struct PlantConfig {
+    /// Connection, namespace and clock.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// The simulator.
+    #[arg(long, value_enum, default_value = "lqr")]
+    pub simulator: SimulatorArg,
+    /// State dimension n.
+    #[arg(long, default_value_t = 8)]
+    pub n: usize,
+    /// Control dimension m.
+    #[arg(long, default_value_t = 8)]
+    pub m: usize,
+    /// Task seed: `LqrTask::random(n, m, seed)`; x0 of episode e is drawn from (seed, e).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Nominal control interval dt (reported in plant/spec).
+    #[arg(long, default_value_t = 0.01)]
+    pub dt: f64,
+    /// Wall clock: rate of plant/state publications (Hz).
+    #[arg(long, default_value_t = 1000.0)]
+    pub state_rate: f64,
+}
+
+impl PlantConfig {
+    /// Checks every value, naming the first bad one.
+    pub fn validate(&self) -> Result<(), UsageError> {
+        if self.n == 0 {
+            return Err(UsageError::new("n", "must be at least 1"));
+        }
+        if self.m == 0 {
+            return Err(UsageError::new("m", "must be at least 1"));
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(UsageError::new("dt", format!("{} (must be > 0)", self.dt)));
+        }
+        if !(self.state_rate.is_finite() && self.state_rate > 0.0) {
+            return Err(UsageError::new("state-rate", format!("{} (must be > 0)", self.state_rate)));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,435 @@
+//! The plant's state machine: a simulator driven by Start, schedules and commands, in either clock.
+//!
+//! Sim time (lockstep): perception's schedule lists every due sample (sample time, delivery
+//! time). The plant advances to each sample time as soon as every command that holds before
+//! it has arrived, publishes the sample, and after the last command advances to T and
+//! publishes a final state. Three messages per control step: sample, observation, command.
+//!
+//! Wall clock: the plant advances to *now* on every command and state tick, and publishes its
+//! state at the state rate until T.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use rand_distr::{Distribution, StandardNormal};
+use timeless_core::seeds::{self, Stream};
+use timeless_core::simulator::{Evaluate, References, Simulator};
+use timeless_msgs::{
+    ClockMode, Command, Due, EpisodeEvent, EpisodeKind, Eval, Header, PlantSpec, PlantState, PolicyMsg, Schedule,
+};
+use timeless_node::{wire, EpisodeGate, Event, Machine, QueryId, Rejections, StartVerdict};
+
+/// What the plant reacts to.
+#[derive(Debug)]
+pub enum PlantIn {
+    /// Start or Shutdown from the learner.
+    Episode(EpisodeEvent),
+    /// Perception's schedule of due samples (sim time).
+    Schedule(Schedule),
+    /// A command from the controller.
+    Cmd(Command),
+    /// A policy to evaluate.
+    Policy(PolicyMsg),
+    /// A `plant/spec` query.
+    Spec(QueryId),
+    /// A job finished: the cost of a policy version.
+    Evaluated {
+        /// The version.
+        version: u64,
+        /// Its true cost.
+        cost: f64,
+    },
+    /// A job finished: the references (or why not).
+    References(Result<References, String>),
+}
+
+/// Work the plant hands to a thread, so evaluation never stalls the simulation.
+pub struct Job(pub Box<dyn FnOnce() -> PlantIn + Send>);
+
+impl std::fmt::Debug for Job {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Job")
+    }
+}
+
+/// What the plant emits.
+#[derive(Debug)]
+pub enum PlantOut {
+    /// `plant/state`.
+    State(PlantState),
+    /// `eval`.
+    Eval(Eval),
+    /// The reply to a spec query.
+    Spec(QueryId, PlantSpec),
+    /// Work for a thread.
+    Job(Job),
+}
+
+/// One attempt of an episode.
+#[derive(Debug)]
+struct Attempt {
+    episode: u64,
+    attempt: u64,
+    t: f64,
+    /// Wall clock: node time at which the episode started.
+    started_at: f64,
+    /// Sim time: the due samples, the next to publish, the commands received and applied.
+    due: Option<Vec<Due>>,
+    next: usize,
+    cmds: Vec<Option<Vec<f64>>>,
+    applied: usize,
+    /// Wall clock: the next state tick.
+    next_tick: f64,
+    done: bool,
+}
+
+/// The plant node's machine.
+pub struct PlantMachine {
+    sim: Box<dyn Simulator>,
+    clock: ClockMode,
+    seed: u64,
+    spec: PlantSpec,
+    evaluator: Option<Arc<dyn Evaluate>>,
+    state_period: f64,
+    seq: u64,
+    gate: EpisodeGate,
+    run: Option<Attempt>,
+    early_schedule: Option<Schedule>,
+    references: Option<References>,
+    evaluated: BTreeMap<u64, f64>,
+    evaluating: BTreeMap<u64, ()>,
+    /// Wall clock: delivery-to-application delay of every command (seconds).
+    pub delays: Vec<f64>,
+    rejections: Rejections,
+    shutdown: bool,
+}
+
+impl PlantMachine {
+    /// A plant around `sim`, publishing its state at `state_rate` Hz in wall-clock mode.
+    pub fn new(sim: Box<dyn Simulator>, clock: ClockMode, seed: u64, dt: f64, state_rate: f64) -> Self {
+        let (q, r) = sim.cost();
+        let spec = PlantSpec {
+            header: Header::new(0, 0.0),
+            n: sim.n(),
+            m: sim.m(),
+            horizon: sim.horizon(),
+            q: q.as_slice().to_vec(),
+            r: r.as_slice().to_vec(),
+            x0_std: 1.0,
+            dt,
+            simulator: sim.name().to_string(),
+            mode: clock,
+        };
+        let evaluator = sim.evaluator();
+        Self {
+            sim,
+            clock,
+            seed,
+            spec,
+            evaluator,
+            state_period: 1.0 / state_rate,
+            seq: 0,
+            gate: EpisodeGate::new(),
+            run: None,
+            early_schedule: None,
+            references: None,
+            evaluated: BTreeMap::new(),
+            evaluating: BTreeMap::new(),
+            delays: Vec::new(),
+            rejections: Rejections::default(),
+            shutdown: false,
+        }
+    }
+
+    fn header(&mut self, t: f64) -> Header {
+        self.seq += 1;
+        Header::new(self.seq, t)
+    }
+
+    fn state_msg(&mut self, index: Option<u64>) -> PlantState {
+        let (episode, attempt, t) = self.run.as_ref().map_or((0, 0, 0.0), |r| (r.episode, r.attempt, r.t));
+        PlantState {
+            header: self.header(t),
+            episode,
+            attempt,
+            index,
+            t,
+            x: self.sim.state().to_vec(),
+            u: self.sim.control().to_vec(),
+            xdot: self.sim.derivative(),
+        }
+    }
+
+    fn start(&mut self, now: f64, ev: &EpisodeEvent, out: &mut Vec<PlantOut>) {
+        match self.gate.start(ev.episode, ev.attempt, ev.policy_version) {
+            StartVerdict::Same => return,
+            StartVerdict::Foreign => {
+                self.rejections.reject("Start", format_args!("foreign episode {}", ev.episode));
+                return;
+            }
+            StartVerdict::Follow => {}
+        }
+        let mut rng = seeds::rng(self.seed, Stream::InitialState, ev.episode, 0);
+        let x0: Vec<f64> = (0..self.sim.n()).map(|_| StandardNormal.sample(&mut rng)).collect();
+        self.sim.reset(&x0);
+        self.run = Some(Attempt {
+            episode: ev.episode,
+            attempt: ev.attempt,
+            t: 0.0,
+            started_at: now,
+            due: None,
+            next: 0,
+            cmds: Vec::new(),
+            applied: 0,
+            next_tick: now,
+            done: false,
+        });
+        if let Some(s) = self.early_schedule.take() {
+            if s.episode == ev.episode && s.attempt == ev.attempt {
+                self.schedule(s, out);
+            }
+        }
+    }
+
+    fn schedule(&mut self, s: Schedule, out: &mut Vec<PlantOut>) {
+        if self.clock != ClockMode::SimTime {
+            return self.rejections.reject("schedule", format_args!("the plant runs on the wall clock"));
+        }
+        let Some(run) = &mut self.run else {
+            self.early_schedule = Some(s);
+            return;
+        };
+        if run.episode != s.episode || run.attempt != s.attempt {
+            // Perception may have heard the Start first: keep the next attempt's schedule.
+            if self.gate.current().is_some_and(|(e, _)| s.episode == e || s.episode == e + 1) {
+                self.early_schedule = Some(s);
+            } else {
+                self.rejections.reject("schedule", format_args!("foreign episode {}", s.episode));
+            }
+            return;
+        }
+        if run.due.is_some() {
+            return; // a re-send
+        }
+        let horizon = self.spec.horizon;
+        if s.due.last().is_some_and(|d| d.deliver_at > horizon) {
+            return self.rejections.reject("schedule", format_args!("delivers after T = {horizon}"));
+        }
+        run.cmds = vec![None; s.due.len()];
+        run.due = Some(s.due);
+        self.advance_lockstep(out);
+    }
+
+    fn command(&mut self, now: f64, cmd: Command, out: &mut Vec<PlantOut>) {
+        let m = self.sim.m();
+        if cmd.u.len() != m {
+            return self.rejections.reject("command", format_args!("{} entries, m = {m}", cmd.u.len()));
+        }
+        if !self.gate.is_current(cmd.episode, cmd.attempt) || self.run.is_none() {
+            return self.rejections.reject("command", format_args!("episode {} attempt {}", cmd.episode, cmd.attempt));
+        }
+        match self.clock {
+            ClockMode::SimTime => {
+                let run = self.run.as_mut().expect("checked");
+                let slot = match (&run.due, cmd.obs_seq) {
+                    (Some(due), Some(k)) => due[..run.next].binary_search_by_key(&k, |d| d.index).ok(),
+                    _ => None,
+                };
+                match slot {
+                    Some(j) if run.cmds[j].is_none() => {
+                        run.cmds[j] = Some(cmd.u);
+                        self.advance_lockstep(out);
+                    }
+                    Some(_) => {} // a re-send of a command already held
+                    None => self.rejections.reject("command", format_args!("no sample {:?} is waiting", cmd.obs_seq)),
+                }
+            }
+            ClockMode::WallClock => {
+                let run = self.run.as_mut().expect("checked");
+                if run.done {
+                    return;
+                }
+                let t = (now - run.started_at).min(self.spec.horizon);
+                if let Err(e) = self.sim.advance(t - run.t) {
+                    tracing::error!("advancing the plant: {e}");
+                }
+                run.t = run.t.max(t);
+                self.sim.set_control(&cmd.u);
+                if cmd.obs_seq.is_some() {
+                    self.delays.push(t - cmd.t);
+                }
+            }
+        }
+    }
+
+    /// Sim time: publishes every sample whose commands are in, then the final state at T.
+    fn advance_lockstep(&mut self, out: &mut Vec<PlantOut>) {
+        loop {
+            let Some(run) = &mut self.run else { return };
+            let Some(due) = &run.due else { return };
+            if run.done {
+                return;
+            }
+            let target = due.get(run.next).map_or(self.spec.horizon, |d| d.sample_at);
+            // Every command delivered before the target must be in.
+            while run.applied < run.next && due[run.applied].deliver_at <= target {
+                let Some(u) = &run.cmds[run.applied] else { return };
+                let at = due[run.applied].deliver_at;
+                if let Err(e) = self.sim.advance(at - run.t) {
+                    tracing::error!("advancing the plant: {e}");
+                }
+                run.t = run.t.max(at);
+                self.sim.set_control(u);
+                run.applied += 1;
+            }
+            if run.next == due.len() && run.applied < run.next {
+                return; // the last commands hold after T: wait for them anyway, then end
+            }
+            if let Err(e) = self.sim.advance(target - run.t) {
+                tracing::error!("advancing the plant: {e}");
+            }
+            run.t = run.t.max(target);
+            if run.next < due.len() {
+                let index = due[run.next].index;
+                run.next += 1;
+                let msg = self.state_msg(Some(index));
+                out.push(PlantOut::State(msg));
+            } else {
+                run.done = true;
+                let msg = self.state_msg(None);
+                out.push(PlantOut::State(msg));
+                return;
+            }
+        }
+    }
+
+    fn tick(&mut self, now: f64, out: &mut Vec<PlantOut>) {
+        let horizon = self.spec.horizon;
+        let period = self.state_period;
+        let Some(run) = &mut self.run else { return };
+        if self.clock != ClockMode::WallClock || run.done || now < run.next_tick {
+            return;
+        }
+        let t = (now - run.started_at).min(horizon);
+        if let Err(e) = self.sim.advance(t - run.t) {
+            tracing::error!("advancing the plant: {e}");
+        }
+        run.t = run.t.max(t);
+        run.next_tick = (run.next_tick + period).max(now);
+        run.done = t >= horizon;
+        let msg = self.state_msg(None);
+        out.push(PlantOut::State(msg));
+    }
+
+    fn policy(&mut self, msg: PolicyMsg, out: &mut Vec<PlantOut>) {
+        if !self.gate.admits_version(msg.version) {
+            return self.rejections.reject("policy", format_args!("version {} is not this run's", msg.version));
+        }
+        let law = match wire::law_from_msg(&msg, self.sim.n(), self.sim.m()) {
+            Ok(law) => law,
+            Err(e) => return self.rejections.reject("policy", format_args!("{e}")),
+        };
+        if self.evaluated.contains_key(&msg.version) {
+            // A re-sent policy (a retried episode): answer again from the cache.
+            return self.publish_eval(msg.version, out);
+        }
+        let Some(evaluator) = self.evaluator.clone() else { return };
+        if self.evaluating.insert(msg.version, ()).is_none() {
+            let version = msg.version;
+            out.push(PlantOut::Job(Job(Box::new(move || PlantIn::Evaluated { version, cost: evaluator.cost(&law) }))));
+        }
+    }
+
+    fn publish_eval(&mut self, version: u64, out: &mut Vec<PlantOut>) {
+        let (Some(refs), Some(&cost)) = (self.references, self.evaluated.get(&version)) else { return };
+        let header = self.header(0.0);
+        out.push(PlantOut::Eval(Eval {
+            header,
+            episode: version.saturating_sub(1),
+            policy_version: version,
+            eval_cost: cost,
+            optimum: refs.optimum,
+            static_optimum: refs.static_optimum,
+            zero_cost: refs.zero_cost,
+            method: String::new(),
+        }));
+    }
+
+    /// The spec this plant answers with.
+    pub fn spec(&self) -> &PlantSpec {
+        &self.spec
+    }
+}
+
+impl Machine for PlantMachine {
+    type In = PlantIn;
+    type Out = PlantOut;
+
+    fn handle(&mut self, now: f64, event: Event<PlantIn>, out: &mut Vec<PlantOut>) {
+        match event {
+            Event::Start => {
+                if let Some(evaluator) = self.evaluator.clone() {
+                    out.push(PlantOut::Job(Job(Box::new(move || {
+                        // Bookkeeping: never let it take a core from the control loop.
+                        // SAFETY: setpriority on this thread's own tid; no memory is touched.
+                        unsafe {
+                            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                            libc::setpriority(libc::PRIO_PROCESS, tid, 19);
+                        }
+                        PlantIn::References(evaluator.references().map_err(|e| e.to_string()))
+                    }))));
+                }
+            }
+            Event::Tick => self.tick(now, out),
+            Event::Peer { .. } => {}
+            Event::Input(input) => match input {
+                PlantIn::Episode(ev) => match ev.kind {
+                    EpisodeKind::Start => self.start(now, &ev, out),
+                    EpisodeKind::Shutdown if self.gate.admits_shutdown(ev.episode) => self.shutdown = true,
+                    EpisodeKind::Shutdown => {
+                        self.rejections.reject("Shutdown", format_args!("foreign episode {}", ev.episode))
+                    }
+                    EpisodeKind::End => {}
+                },
+                PlantIn::Schedule(s) => self.schedule(s, out),
+                PlantIn::Cmd(cmd) => self.command(now, cmd, out),
+                PlantIn::Policy(p) => self.policy(p, out),
+                PlantIn::Spec(q) => {
+                    let spec = self.spec.clone();
+                    out.push(PlantOut::Spec(q, spec));
+                }
+                PlantIn::Evaluated { version, cost } => {
+                    self.evaluating.remove(&version);
+                    self.evaluated.insert(version, cost);
+                    while self.evaluated.len() > 64 {
+                        self.evaluated.pop_first();
+                    }
+                    self.publish_eval(version, out);
+                }
+                PlantIn::References(Ok(refs)) => {
+                    self.references = Some(refs);
+                    let versions: Vec<u64> = self.evaluated.keys().copied().collect();
+                    for v in versions {
+                        self.publish_eval(v, out);
+                    }
+                }
+                PlantIn::References(Err(e)) => tracing::error!("computing the task's references failed: {e}"),
+            },
+        }
+    }
+
+    fn deadline(&self) -> Option<f64> {
+        match &self.run {
+            Some(run) if self.clock == ClockMode::WallClock && !run.done => Some(run.next_tick),
+            _ => None,
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.shutdown
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rejections.count()
+    }
+}

@@ -1,0 +1,204 @@
+//! Every transition of the plant's machine, without Zenoh.
+
+use timeless_core::lqr::LqrTask;
+use timeless_core::simulator::{LqrSimulator, Simulator};
+use timeless_msgs::*;
+use timeless_node::{Event, Machine, QueryId};
+
+use crate::{PlantIn, PlantMachine, PlantOut};
+
+fn sim_plant() -> PlantMachine {
+    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap());
+    PlantMachine::new(Box::new(sim), ClockMode::SimTime, 5, 0.1, 1000.0)
+}
+
+fn start(episode: u64, attempt: u64, version: u64) -> PlantIn {
+    PlantIn::Episode(EpisodeEvent {
+        header: Header::new(0, 0.0),
+        episode,
+        attempt,
+        kind: EpisodeKind::Start,
+        policy_version: version,
+        samples: 0,
+    })
+}
+
+fn schedule(episode: u64, attempt: u64) -> PlantIn {
+    let due = (0..4).map(|k| Due { index: k, sample_at: 0.2 * k as f64, deliver_at: 0.2 * k as f64 }).collect();
+    PlantIn::Schedule(Schedule { header: Header::new(0, 0.0), episode, attempt, due })
+}
+
+fn cmd(episode: u64, attempt: u64, k: u64, u: f64) -> PlantIn {
+    PlantIn::Cmd(Command {
+        header: Header::new(0, 0.0),
+        episode,
+        attempt,
+        obs_seq: Some(k),
+        t: 0.0,
+        u: vec![u],
+        policy_version: 0,
+    })
+}
+
+fn feed(p: &mut PlantMachine, now: f64, input: PlantIn) -> Vec<PlantOut> {
+    let mut out = Vec::new();
+    p.handle(now, Event::Input(input), &mut out);
+    out
+}
+
+fn states(out: &[PlantOut]) -> Vec<PlantState> {
+    out.iter().filter_map(|o| if let PlantOut::State(s) = o { Some(s.clone()) } else { None }).collect()
+}
+
+#[test]
+fn sim_time_pushes_each_due_sample_once_its_commands_are_in_then_the_final_state() {
+    let mut p = sim_plant();
+    assert!(feed(&mut p, 0.0, start(0, 1, 0)).is_empty());
+    let out = feed(&mut p, 0.0, schedule(0, 1));
+    let s = states(&out);
+    assert_eq!(s.len(), 1);
+    assert_eq!((s[0].index, s[0].t), (Some(0), 0.0));
+    // The same plant stepped by hand: x0 from the seeded stream, commands held 0.2 s each.
+    let mut reference = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap());
+    reference.reset(&s[0].x);
+    for k in 0..4u64 {
+        let out = feed(&mut p, 0.0, cmd(0, 1, k, 0.5 - k as f64));
+        let s = states(&out);
+        assert_eq!(s.len(), 1, "one state per command");
+        reference.set_control(&[0.5 - k as f64]);
+        reference.advance(if k < 3 { 0.2 } else { 1.0 - 0.6 }).unwrap();
+        assert_eq!(s[0].index, if k < 3 { Some(k + 1) } else { None });
+        assert!((s[0].t - if k < 3 { 0.2 * (k + 1) as f64 } else { 1.0 }).abs() < 1e-12);
+        for (a, b) in s[0].x.iter().zip(reference.state()) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+    }
+    assert_eq!(p.rejected(), 0);
+}
+
+#[test]
+fn a_schedule_that_arrives_before_its_start_is_kept() {
+    let mut p = sim_plant();
+    feed(&mut p, 0.0, start(0, 1, 0));
+    assert!(feed(&mut p, 0.0, schedule(1, 2)).is_empty(), "next episode's schedule: kept, not used yet");
+    let s = states(&feed(&mut p, 0.0, start(1, 2, 1)));
+    assert_eq!(s.len(), 1);
+    assert_eq!((s[0].episode, s[0].attempt, s[0].index), (1, 2, Some(0)));
+}
+
+#[test]
+fn wrong_episode_stale_attempt_wrong_dimension_and_out_of_order_commands_are_rejected() {
+    let mut p = sim_plant();
+    feed(&mut p, 0.0, start(0, 1, 0));
+    feed(&mut p, 0.0, schedule(0, 1));
+    assert!(feed(&mut p, 0.0, cmd(7, 1, 0, 1.0)).is_empty());
+    assert!(feed(&mut p, 0.0, cmd(0, 0, 0, 1.0)).is_empty(), "stale attempt");
+    assert!(feed(&mut p, 0.0, cmd(0, 1, 2, 1.0)).is_empty(), "sample 2 was never published");
+    let mut wide = cmd(0, 1, 0, 1.0);
+    if let PlantIn::Cmd(c) = &mut wide {
+        c.u.push(2.0);
+    }
+    assert!(feed(&mut p, 0.0, wide).is_empty());
+    assert_eq!(p.rejected(), 4);
+    assert_eq!(states(&feed(&mut p, 0.0, cmd(0, 1, 0, 1.0))).len(), 1, "the right command still works");
+    assert!(feed(&mut p, 0.0, cmd(0, 1, 0, 1.0)).is_empty(), "a re-sent command is not applied twice");
+    assert_eq!(p.rejected(), 4);
+}
+
+#[test]
+fn a_retry_resets_to_the_same_initial_state_and_drops_the_old_attempt() {
+    let mut p = sim_plant();
+    feed(&mut p, 0.0, start(3, 1, 3));
+    let first = states(&feed(&mut p, 0.0, schedule(3, 1)));
+    feed(&mut p, 0.0, cmd(3, 1, 0, 4.0));
+    feed(&mut p, 0.0, start(3, 2, 3));
+    let again = states(&feed(&mut p, 0.0, schedule(3, 2)));
+    assert_eq!(first[0].x, again[0].x, "x0 depends on the episode only");
+    assert!(feed(&mut p, 0.0, cmd(3, 1, 0, 4.0)).is_empty());
+    assert_eq!(p.rejected(), 1);
+}
+
+#[test]
+fn foreign_starts_and_shutdowns_are_rejected_and_a_real_shutdown_finishes() {
+    let mut p = sim_plant();
+    let shutdown = |episode| {
+        PlantIn::Episode(EpisodeEvent {
+            header: Header::new(0, 0.0),
+            episode,
+            attempt: 0,
+            kind: EpisodeKind::Shutdown,
+            policy_version: 0,
+            samples: 0,
+        })
+    };
+    feed(&mut p, 0.0, shutdown(0));
+    assert!(!p.finished(), "a node that follows no episode ignores Shutdown");
+    feed(&mut p, 0.0, start(2, 1, 2));
+    feed(&mut p, 0.0, start(1_000_000, 1, 2));
+    feed(&mut p, 0.0, shutdown(99));
+    assert_eq!(p.rejected(), 3);
+    assert!(!p.finished());
+    feed(&mut p, 0.0, shutdown(3));
+    assert!(p.finished());
+}
+
+#[test]
+fn policies_are_evaluated_off_the_loop_cached_and_checked() {
+    let mut p = sim_plant();
+    let mut out = Vec::new();
+    p.handle(0.0, Event::Start, &mut out);
+    let refs_job = match out.pop() {
+        Some(PlantOut::Job(job)) => job,
+        other => panic!("expected the references job, got {other:?}"),
+    };
+    let policy = |version, n| {
+        PlantIn::Policy(PolicyMsg {
+            header: Header::new(0, 0.0),
+            version,
+            kind: PolicyKind::Linear { n, m: 1, bias: false },
+            params: vec![-0.5; n],
+            exploration_std: 0.0,
+        })
+    };
+    let out = feed(&mut p, 0.0, policy(0, 2));
+    let PlantOut::Job(job) = out.into_iter().next().expect("an evaluation job") else { panic!() };
+    let evaluated = (job.0)();
+    assert!(feed(&mut p, 0.0, evaluated).is_empty(), "no eval before the references are known");
+    let out = feed(&mut p, 0.0, (refs_job.0)());
+    let Some(PlantOut::Eval(e)) = out.first() else { panic!("{out:?}") };
+    assert_eq!(e.policy_version, 0);
+    assert!(e.optimum <= e.static_optimum && e.static_optimum <= e.eval_cost.max(e.static_optimum));
+    let again = feed(&mut p, 0.0, policy(0, 2));
+    assert!(matches!(again.as_slice(), [PlantOut::Eval(_)]), "a re-sent policy is answered from the cache");
+    assert!(feed(&mut p, 0.0, policy(1, 3)).is_empty(), "wrong dimension");
+    feed(&mut p, 0.0, start(0, 1, 0));
+    assert!(feed(&mut p, 0.0, policy(5, 2)).is_empty(), "a version that is not this run's");
+    assert_eq!(p.rejected(), 2);
+    let out = feed(&mut p, 0.0, PlantIn::Spec(QueryId::for_tests(1)));
+    assert!(matches!(&out[..], [PlantOut::Spec(_, s)] if s.n == 2 && s.m == 1 && s.mode == ClockMode::SimTime));
+}
+
+#[test]
+fn wall_clock_ticks_publish_the_state_until_t_and_commands_apply_on_arrival() {
+    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap()).with_time_quantum(1e-6).unwrap();
+    let mut p = PlantMachine::new(Box::new(sim), ClockMode::WallClock, 5, 0.1, 100.0);
+    assert_eq!(p.deadline(), None);
+    feed(&mut p, 10.0, start(0, 1, 0));
+    assert_eq!(p.deadline(), Some(10.0));
+    let mut out = Vec::new();
+    p.handle(10.0, Event::Tick, &mut out);
+    assert_eq!(states(&out).len(), 1);
+    assert!((p.deadline().unwrap() - 10.01).abs() < 1e-12);
+    let mut c = cmd(0, 1, 0, 1.0);
+    if let PlantIn::Cmd(c) = &mut c {
+        c.t = 0.25;
+    }
+    assert!(feed(&mut p, 10.3, c).is_empty());
+    assert!((p.delays[0] - 0.05).abs() < 1e-9);
+    let mut out = Vec::new();
+    p.handle(11.5, Event::Tick, &mut out);
+    let s = states(&out);
+    assert_eq!(s[0].t, 1.0, "clamped at T");
+    assert_eq!(s[0].u, vec![1.0]);
+    assert_eq!(p.deadline(), None, "the episode is over");
+}
