@@ -34,12 +34,10 @@ pub fn evaluate_policy(task: &LqrTask, policy: &dyn Policy) -> f64 {
 pub fn evaluate_law(task: &LqrTask, law: &ControlLaw) -> f64 {
     match law {
         ControlLaw::Feedback(p) => evaluate_policy(task, &**p),
-        ControlLaw::TimeVarying { .. } => {
-            time_varying_gain_cost(task, &mut |t, k| {
-                law.gain_at(t, k);
-            })
-            .unwrap_or(f64::INFINITY)
-        }
+        ControlLaw::TimeVarying { .. } => time_varying_gain_cost(task, &mut |t, k| {
+            law.gain_at(t, k);
+        })
+        .unwrap_or(f64::INFINITY),
     }
 }
 

@@ -74,7 +74,11 @@ impl IntervalDistribution {
     /// N(dt, (jitter·dt)²) intervals, truncated below at dt/10.
     pub fn normal(dt: f64, jitter: f64) -> Result<Self> {
         if !(jitter.is_finite() && jitter >= 0.0) {
-            return Err(CoreError::InvalidParameter { field: "jitter", value: jitter, reason: "must be finite and >= 0" });
+            return Err(CoreError::InvalidParameter {
+                field: "jitter",
+                value: jitter,
+                reason: "must be finite and >= 0",
+            });
         }
         Ok(Self { jitter, ..Self::new(IntervalKind::Normal, dt, 1.0)? })
     }

@@ -70,4 +70,3 @@ impl RunResult {
         self.episodes.iter().map(|e| e.train_seconds).sum::<f64>() / self.episodes.len().max(1) as f64
     }
 }
-

@@ -57,10 +57,8 @@ impl Supervisor {
             }
         }
         for (k, v) in &args {
-            cmd.arg(format!("--{k}"));
-            if !v.is_empty() {
-                cmd.arg(v);
-            }
+            // `--key=value`: a negative number is a value, not a flag.
+            cmd.arg(if v.is_empty() { format!("--{k}") } else { format!("--{k}={v}") });
         }
         cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).stdin(Stdio::null()).kill_on_drop(true);
         // SAFETY: prctl in the forked child before exec; it only sets the parent-death signal,

@@ -165,8 +165,12 @@ impl LaunchSpec {
                 return Err(UsageError::new("dt", format!("{dt} (must be > 0)")).into());
             }
         }
-        let tables =
-            [("plant", self.plant), ("perception", self.perception), ("controller", self.controller), ("learner", self.learner)];
+        let tables = [
+            ("plant", self.plant),
+            ("perception", self.perception),
+            ("controller", self.controller),
+            ("learner", self.learner),
+        ];
         let mut nodes = Vec::new();
         for (name, table) in tables {
             let table = table.unwrap_or_default();

@@ -49,7 +49,11 @@ impl HeartbeatWatch {
             if silent > SILENCE {
                 out.push((node.clone(), seen.pid, format!("no heartbeat for {:.0} ms", silent * 1e3)));
             } else if let Some(limit) = seen.max_busy_ms.filter(|&l| seen.busy_ms > l) {
-                out.push((node.clone(), seen.pid, format!("busy in one event for {} ms (limit {limit})", seen.busy_ms)));
+                out.push((
+                    node.clone(),
+                    seen.pid,
+                    format!("busy in one event for {} ms (limit {limit})", seen.busy_ms),
+                ));
             }
         }
         out.sort();

@@ -42,7 +42,11 @@ fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
         return Ok(());
     }
     let Some(cargo) = std::env::var_os("CARGO") else {
-        bail!("{} not found in {}: build them (cargo build --release --workspace)", missing.join(", "), bin_dir.display());
+        bail!(
+            "{} not found in {}: build them (cargo build --release --workspace)",
+            missing.join(", "),
+            bin_dir.display()
+        );
     };
     eprintln!("[launch] building {}", missing.join(", "));
     let release = bin_dir.file_name().is_some_and(|n| n == "release");
@@ -94,7 +98,9 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     }
     let bin_dir = match &cli.bin_dir {
         Some(d) => d.clone(),
-        None => std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?,
+        None => {
+            std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?
+        }
     };
     ensure_binaries(&file, &bin_dir)?;
     let run_dir = cli.runs_dir.join(format!("{}-{}", file.name, timestamp()));

@@ -172,3 +172,44 @@ pub fn signal(pid: u32, sig: i32) {
     // SAFETY: kill(2) on a pid this test found; no memory is touched.
     unsafe { libc::kill(pid as i32, sig) };
 }
+
+/// The eval curve of the newest run in `runs`: eval_cost per episode, bit for bit.
+pub fn curve(runs: &Path) -> Vec<f64> {
+    eval_rows(runs).iter().map(|r| r.0).collect()
+}
+
+/// Attempts each episode of the newest run in `runs` needed.
+pub fn attempts(runs: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(runs.join("latest").join("eval.csv")).expect("eval.csv");
+    text.lines().skip(1).map(|l| l.split(',').nth(10).expect("attempts column").parse().unwrap()).collect()
+}
+
+/// The learner's checkpoint state of the newest run in `runs`.
+pub fn checkpoint_state(runs: &Path) -> serde_json::Value {
+    let path = runs.join("latest").join("learner").join("state.json");
+    serde_json::from_slice(&std::fs::read(&path).expect("state.json")).expect("state.json parses")
+}
+
+/// Runs a stack to its end and returns its output; panics (with the output) if it fails.
+pub fn run_to_end(file: &Path, ns: &str, runs: &Path, args: &[&str]) -> String {
+    let mut run = Launched::start(file, ns, runs, args);
+    let status = run.finish(Duration::from_secs(240));
+    assert!(status.success(), "{}", run.output());
+    run.output()
+}
+
+/// The pid of the live node process `node` of namespace `ns`.
+pub fn node_pid(ns: &str, node: &str) -> u32 {
+    let bin = format!("timeless-{node}");
+    processes_with(ns)
+        .into_iter()
+        .find(|(_, cmd)| cmd.split_whitespace().next().is_some_and(|exe| exe.ends_with(&bin)))
+        .unwrap_or_else(|| panic!("no {node} process in {ns}"))
+        .0
+}
+
+/// A Zenoh client of the stack's router, as an outside tool would open one.
+pub fn outside_client(endpoint: &str) -> zenoh::Session {
+    use zenoh::Wait;
+    zenoh::open(timeless_node::SessionConfig::client(endpoint).build().expect("config")).wait().expect("session")
+}

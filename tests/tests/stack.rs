@@ -1,1 +1,141 @@
+//! The real processes, end to end, on a free loopback port and a unique namespace.
 
+use std::time::{Duration, Instant};
+
+use timeless_e2e::*;
+
+#[test]
+fn sim_time_ct_learns_and_sees_the_configured_intervals() {
+    let (dir, ns) = scratch("learn");
+    let file = write_launch(&dir, &small_stack("learn", Clock::Sim));
+    run_to_end(&file, &ns, &dir.join("runs"), &[]);
+    let rows = eval_rows(&dir.join("runs"));
+    assert_eq!(rows.len(), 15);
+    let best = rows.iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
+    assert!(best <= 1.2, "eval/optimum per episode: {:?}", rows.iter().map(|r| r.1).collect::<Vec<_>>());
+    let lo = rows.iter().map(|r| r.2).fold(f64::INFINITY, f64::min);
+    let hi = rows.iter().map(|r| r.3).fold(0.0, f64::max);
+    // U[dt/2, 2dt]: max/min → e² = 4.
+    assert!(lo >= 0.005 - 1e-9 && hi <= 0.02 + 1e-9, "{lo} {hi}");
+    assert!(hi / lo > 3.5, "intervals span only {lo}..{hi}");
+    assert!(dir.join("runs/latest/results.json").exists());
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
+
+#[test]
+fn same_seed_in_sim_time_gives_the_same_eval_curve() {
+    let (dir, ns) = scratch("determinism");
+    let file = write_launch(&dir, &small_stack("det", Clock::Sim));
+    let mut curves = Vec::new();
+    for i in 0..2 {
+        let runs = dir.join(format!("runs{i}"));
+        run_to_end(&file, &format!("{ns}-{i}"), &runs, &["--episodes", "6"]);
+        curves.push(curve(&runs));
+    }
+    assert_eq!(curves[0].len(), 6);
+    assert_eq!(curves[0], curves[1], "record A != record B");
+}
+
+#[test]
+fn a_wall_clock_run_completes_and_learns() {
+    let (dir, ns) = scratch("wall");
+    let file = write_launch(&dir, &small_stack("wall", Clock::Wall));
+    run_to_end(&file, &ns, &dir.join("runs"), &["--episodes", "4"]);
+    let rows = eval_rows(&dir.join("runs"));
+    assert_eq!(rows.len(), 4);
+    assert!(rows[3].1 < 1.5, "{rows:?}");
+    assert!(rows[3].0 < rows[0].0 || rows[0].1 < 1.05, "no learning: {rows:?}");
+}
+
+fn stops_within_two_seconds(signal_number: i32, test: &str) {
+    let (dir, ns) = scratch(test);
+    let file = write_launch(&dir, &small_stack(test, Clock::Wall));
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--episodes", "100"]);
+    run.wait_for("all 4 nodes alive", Duration::from_secs(120));
+    let nodes = |ns: &str| processes_with(ns).into_iter().filter(|(_, c)| !c.contains("timeless-launch")).count();
+    assert_eq!(nodes(&ns), 4, "{:?}", processes_with(&ns));
+    let start = Instant::now();
+    signal(run.child.id(), signal_number);
+    let status = run.finish(Duration::from_secs(10));
+    let took = start.elapsed();
+    assert!(!status.success());
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
+
+#[test]
+fn sigint_stops_everything_within_two_seconds() {
+    stops_within_two_seconds(libc::SIGINT, "sigint");
+}
+
+#[test]
+fn sigterm_stops_everything_within_two_seconds() {
+    stops_within_two_seconds(libc::SIGTERM, "sigterm");
+}
+
+#[test]
+fn a_node_that_must_never_restart_makes_the_launcher_exit_non_zero_naming_it() {
+    let (dir, ns) = scratch("kill");
+    let file = write_launch(&dir, &small_stack("kill", Clock::Wall).set("plant", "restart", "never"));
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--episodes", "100"]);
+    run.wait_for("all 4 nodes alive", Duration::from_secs(120));
+    signal(node_pid(&ns, "plant"), libc::SIGKILL);
+    let status = run.finish(Duration::from_secs(20));
+    assert!(!status.success());
+    assert!(run.output().contains("node `plant` died"), "{}", run.output());
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
+
+#[test]
+fn bad_values_exit_2_naming_the_field() {
+    let (dir, ns) = scratch("bad");
+    let cases: [(LaunchSpec, &str); 7] = [
+        (small_stack("bad0", Clock::Sim).set("plant", "n", 0), "`n`"),
+        (small_stack("bad1", Clock::Sim).set("perception", "err", 0.5), "`err`"),
+        (small_stack("bad2", Clock::Sim).set("perception", "intervals", "gaussian"), "--intervals"),
+        (small_stack("bad3", Clock::Sim).set("learner", "method", "pg"), "--method"),
+        (small_stack("bad4", Clock::Sim).set("controller", "watchdog", -1.0), "`watchdog`"),
+        (small_stack("bad5", Clock::Sim).set("perception", "drop", 1.5), "`drop`"),
+        (small_stack("bad6", Clock::Sim).dt(-0.01), "`dt`"),
+    ];
+    for (i, (spec, field)) in cases.iter().enumerate() {
+        let file = write_launch(&dir, spec);
+        let mut run = Launched::start(&file, &format!("{ns}-{i}"), &dir.join("runs"), &[]);
+        let status = run.finish(Duration::from_secs(60));
+        assert_eq!(status.code(), Some(2), "{field}: {}", run.output());
+        assert!(run.output().contains(field), "should name {field}: {}", run.output());
+    }
+    let mut run = Launched::start(&dir.join("missing.toml"), &ns, &dir.join("runs"), &[]);
+    assert_eq!(run.finish(Duration::from_secs(30)).code(), Some(2));
+    assert!(run.output().contains("launch file"), "{}", run.output());
+    assert!(processes_with(&ns).is_empty());
+}
+
+#[test]
+fn the_controller_watchdog_sends_the_safe_command_when_observations_stop() {
+    let (dir, ns) = scratch("watchdog");
+    let file = write_launch(&dir, &small_stack("watchdog", Clock::Wall));
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--episodes", "100"]);
+    run.wait_for("[learner]       0 ", Duration::from_secs(120));
+    // Freeze perception: observations stop, but no process dies (the launcher restarts it soon).
+    let pid = node_pid(&ns, "perception");
+    signal(pid, libc::SIGSTOP);
+    run.wait_for("safe command", Duration::from_secs(10));
+    signal(pid, libc::SIGCONT);
+    signal(run.child.id(), libc::SIGINT);
+    run.finish(Duration::from_secs(10));
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
+
+#[test]
+fn connect_uses_an_external_router_instead_of_the_embedded_one() {
+    use zenoh::Wait;
+    let (dir, ns) = scratch("connect");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let _router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
+    let file = write_launch(&dir, &small_stack("connect", Clock::Sim));
+    let out = run_to_end(&file, &ns, &dir.join("runs"), &["--episodes", "2", "--connect", &endpoint]);
+    assert!(!out.contains("embedded zenoh router"), "{out}");
+    assert_eq!(eval_rows(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
+}

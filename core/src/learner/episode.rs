@@ -14,8 +14,8 @@ use crate::evaluate::evaluate_policy;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
 use crate::model::{FitMethod, LinearRegression, Prior, RegressionState, ReplayBuffer, Transition};
-use crate::optim::Adam;
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
+use crate::optim::Adam;
 use crate::policy::{LinearPolicy, MlpPolicy, Policy};
 
 /// What one episode produced.

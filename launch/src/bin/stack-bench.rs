@@ -95,8 +95,7 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
     match path {
         PongPath::Raw => {
             let session = config.open()?;
-            let publisher =
-                session.declare_publisher(pong_key()).express(true).wait().map_err(|e| anyhow!("{e}"))?;
+            let publisher = session.declare_publisher(pong_key()).express(true).wait().map_err(|e| anyhow!("{e}"))?;
             let _sub = session
                 .declare_subscriber(keys().obs())
                 .callback(move |sample| {
@@ -279,7 +278,10 @@ fn main() -> Result<()> {
     let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     if cli.sim_episodes > 0 {
-        println!("\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n", cli.sim_episodes);
+        println!(
+            "\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n",
+            cli.sim_episodes
+        );
         println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
         println!("|---|---|---|---|");
         let episodes = cli.sim_episodes as i64;

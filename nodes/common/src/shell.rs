@@ -229,7 +229,9 @@ impl<I: Send + 'static> Shell<I> {
     pub fn publisher(&mut self, key: &str, lane: Lane) -> Result<PubId> {
         let builder = self.session.declare_publisher(key.to_string());
         let builder = match lane {
-            Lane::Control => builder.express(true).priority(Priority::DataHigh).congestion_control(CongestionControl::Drop),
+            Lane::Control => {
+                builder.express(true).priority(Priority::DataHigh).congestion_control(CongestionControl::Drop)
+            }
             Lane::Bulk => builder,
         };
         let publisher = builder.wait().map_err(|e| anyhow!("{e}")).with_context(|| format!("declaring {key}"))?;

@@ -103,10 +103,14 @@ impl ControllerMachine {
 
     fn observe(&mut self, now: f64, obs: Observation, out: &mut Vec<ControllerOut>) {
         if obs.x.len() != self.n {
-            return self.rejections.reject("observation", format_args!("{} state entries, n = {}", obs.x.len(), self.n));
+            return self
+                .rejections
+                .reject("observation", format_args!("{} state entries, n = {}", obs.x.len(), self.n));
         }
         if !self.gate.is_current(obs.episode, obs.attempt) {
-            return self.rejections.reject("observation", format_args!("episode {} attempt {}", obs.episode, obs.attempt));
+            return self
+                .rejections
+                .reject("observation", format_args!("episode {} attempt {}", obs.episode, obs.attempt));
         }
         let mut u = vec![0.0; self.m];
         let mut scratch = std::mem::take(&mut self.scratch);

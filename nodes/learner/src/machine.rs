@@ -12,9 +12,7 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use timeless_core::learner::{Learner, Method};
 use timeless_core::model::Transition;
 use timeless_core::simulator::References;
-use timeless_msgs::{
-    ClockMode, Command, EpisodeEvent, EpisodeKind, Eval, Header, Observation, PolicyMsg, RunPosition,
-};
+use timeless_msgs::{ClockMode, Command, EpisodeEvent, EpisodeKind, Eval, Header, Observation, PolicyMsg, RunPosition};
 use timeless_node::{wire, Event, Machine, QueryId, Rejections};
 
 use crate::checkpoint::EpisodeRow;
@@ -383,8 +381,12 @@ impl Machine for LearnerMachine {
                 LearnerIn::Eval(e) => self.evaluated(now, e, out),
                 LearnerIn::Position(q) => {
                     let header = self.header(0.0);
-                    let pos =
-                        RunPosition { header, episode: self.episode, attempt: self.attempt, policy_version: self.version };
+                    let pos = RunPosition {
+                        header,
+                        episode: self.episode,
+                        attempt: self.attempt,
+                        policy_version: self.version,
+                    };
                     out.push(LearnerOut::Position(q, pos));
                 }
                 LearnerIn::Obs(o) => {

@@ -13,7 +13,7 @@ pub use config::PerceptionConfig;
 pub use machine::{PerceptionIn, PerceptionMachine, PerceptionOut};
 
 use anyhow::Result;
-use timeless_msgs::{EpisodeEvent, PlantState};
+use timeless_msgs::{EpisodeEvent, Header, PlantState};
 use timeless_node::{Lane, Shell};
 
 /// Runs the perception node until Shutdown, SIGINT or SIGTERM.
@@ -25,7 +25,12 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         PerceptionMachine::new(shell.clock, intervals, config.latency, config.drop, config.seed, spec.horizon);
     let keys = shell.keys.clone();
     shell.subscribe::<EpisodeEvent>(&keys.episode(), PerceptionIn::Episode)?;
-    shell.subscribe::<PlantState>(&keys.plant_state(), PerceptionIn::State)?;
+    shell.subscribe::<PlantState>(&keys.plant_state(), |state| {
+        // The only wall-clock reading: the transport's share of the sample's age.
+        let sent = state.header.wall_time_ns;
+        let age = Header::new(0, 0.0).wall_time_ns.saturating_sub(sent) as f64 * 1e-9;
+        PerceptionIn::State(state, age.min(1.0))
+    })?;
     let obs = shell.publisher(&keys.obs(), Lane::Control)?;
     let schedule = shell.publisher(&keys.schedule(), Lane::Control)?;
     let episode = shell.publisher(&keys.episode(), Lane::Control)?;

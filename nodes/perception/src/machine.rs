@@ -18,8 +18,9 @@ use timeless_node::{EpisodeGate, Event, Machine, Rejections, StartVerdict};
 pub enum PerceptionIn {
     /// Start or Shutdown from the learner.
     Episode(EpisodeEvent),
-    /// The plant's state or due sample.
-    State(PlantState),
+    /// The plant's state or due sample, and how old it already was on arrival (wall clock:
+    /// the transport's share of the latency, from the header's wall time; 0 in sim time).
+    State(PlantState, f64),
 }
 
 /// What perception emits.
@@ -42,7 +43,8 @@ struct Attempt {
     /// Sim time: the schedule and the next due sample.
     due: Vec<Due>,
     next: usize,
-    /// Wall clock: the next delivery, the freshest state (and when it arrived), observations
+    /// Wall clock: the next delivery, the freshest state (and when it was published, in node
+    /// time), observations
     /// waiting out their latency, the drawn stream, the observation index.
     next_delivery: f64,
     latest: Option<(PlantState, f64)>,
@@ -161,12 +163,13 @@ impl PerceptionMachine {
         }));
     }
 
-    fn state(&mut self, now: f64, state: PlantState, out: &mut Vec<PerceptionOut>) {
+    fn state(&mut self, now: f64, state: PlantState, age: f64, out: &mut Vec<PerceptionOut>) {
         let current = self.run.as_ref().is_some_and(|r| !r.ended) && self.gate.is_current(state.episode, state.attempt);
         if !current {
             // Periodic states of a finished episode are normal on the wall clock: not a rejection.
             if !(self.clock == ClockMode::WallClock && self.gate.is_current(state.episode, state.attempt)) {
-                self.rejections.reject("plant state", format_args!("episode {} attempt {}", state.episode, state.attempt));
+                self.rejections
+                    .reject("plant state", format_args!("episode {} attempt {}", state.episode, state.attempt));
             }
             return;
         }
@@ -191,11 +194,13 @@ impl PerceptionMachine {
             }
             (ClockMode::SimTime, None) => {
                 if run.next < run.due.len() {
-                    return self.rejections.reject("final state", format_args!("{} samples still due", run.due.len() - run.next));
+                    return self
+                        .rejections
+                        .reject("final state", format_args!("{} samples still due", run.due.len() - run.next));
                 }
                 self.end(out);
             }
-            (ClockMode::WallClock, _) => run.latest = Some((state, now)),
+            (ClockMode::WallClock, _) => run.latest = Some((state, now - age.max(0.0))),
         }
     }
 
@@ -265,7 +270,7 @@ impl Machine for PerceptionMachine {
                 }
                 EpisodeKind::End => {}
             },
-            Event::Input(PerceptionIn::State(s)) => self.state(now, s, out),
+            Event::Input(PerceptionIn::State(s, age)) => self.state(now, s, age, out),
             Event::Tick => self.tick(now, out),
             Event::Start | Event::Peer { .. } => {}
         }

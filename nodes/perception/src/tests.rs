@@ -23,16 +23,19 @@ fn event(kind: EpisodeKind, episode: u64, attempt: u64) -> PerceptionIn {
 }
 
 fn state(episode: u64, attempt: u64, index: Option<u64>, t: f64) -> PerceptionIn {
-    PerceptionIn::State(PlantState {
-        header: Header::new(0, t),
-        episode,
-        attempt,
-        index,
-        t,
-        x: vec![t, -t],
-        u: vec![0.0],
-        xdot: vec![1.0, -1.0],
-    })
+    PerceptionIn::State(
+        PlantState {
+            header: Header::new(0, t),
+            episode,
+            attempt,
+            index,
+            t,
+            x: vec![t, -t],
+            u: vec![0.0],
+            xdot: vec![1.0, -1.0],
+        },
+        0.0,
+    )
 }
 
 fn feed(p: &mut PerceptionMachine, now: f64, input: PerceptionIn) -> Vec<PerceptionOut> {
@@ -108,7 +111,11 @@ fn wall_clock_delivers_the_freshest_state_after_its_latency_and_ends_at_t() {
     p.handle(100.0, Event::Tick, &mut out);
     assert!(out.is_empty(), "no state yet");
     feed(&mut p, 100.001, state(0, 1, None, 0.0));
-    feed(&mut p, 100.002, state(0, 1, None, 0.001));
+    let mut late = state(0, 1, None, 0.001);
+    if let PerceptionIn::State(_, age) = &mut late {
+        *age = 0.0005; // already half a millisecond old on arrival
+    }
+    feed(&mut p, 100.002, late);
     let next = p.deadline().unwrap();
     assert!((100.05..=100.2).contains(&next), "{next}");
     p.handle(next, Event::Tick, &mut out);
@@ -117,7 +124,7 @@ fn wall_clock_delivers_the_freshest_state_after_its_latency_and_ends_at_t() {
     p.handle(next + 0.005, Event::Tick, &mut out);
     let [PerceptionOut::Obs(o)] = out.as_slice() else { panic!("{out:?}") };
     assert_eq!(o.t_sample, 0.001, "the freshest state");
-    assert!((o.latency - (next - 100.002 + 0.005)).abs() < 1e-9);
+    assert!((o.latency - (next - 100.002 + 0.0005 + 0.005)).abs() < 1e-9);
     out.clear();
     feed(&mut p, 101.0, state(0, 1, None, 1.0));
     let d = p.deadline().unwrap();
