@@ -125,7 +125,7 @@ fn crossover(rows: &[(f64, f64, f64)]) -> Option<f64> {
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let err = || crate::cli::UsageError { field: "sizes", reason: format!("`{s}` is not n:m") };
+    let err = || crate::cli::UsageError::new("sizes", format!("`{s}` is not n:m"));
     let (n, m) = s.split_once(':').ok_or_else(err)?;
     Ok((n.trim().parse().map_err(|_| err())?, m.trim().parse().map_err(|_| err())?))
 }
@@ -133,14 +133,10 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.reps == 0 || args.episode_reps == 0 || args.steps == 0 {
-        return Err(crate::cli::UsageError {
-            field: "reps",
-            reason: "reps, episode-reps and steps must be >= 1".into(),
-        }
-        .into());
+        return Err(crate::cli::UsageError::new("reps", "reps, episode-reps and steps must be >= 1").into());
     }
     if let Some(bad) = args.dts.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
-        return Err(crate::cli::UsageError { field: "dts", reason: format!("{bad} is not > 0") }.into());
+        return Err(crate::cli::UsageError::new("dts", format!("{bad} is not > 0")).into());
     }
     let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
     let opts = SolveOptions::dopri5(1e-6, 1e-8);

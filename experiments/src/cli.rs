@@ -9,15 +9,7 @@ use timeless_core::learner::{LearnerConfig, Method};
 
 use crate::grid::{Experiment, GridSpec};
 
-/// Bad command-line input: reported with exit code 2.
-#[derive(Debug, thiserror::Error)]
-#[error("invalid value for `{field}`: {reason}")]
-pub struct UsageError {
-    /// The flag at fault.
-    pub field: &'static str,
-    /// What is wrong with it.
-    pub reason: String,
-}
+pub use timeless_node::UsageError;
 
 /// The paper's experiments (Figures 1–3) and the benchmark table.
 #[derive(Debug, Parser)]
@@ -103,16 +95,16 @@ pub struct TasksArgs {
 impl ExpArgs {
     fn spec(&self, experiment: Experiment) -> Result<GridSpec> {
         if self.seeds == 0 {
-            return Err(UsageError { field: "seeds", reason: "must be at least 1".into() }.into());
+            return Err(UsageError::new("seeds", "must be at least 1").into());
         }
         let methods = self.methods.clone();
         if methods.is_empty() {
-            return Err(UsageError { field: "methods", reason: "name at least one method".into() }.into());
+            return Err(UsageError::new("methods", "name at least one method").into());
         }
         let intervals = self.intervals;
         let episodes = self.episodes.unwrap_or(if self.quick { 10 } else { 30 });
         if episodes == 0 {
-            return Err(UsageError { field: "episodes", reason: "must be at least 1".into() }.into());
+            return Err(UsageError::new("episodes", "must be at least 1").into());
         }
         let seeds = if self.quick { self.seeds.min(2) } else { self.seeds };
         // Validate the learner flags once, before any work starts.
@@ -152,14 +144,14 @@ fn run_experiment(args: &ExpArgs, experiment: Experiment) -> Result<()> {
     let spec = args.spec(experiment)?;
     if let Some(threads) = args.threads {
         if threads == 0 {
-            return Err(UsageError { field: "threads", reason: "must be at least 1".into() }.into());
+            return Err(UsageError::new("threads", "must be at least 1").into());
         }
         rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().context("starting the thread pool")?;
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating output folder {}", args.out.display()))?;
     let results = if args.stack {
         if experiment != Experiment::Exp2 {
-            return Err(UsageError { field: "stack", reason: "only exp2 runs over the stack".into() }.into());
+            return Err(UsageError::new("stack", "only exp2 runs over the stack").into());
         }
         crate::stack::run(&spec, &args.out)?
     } else {

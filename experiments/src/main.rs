@@ -18,18 +18,5 @@ use clap::Parser;
 static ALLOCATOR: peak_alloc::PeakAlloc = peak_alloc::PeakAlloc::new();
 
 fn main() -> ExitCode {
-    let cli = cli::Cli::parse();
-    match cli::run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(err) => {
-            eprintln!("error: {err:#}");
-            if err.downcast_ref::<cli::UsageError>().is_some()
-                || err.downcast_ref::<timeless_core::CoreError>().is_some()
-            {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            }
-        }
-    }
+    timeless_node::exit_code(cli::run(cli::Cli::parse()))
 }

@@ -31,6 +31,18 @@ impl Clock {
     }
 }
 
+/// How the nodes reach each other.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Links {
+    /// Every node is a client of the router: two hops per message.
+    Router,
+    /// Every node is a peer listening on an ephemeral loopback port: direct links, one hop
+    /// (the router still introduces them and serves outside clients).
+    #[default]
+    Peer,
+}
+
 /// When a node that died (or got stuck) is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Restart {
@@ -58,6 +70,9 @@ pub struct LaunchSpec {
     /// `wall` or `sim`.
     #[serde(default)]
     pub clock: Clock,
+    /// `peer` (direct loopback links, the default) or `router` (every message through the router).
+    #[serde(default)]
+    pub links: Links,
     /// Passed to every node that has a --dt flag (plant, perception).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
@@ -97,6 +112,8 @@ pub struct LaunchFile {
     pub port: u16,
     /// The clock.
     pub clock: Clock,
+    /// How the nodes reach each other.
+    pub links: Links,
     /// The nodes, in start order.
     pub nodes: Vec<NodeSpec>,
 }
@@ -213,7 +230,7 @@ impl LaunchSpec {
         debug_assert_eq!(nodes.len(), NODES.len());
         let ns = self.ns.unwrap_or_else(|| self.name.clone());
         timeless_msgs::Keys::new(&ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
-        Ok(LaunchFile { name: self.name, ns, port: self.port, clock: self.clock, nodes })
+        Ok(LaunchFile { name: self.name, ns, port: self.port, clock: self.clock, links: self.links, nodes })
     }
 }
 

@@ -7,7 +7,7 @@ pub mod file;
 mod stuck;
 mod supervise;
 
-pub use file::{Clock, LaunchFile, LaunchSpec, NodeSpec, Restart};
+pub use file::{Clock, LaunchFile, LaunchSpec, Links, NodeSpec, Restart};
 
 use std::path::PathBuf;
 
@@ -28,6 +28,9 @@ pub struct Cli {
     /// Override the clock of the launch file.
     #[arg(long, value_enum)]
     pub clock: Option<Clock>,
+    /// Override how the nodes reach each other: `peer` (direct loopback links) or `router`.
+    #[arg(long, value_enum)]
+    pub links: Option<Links>,
     /// Override the learner's episode count.
     #[arg(long)]
     pub episodes: Option<u64>,

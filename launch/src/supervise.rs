@@ -91,6 +91,9 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     if let Some(clock) = cli.clock {
         file.clock = clock;
     }
+    if let Some(links) = cli.links {
+        file.links = links;
+    }
     if let Some(episodes) = cli.episodes {
         let learner = file.nodes.iter_mut().find(|n| n.name == "learner").expect("parsed");
         learner.flags.retain(|(k, _)| k != "episodes");
@@ -138,11 +141,16 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let (pid_tx, mut pid_rx) = mpsc::unbounded_channel::<(String, Option<u32>)>();
     let mut supervisors = Vec::new();
     for node in file.nodes.clone() {
-        let common = vec![
+        let mut common = vec![
             ("connect".to_string(), endpoint.clone()),
             ("ns".to_string(), file.ns.clone()),
             ("clock".to_string(), file.clock.name().to_string()),
         ];
+        if file.links == crate::file::Links::Peer && !node.flags.iter().any(|(k, _)| k == "mode") {
+            // Direct links between the nodes, on ports of loopback only.
+            common.push(("mode".into(), "peer".into()));
+            common.push(("listen".into(), "tcp/127.0.0.1:0".into()));
+        }
         let ctx = Supervisor {
             node,
             common,

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use timeless_launch::{Clock, LaunchSpec};
+use timeless_launch::{Clock, LaunchSpec, Links};
 use timeless_msgs::{encode, Header, Observation};
 use timeless_node::{ClockArg, CommonArgs, Event, Lane, Machine, Mode, SessionConfig, Shell};
 use zenoh::Wait;
@@ -116,6 +116,8 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
                 zenoh_config: None,
                 ns: NS.into(),
                 clock: ClockArg::Wall,
+                nice: None,
+                rt_priority: None,
             };
             let mut shell = Shell::open("pong", &args)?;
             shell.subscribe::<Observation>(&keys().obs(), |o| o)?;
@@ -219,9 +221,16 @@ fn launch(dir: &Path, spec: &LaunchSpec) -> Result<(String, PathBuf)> {
     Ok((text, runs.join("latest")))
 }
 
-fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64) -> LaunchSpec {
-    LaunchSpec::new(name, clock)
-        .dt(dt)
+/// The benchmark's stack, with the knobs the README recommends (peer links, real-time
+/// priority on the control path) unless `plain`.
+fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64, plain: bool) -> LaunchSpec {
+    let mut spec = LaunchSpec::new(name, clock);
+    if !plain {
+        for node in ["plant", "perception", "controller"] {
+            spec = spec.set(node, "rt_priority", 10);
+        }
+    }
+    spec.dt(dt)
         .set("plant", "n", n)
         .set("plant", "m", m)
         .set("perception", "err", 2.0)
@@ -278,32 +287,47 @@ fn main() -> Result<()> {
     let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     if cli.sim_episodes > 0 {
-        println!(
-            "\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n",
-            cli.sim_episodes
-        );
+        println!("\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n", cli.sim_episodes);
         println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
         println!("|---|---|---|---|");
         let episodes = cli.sim_episodes as i64;
-        let (_, run) = launch(&dir, &stack_spec("sim-client", Clock::Sim, 0.01, 8, 8, episodes))?;
-        let client = steps_per_second(&run)?;
-        let ceiling = 1e6 / (3.0 * raw_client_p50);
-        println!("| clients of the router | {client:.0} | {ceiling:.0} | {:.2} |", client / ceiling);
-        let mut peer = stack_spec("sim-peer", Clock::Sim, 0.01, 8, 8, episodes);
-        for node in ["plant", "perception", "controller", "learner"] {
-            peer = peer.set(node, "mode", "peer").set(node, "listen", "tcp/127.0.0.1:0");
+        for (name, links, p50) in [("router", Links::Router, raw_client_p50), ("peer", Links::Peer, raw_peer_p50)] {
+            let mut spec = stack_spec(&format!("sim-{name}"), Clock::Sim, 0.01, 8, 8, episodes, false);
+            spec.links = links;
+            let (_, run) = launch(&dir, &spec)?;
+            let rate = steps_per_second(&run)?;
+            let ceiling = 1e6 / (3.0 * p50);
+            println!("| {name} | {rate:.0} | {ceiling:.0} | {:.2} |", rate / ceiling);
         }
-        let (_, run) = launch(&dir, &peer)?;
-        let peer_rate = steps_per_second(&run)?;
-        let ceiling = 1e6 / (3.0 * raw_peer_p50);
-        println!("| peer links | {peer_rate:.0} | {ceiling:.0} | {:.2} |", peer_rate / ceiling);
     }
     if cli.seconds > 0 {
-        println!("\n## Wall clock at 1 kHz, (64, 8), {} s of control\n", cli.seconds);
-        let spec = stack_spec("khz", Clock::Wall, 0.001, 64, 8, cli.seconds as i64).set("perception", "err", 1.0);
-        let (out, _) = launch(&dir, &spec)?;
-        let line = out.lines().find(|l| l.contains("command delay")).ok_or_else(|| anyhow!("no delay line:\n{out}"))?;
-        println!("{}", line.split("command delay").nth(1).map(|s| format!("command delay{s}")).unwrap_or_default());
+        println!("\n## Wall clock at 1 kHz, (64, 8), {} s of control: delivery-to-application delay\n", cli.seconds);
+        println!("| knobs | commands | p50 ms | p99 ms | max ms | late (> 1 ms) |");
+        println!("|---|---|---|---|---|---|");
+        let knobs = [
+            ("router links, default priority", Links::Router, true),
+            ("peer links, default priority", Links::Peer, true),
+            ("peer links, SCHED_FIFO control path (the default launch files)", Links::Peer, false),
+        ];
+        for (i, (name, links, plain)) in knobs.into_iter().enumerate() {
+            let mut spec = stack_spec(&format!("khz{i}"), Clock::Wall, 0.001, 64, 8, cli.seconds as i64, plain)
+                .set("perception", "err", 1.0);
+            spec.links = links;
+            let (out, _) = launch(&dir, &spec)?;
+            let line =
+                out.lines().find(|l| l.contains("command delay")).ok_or_else(|| anyhow!("no delay line:\n{out}"))?;
+            let field = |key: &str| -> String {
+                line.split(&format!("{key}=")).nth(1).and_then(|v| v.split_whitespace().next()).unwrap_or("?").to_string()
+            };
+            let (n, late) = (field("n"), field("late(>1ms)"));
+            let share = late.parse::<f64>().unwrap_or(f64::NAN) / n.parse::<f64>().unwrap_or(f64::NAN) * 100.0;
+            println!(
+                "| {name} | {n} | {} | {} | {} | {late} ({share:.2} %) |",
+                field("p50").trim_end_matches("ms"),
+                field("p99").trim_end_matches("ms"),
+                field("max").trim_end_matches("ms")
+            );
+        }
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

@@ -46,6 +46,15 @@ pub struct CommonArgs {
     /// Clock: `wall` (real time) or `sim` (the plant is the clock, lockstep).
     #[arg(long, value_enum, default_value = "wall")]
     pub clock: ClockArg,
+    /// Scheduling niceness of every thread of the node (-20 … 19; below 0 needs root or
+    /// CAP_SYS_NICE, and is skipped with a warning otherwise).
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(i32).range(-20..=19))]
+    pub nice: Option<i32>,
+    /// Real-time priority (SCHED_FIFO, 1 … 99) for every thread of the node: the control path
+    /// then preempts everything else on the machine. Needs root or CAP_SYS_NICE; skipped with a
+    /// warning otherwise.
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub rt_priority: Option<i32>,
 }
 
 impl CommonArgs {

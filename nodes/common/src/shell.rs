@@ -111,10 +111,15 @@ impl<I: Send + 'static> Io<'_, I> {
         }
     }
 
-    /// Runs `job` on its own thread; its result comes back as an input.
+    /// Runs `job` on its own thread at idle priority (jobs are bookkeeping: they never take a
+    /// core from the control loop, whatever priority the node runs at); its result comes back
+    /// as an input.
     pub fn spawn(&mut self, job: impl FnOnce() -> I + Send + 'static) {
         let tx = self.tx.clone();
         std::thread::spawn(move || {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid parameter.
+            unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
             let _ = tx.send(Queued::In(job()));
         });
     }
@@ -137,6 +142,12 @@ impl<I: Send + 'static> Shell<I> {
     /// Opens the node's session. Declare subscriptions, queryables and publishers, then `run`.
     pub fn open(name: &str, args: &CommonArgs) -> Result<Self> {
         let keys = Keys::new(&args.ns).map_err(|e| crate::UsageError::new("ns", e.to_string()))?;
+        if let Some(nice) = args.nice {
+            set_niceness(nice);
+        }
+        if let Some(priority) = args.rt_priority {
+            set_realtime(priority);
+        }
         let session = args.session().open()?;
         let (tx, rx) = flume::bounded(QUEUE);
         Ok(Self {
@@ -321,8 +332,10 @@ impl<I: Send + 'static> Shell<I> {
         let mut outs = Vec::new();
         let mut event = Some(Event::Start);
         let mut failure = None;
+        let mut warned_spin = false;
         'run: loop {
             let now = self.started.elapsed().as_secs_f64();
+            let ticked = matches!(event, Some(Event::Tick));
             if let Some(ev) = event.take() {
                 self.counters.busy_since_us.store(((now * 1e6) as u64).max(1), Ordering::Relaxed);
                 machine.handle(now, ev, &mut outs);
@@ -339,7 +352,16 @@ impl<I: Send + 'static> Shell<I> {
             if machine.finished() || stop.load(Ordering::Relaxed) {
                 break;
             }
-            let next = match machine.deadline() {
+            let mut deadline = machine.deadline();
+            if ticked && deadline.is_some_and(|d| d <= now) {
+                // A machine that keeps a past deadline after its Tick would spin: pace it.
+                if !warned_spin {
+                    tracing::warn!("the machine kept a past deadline after its tick; pacing ticks at 1 ms");
+                    warned_spin = true;
+                }
+                deadline = Some(now + 1e-3);
+            }
+            let next = match deadline {
                 Some(d) if d <= self.started.elapsed().as_secs_f64() => Ok(Queued::In(None)),
                 Some(d) => match self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)) {
                     Ok(q) => Ok(q.map_in(Some)),
@@ -413,6 +435,25 @@ impl<I> Queued<I> {
             Self::Peer(n, up) => Queued::Peer(n, up),
             Self::Stop => Queued::Stop,
         }
+    }
+}
+
+/// Sets this thread's niceness before Zenoh starts its threads, so they all inherit it.
+fn set_niceness(nice: i32) {
+    // SAFETY: setpriority on the calling thread; no memory is touched.
+    let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::id_t;
+    // SAFETY: as above.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, nice) } != 0 {
+        tracing::warn!(nice, "could not set the niceness: {}", std::io::Error::last_os_error());
+    }
+}
+
+/// Makes this thread SCHED_FIFO before Zenoh starts its threads, so they all inherit it.
+fn set_realtime(priority: i32) {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid parameter.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        tracing::warn!(priority, "could not set real-time priority: {}", std::io::Error::last_os_error());
     }
 }
 

@@ -185,7 +185,7 @@ impl Machine for ControllerMachine {
             Event::Input(ControllerIn::Obs(obs)) => self.observe(now, obs, out),
             Event::Tick => {
                 let Some((episode, attempt)) = self.gate.current() else { return };
-                if self.running && !self.tripped && now - self.last_obs >= self.watchdog {
+                if self.running && !self.tripped && now >= self.last_obs + self.watchdog {
                     tracing::warn!(episode, "no observation for {:.3} s: safe command", self.watchdog);
                     self.tripped = true;
                     let header = self.header(0.0);

@@ -216,17 +216,29 @@ impl LearnerMachine {
         self.phase == Phase::Collecting && episode == self.episode && attempt == self.attempt
     }
 
-    fn complete_if_ready(&mut self, now: f64, out: &mut Vec<LearnerOut>) {
+    /// Trains on the attempt once perception's End and every sample it counted are in. On the
+    /// wall clock, once the grace after End has passed, it takes what arrived (a message lost
+    /// in transport is a sample lost, as on a robot); in sim time it waits, and a loss ends in
+    /// a retry.
+    fn complete_if_ready(&mut self, now: f64, waited: bool, out: &mut Vec<LearnerOut>) {
         let c = &self.collection;
         let Some(samples) = c.samples else { return };
-        if (c.obs.len() as u64) < samples {
+        let all_in = (c.obs.len() as u64) >= samples && c.obs.keys().all(|k| c.cmds.contains_key(k));
+        if !(all_in || (waited && self.clock == ClockMode::WallClock)) {
             return;
         }
-        let cmds_in = c.obs.keys().all(|k| c.cmds.contains_key(k));
-        let waited = c.grace_until.is_some_and(|g| now >= g);
-        if !(cmds_in || (self.clock == ClockMode::WallClock && waited)) {
-            return;
+        if c.obs.len() < 2 {
+            return self.retry(now, "fewer than two observations arrived", out);
         }
+        if !all_in {
+            let missing = c.obs.keys().filter(|k| !c.cmds.contains_key(k)).count();
+            tracing::warn!(
+                episode = self.episode,
+                "{} of {samples} observations and {missing} of their commands never arrived; training on the rest",
+                samples.saturating_sub(c.obs.len() as u64)
+            );
+        }
+        let samples = c.obs.len() as u64;
         let method = self.learner.config().method;
         let obs: Vec<&Observation> = c.obs.values().collect();
         let transitions = transitions(&obs, &c.cmds, method);
@@ -340,13 +352,15 @@ impl Machine for LearnerMachine {
             }
             Event::Tick => match self.phase {
                 Phase::Collecting if self.collection.grace_until.is_some_and(|g| now >= g) => {
-                    self.complete_if_ready(now, out)
+                    // Past the grace: train now on whatever arrived (never wait on it again).
+                    self.collection.grace_until = None;
+                    self.complete_if_ready(now, true, out);
                 }
-                Phase::Collecting if !self.interrupted && now - self.collection.last_progress >= self.retry_after => {
+                Phase::Collecting if !self.interrupted && now >= self.collection.last_progress + self.retry_after => {
                     let why = format!("no progress for {:.1} s", now - self.collection.last_progress);
                     self.retry(now, &why, out)
                 }
-                Phase::WaitingEval { last_publish } if now - last_publish >= EVAL_RESEND => {
+                Phase::WaitingEval { last_publish } if now >= last_publish + EVAL_RESEND => {
                     self.publish_policy(out);
                     self.phase = Phase::WaitingEval { last_publish: now };
                 }
@@ -356,12 +370,12 @@ impl Machine for LearnerMachine {
                 LearnerIn::Obs(o) if self.current(o.episode, o.attempt) => {
                     self.collection.obs.entry(o.header.seq).or_insert(o);
                     self.collection.last_progress = now;
-                    self.complete_if_ready(now, out);
+                    self.complete_if_ready(now, false, out);
                 }
                 LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.obs_seq.is_some() => {
                     self.collection.cmds.entry(c.obs_seq.expect("checked")).or_insert(c);
                     self.collection.last_progress = now;
-                    self.complete_if_ready(now, out);
+                    self.complete_if_ready(now, false, out);
                 }
                 LearnerIn::Episode(e) if e.kind == EpisodeKind::End && self.current(e.episode, e.attempt) => {
                     if self.collection.samples.is_none() {
@@ -372,7 +386,7 @@ impl Machine for LearnerMachine {
                             self.collection.grace_until = Some(now + COMMAND_GRACE);
                         }
                     }
-                    self.complete_if_ready(now, out);
+                    self.complete_if_ready(now, false, out);
                 }
                 LearnerIn::Episode(e) if e.kind == EpisodeKind::End => {
                     self.rejections.reject("End", format_args!("episode {} attempt {}", e.episode, e.attempt))
@@ -392,6 +406,7 @@ impl Machine for LearnerMachine {
                 LearnerIn::Obs(o) => {
                     self.rejections.reject("observation", format_args!("episode {} attempt {}", o.episode, o.attempt))
                 }
+                LearnerIn::Cmd(c) if c.obs_seq.is_none() => {} // the watchdog's safe command: no sample
                 LearnerIn::Cmd(c) => {
                     self.rejections.reject("command", format_args!("episode {} attempt {}", c.episode, c.attempt))
                 }
@@ -402,8 +417,12 @@ impl Machine for LearnerMachine {
     fn deadline(&self) -> Option<f64> {
         match self.phase {
             Phase::Collecting => {
-                let stall = self.collection.last_progress + self.retry_after;
-                Some(self.collection.grace_until.map_or(stall, |g| g.min(stall)))
+                // While a needed node is away, only its return (a Peer event) moves things on.
+                let stall = (!self.interrupted).then_some(self.collection.last_progress + self.retry_after);
+                match (self.collection.grace_until, stall) {
+                    (Some(g), Some(s)) => Some(g.min(s)),
+                    (g, s) => g.or(s),
+                }
             }
             Phase::WaitingEval { last_publish } => Some(last_publish + EVAL_RESEND),
             Phase::WaitingForNodes | Phase::Done => None,

@@ -183,9 +183,7 @@ fn a_node_that_goes_away_pauses_the_episode_until_it_is_back_then_the_episode_is
     let (e, a, _) = all_up(&mut l);
     feed(&mut l, 0.1, obs(e, a, 0));
     assert!(up(&mut l, 0.2, "controller", false).is_empty());
-    let mut out = Vec::new();
-    l.handle(100.0, Event::Tick, &mut out);
-    assert!(out.is_empty(), "no retry while a needed node is missing");
+    assert_eq!(l.deadline(), None, "no retry while a needed node is missing");
     let (e2, a2, _) = started(&up(&mut l, 100.5, "controller", true));
     assert_eq!(e2, e);
     assert_ne!(a2, a);
@@ -240,4 +238,19 @@ fn a_resumed_learner_continues_exactly_where_the_first_stopped() {
     let pb = collect(&mut b, 1, at_b, 8);
     let (LearnerOut::Policy(pa), LearnerOut::Policy(pb)) = (&pa[0], &pb[0]) else { panic!() };
     assert_eq!(pa.params, pb.params, "bit for bit");
+}
+
+#[test]
+fn wall_clock_trains_on_what_arrived_when_an_observation_was_lost() {
+    let mut l = LearnerMachine::new(learner(Method::Ct), ClockMode::WallClock, 1.0, 3, 0, 3.0, 1000);
+    let (e, a, _) = all_up(&mut l);
+    for k in [0, 1, 2, 4, 5] {
+        feed(&mut l, 0.1, obs(e, a, k));
+        feed(&mut l, 0.1, cmd(e, a, k));
+    }
+    assert!(feed(&mut l, 1.0, end(e, a, 6)).is_empty(), "6 delivered, 5 arrived: wait out the grace");
+    let mut out = Vec::new();
+    l.handle(1.2, Event::Tick, &mut out);
+    assert!(matches!(&out[..], [LearnerOut::Policy(p)] if p.version == 1), "{out:?}");
+    assert_eq!(l.deadline(), Some(3.2), "now waiting for the evaluation, not spinning");
 }

@@ -315,7 +315,8 @@ impl PlantMachine {
             tracing::error!("advancing the plant: {e}");
         }
         run.t = run.t.max(t);
-        run.next_tick = (run.next_tick + period).max(now);
+        // Behind schedule (a scheduling hiccup): the next tick is a period from now, not a burst.
+        run.next_tick = if run.next_tick + period > now { run.next_tick + period } else { now + period };
         run.done = t >= horizon;
         let msg = self.state_msg(None);
         out.push(PlantOut::State(msg));
@@ -370,12 +371,6 @@ impl Machine for PlantMachine {
             Event::Start => {
                 if let Some(evaluator) = self.evaluator.clone() {
                     out.push(PlantOut::Job(Job(Box::new(move || {
-                        // Bookkeeping: never let it take a core from the control loop.
-                        // SAFETY: setpriority on this thread's own tid; no memory is touched.
-                        unsafe {
-                            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-                            libc::setpriority(libc::PRIO_PROCESS, tid, 19);
-                        }
                         PlantIn::References(evaluator.references().map_err(|e| e.to_string()))
                     }))));
                 }
