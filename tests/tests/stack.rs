@@ -23,17 +23,18 @@ fn sim_time_ct_learns_and_sees_the_configured_intervals() {
 }
 
 #[test]
-fn same_seed_in_sim_time_gives_the_same_eval_curve() {
+fn same_seed_in_sim_time_gives_the_same_eval_curve_over_router_or_peer_links() {
     let (dir, ns) = scratch("determinism");
     let file = write_launch(&dir, &small_stack("det", Clock::Sim));
     let mut curves = Vec::new();
-    for i in 0..2 {
+    for (i, links) in ["peer", "peer", "router"].iter().enumerate() {
         let runs = dir.join(format!("runs{i}"));
-        run_to_end(&file, &format!("{ns}-{i}"), &runs, &["--episodes", "6"]);
+        run_to_end(&file, &format!("{ns}-{i}"), &runs, &["--episodes", "6", "--links", links]);
         curves.push(curve(&runs));
     }
     assert_eq!(curves[0].len(), 6);
     assert_eq!(curves[0], curves[1], "record A != record B");
+    assert_eq!(curves[0], curves[2], "peer links and the router give different records");
 }
 
 #[test]

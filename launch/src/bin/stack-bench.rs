@@ -229,6 +229,7 @@ fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64, 
         for node in ["plant", "perception", "controller"] {
             spec = spec.set(node, "rt_priority", 10);
         }
+        spec = spec.set("learner", "nice", 10);
     }
     spec.dt(dt)
         .set("plant", "n", n)
@@ -287,7 +288,10 @@ fn main() -> Result<()> {
     let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     if cli.sim_episodes > 0 {
-        println!("\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n", cli.sim_episodes);
+        println!(
+            "\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n",
+            cli.sim_episodes
+        );
         println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
         println!("|---|---|---|---|");
         let episodes = cli.sim_episodes as i64;
@@ -307,17 +311,24 @@ fn main() -> Result<()> {
         let knobs = [
             ("router links, default priority", Links::Router, true),
             ("peer links, default priority", Links::Peer, true),
-            ("peer links, SCHED_FIFO control path (the default launch files)", Links::Peer, false),
+            ("peer links, SCHED_FIFO control path, learner at nice 10 (the launch files)", Links::Peer, false),
         ];
         for (i, (name, links, plain)) in knobs.into_iter().enumerate() {
-            let mut spec = stack_spec(&format!("khz{i}"), Clock::Wall, 0.001, 64, 8, cli.seconds as i64, plain)
-                .set("perception", "err", 1.0);
+            let mut spec = stack_spec(&format!("khz{i}"), Clock::Wall, 0.001, 64, 8, cli.seconds as i64, plain).set(
+                "perception",
+                "err",
+                1.0,
+            );
             spec.links = links;
             let (out, _) = launch(&dir, &spec)?;
             let line =
                 out.lines().find(|l| l.contains("command delay")).ok_or_else(|| anyhow!("no delay line:\n{out}"))?;
             let field = |key: &str| -> String {
-                line.split(&format!("{key}=")).nth(1).and_then(|v| v.split_whitespace().next()).unwrap_or("?").to_string()
+                line.split(&format!("{key}="))
+                    .nth(1)
+                    .and_then(|v| v.split_whitespace().next())
+                    .unwrap_or("?")
+                    .to_string()
             };
             let (n, late) = (field("n"), field("late(>1ms)"));
             let share = late.parse::<f64>().unwrap_or(f64::NAN) / n.parse::<f64>().unwrap_or(f64::NAN) * 100.0;

@@ -147,3 +147,54 @@ impl Checkpoint {
         Ok(Some((state, transitions)))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use timeless_core::intervals::IntervalDistribution;
+    use timeless_core::learner::{Learner, LearnerConfig, Method};
+
+    fn transition(t: f64) -> Transition {
+        // Values whose shortest decimal forms need all 17 digits.
+        let v = 0.1 + t / 3.0;
+        Transition { t, h: 0.01, x: vec![v, -v], u: vec![v * 7.0], xdot: vec![v / 11.0, 1e-300], x_next: vec![v, v] }
+    }
+
+    #[test]
+    fn a_checkpoint_round_trips_exactly_appends_and_cuts_a_torn_append() {
+        let dir = std::env::temp_dir().join(format!("timeless-ckpt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let ckpt = Checkpoint::new(&dir);
+        let config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.1).unwrap());
+        let learner =
+            Learner::new(config, nalgebra::DMatrix::identity(2, 2), nalgebra::DMatrix::identity(1, 1), 1.0).unwrap();
+        let mut state = State {
+            episodes: 1,
+            version: 1,
+            learner: learner.snapshot(),
+            rows: vec![],
+            references: None,
+            buffer_len: 0,
+            buffer_bytes: 0,
+        };
+        state.learner.params = vec![1.0 / 3.0, 2.0 / 7.0];
+        let first: Vec<Transition> = (0..5).map(|i| transition(i as f64)).collect();
+        ckpt.save(&mut state, &first).unwrap();
+        let size_after_one = std::fs::metadata(ckpt.buffer_path()).unwrap().len();
+        let second: Vec<Transition> = (5..8).map(|i| transition(i as f64)).collect();
+        state.episodes = 2;
+        ckpt.save(&mut state, &second).unwrap();
+        // A run that died mid-append leaves bytes past the committed length.
+        let mut f = std::fs::OpenOptions::new().append(true).open(ckpt.buffer_path()).unwrap();
+        f.write_all(&[1, 2, 3, 4, 5]).unwrap();
+        let (loaded, transitions) = ckpt.load().unwrap().unwrap();
+        assert_eq!(loaded, state, "bit for bit, floats included");
+        assert_eq!(transitions, [first.clone(), second].concat());
+        assert!(size_after_one < state.buffer_bytes, "the second save appended");
+        state.episodes = 3;
+        ckpt.save(&mut state, &first[..1]).unwrap();
+        let (_, transitions) = ckpt.load().unwrap().unwrap();
+        assert_eq!(transitions.len(), 9, "the torn bytes were cut before appending");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -221,7 +221,8 @@ impl PerceptionMachine {
         let interval = self.intervals.sample(&mut run.rng);
         // Behind schedule (a scheduling hiccup): deliver now, then go on from now, so one
         // state is never delivered twice in a burst.
-        run.next_delivery = if run.next_delivery + interval > now { run.next_delivery + interval } else { now + interval };
+        run.next_delivery =
+            if run.next_delivery + interval > now { run.next_delivery + interval } else { now + interval };
         let ended = match &run.latest {
             Some((state, _)) if state.t >= horizon => run.waiting.is_empty(),
             Some((state, received)) => {
