@@ -1,90 +1,135 @@
-//! The true environment of Algorithm 1: exact ZOH rollouts with irregular control intervals.
-
-use nalgebra::DVector;
-use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
+//! The true environment of Algorithm 1, run exactly as the stack runs it in sim time: the
+//! same schedule, initial state and exploration streams, the same simulator stepping, the same
+//! transitions. An in-process experiment and a sim-time stack with the same seeds (and no
+//! latency or drops) therefore produce the same data, bit for bit.
 
 use crate::error::Result;
 use crate::intervals::IntervalDistribution;
+use crate::learner::Method;
 use crate::lqr::LqrTask;
 use crate::model::Transition;
+use crate::policy::ControlLaw;
+use crate::schedule;
+use crate::seeds::{self, Stream};
 use crate::simulator::{LqrSimulator, Simulator};
 
-/// The simulated plant: holds each control for its interval and steps exactly.
-#[derive(Debug, Clone)]
+/// The seeds of the streams an episode draws from: the stack's plant (x0), perception
+/// (schedule) and controller (exploration) seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeSeeds {
+    /// x0.
+    pub plant: u64,
+    /// The delivery schedule.
+    pub perception: u64,
+    /// Exploration noise.
+    pub controller: u64,
+}
+
+impl EpisodeSeeds {
+    /// One seed for every stream (what `timeless-exp` and `exp2 --stack` use).
+    pub fn all(seed: u64) -> Self {
+        Self { plant: seed, perception: seed, controller: seed }
+    }
+}
+
+/// One delivered observation and the command that answered it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Observation index within the episode.
+    pub index: u64,
+    /// Sample time.
+    pub t: f64,
+    /// State x(t).
+    pub x: Vec<f64>,
+    /// The control in effect at t (the previous command: the plant is sampled before it applies
+    /// the answer to this observation).
+    pub u_applied: Vec<f64>,
+    /// ẋ = f(x, u_applied).
+    pub xdot: Vec<f64>,
+    /// The command computed for this observation (`None` if it never arrived).
+    pub command: Option<Vec<f64>>,
+}
+
+/// Consecutive samples as transitions; u is what the method regresses on. CT and CE fit
+/// ẋ(t) = f(x, u) at the sample instant, so u is the control in effect then; DT fits
+/// x_{k+1} = F x_k + G u_k, so u is the command computed for x_k.
+pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
+    samples
+        .windows(2)
+        .filter_map(|w| {
+            let (a, b) = (&w[0], &w[1]);
+            let u = match method {
+                Method::Dt => a.command.clone()?,
+                Method::Ct | Method::Ce => a.u_applied.clone(),
+            };
+            Some(Transition { t: a.t, h: b.t - a.t, x: a.x.clone(), u, xdot: a.xdot.clone(), x_next: b.x.clone() })
+        })
+        .collect()
+}
+
+/// The simulated plant an in-process learner collects from.
+#[derive(Debug)]
 pub struct Environment {
     /// The true task (the agent only sees its Q, R, T and the reset distribution).
     pub task: LqrTask,
-    sim: LqrSimulatorBox,
+    sim: SimulatorBox,
 }
 
-/// The simulator, boxed so the environment stays `Debug` and `Clone`.
-struct LqrSimulatorBox(LqrSimulator);
+/// The simulator, behind a type that is `Debug`.
+struct SimulatorBox(LqrSimulator);
 
-impl std::fmt::Debug for LqrSimulatorBox {
+impl std::fmt::Debug for SimulatorBox {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("LqrSimulator")
     }
 }
 
-impl Clone for LqrSimulatorBox {
-    fn clone(&self) -> Self {
-        Self(LqrSimulator::new(self.0.task().clone()))
-    }
-}
-
-/// What one episode of data collection saw.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Rollout {
-    /// The observed transitions.
-    pub transitions: Vec<Transition>,
-    /// The stage cost integrated along the way (left Riemann sum, for logging).
-    pub cost: f64,
-}
-
 impl Environment {
     /// An environment simulating `task`.
     pub fn new(task: LqrTask) -> Self {
-        let sim = LqrSimulatorBox(LqrSimulator::new(task.clone()));
+        let sim = SimulatorBox(LqrSimulator::new(task.clone()));
         Self { task, sim }
     }
 
-    /// Rolls out one episode from x0 ~ N(0, I): at each decision time t the agent's
-    /// `act(t, x)` is held for an interval drawn from `intervals` (clipped at T).
-    pub fn rollout<R: Rng>(
+    /// One episode: perception's schedule of `intervals`, x0 from the plant's stream, at each
+    /// delivery the sample (x, the control in effect, ẋ) and then the command
+    /// `law(t, x)` + exploration noise, held until the next delivery (zero-order hold, exact).
+    pub fn rollout(
         &mut self,
+        seeds: EpisodeSeeds,
+        episode: u64,
         intervals: &IntervalDistribution,
-        act: &mut dyn FnMut(f64, &DVector<f64>) -> DVector<f64>,
-        rng: &mut R,
-    ) -> Result<Rollout> {
-        let n = self.task.n();
-        let horizon = self.task.horizon;
-        let mut x = DVector::from_fn(n, |_, _| StandardNormal.sample(rng));
-        let mut t = 0.0;
-        let mut out = Rollout::default();
-        // Intervals shorter than this at the end of the horizon are dropped (round-off of T/dt).
-        let tail = 1e-9 * horizon;
-        while horizon - t > tail {
-            let h = intervals.sample(rng).min(horizon - t);
-            let u = act(t, &x);
-            let sim = &mut self.sim.0;
-            sim.reset(x.as_slice());
-            sim.set_control(u.as_slice());
-            let xdot = DVector::from_vec(sim.derivative());
-            sim.advance(h)?;
-            let x_next = DVector::from_column_slice(sim.state());
-            out.cost += self.task.stage_cost(x.as_slice(), u.as_slice()) * h;
-            out.transitions.push(Transition {
+        law: &ControlLaw,
+        exploration_std: f64,
+    ) -> Result<Vec<Sample>> {
+        let sim = &mut self.sim.0;
+        let horizon = sim.horizon();
+        let mut rng = seeds::rng(seeds.perception, Stream::Schedule, episode, 0);
+        let due = schedule::draw(intervals, horizon, 0.0, 0.0, &mut rng);
+        sim.reset(&seeds::initial_state(seeds.plant, episode, sim.n()));
+        let (mut t, mut scratch) = (0.0, Vec::new());
+        let mut samples = Vec::with_capacity(due.len());
+        for d in &due {
+            sim.advance(d.sample_at - t)?;
+            t = d.sample_at;
+            let x = sim.state().to_vec();
+            let mut u = vec![0.0; sim.m()];
+            law.control_into(t, &x, &mut u, &mut scratch);
+            seeds::add_exploration(&mut u, exploration_std, seeds.controller, episode, d.index);
+            if !u.iter().all(|v| v.is_finite()) {
+                u.fill(0.0); // the controller's safe command
+            }
+            samples.push(Sample {
+                index: d.index,
                 t,
-                h,
-                x: x.as_slice().to_vec(),
-                u: u.as_slice().to_vec(),
-                xdot: xdot.as_slice().to_vec(),
-                x_next: x_next.as_slice().to_vec(),
+                x,
+                u_applied: sim.control().to_vec(),
+                xdot: sim.derivative(),
+                command: Some(u.clone()),
             });
-            x = x_next;
-            t += h;
+            sim.set_control(&u);
         }
-        Ok(out)
+        sim.advance(horizon - t)?;
+        Ok(samples)
     }
 }

@@ -17,6 +17,7 @@ pub mod ode;
 pub mod optim;
 pub mod policy;
 pub mod record;
+pub mod schedule;
 pub mod seeds;
 pub mod simulator;
 

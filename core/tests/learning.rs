@@ -1,6 +1,6 @@
 //! The learners on small tasks: CT learns under inconsistent intervals; bad input is a typed error.
 
-use timeless_core::environment::Environment;
+use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{GradientMethod, Learner, LearnerConfig, Method};
 use timeless_core::lqr::{LqrTask, RiccatiOptimum};
@@ -15,7 +15,9 @@ fn learn(method: Method, err: f64, episodes: usize, seed: u64) -> (Vec<f64>, f64
     config.seed = seed;
     let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
     let mut env = Environment::new(task);
-    let ratios = (0..episodes).map(|_| learner.run_episode(&mut env).unwrap().eval_cost / optimum).collect();
+    let ratios = (0..episodes)
+        .map(|_| learner.run_episode(&mut env, EpisodeSeeds::all(seed)).unwrap().eval_cost / optimum)
+        .collect();
     (ratios, optimum)
 }
 
@@ -55,7 +57,9 @@ fn backprop_learner_matches_the_adjoint_learner() {
         config.tolerances.atol = 1e-11;
         let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
         let mut env = Environment::new(task.clone());
-        curves.push((0..3).map(|_| learner.run_episode(&mut env).unwrap().eval_cost).collect::<Vec<_>>());
+        curves.push(
+            (0..3).map(|_| learner.run_episode(&mut env, EpisodeSeeds::all(2)).unwrap().eval_cost).collect::<Vec<_>>(),
+        );
     }
     for (a, b) in curves[0].iter().zip(&curves[1]) {
         assert!((a - b).abs() < 1e-4 * a, "{curves:?}");
@@ -63,19 +67,25 @@ fn backprop_learner_matches_the_adjoint_learner() {
 }
 
 #[test]
-fn observed_intervals_span_the_configured_range() {
+fn observed_intervals_span_the_configured_range_and_samples_hold_the_previous_command() {
     let task = LqrTask::random(2, 1, 0).unwrap();
     let mut env = Environment::new(task);
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
-    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
-    let rollout = env.rollout(&intervals, &mut |_, _| nalgebra::DVector::zeros(1), &mut rng).unwrap();
-    let hs: Vec<f64> = rollout.transitions.iter().map(|t| t.h).collect();
-    let total: f64 = hs.iter().sum();
-    assert!((total - 1.0).abs() < 1e-9, "episode covers [0, T]: {total}");
-    let body = &hs[..hs.len() - 1];
-    let (lo, hi) = body.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+    let law = timeless_core::policy::ControlLaw::zero(2, 1);
+    let samples = env.rollout(EpisodeSeeds::all(1), 0, &intervals, &law, 1.0).unwrap();
+    let hs: Vec<f64> = samples.windows(2).map(|w| w[1].t - w[0].t).collect();
+    assert_eq!(samples[0].t, 0.0);
+    assert!(1.0 - samples.last().unwrap().t <= 0.02, "deliveries cover [0, T)");
+    let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
     assert!(lo >= 0.005 && hi <= 0.02, "{lo} {hi}");
     assert!(hi / lo > 3.0, "spread max/min = {} (e² = 4)", hi / lo);
+    // The plant is sampled before it applies the answer to the sample: u_applied(k) = command(k − 1).
+    assert_eq!(samples[0].u_applied, vec![0.0]);
+    for w in samples.windows(2) {
+        assert_eq!(Some(&w[1].u_applied), w[0].command.as_ref());
+    }
+    let again = env.rollout(EpisodeSeeds::all(1), 0, &intervals, &law, 1.0).unwrap();
+    assert_eq!(samples, again, "an episode is a function of its seeds and index");
 }
 
 #[test]

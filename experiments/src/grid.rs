@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use timeless_core::environment::Environment;
+use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::{sampled_data_cost, LqrTask};
@@ -159,7 +159,7 @@ fn run_one(
     let mut out = Vec::with_capacity(episodes);
     for _ in 0..episodes {
         let outcome = learner
-            .run_episode(&mut env)
+            .run_episode(&mut env, EpisodeSeeds::all(run.seed))
             .with_context(|| format!("{} on ({}, {}) seed {}", run.method.name(), run.n, run.m, run.seed))?;
         let consistent = run.intervals.kind == IntervalKind::Uniform && run.intervals.err == 1.0;
         let zoh_eval_cost = match learner.policy().as_affine() {

@@ -2,21 +2,23 @@
 
 use std::time::Instant;
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use super::{GradientMethod, LearnerConfig, Method, PolicyKind, PolicyStep};
-use crate::environment::Environment;
+use crate::environment::{transitions, Environment, EpisodeSeeds};
 use crate::error::Result;
-use crate::evaluate::evaluate_policy;
+use crate::evaluate::evaluate_law;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
 use crate::model::{FitMethod, LinearRegression, Prior, RegressionState, ReplayBuffer, Transition};
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
-use crate::policy::{LinearPolicy, MlpPolicy, Policy};
+use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy};
+
+/// Knots of certainty equivalence's published time-varying gain, over [0, T].
+pub const CE_KNOTS: usize = 101;
 
 /// What one episode produced.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -27,7 +29,7 @@ pub struct EpisodeOutcome {
     pub eval_cost: f64,
     /// Seconds spent fitting the model and learning the policy.
     pub train_seconds: f64,
-    /// Transitions collected this episode.
+    /// Observations delivered this episode.
     pub samples: usize,
     /// Smallest, mean and largest control interval seen this episode.
     pub intervals: (f64, f64, f64),
@@ -201,28 +203,20 @@ impl Learner {
         self.episodes
     }
 
-    /// The control the agent applies at time t in state x (policy plus exploration noise).
-    fn act(&mut self, t: f64, x: &DVector<f64>) -> DVector<f64> {
-        let m = self.r.nrows();
-        let mut u = match &self.ce {
-            Some(ce) => ce.gain(t) * x,
-            None if self.config.method == Method::Ce => DVector::zeros(m),
-            None => {
-                let mut u = DMatrix::zeros(m, 1);
-                let mut scratch = vec![0.0; self.policy.scratch_len(1)];
-                let xm = nalgebra::DMatrixView::from_slice(x.as_slice(), x.len(), 1);
-                self.policy.forward(xm, u.as_view_mut(), &mut scratch);
-                DVector::from_column_slice(u.as_slice())
+    /// The controller the agent publishes: its policy (CT, DT), or CE's time-varying gain at
+    /// [`CE_KNOTS`] knots over [0, T] (zero before any data). What the controller applies and
+    /// the plant evaluates, in process and over the wire alike.
+    pub fn control_law(&self) -> ControlLaw {
+        let (n, m) = (self.q.nrows(), self.r.nrows());
+        match (self.config.method, &self.ce) {
+            (Method::Ce, Some(ce)) => {
+                let knots: Vec<f64> = (0..CE_KNOTS).map(|i| self.horizon * i as f64 / (CE_KNOTS - 1) as f64).collect();
+                let gains = knots.iter().map(|&t| ce.gain(t)).collect();
+                ControlLaw::TimeVarying { knots, gains }
             }
-        };
-        let std = self.config.exploration_std;
-        u.iter_mut().for_each(|v| {
-            *v += {
-                let z: f64 = StandardNormal.sample(&mut self.rng);
-                std * z
-            }
-        });
-        u
+            (Method::Ce, None) => ControlLaw::zero(n, m),
+            _ => ControlLaw::Feedback(self.policy.clone_box()),
+        }
     }
 
     /// Adds externally collected transitions (e.g. from a real plant) to the buffer.
@@ -266,24 +260,19 @@ impl Learner {
 
     /// The true expected cost of the current controller on `env` (continuous application).
     pub fn evaluate(&self, env: &Environment) -> Result<f64> {
-        match (&self.ce, self.config.method) {
-            (Some(ce), _) => ce.true_cost(&env.task),
-            (None, Method::Ce) => Ok(env.task.zero_cost()),
-            _ => Ok(evaluate_policy(&env.task, &*self.policy)),
-        }
+        Ok(evaluate_law(&env.task, &self.control_law()))
     }
 
-    /// One full episode of Algorithm 1 on the simulated `env`.
-    pub fn run_episode(&mut self, env: &mut Environment) -> Result<EpisodeOutcome> {
-        let intervals = self.config.intervals;
-        let mut rng =
-            ChaCha8Rng::seed_from_u64(self.config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(self.episodes as u64));
-        let rollout = env.rollout(&intervals, &mut |t, x| self.act(t, x), &mut rng)?;
-        let hs: Vec<f64> = rollout.transitions.iter().map(|t| t.h).collect();
-        let samples = hs.len();
+    /// One full episode of Algorithm 1 on the simulated `env`, collected exactly as the stack
+    /// collects it in sim time (see [`Environment::rollout`]).
+    pub fn run_episode(&mut self, env: &mut Environment, seeds: EpisodeSeeds) -> Result<EpisodeOutcome> {
+        let law = self.control_law();
+        let samples =
+            env.rollout(seeds, self.episodes as u64, &self.config.intervals, &law, self.config.exploration_std)?;
+        let hs: Vec<f64> = samples.windows(2).map(|w| w[1].t - w[0].t).collect();
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
-        let mean = hs.iter().sum::<f64>() / samples.max(1) as f64;
-        self.observe(rollout.transitions)?;
+        let mean = hs.iter().sum::<f64>() / hs.len().max(1) as f64;
+        self.observe(transitions(&samples, self.config.method))?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
         let skipped_steps = self.step.as_ref().map_or(0, |s| s.skipped);
@@ -291,7 +280,7 @@ impl Learner {
             episode: self.episodes,
             eval_cost,
             train_seconds,
-            samples,
+            samples: samples.len(),
             intervals: (lo, mean, hi),
             skipped_steps,
         };

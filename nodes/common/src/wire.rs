@@ -6,9 +6,6 @@ use timeless_core::learner::{Learner, Method, PolicyKind as CorePolicyKind};
 use timeless_core::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy};
 use timeless_msgs::{Header, PolicyKind, PolicyMsg};
 
-/// Knots of certainty equivalence's published time-varying gain, over [0, T].
-pub const CE_KNOTS: usize = 101;
-
 /// A wire policy that cannot be used here.
 #[derive(Debug, Error)]
 pub enum PolicyError {
@@ -44,23 +41,22 @@ pub fn law_from_msg(msg: &PolicyMsg, n: usize, m: usize) -> Result<ControlLaw, P
     })
 }
 
-/// The wire form of a learner's current controller (CE: its gain at [`CE_KNOTS`] knots).
-pub fn policy_msg(header: Header, version: u64, learner: &Learner, horizon: f64) -> PolicyMsg {
+/// The wire form of a learner's current controller ([`Learner::control_law`]).
+pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg {
     let config = learner.config();
     let (n, m) = (learner.policy().n_inputs(), learner.policy().n_outputs());
-    let (kind, params) = match (config.method, learner.certainty_equivalent()) {
-        (Method::Ce, Some(ce)) => {
-            let knots: Vec<f64> = (0..CE_KNOTS).map(|i| horizon * i as f64 / (CE_KNOTS - 1) as f64).collect();
-            let params = knots.iter().flat_map(|&t| ce.gain(t).as_slice().to_vec()).collect();
+    let (kind, params) = match learner.control_law() {
+        ControlLaw::TimeVarying { knots, gains } => {
+            let params = gains.iter().flat_map(|g| g.as_slice().to_vec()).collect();
             (PolicyKind::TimeVaryingLinear { n, m, knots }, params)
         }
-        (Method::Ce, None) => (PolicyKind::Linear { n, m, bias: false }, vec![0.0; m * n]),
-        _ => {
-            let kind = match config.policy {
-                CorePolicyKind::Linear { bias } => PolicyKind::Linear { n, m, bias },
-                CorePolicyKind::Mlp { hidden } => PolicyKind::Mlp { n, m, hidden },
+        ControlLaw::Feedback(policy) => {
+            let kind = match (config.method, config.policy) {
+                (Method::Ce, _) => PolicyKind::Linear { n, m, bias: false },
+                (_, CorePolicyKind::Linear { bias }) => PolicyKind::Linear { n, m, bias },
+                (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden },
             };
-            (kind, learner.policy().params().to_vec())
+            (kind, policy.params().to_vec())
         }
     };
     PolicyMsg { header, version, kind, params, exploration_std: config.exploration_std }
@@ -77,7 +73,7 @@ mod tests {
         let config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
         let mut learner = Learner::new(config, DMatrix::identity(3, 3), DMatrix::identity(2, 2), 1.0).unwrap();
         let _ = &mut learner;
-        let msg = policy_msg(Header::new(0, 0.0), 3, &learner, 1.0);
+        let msg = policy_msg(Header::new(0, 0.0), 3, &learner);
         let decoded = timeless_msgs::decode::<PolicyMsg>(&timeless_msgs::encode(&msg)).unwrap();
         let law = law_from_msg(&decoded, 3, 2).unwrap();
         assert_eq!(law.control(0.0, &[1.0, 2.0, 3.0]), vec![0.0, 0.0]);

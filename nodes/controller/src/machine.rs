@@ -2,9 +2,8 @@
 
 use std::collections::BTreeMap;
 
-use rand_distr::{Distribution, StandardNormal};
 use timeless_core::policy::ControlLaw;
-use timeless_core::seeds::{self, Stream};
+use timeless_core::seeds;
 use timeless_msgs::{ClockMode, Command, EpisodeEvent, EpisodeKind, Header, Observation, PolicyMsg};
 use timeless_node::{wire, EpisodeGate, Event, Machine, Rejections, StartVerdict};
 
@@ -121,13 +120,7 @@ impl ControllerMachine {
         self.scratch = scratch;
         let version = match chosen {
             Some((version, std)) => {
-                if std > 0.0 {
-                    let mut rng = seeds::rng(self.seed, Stream::Exploration, obs.episode, obs.header.seq);
-                    for v in &mut u {
-                        let z: f64 = StandardNormal.sample(&mut rng);
-                        *v += std * z;
-                    }
-                }
+                seeds::add_exploration(&mut u, std, self.seed, obs.episode, obs.header.seq);
                 version
             }
             None if self.clock == ClockMode::SimTime => {

@@ -66,15 +66,8 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
         }
     }
     std::fs::create_dir_all(&config.out).with_context(|| format!("creating {}", config.out.display()))?;
-    let mut machine = LearnerMachine::new(
-        learner,
-        shell.clock,
-        spec.horizon,
-        config.episodes,
-        state.version,
-        config.retry_after,
-        attempt_base(),
-    );
+    let mut machine =
+        LearnerMachine::new(learner, shell.clock, config.episodes, state.version, config.retry_after, attempt_base());
     let keys = shell.keys.clone();
     shell.subscribe::<Observation>(&keys.obs(), LearnerIn::Obs)?;
     shell.subscribe::<Command>(&keys.cmd(), LearnerIn::Cmd)?;

@@ -9,6 +9,7 @@
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
+use timeless_core::environment::{self, Sample};
 use timeless_core::learner::{Learner, Method};
 use timeless_core::model::Transition;
 use timeless_core::simulator::References;
@@ -93,7 +94,6 @@ pub const MAX_ATTEMPTS: u64 = 25;
 pub struct LearnerMachine {
     learner: Learner,
     clock: ClockMode,
-    horizon: f64,
     episodes: u64,
     retry_after: f64,
     /// The episode running (or next), and the version of the policy it runs with.
@@ -119,7 +119,6 @@ impl LearnerMachine {
     pub fn new(
         learner: Learner,
         clock: ClockMode,
-        horizon: f64,
         episodes: u64,
         version: u64,
         retry_after: f64,
@@ -129,7 +128,6 @@ impl LearnerMachine {
         Self {
             learner,
             clock,
-            horizon,
             episodes,
             retry_after,
             episode,
@@ -164,7 +162,7 @@ impl LearnerMachine {
 
     fn publish_policy(&mut self, out: &mut Vec<LearnerOut>) {
         let header = self.header(0.0);
-        out.push(LearnerOut::Policy(wire::policy_msg(header, self.version, &self.learner, self.horizon)));
+        out.push(LearnerOut::Policy(wire::policy_msg(header, self.version, &self.learner)));
     }
 
     /// Publishes the policy, then Start of a new attempt of the current episode.
@@ -292,27 +290,21 @@ impl LearnerMachine {
     }
 }
 
-/// Consecutive observations as transitions; u is what the method regresses on.
+/// Consecutive observations (and the commands that answered them) as transitions, by core's
+/// one construction.
 pub fn transitions(obs: &[&Observation], cmds: &HashMap<u64, Command>, method: Method) -> Vec<Transition> {
-    obs.windows(2)
-        .filter_map(|w| {
-            let (a, b) = (w[0], w[1]);
-            // CT and CE fit ẋ(t) = f(x, u) at the sample instant: the control in effect then.
-            // DT fits x_{k+1} = F x_k + G u_k: the command computed for this observation.
-            let u = match method {
-                Method::Dt => cmds.get(&a.header.seq).map(|c| c.u.clone())?,
-                Method::Ct | Method::Ce => a.u_applied.clone(),
-            };
-            Some(Transition {
-                t: a.t_sample,
-                h: b.t_sample - a.t_sample,
-                x: a.x.clone(),
-                u,
-                xdot: a.xdot.clone(),
-                x_next: b.x.clone(),
-            })
+    let samples: Vec<Sample> = obs
+        .iter()
+        .map(|o| Sample {
+            index: o.header.seq,
+            t: o.t_sample,
+            x: o.x.clone(),
+            u_applied: o.u_applied.clone(),
+            xdot: o.xdot.clone(),
+            command: cmds.get(&o.header.seq).map(|c| c.u.clone()),
         })
-        .collect()
+        .collect();
+    environment::transitions(&samples, method)
 }
 
 impl Machine for LearnerMachine {

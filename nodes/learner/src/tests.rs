@@ -15,7 +15,7 @@ fn learner(method: Method) -> Learner {
 }
 
 fn machine(episodes: u64) -> LearnerMachine {
-    LearnerMachine::new(learner(Method::Ct), ClockMode::SimTime, 1.0, episodes, 0, 3.0, 1000)
+    LearnerMachine::new(learner(Method::Ct), ClockMode::SimTime, episodes, 0, 3.0, 1000)
 }
 
 fn up(l: &mut LearnerMachine, now: f64, node: &str, is_up: bool) -> Vec<LearnerOut> {
@@ -205,7 +205,7 @@ fn a_missing_evaluation_is_asked_for_again() {
 
 #[test]
 fn wall_clock_waits_briefly_for_commands_still_in_flight_after_the_end() {
-    let mut l = LearnerMachine::new(learner(Method::Dt), ClockMode::WallClock, 1.0, 3, 0, 3.0, 1000);
+    let mut l = LearnerMachine::new(learner(Method::Dt), ClockMode::WallClock, 3, 0, 3.0, 1000);
     let (e, a, _) = all_up(&mut l);
     for k in 0..6 {
         feed(&mut l, 0.1, obs(e, a, k));
@@ -230,7 +230,7 @@ fn a_resumed_learner_continues_exactly_where_the_first_stopped() {
     let LearnerOut::Completed(done) = &out[0] else { panic!() };
     let mut resumed = learner(Method::Ct);
     resumed.resume(done.snapshot.clone(), done.transitions.clone()).unwrap();
-    let mut b = LearnerMachine::new(resumed, ClockMode::SimTime, 1.0, 3, 1, 3.0, 5000);
+    let mut b = LearnerMachine::new(resumed, ClockMode::SimTime, 3, 1, 3.0, 5000);
     let (e_b, at_b, v_b) = all_up(&mut b);
     assert_eq!((e_b, v_b), (1, 1));
     let (_, at_a, _) = started(&out[1..]);
@@ -242,7 +242,7 @@ fn a_resumed_learner_continues_exactly_where_the_first_stopped() {
 
 #[test]
 fn wall_clock_trains_on_what_arrived_when_an_observation_was_lost() {
-    let mut l = LearnerMachine::new(learner(Method::Ct), ClockMode::WallClock, 1.0, 3, 0, 3.0, 1000);
+    let mut l = LearnerMachine::new(learner(Method::Ct), ClockMode::WallClock, 3, 0, 3.0, 1000);
     let (e, a, _) = all_up(&mut l);
     for k in [0, 1, 2, 4, 5] {
         feed(&mut l, 0.1, obs(e, a, k));

@@ -9,6 +9,7 @@ use std::collections::VecDeque;
 
 use rand::Rng;
 use timeless_core::intervals::IntervalDistribution;
+use timeless_core::schedule;
 use timeless_core::seeds::{self, Stream};
 use timeless_msgs::{ClockMode, Due, EpisodeEvent, EpisodeKind, Header, Observation, PlantState, Schedule};
 use timeless_node::{EpisodeGate, Event, Machine, Rejections, StartVerdict};
@@ -103,20 +104,13 @@ impl PerceptionMachine {
         Header::new(self.seq, t)
     }
 
-    /// The attempt's schedule: (index, sample time, delivery time) of every delivered sample.
+    /// The attempt's schedule (core's, from the episode's schedule stream).
     pub fn draw_schedule(&self, episode: u64) -> Vec<Due> {
         let mut rng = seeds::rng(self.seed, Stream::Schedule, episode, 0);
-        let (mut t, mut index, mut due) = (0.0, 0u64, Vec::new());
-        let end = self.horizon * (1.0 - 1e-9);
-        while t < end {
-            let dropped = self.drop > 0.0 && rng.random::<f64>() < self.drop;
-            if !dropped {
-                due.push(Due { index, sample_at: (t - self.latency).max(0.0), deliver_at: t });
-            }
-            index += 1;
-            t += self.intervals.sample(&mut rng);
-        }
-        due
+        schedule::draw(&self.intervals, self.horizon, self.latency, self.drop, &mut rng)
+            .into_iter()
+            .map(|d| Due { index: d.index, sample_at: d.sample_at, deliver_at: d.deliver_at })
+            .collect()
     }
 
     fn start(&mut self, now: f64, ev: &EpisodeEvent, out: &mut Vec<PerceptionOut>) {

@@ -11,8 +11,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use rand_distr::{Distribution, StandardNormal};
-use timeless_core::seeds::{self, Stream};
+use timeless_core::seeds;
 use timeless_core::simulator::{Evaluate, References, Simulator};
 use timeless_msgs::{
     ClockMode, Command, Due, EpisodeEvent, EpisodeKind, Eval, Header, PlantSpec, PlantState, PolicyMsg, Schedule,
@@ -169,9 +168,7 @@ impl PlantMachine {
             }
             StartVerdict::Follow => {}
         }
-        let mut rng = seeds::rng(self.seed, Stream::InitialState, ev.episode, 0);
-        let x0: Vec<f64> = (0..self.sim.n()).map(|_| StandardNormal.sample(&mut rng)).collect();
-        self.sim.reset(&x0);
+        self.sim.reset(&seeds::initial_state(self.seed, ev.episode, self.sim.n()));
         self.run = Some(Attempt {
             episode: ev.episode,
             attempt: ev.attempt,
