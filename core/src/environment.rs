@@ -50,19 +50,23 @@ pub struct Sample {
     pub command: Option<Vec<f64>>,
 }
 
-/// Consecutive samples as transitions; u is what the method regresses on. CT and CE fit
-/// ẋ(t) = f(x, u) at the sample instant, so u is the control in effect then; DT fits
-/// x_{k+1} = F x_k + G u_k, so u is the command computed for x_k.
+/// The samples as transitions; u is what the method regresses on. CT and CE fit ẋ(t) = f(x, u)
+/// at the sample instant, so every sample is one (u: the control in effect then; the last one of
+/// an episode has no successor and gets h = 0 and x_next = x, which they never read). DT fits
+/// x_{k+1} = F x_k + G u_k, so it joins consecutive samples (u: the command computed for x_k).
 pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
+    let successor = |k: usize| samples.get(k + 1);
     samples
-        .windows(2)
-        .filter_map(|w| {
-            let (a, b) = (&w[0], &w[1]);
-            let u = match method {
-                Method::Dt => a.command.clone()?,
-                Method::Ct | Method::Ce => a.u_applied.clone(),
+        .iter()
+        .enumerate()
+        .filter_map(|(k, a)| {
+            let (u, h, x_next) = match (method, successor(k)) {
+                (Method::Dt, Some(b)) => (a.command.clone()?, b.t - a.t, b.x.clone()),
+                (Method::Dt, None) => return None,
+                (Method::Ct | Method::Ce, Some(b)) => (a.u_applied.clone(), b.t - a.t, b.x.clone()),
+                (Method::Ct | Method::Ce, None) => (a.u_applied.clone(), 0.0, a.x.clone()),
             };
-            Some(Transition { t: a.t, h: b.t - a.t, x: a.x.clone(), u, xdot: a.xdot.clone(), x_next: b.x.clone() })
+            Some(Transition { t: a.t, h, x: a.x.clone(), u, xdot: a.xdot.clone(), x_next })
         })
         .collect()
 }

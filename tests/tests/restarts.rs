@@ -18,10 +18,10 @@ fn random_episode(node: &str) -> u64 {
     2 + (nanos ^ salt) % 8
 }
 
-/// Transitions the buffer must hold: every episode adds its observations minus one.
+/// Transitions the buffer must hold: a CT learner keeps every observation of every episode.
 fn expected_buffer(runs: &std::path::Path) -> u64 {
     let text = std::fs::read_to_string(runs.join("latest").join("eval.csv")).unwrap();
-    text.lines().skip(1).map(|l| l.split(',').nth(5).unwrap().parse::<u64>().unwrap() - 1).sum()
+    text.lines().skip(1).map(|l| l.split(',').nth(5).unwrap().parse::<u64>().unwrap()).sum()
 }
 
 fn kill_9_mid_run_changes_nothing(node: &str) {

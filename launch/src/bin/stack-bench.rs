@@ -130,6 +130,20 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
     }
 }
 
+/// The message of the latency measurement: an observation of a 64-dim state, as the nodes send it.
+fn observation() -> Observation {
+    Observation {
+        header: Header::new(0, 0.0),
+        episode: 0,
+        attempt: 0,
+        t_sample: 0.0,
+        x: (0..64).map(|i| i as f64 * 0.1).collect(),
+        u_applied: vec![0.0; 8],
+        xdot: vec![0.0; 64],
+        latency: 0.0,
+    }
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
@@ -164,17 +178,7 @@ fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
             })
             .wait()
             .map_err(|e| anyhow!("{e}"))?;
-        let obs = Observation {
-            header: Header::new(0, 0.0),
-            episode: 0,
-            attempt: 0,
-            t_sample: 0.0,
-            x: (0..64).map(|i| i as f64 * 0.1).collect(),
-            u_applied: vec![0.0; 8],
-            xdot: vec![0.0; 64],
-            latency: 0.0,
-        };
-        let bytes = encode(&obs);
+        let bytes = encode(&observation());
         // Warm up until the pong answers (its subscription has propagated).
         let warm = Instant::now();
         loop {
@@ -258,17 +262,7 @@ fn main() -> Result<()> {
     }
     println!(
         "## Hop latency, one-way (RTT/2), ping-pong between two processes, 64-dim observation (CBOR, {} B), {} round trips\n",
-        encode(&Observation {
-            header: Header::new(0, 0.0),
-            episode: 0,
-            attempt: 0,
-            t_sample: 0.0,
-            x: (0..64).map(|i| i as f64 * 0.1).collect(),
-            u_applied: vec![0.0; 8],
-            xdot: vec![0.0; 64],
-            latency: 0.0
-        })
-        .len(),
+        encode(&observation()).len(),
         cli.messages
     );
     println!("| path | raw p50 µs | raw p99 µs | stack p50 µs | stack p99 µs | p50 ratio | p99 ratio |");

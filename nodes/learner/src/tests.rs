@@ -123,7 +123,7 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     let [LearnerOut::Completed(done), rest @ ..] = out.as_slice() else { panic!("{out:?}") };
     assert_eq!((done.row.episode, done.row.samples, done.row.attempts, done.version), (0, 8, 1, 1));
     assert_eq!(done.row.eval_cost, 2.0);
-    assert_eq!(done.transitions.len(), 7);
+    assert_eq!(done.transitions.len(), 8, "CT keeps every sample");
     assert_eq!(done.snapshot.episodes, 1);
     let (e, a2, v) = started(rest);
     assert_eq!((e, v), (1, 1));
