@@ -160,8 +160,11 @@ impl PerceptionMachine {
     fn state(&mut self, now: f64, state: PlantState, age: f64, out: &mut Vec<PerceptionOut>) {
         let current = self.run.as_ref().is_some_and(|r| !r.ended) && self.gate.is_current(state.episode, state.attempt);
         if !current {
-            // Periodic states of a finished episode are normal on the wall clock: not a rejection.
-            if !(self.clock == ClockMode::WallClock && self.gate.is_current(state.episode, state.attempt)) {
+            // On the wall clock the plant publishes all the time: the end of this episode, or
+            // the start of the next attempt before its Start reached perception, is normal
+            // traffic, not a rejection.
+            let nearby = self.gate.current().is_some_and(|(e, _)| state.episode == e || state.episode == e + 1);
+            if !(self.clock == ClockMode::WallClock && nearby) {
                 self.rejections
                     .reject("plant state", format_args!("episode {} attempt {}", state.episode, state.attempt));
             }
