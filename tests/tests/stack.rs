@@ -140,3 +140,75 @@ fn connect_uses_an_external_router_instead_of_the_embedded_one() {
     assert!(!out.contains("embedded zenoh router"), "{out}");
     assert_eq!(eval_rows(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
 }
+
+#[test]
+fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
+    let (_dir, ns) = scratch("stuck-term");
+    use zenoh::Wait;
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let _router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
+    // A router but no plant: the node waits for a plant/spec that never comes.
+    let mut child = std::process::Command::new(bin_dir().join("timeless-perception"))
+        .args(["--ns", &ns, "--connect", &endpoint])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1000)); // let it reach its wait: there is no event to wait for
+    assert!(child.try_wait().unwrap().is_none(), "it should still be waiting for the plant");
+    let start = Instant::now();
+    signal(child.id(), libc::SIGTERM);
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(2), "still running 2 s after SIGTERM");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn a_learner_busy_training_stops_within_two_seconds_of_sigterm() {
+    use zenoh::Wait;
+    let (dir, ns) = scratch("busy-term");
+    let spec = small_stack("busyterm", Clock::Sim).set("plant", "n", 64).set("plant", "m", 8).set(
+        "learner",
+        "policy_steps",
+        5000,
+    );
+    let file = write_launch(&dir, &spec);
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &[]);
+    let line = run.wait_for("embedded zenoh router on", Duration::from_secs(60));
+    let endpoint = line.rsplit(' ').next().unwrap().to_string();
+    run.wait_for("all 4 nodes alive", Duration::from_secs(120));
+    // Its heartbeat says when it is deep inside one event: training the first episode.
+    let session = outside_client(&endpoint);
+    let keys = timeless_msgs::Keys::new(&ns).unwrap();
+    let beats = session.declare_subscriber(keys.heartbeat("learner")).wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let sample = beats.recv_timeout(Duration::from_secs(5)).unwrap().expect("a heartbeat");
+        let beat: timeless_msgs::Heartbeat = timeless_msgs::decode(&sample.payload().to_bytes()).unwrap();
+        if beat.busy_ms >= 300 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the learner never got busy");
+    }
+    let pid = node_pid(&ns, "learner");
+    let start = Instant::now();
+    signal(pid, libc::SIGTERM);
+    while std::path::Path::new(&format!("/proc/{pid}")).exists()
+        && !std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default().contains(") Z")
+    {
+        assert!(start.elapsed() < Duration::from_secs(2), "the busy learner still runs 2 s after SIGTERM");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    eprintln!("busy learner stopped {:?} after SIGTERM", start.elapsed());
+
+    signal(run.child.id(), libc::SIGINT);
+    run.finish(Duration::from_secs(10));
+    let log = std::fs::read_to_string(dir.join("runs/latest/learner.log")).unwrap();
+    assert!(log.contains("did not stop within 1.5 s of the signal"), "the shell's own exit stopped it: {log}");
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}

@@ -326,7 +326,9 @@ impl<I: Send + 'static> Shell<I> {
             .wait()
             .map_err(|e| anyhow!("{e}"))
             .context("declaring the liveliness token")?;
-        let beat = self.heartbeat(stop.clone())?;
+        // The heartbeat goes on until the loop has ended: a node that is stopping is not stuck.
+        let beating = Arc::new(AtomicBool::new(false));
+        let beat = self.heartbeat(beating.clone())?;
         tracing::info!(node = self.name, "up");
         let mut io = Io { publishers: &self.publishers, pending: &self.pending, tx: &self.tx };
         let mut outs = Vec::new();
@@ -378,6 +380,7 @@ impl<I: Send + 'static> Shell<I> {
             };
         }
         stop.store(true, Ordering::Relaxed);
+        beating.store(true, Ordering::Relaxed);
         let _ = beat.join();
         tracing::info!(
             node = self.name,
@@ -396,6 +399,7 @@ impl<I: Send + 'static> Shell<I> {
     /// Publishes `heartbeat/<name>` ten times a second from its own thread, so a busy machine
     /// still reports, and a stopped process (SIGSTOP, a deadlock) falls silent.
     fn heartbeat(&self, stop: Arc<AtomicBool>) -> Result<std::thread::JoinHandle<()>> {
+        // `stop`: set once the machine's loop has ended.
         let publisher = self
             .session
             .declare_publisher(self.keys.heartbeat(&self.name))
