@@ -156,6 +156,16 @@ impl LearnerMachine {
         Header::new(self.seq, t)
     }
 
+    /// (n, m) of the plant, as the learner's policy has them.
+    fn dims(&self) -> (usize, usize) {
+        (self.learner.policy().n_inputs(), self.learner.policy().n_outputs())
+    }
+
+    fn fits(&self, o: &Observation) -> bool {
+        let (n, m) = self.dims();
+        o.x.len() == n && o.xdot.len() == n && o.u_applied.len() == m
+    }
+
     fn all_up(&self) -> bool {
         NEEDED.iter().all(|n| self.up.contains(*n))
     }
@@ -359,6 +369,12 @@ impl Machine for LearnerMachine {
                 _ => {}
             },
             Event::Input(input) => match input {
+                LearnerIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => self
+                    .rejections
+                    .reject("observation", format_args!("dimensions ({}, {})", o.x.len(), o.u_applied.len())),
+                LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.u.len() != self.dims().1 => {
+                    self.rejections.reject("command", format_args!("{} entries", c.u.len()))
+                }
                 LearnerIn::Obs(o) if self.current(o.episode, o.attempt) => {
                     self.collection.obs.entry(o.header.seq).or_insert(o);
                     self.collection.last_progress = now;

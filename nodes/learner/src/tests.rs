@@ -146,7 +146,17 @@ fn messages_of_other_attempts_and_episodes_are_rejected_and_duplicates_ignored()
     assert!(feed(&mut l, 0.1, obs(e + 9, a, 0)).is_empty());
     assert!(feed(&mut l, 0.1, cmd(e, a - 1, 0)).is_empty());
     assert!(feed(&mut l, 0.1, end(e + 1, a, 8)).is_empty());
-    assert_eq!(l.rejected(), 4);
+    let mut wide = obs(e, a, 0);
+    if let LearnerIn::Obs(o) = &mut wide {
+        o.x.push(0.0);
+    }
+    assert!(feed(&mut l, 0.1, wide).is_empty(), "wrong dimension");
+    let mut wide = cmd(e, a, 0);
+    if let LearnerIn::Cmd(c) = &mut wide {
+        c.u.push(0.0);
+    }
+    assert!(feed(&mut l, 0.1, wide).is_empty(), "wrong dimension");
+    assert_eq!(l.rejected(), 6);
     for _ in 0..3 {
         feed(&mut l, 0.1, obs(e, a, 0));
     }

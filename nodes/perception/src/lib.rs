@@ -21,8 +21,15 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
     let intervals = config.intervals()?;
     let mut shell = Shell::open("perception", &config.common)?;
     let spec = shell.plant_spec()?;
-    let mut machine =
-        PerceptionMachine::new(shell.clock, intervals, config.latency, config.drop, config.seed, spec.horizon);
+    let mut machine = PerceptionMachine::new(
+        shell.clock,
+        intervals,
+        config.latency,
+        config.drop,
+        config.seed,
+        spec.horizon,
+        (spec.n, spec.m),
+    );
     let keys = shell.keys.clone();
     shell.subscribe::<EpisodeEvent>(&keys.episode(), PerceptionIn::Episode)?;
     shell.subscribe::<PlantState>(&keys.plant_state(), |state| {

@@ -64,6 +64,7 @@ pub struct PerceptionMachine {
     drop: f64,
     seed: u64,
     horizon: f64,
+    dims: (usize, usize),
     gate: EpisodeGate,
     run: Option<Attempt>,
     seq: u64,
@@ -75,7 +76,7 @@ pub struct PerceptionMachine {
 const GIVE_UP_AFTER_T: f64 = 5.0;
 
 impl PerceptionMachine {
-    /// A perception for episodes of horizon T.
+    /// A perception for episodes of horizon T of a plant of dimensions `dims` = (n, m).
     pub fn new(
         clock: ClockMode,
         intervals: IntervalDistribution,
@@ -83,6 +84,7 @@ impl PerceptionMachine {
         drop: f64,
         seed: u64,
         horizon: f64,
+        dims: (usize, usize),
     ) -> Self {
         Self {
             clock,
@@ -91,6 +93,7 @@ impl PerceptionMachine {
             drop,
             seed,
             horizon,
+            dims,
             gate: EpisodeGate::new(),
             run: None,
             seq: 0,
@@ -158,6 +161,12 @@ impl PerceptionMachine {
     }
 
     fn state(&mut self, now: f64, state: PlantState, age: f64, out: &mut Vec<PerceptionOut>) {
+        let (n, m) = self.dims;
+        if state.x.len() != n || state.xdot.len() != n || state.u.len() != m {
+            return self
+                .rejections
+                .reject("plant state", format_args!("dimensions ({}, {})", state.x.len(), state.u.len()));
+        }
         let current = self.run.as_ref().is_some_and(|r| !r.ended) && self.gate.is_current(state.episode, state.attempt);
         if !current {
             // On the wall clock the plant publishes all the time: the end of this episode, or

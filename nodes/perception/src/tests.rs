@@ -8,7 +8,7 @@ use crate::{PerceptionIn, PerceptionMachine, PerceptionOut};
 
 fn machine(clock: ClockMode, latency: f64, drop: f64) -> PerceptionMachine {
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.1, 2.0).unwrap();
-    PerceptionMachine::new(clock, intervals, latency, drop, 4, 1.0)
+    PerceptionMachine::new(clock, intervals, latency, drop, 4, 1.0, (2, 1))
 }
 
 fn event(kind: EpisodeKind, episode: u64, attempt: u64) -> PerceptionIn {
@@ -84,7 +84,12 @@ fn a_retry_draws_the_same_schedule_and_old_attempts_samples_are_rejected() {
     assert!(feed(&mut p, 0.0, state(77, 9, Some(0), 0.0)).is_empty());
     assert!(feed(&mut p, 0.0, state(2, 9, Some(5), 0.0)).is_empty(), "out of order");
     assert!(feed(&mut p, 0.0, state(2, 9, None, 1.0)).is_empty(), "final state before every sample");
-    assert_eq!(p.rejected(), 4);
+    let mut wide = state(2, 9, Some(0), 0.0);
+    if let PerceptionIn::State(s, _) = &mut wide {
+        s.x.push(1.0);
+    }
+    assert!(feed(&mut p, 0.0, wide).is_empty(), "wrong dimension");
+    assert_eq!(p.rejected(), 5);
     assert_eq!(feed(&mut p, 0.0, state(2, 9, Some(0), 0.0)).len(), 1);
 }
 
