@@ -50,7 +50,9 @@ pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
         let file = dir.join(format!("{name}.toml"));
         let kind = run.intervals.kind.to_string();
         let seed = run.seed as i64;
+        // The figures come from results.json; a recording per cell would only slow the grid.
         LaunchSpec::new(&name, Clock::Sim)
+            .with_viz(false)
             .dt(run.intervals.dt)
             .set("plant", "n", run.n as i64)
             .set("plant", "m", run.m as i64)

@@ -52,6 +52,22 @@ pub enum Restart {
     OnFailure(u32),
 }
 
+/// The viz node: on (with its defaults), off, or on with its own flags.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum VizSetting {
+    /// `viz = true` / `viz = false`.
+    Enabled(bool),
+    /// `[viz]` with the node's flags.
+    Table(toml::Table),
+}
+
+impl Default for VizSetting {
+    fn default() -> Self {
+        Self::Enabled(true)
+    }
+}
+
 /// Restarts per node unless its table says otherwise.
 pub const DEFAULT_MAX_RESTARTS: u32 = 3;
 
@@ -88,6 +104,9 @@ pub struct LaunchSpec {
     /// The learner's flags.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learner: Option<toml::Table>,
+    /// The Rerun recorder: `viz = false` leaves it out; a `[viz]` table holds its flags.
+    #[serde(default)]
+    pub viz: VizSetting,
 }
 
 /// One node to start.
@@ -140,6 +159,12 @@ impl LaunchSpec {
         Self { name: name.into(), clock, ..Self::default() }
     }
 
+    /// Leaves the viz node out (or puts it back, with its defaults).
+    pub fn with_viz(mut self, on: bool) -> Self {
+        self.viz = VizSetting::Enabled(on);
+        self
+    }
+
     /// Sets the nominal interval.
     pub fn dt(mut self, dt: f64) -> Self {
         self.dt = Some(dt);
@@ -153,6 +178,14 @@ impl LaunchSpec {
             "perception" => &mut self.perception,
             "controller" => &mut self.controller,
             "learner" => &mut self.learner,
+            "viz" => {
+                if !matches!(self.viz, VizSetting::Table(_)) {
+                    self.viz = VizSetting::Table(toml::Table::new());
+                }
+                let VizSetting::Table(t) = &mut self.viz else { unreachable!() };
+                t.insert(key.into(), value.into());
+                return self;
+            }
             other => panic!("no node `{other}` in a launch file"),
         };
         table.get_or_insert_with(Default::default).insert(key.into(), value.into());
@@ -182,12 +215,20 @@ impl LaunchSpec {
                 return Err(UsageError::new("dt", format!("{dt} (must be > 0)")).into());
             }
         }
-        let tables = [
+        let viz = match self.viz {
+            VizSetting::Enabled(false) => None,
+            VizSetting::Enabled(true) => Some(toml::Table::new()),
+            VizSetting::Table(t) => Some(t),
+        };
+        let mut tables = vec![
             ("plant", self.plant),
             ("perception", self.perception),
             ("controller", self.controller),
             ("learner", self.learner),
         ];
+        if viz.is_some() {
+            tables.push(("viz", viz));
+        }
         let mut nodes = Vec::new();
         for (name, table) in tables {
             let table = table.unwrap_or_default();
@@ -227,7 +268,7 @@ impl LaunchSpec {
             let restart = if on_failure { Restart::OnFailure(max_restarts) } else { Restart::Never };
             nodes.push(NodeSpec { name: name.to_string(), flags: flags.into_iter().collect(), restart });
         }
-        debug_assert_eq!(nodes.len(), NODES.len());
+        debug_assert!(nodes.len() >= NODES.len());
         let ns = self.ns.unwrap_or_else(|| self.name.clone());
         timeless_msgs::Keys::new(&ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
         Ok(LaunchFile { name: self.name, ns, port: self.port, clock: self.clock, links: self.links, nodes })

@@ -7,7 +7,7 @@ pub mod file;
 mod stuck;
 mod supervise;
 
-pub use file::{Clock, LaunchFile, LaunchSpec, Links, NodeSpec, Restart};
+pub use file::{Clock, LaunchFile, LaunchSpec, Links, NodeSpec, Restart, VizSetting};
 
 use std::path::PathBuf;
 
@@ -31,6 +31,9 @@ pub struct Cli {
     /// Override how the nodes reach each other: `peer` (direct loopback links) or `router`.
     #[arg(long, value_enum)]
     pub links: Option<Links>,
+    /// Leave the viz node (the Rerun recording) out.
+    #[arg(long)]
+    pub no_viz: bool,
     /// Override the learner's episode count.
     #[arg(long)]
     pub episodes: Option<u64>,

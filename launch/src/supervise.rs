@@ -94,6 +94,9 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     if let Some(links) = cli.links {
         file.links = links;
     }
+    if cli.no_viz {
+        file.nodes.retain(|n| n.name != "viz");
+    }
     if let Some(episodes) = cli.episodes {
         let learner = file.nodes.iter_mut().find(|n| n.name == "learner").expect("parsed");
         learner.flags.retain(|(k, _)| k != "episodes");
@@ -112,6 +115,19 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let _ = std::fs::remove_file(&latest);
     let _ = std::os::unix::fs::symlink(run_dir.file_name().expect("named"), &latest);
     eprintln!("[launch] run folder {}", run_dir.display());
+    if let Some(viz) = file.nodes.iter_mut().find(|n| n.name == "viz") {
+        // The launcher's default: the run's recording next to its logs.
+        if !viz.flags.iter().any(|(k, _)| k == "rerun") {
+            viz.flags.push(("rerun".into(), format!("save={}", run_dir.join("run.rrd").display())));
+        }
+        viz.flags.push(("recording".into(), run_dir.file_name().expect("named").to_string_lossy().into_owned()));
+    }
+    // The learner starts once every node is up, viz included, so the recording has every episode;
+    // after that only the control path can pause an episode.
+    let everyone: Vec<String> = file.nodes.iter().map(|n| n.name.clone()).filter(|n| n != "learner").collect();
+    if let Some(learner) = file.nodes.iter_mut().find(|n| n.name == "learner") {
+        learner.flags.push(("wait-for".into(), everyone.join(",")));
+    }
 
     // The embedded router, or the external one.
     let (endpoint, _router) = match &cli.connect {
@@ -216,7 +232,13 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
                     None => { pids.remove(&node); }
                 }
             }
-            Some(exit) = exit_rx.recv() => break Ok(exit),
+            Some(exit) = exit_rx.recv() => match exit {
+                // The recorder is an observer: the run goes on without it.
+                Exit::Failed { node, code } if node == "viz" => {
+                    eprintln!("[launch] viz failed for good ({code:?}); the run goes on without a recording");
+                }
+                exit => break Ok(exit),
+            },
             _ = tokio::time::sleep_until(deadline), if !all_up_once => break Err("not every node came up within 120 s"),
             _ = int.recv() => break Err("interrupted"),
             _ = term.recv() => break Err("terminated"),

@@ -12,8 +12,14 @@ pub use timeless_launch::{Clock, LaunchSpec};
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable");
     let dir = exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf();
-    for name in ["timeless-launch", "timeless-plant", "timeless-perception", "timeless-controller", "timeless-learner"]
-    {
+    for name in [
+        "timeless-launch",
+        "timeless-plant",
+        "timeless-perception",
+        "timeless-controller",
+        "timeless-learner",
+        "timeless-viz",
+    ] {
         assert!(
             dir.join(name).exists(),
             "{} missing: run `cargo build --release --workspace` before the tests (see README)",
@@ -32,9 +38,11 @@ pub fn scratch(test: &str) -> (PathBuf, String) {
     (dir, ns)
 }
 
-/// The small stack every test starts from: (4, 2), e = 2, CT, 15 episodes.
+/// The small stack every test starts from: (4, 2), e = 2, CT, 15 episodes, no viz (the viz
+/// tests turn it on).
 pub fn small_stack(name: &str, clock: Clock) -> LaunchSpec {
     LaunchSpec::new(name, clock)
+        .with_viz(false)
         .dt(0.01)
         .set("plant", "n", 4)
         .set("plant", "m", 2)

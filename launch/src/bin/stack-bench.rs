@@ -228,7 +228,7 @@ fn launch(dir: &Path, spec: &LaunchSpec) -> Result<(String, PathBuf)> {
 /// The benchmark's stack, with the knobs the README recommends (peer links, real-time
 /// priority on the control path) unless `plain`.
 fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64, plain: bool) -> LaunchSpec {
-    let mut spec = LaunchSpec::new(name, clock);
+    let mut spec = LaunchSpec::new(name, clock).with_viz(false);
     if !plain {
         for node in ["plant", "perception", "controller"] {
             spec = spec.set(node, "rt_priority", 10);

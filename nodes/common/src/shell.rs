@@ -58,6 +58,8 @@ enum Queued<I> {
 #[derive(Debug, Default)]
 struct Counters {
     handled: AtomicU64,
+    /// Events dropped because the queue was full (drop-oldest nodes only).
+    dropped: AtomicU64,
     malformed: AtomicU64,
     rejected: AtomicU64,
     /// Microseconds since the shell started at which the current event began (0: idle).
@@ -82,6 +84,7 @@ pub struct Shell<I: Send + 'static> {
     next_query: Arc<AtomicU64>,
     counters: Arc<Counters>,
     max_busy: Option<Duration>,
+    drop_oldest: bool,
     started: Instant,
 }
 
@@ -164,6 +167,7 @@ impl<I: Send + 'static> Shell<I> {
             next_query: Default::default(),
             counters: Default::default(),
             max_busy: Some(Duration::from_secs(1)),
+            drop_oldest: false,
             started: Instant::now(),
         })
     }
@@ -178,18 +182,36 @@ impl<I: Send + 'static> Shell<I> {
         self.max_busy = limit;
     }
 
+    /// Subscriptions declared after this drop the oldest queued event when the queue is full
+    /// (and count it) instead of holding Zenoh back: for observers such as viz, which must never
+    /// slow anything down.
+    pub fn drop_oldest_when_full(&mut self) {
+        self.drop_oldest = true;
+    }
+
     /// Delivers every decodable message on `key` to the machine as `wrap(msg)`; counts the rest.
     pub fn subscribe<T>(&mut self, key: &str, wrap: fn(T) -> I) -> Result<()>
     where
         T: DeserializeOwned + Message + Send + 'static,
     {
         let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
+        let (rx, drop_oldest) = (self.rx.clone(), self.drop_oldest);
         let sub = self
             .session
             .declare_subscriber(key)
             .callback(move |sample| {
                 if let Some(msg) = decode_or_count::<T>(&what, &sample.payload().to_bytes(), &counters.malformed) {
-                    let _ = tx.send(Queued::In(wrap(msg)));
+                    let mut item = Queued::In(wrap(msg));
+                    if !drop_oldest {
+                        let _ = tx.send(item);
+                        return;
+                    }
+                    while let Err(flume::TrySendError::Full(back)) = tx.try_send(item) {
+                        item = back;
+                        if rx.try_recv().is_ok() {
+                            counters.dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
                 }
             })
             .wait()
@@ -387,6 +409,7 @@ impl<I: Send + 'static> Shell<I> {
             malformed = self.counters.malformed.load(Ordering::Relaxed),
             rejected = machine.rejected(),
             handled = self.counters.handled.load(Ordering::Relaxed),
+            dropped = self.counters.dropped.load(Ordering::Relaxed),
             "shutting down"
         );
         drop(token);

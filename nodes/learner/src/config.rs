@@ -28,6 +28,9 @@ pub struct LearnerNodeConfig {
     /// Resume from the checkpoint in --out (the launcher passes it when it restarts the learner).
     #[arg(long)]
     pub resume: bool,
+    /// Nodes to wait for before the first episode (the control path is always waited for).
+    #[arg(long, value_delimiter = ',', default_value = "plant,perception,controller")]
+    pub wait_for: Vec<String>,
     /// Retry the episode in flight after this many seconds without progress.
     #[arg(long, default_value_t = 3.0)]
     pub retry_after: f64,

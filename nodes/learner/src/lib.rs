@@ -68,6 +68,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     std::fs::create_dir_all(&config.out).with_context(|| format!("creating {}", config.out.display()))?;
     let mut machine =
         LearnerMachine::new(learner, shell.clock, config.episodes, state.version, config.retry_after, attempt_base());
+    machine.also_wait_for(&config.wait_for);
     let keys = shell.keys.clone();
     shell.subscribe::<Observation>(&keys.obs(), LearnerIn::Obs)?;
     shell.subscribe::<Command>(&keys.cmd(), LearnerIn::Cmd)?;

@@ -107,6 +107,7 @@ pub struct LearnerMachine {
     collection: Collection,
     train_seconds: f64,
     pending: Option<(EpisodeRow, Vec<Transition>)>,
+    first_wait: Vec<String>,
     seq: u64,
     rejections: Rejections,
     /// Why the run failed, if it did.
@@ -140,6 +141,7 @@ impl LearnerMachine {
             collection: Collection::default(),
             train_seconds: 0.0,
             pending: None,
+            first_wait: Vec::new(),
             seq: 0,
             rejections: Rejections::default(),
             failure: None,
@@ -168,6 +170,15 @@ impl LearnerMachine {
 
     fn all_up(&self) -> bool {
         NEEDED.iter().all(|n| self.up.contains(*n))
+    }
+
+    /// Waits, before the first episode, also for these nodes (e.g. viz, so it records everything).
+    pub fn also_wait_for(&mut self, nodes: &[String]) {
+        self.first_wait = nodes.iter().filter(|n| !NEEDED.contains(&n.as_str())).cloned().collect();
+    }
+
+    fn ready_to_start(&self) -> bool {
+        self.all_up() && self.first_wait.iter().all(|n| self.up.contains(n))
     }
 
     fn publish_policy(&mut self, out: &mut Vec<LearnerOut>) {
@@ -330,6 +341,14 @@ impl Machine for LearnerMachine {
             }
             Event::Peer { node, up } => {
                 if !NEEDED.contains(&node.as_str()) {
+                    if self.first_wait.contains(&node) {
+                        if up {
+                            self.up.insert(node);
+                        }
+                        if self.phase == Phase::WaitingForNodes && self.ready_to_start() {
+                            self.begin(now, out);
+                        }
+                    }
                     return;
                 }
                 if up {
@@ -339,7 +358,7 @@ impl Machine for LearnerMachine {
                     tracing::warn!(node, "lost");
                 }
                 match self.phase {
-                    Phase::WaitingForNodes if self.all_up() => self.begin(now, out),
+                    Phase::WaitingForNodes if self.ready_to_start() => self.begin(now, out),
                     Phase::Collecting if !up => self.interrupted = true,
                     Phase::Collecting if self.interrupted && self.all_up() => {
                         self.retry(now, &format!("{node} is back"), out)

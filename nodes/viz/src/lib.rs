@@ -1,0 +1,61 @@
+//! The viz node: records every run to Rerun and streams it live. It subscribes to the whole
+//! namespace through the same shell as every node, drops the oldest queued message when it falls
+//! behind (and counts them), and never publishes: if viz is slow, absent or restarted, nothing
+//! else changes.
+
+mod machine;
+mod sink;
+#[cfg(test)]
+mod tests;
+
+pub use machine::{histogram, Record, Stamp, VizIn, VizMachine, BINS};
+pub use sink::{blueprint, Target};
+
+use anyhow::Result;
+use clap::Args;
+use timeless_msgs::{Command, EpisodeEvent, Eval, Observation, PlantState, PolicyMsg};
+use timeless_node::{CommonArgs, Shell};
+
+/// Flags of the viz node.
+#[derive(Debug, Clone, Args)]
+pub struct VizConfig {
+    /// Connection, namespace and clock.
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Where the recording goes, repeatable: `save=PATH` (an .rrd), `connect=rerun+http://127.0.0.1:9876/proxy`
+    /// (a running viewer), `spawn` (start `rerun` from PATH).
+    #[arg(long, default_value = "save=run.rrd")]
+    pub rerun: Vec<Target>,
+    /// The recording's id (the launcher passes the run's name).
+    #[arg(long, default_value = "timeless")]
+    pub recording: String,
+}
+
+/// Runs the viz node until Shutdown, SIGINT or SIGTERM.
+pub fn run(config: VizConfig) -> Result<()> {
+    let rec = sink::open(&config.recording, &config.rerun)?;
+    let mut shell = Shell::open("viz", &config.common)?;
+    shell.drop_oldest_when_full();
+    let keys = shell.keys.clone();
+    shell.subscribe::<PlantState>(&keys.plant_state(), VizIn::State)?;
+    shell.subscribe::<Observation>(&keys.obs(), VizIn::Obs)?;
+    shell.subscribe::<Command>(&keys.cmd(), VizIn::Cmd)?;
+    shell.subscribe::<EpisodeEvent>(&keys.episode(), VizIn::Episode)?;
+    shell.subscribe::<Eval>(&keys.eval(), VizIn::Eval)?;
+    shell.subscribe::<PolicyMsg>(&keys.policy(), VizIn::Policy)?;
+    shell.watch_peers()?;
+    let mut machine = VizMachine::new();
+    let mut failures = 0u64;
+    let result = shell.run(&mut machine, |record, _io| {
+        // A sink that fails (a viewer gone) must not stop the recording of the others.
+        if let Err(e) = sink::log(&rec, &record) {
+            failures += 1;
+            if failures <= 3 {
+                tracing::warn!("logging to rerun: {e:#}");
+            }
+        }
+        Ok(())
+    });
+    rec.flush_blocking().map_err(|e| anyhow::anyhow!("{e}"))?;
+    result
+}

@@ -1,0 +1,249 @@
+//! The viz node's machine: what arrives on the wire, turned into records to log. No rerun here:
+//! the records are plain data, so every transition is tested without a viewer.
+
+use std::collections::BTreeMap;
+
+use timeless_msgs::{Command, EpisodeEvent, EpisodeKind, Eval, Observation, PlantState, PolicyMsg};
+use timeless_node::{Event, Machine};
+
+/// What viz reacts to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VizIn {
+    /// The plant's state.
+    State(PlantState),
+    /// An observation.
+    Obs(Observation),
+    /// A command.
+    Cmd(Command),
+    /// An episode event.
+    Episode(EpisodeEvent),
+    /// An evaluation.
+    Eval(Eval),
+    /// A published policy.
+    Policy(PolicyMsg),
+}
+
+/// When a record happened.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamp {
+    /// Episode time (seconds), if the record lives on one.
+    pub sim_time: Option<f64>,
+    /// The episode.
+    pub episode: u64,
+    /// Wall time of the source (ns since the epoch).
+    pub wall_ns: u64,
+}
+
+/// One thing to log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Record {
+    /// A scalar of a time series.
+    Scalar {
+        /// Entity path.
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// The value.
+        value: f64,
+    },
+    /// A polyline (the phase portrait of an episode).
+    Strip {
+        /// Entity path.
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// The points.
+        points: Vec<[f32; 2]>,
+    },
+    /// A bar chart (the histogram of an episode's control intervals).
+    Bars {
+        /// Entity path.
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// Counts per bin.
+        counts: Vec<f64>,
+    },
+    /// A line of text (policy versions, node events).
+    Text {
+        /// Entity path.
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// The text.
+        text: String,
+    },
+    /// The style of a series, logged once (static).
+    Style {
+        /// Entity path.
+        path: String,
+        /// Its name in the legend.
+        name: String,
+        /// RGBA.
+        color: [u8; 4],
+    },
+}
+
+/// Bins of the interval histogram, over [0, 3·dt_mean].
+pub const BINS: usize = 30;
+
+/// What viz keeps per episode.
+#[derive(Debug, Default)]
+struct EpisodeTrace {
+    phase: Vec<[f32; 2]>,
+    deliveries: Vec<f64>,
+}
+
+/// The viz node's machine.
+#[derive(Debug, Default)]
+pub struct VizMachine {
+    styled: BTreeMap<String, ()>,
+    traces: BTreeMap<u64, EpisodeTrace>,
+    rejected: u64,
+}
+
+/// Colours for series, cycled.
+const PALETTE: [[u8; 4]; 8] = [
+    [31, 119, 180, 255],
+    [255, 127, 14, 255],
+    [44, 160, 44, 255],
+    [214, 39, 40, 255],
+    [148, 103, 189, 255],
+    [140, 86, 75, 255],
+    [227, 119, 194, 255],
+    [127, 127, 127, 255],
+];
+
+impl VizMachine {
+    /// A machine with nothing seen yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn style(&mut self, path: &str, name: &str, color: [u8; 4], out: &mut Vec<Record>) {
+        if self.styled.insert(path.to_string(), ()).is_none() {
+            out.push(Record::Style { path: path.into(), name: name.into(), color });
+        }
+    }
+
+    fn state(&mut self, s: PlantState, out: &mut Vec<Record>) {
+        let stamp = Stamp { sim_time: Some(s.t), episode: s.episode, wall_ns: s.header.wall_time_ns };
+        for (i, v) in s.x.iter().enumerate() {
+            let path = format!("state/ep{:03}/x{i}", s.episode);
+            self.style(&path, &format!("x{i}"), PALETTE[i % PALETTE.len()], out);
+            out.push(Record::Scalar { path, stamp, value: *v });
+        }
+        for (i, v) in s.u.iter().enumerate() {
+            let path = format!("control/ep{:03}/u{i}", s.episode);
+            self.style(&path, &format!("u{i}"), PALETTE[i % PALETTE.len()], out);
+            out.push(Record::Scalar { path, stamp, value: *v });
+        }
+        if s.x.len() >= 2 {
+            let trace = self.traces.entry(s.episode).or_default();
+            trace.phase.push([s.x[0] as f32, s.x[1] as f32]);
+            // Re-log the portrait every 10 points: cheap, and live viewers see it grow.
+            if trace.phase.len() % 10 == 1 {
+                out.push(Record::Strip {
+                    path: format!("phase/ep{:03}", s.episode),
+                    stamp,
+                    points: trace.phase.clone(),
+                });
+            }
+        }
+    }
+
+    fn obs(&mut self, o: Observation, out: &mut Vec<Record>) {
+        let delivered = o.t_sample + o.latency;
+        let stamp = Stamp { sim_time: Some(delivered), episode: o.episode, wall_ns: o.header.wall_time_ns };
+        let path = format!("timing/ep{:03}/latency", o.episode);
+        self.style(&path, "observation latency (s)", PALETTE[3], out);
+        out.push(Record::Scalar { path, stamp, value: o.latency });
+        let trace = self.traces.entry(o.episode).or_default();
+        if let Some(&last) = trace.deliveries.last() {
+            let path = format!("timing/ep{:03}/interval", o.episode);
+            out.push(Record::Scalar { path, stamp, value: delivered - last });
+        }
+        trace.deliveries.push(delivered);
+        // Older episodes are done: keep memory bounded over a long run.
+        while self.traces.len() > 4 {
+            self.traces.pop_first();
+        }
+    }
+
+    fn end(&mut self, e: &EpisodeEvent, out: &mut Vec<Record>) {
+        let Some(trace) = self.traces.get(&e.episode) else { return };
+        let stamp = Stamp { sim_time: None, episode: e.episode, wall_ns: e.header.wall_time_ns };
+        let hs: Vec<f64> = trace.deliveries.windows(2).map(|w| w[1] - w[0]).collect();
+        if !hs.is_empty() {
+            out.push(Record::Bars { path: "timing/interval_histogram".into(), stamp, counts: histogram(&hs) });
+        }
+        if !trace.phase.is_empty() {
+            out.push(Record::Strip { path: format!("phase/ep{:03}", e.episode), stamp, points: trace.phase.clone() });
+        }
+    }
+
+    fn eval(&mut self, e: Eval, out: &mut Vec<Record>) {
+        let stamp = Stamp { sim_time: None, episode: e.episode, wall_ns: e.header.wall_time_ns };
+        for (path, name, color, value) in [
+            ("cost/eval", "eval cost", PALETTE[0], e.eval_cost),
+            ("cost/optimum", "J* (optimum)", PALETTE[2], e.optimum),
+            ("cost/static_optimum", "best static gain", PALETTE[1], e.static_optimum),
+        ] {
+            self.style(path, name, color, out);
+            out.push(Record::Scalar { path: path.into(), stamp, value });
+        }
+    }
+}
+
+/// Counts of `hs` in [`BINS`] bins over [0, 3·mean].
+pub fn histogram(hs: &[f64]) -> Vec<f64> {
+    let mean = hs.iter().sum::<f64>() / hs.len() as f64;
+    let width = 3.0 * mean / BINS as f64;
+    let mut counts = vec![0.0; BINS];
+    for h in hs {
+        let bin = ((h / width) as usize).min(BINS - 1);
+        counts[bin] += 1.0;
+    }
+    counts
+}
+
+impl Machine for VizMachine {
+    type In = VizIn;
+    type Out = Record;
+
+    fn handle(&mut self, _now: f64, event: Event<VizIn>, out: &mut Vec<Record>) {
+        match event {
+            Event::Input(VizIn::State(s)) => self.state(s, out),
+            Event::Input(VizIn::Obs(o)) => self.obs(o, out),
+            Event::Input(VizIn::Cmd(_)) => {}
+            Event::Input(VizIn::Episode(e)) => match e.kind {
+                EpisodeKind::End => self.end(&e, out),
+                EpisodeKind::Start => out.push(Record::Text {
+                    path: "log/events".into(),
+                    stamp: Stamp { sim_time: Some(0.0), episode: e.episode, wall_ns: e.header.wall_time_ns },
+                    text: format!(
+                        "episode {} attempt {} starts with policy {}",
+                        e.episode, e.attempt, e.policy_version
+                    ),
+                }),
+                EpisodeKind::Shutdown => {}
+            },
+            Event::Input(VizIn::Eval(e)) => self.eval(e, out),
+            Event::Input(VizIn::Policy(p)) => out.push(Record::Text {
+                path: "log/events".into(),
+                stamp: Stamp { sim_time: None, episode: p.version.saturating_sub(1), wall_ns: p.header.wall_time_ns },
+                text: format!("policy {} published ({} parameters)", p.version, p.params.len()),
+            }),
+            Event::Peer { node, up } => out.push(Record::Text {
+                path: "log/events".into(),
+                stamp: Stamp { sim_time: None, episode: self.traces.keys().last().copied().unwrap_or(0), wall_ns: 0 },
+                text: format!("node {node} {}", if up { "up" } else { "down" }),
+            }),
+            Event::Start | Event::Tick => {}
+        }
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rejected
+    }
+}

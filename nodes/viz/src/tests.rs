@@ -1,0 +1,111 @@
+//! The viz machine's transitions, without a viewer.
+
+use timeless_msgs::*;
+use timeless_node::{Event, Machine};
+
+use crate::{histogram, Record, VizIn, VizMachine, BINS};
+
+fn state(episode: u64, t: f64) -> VizIn {
+    VizIn::State(PlantState {
+        header: Header::new(0, t),
+        episode,
+        attempt: 1,
+        index: None,
+        t,
+        x: vec![t, -t, 0.5],
+        u: vec![1.0],
+        xdot: vec![0.0; 3],
+    })
+}
+
+fn feed(v: &mut VizMachine, input: VizIn) -> Vec<Record> {
+    let mut out = Vec::new();
+    v.handle(0.0, Event::Input(input), &mut out);
+    out
+}
+
+#[test]
+fn states_become_one_series_per_component_and_episode_styled_once() {
+    let mut v = VizMachine::new();
+    let first = feed(&mut v, state(2, 0.0));
+    let styles = first.iter().filter(|r| matches!(r, Record::Style { .. })).count();
+    assert_eq!(styles, 4, "x0, x1, x2, u0 styled once");
+    let paths: Vec<&str> = first
+        .iter()
+        .filter_map(|r| if let Record::Scalar { path, .. } = r { Some(path.as_str()) } else { None })
+        .collect();
+    assert_eq!(paths, ["state/ep002/x0", "state/ep002/x1", "state/ep002/x2", "control/ep002/u0"]);
+    assert!(first.iter().any(|r| matches!(r, Record::Strip { path, .. } if path == "phase/ep002")));
+    let second = feed(&mut v, state(2, 0.01));
+    assert!(second.iter().all(|r| !matches!(r, Record::Style { .. })), "styles are logged once");
+    let other = feed(&mut v, state(3, 0.0));
+    assert!(other.iter().any(|r| matches!(r, Record::Scalar { path, .. } if path == "state/ep003/x0")));
+}
+
+#[test]
+fn an_episode_end_logs_the_interval_histogram_and_the_whole_phase_portrait() {
+    let mut v = VizMachine::new();
+    for k in 0..5 {
+        feed(&mut v, state(0, 0.01 * k as f64));
+        let out = feed(
+            &mut v,
+            VizIn::Obs(Observation {
+                header: Header::new(k, 0.0),
+                episode: 0,
+                attempt: 1,
+                t_sample: 0.01 * k as f64 * (1.0 + 0.3 * (k % 2) as f64),
+                x: vec![0.0; 3],
+                u_applied: vec![0.0],
+                xdot: vec![0.0; 3],
+                latency: 0.001,
+            }),
+        );
+        assert_eq!(out.iter().filter(|r| matches!(r, Record::Scalar { .. })).count(), if k == 0 { 1 } else { 2 });
+    }
+    let end = EpisodeEvent {
+        header: Header::new(0, 1.0),
+        episode: 0,
+        attempt: 1,
+        kind: EpisodeKind::End,
+        policy_version: 0,
+        samples: 5,
+    };
+    let out = feed(&mut v, VizIn::Episode(end));
+    let Some(Record::Bars { counts, .. }) = out.iter().find(|r| matches!(r, Record::Bars { .. })) else {
+        panic!("{out:?}")
+    };
+    assert_eq!(counts.iter().sum::<f64>(), 4.0, "one count per interval");
+    assert!(out.iter().any(|r| matches!(r, Record::Strip { points, .. } if points.len() == 5)));
+}
+
+#[test]
+fn evaluations_policies_and_node_events_are_logged() {
+    let mut v = VizMachine::new();
+    let eval = Eval {
+        header: Header::new(0, 0.0),
+        episode: 4,
+        policy_version: 5,
+        eval_cost: 2.0,
+        optimum: 1.0,
+        static_optimum: 1.5,
+        zero_cost: 9.0,
+        method: String::new(),
+    };
+    let out = feed(&mut v, VizIn::Eval(eval));
+    let costs: Vec<(&str, f64)> = out
+        .iter()
+        .filter_map(|r| if let Record::Scalar { path, value, .. } = r { Some((path.as_str(), *value)) } else { None })
+        .collect();
+    assert_eq!(costs, [("cost/eval", 2.0), ("cost/optimum", 1.0), ("cost/static_optimum", 1.5)]);
+    let mut out = Vec::new();
+    v.handle(0.0, Event::Peer { node: "plant".into(), up: false }, &mut out);
+    assert!(matches!(&out[..], [Record::Text { text, .. }] if text == "node plant down"));
+}
+
+#[test]
+fn the_histogram_counts_every_interval_in_its_bins() {
+    let counts = histogram(&[0.005, 0.01, 0.015, 0.02, 1.0]);
+    assert_eq!(counts.len(), BINS);
+    assert_eq!(counts.iter().sum::<f64>(), 5.0);
+    assert_eq!(counts[BINS - 1], 1.0, "outliers land in the last bin");
+}

@@ -1,0 +1,98 @@
+//! The viz node records a run to an .rrd the real Rerun CLI accepts, and nothing it does (or
+//! suffers) changes the run.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use timeless_e2e::*;
+
+/// The `rerun` CLI of rerun-sdk==0.36.3 (the README's test command puts it on PATH).
+fn rerun() -> Command {
+    let found =
+        std::env::var_os("PATH").map(|p| std::env::split_paths(&p).any(|d| d.join("rerun").is_file())).unwrap_or(false);
+    assert!(found, "the viz tests need the `rerun` CLI on PATH: pip install rerun-sdk==0.36.3 (see README)");
+    Command::new("rerun")
+}
+
+/// `rerun rrd print --verbose` of an .rrd.
+fn print(rrd: &Path) -> String {
+    let out = rerun().args(["rrd", "print", "--verbose"]).arg(rrd).output().unwrap();
+    assert!(out.status.success(), "rerun rrd print: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn a_sim_time_run_with_viz_writes_an_rrd_that_rerun_verifies() {
+    let (dir, ns) = scratch("viz-rrd");
+    let file = write_launch(&dir, &small_stack("vizrrd", Clock::Sim).with_viz(true));
+    let runs = dir.join("runs");
+    let out = run_to_end(&file, &ns, &runs, &["--episodes", "3"]);
+    assert!(out.contains("all 5 nodes alive"), "{out}");
+    let rrd = runs.join("latest/run.rrd");
+    assert!(rrd.exists(), "no run.rrd: {out}");
+    let verify = rerun().args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+    let text = print(&rrd);
+    for path in [
+        "/state/ep000/x0",
+        "/control/ep000/u0",
+        "/phase/ep000",
+        "/timing/interval_histogram",
+        "/cost/eval",
+        "/log/events",
+    ] {
+        assert!(text.contains(path), "{path} missing from the recording:\n{}", &text[..text.len().min(4000)]);
+    }
+    // Sim time: the plant publishes one state per delivered sample and a final one at T.
+    let samples: Vec<u64> = std::fs::read_to_string(runs.join("latest/eval.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(samples.len(), 3);
+    for (episode, n) in samples.iter().enumerate() {
+        for component in ["state/ep{e}/x0", "state/ep{e}/x3", "control/ep{e}/u1"] {
+            let path = format!("/{}", component.replace("{e}", &format!("{episode:03}")));
+            assert_eq!(scalar_rows(&text, &path), n + 1, "{path}: one row per published state");
+        }
+    }
+}
+
+/// Rows of the scalar column of `path`, summed over its chunks in `rerun rrd print --verbose`.
+fn scalar_rows(text: &str, path: &str) -> u64 {
+    text.lines()
+        .filter(|l| l.contains(&format!(" - {path} - ")) && l.contains("@Scalars:scalars"))
+        .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<u64>().ok())
+        .sum()
+}
+
+#[test]
+fn viz_killed_and_fed_garbage_changes_nothing_in_the_run() {
+    use zenoh::Wait;
+    let (dir, ns) = scratch("viz-kill");
+    let base = dir.join("base");
+    let without = write_launch(&dir, &small_stack("viznone", Clock::Sim));
+    run_to_end(&without, &format!("{ns}-base"), &base, &[]);
+    let with = write_launch(&dir, &small_stack("vizkill", Clock::Sim).with_viz(true));
+    let runs = dir.join("runs");
+    let mut run = Launched::start(&with, &ns, &runs, &[]);
+    let line = run.wait_for("embedded zenoh router on", Duration::from_secs(60));
+    let endpoint = line.rsplit(' ').next().unwrap().to_string();
+    run.wait_for("[learner]       2 ", Duration::from_secs(120));
+    let session = outside_client(&endpoint);
+    let keys = timeless_msgs::Keys::new(&ns).unwrap();
+    for i in 0..2000u32 {
+        let junk: Vec<u8> = (0..(i % 97)).map(|b| (b * 31 + i) as u8).collect();
+        let _ = session.put(keys.plant_state().as_str(), junk.clone()).wait();
+        let _ = session.put(keys.obs().as_str(), junk).wait();
+    }
+    signal(node_pid(&ns, "viz"), libc::SIGKILL);
+    let status = run.finish(Duration::from_secs(240));
+    let out = run.output();
+    assert!(status.success(), "{out}");
+    assert!(out.contains("[launch] viz died (None); restart 1/3"), "{out}");
+    assert_eq!(curve(&runs), curve(&base), "viz changed the run");
+    assert!(runs.join("latest/run.rrd").exists());
+}
