@@ -71,6 +71,10 @@ pub struct ExpArgs {
     /// exp2 only: run every cell over the real processes (sim-time stacks via timeless-launch).
     #[arg(long)]
     stack: bool,
+    /// Also write the learning curves as a Rerun recording (the same cost entities as a stack
+    /// run), through `timeless-viz from-results`.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -140,6 +144,24 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// Runs `timeless-viz from-results` (viz is the only crate that depends on rerun).
+fn write_rrd(results: &Path, rrd: &Path) -> Result<()> {
+    let viz =
+        std::env::current_exe()?.parent().map(|d| d.join("timeless-viz")).filter(|p| p.exists()).ok_or_else(|| {
+            UsageError::new("rrd", "timeless-viz is not built next to timeless-exp (cargo build --release --workspace)")
+        })?;
+    let status = std::process::Command::new(viz)
+        .arg("from-results")
+        .arg(results)
+        .arg(format!("--rerun=save={}", rrd.display()))
+        .status()
+        .context("running timeless-viz")?;
+    if !status.success() {
+        anyhow::bail!("timeless-viz from-results failed ({status})");
+    }
+    Ok(())
+}
+
 fn run_experiment(args: &ExpArgs, experiment: Experiment) -> Result<()> {
     let spec = args.spec(experiment)?;
     if let Some(threads) = args.threads {
@@ -161,5 +183,9 @@ fn run_experiment(args: &ExpArgs, experiment: Experiment) -> Result<()> {
     crate::figures::draw_all(&results, &args.out)?;
     crate::results::print_summary(&results);
     eprintln!("wrote {}/results.json, results.csv and figures", args.out.display());
+    if let Some(rrd) = &args.rrd {
+        write_rrd(&args.out.join("results.json"), rrd)?;
+        eprintln!("wrote {}", rrd.display());
+    }
     Ok(())
 }

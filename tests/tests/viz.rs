@@ -96,3 +96,26 @@ fn viz_killed_and_fed_garbage_changes_nothing_in_the_run() {
     assert_eq!(curve(&runs), curve(&base), "viz changed the run");
     assert!(runs.join("latest/run.rrd").exists());
 }
+
+#[test]
+fn timeless_exp_writes_its_learning_curves_as_an_rrd_with_the_stacks_cost_entities() {
+    let (dir, _) = scratch("exp-rrd");
+    let rrd = dir.join("curves.rrd");
+    let status = Command::new(bin_dir().join("timeless-exp"))
+        .args(["exp1", "--seeds", "1", "--episodes", "2", "--policy-steps", "3", "--methods", "ct", "--out"])
+        .arg(dir.join("out"))
+        .arg("--rrd")
+        .arg(&rrd)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let verify = rerun().args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(verify.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
+    let text = print(&rrd);
+    for dt in ["0.01", "0.05", "0.1", "0.5"] {
+        for name in ["eval", "optimum", "static_optimum"] {
+            let path = format!("/cost/ct-n8-m8-dt{dt}-uniform-e1-s0/{name}");
+            assert_eq!(scalar_rows(&text, &path), 2, "{path}: one row per episode");
+        }
+    }
+}

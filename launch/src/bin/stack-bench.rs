@@ -303,16 +303,15 @@ fn main() -> Result<()> {
         println!("| knobs | commands | p50 ms | p99 ms | max ms | late (> 1 ms) |");
         println!("|---|---|---|---|---|---|");
         let knobs = [
-            ("router links, default priority", Links::Router, true),
-            ("peer links, default priority", Links::Peer, true),
-            ("peer links, SCHED_FIFO control path, learner at nice 10 (the launch files)", Links::Peer, false),
+            ("router links, default priority", Links::Router, true, false),
+            ("peer links, default priority", Links::Peer, true, false),
+            ("peer links, SCHED_FIFO control path, learner at nice 10", Links::Peer, false, false),
+            ("the same with viz recording an .rrd (the launch files' default)", Links::Peer, false, true),
         ];
-        for (i, (name, links, plain)) in knobs.into_iter().enumerate() {
-            let mut spec = stack_spec(&format!("khz{i}"), Clock::Wall, 0.001, 64, 8, cli.seconds as i64, plain).set(
-                "perception",
-                "err",
-                1.0,
-            );
+        for (i, (name, links, plain, viz)) in knobs.into_iter().enumerate() {
+            let mut spec = stack_spec(&format!("khz{i}"), Clock::Wall, 0.001, 64, 8, cli.seconds as i64, plain)
+                .set("perception", "err", 1.0)
+                .with_viz(viz);
             spec.links = links;
             let (out, _) = launch(&dir, &spec)?;
             let line =

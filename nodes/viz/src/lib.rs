@@ -4,6 +4,7 @@
 //! else changes.
 
 mod machine;
+pub mod results;
 mod sink;
 #[cfg(test)]
 mod tests;
@@ -29,6 +30,15 @@ pub struct VizConfig {
     /// The recording's id (the launcher passes the run's name).
     #[arg(long, default_value = "timeless")]
     pub recording: String,
+}
+
+/// Writes the cost curves of an experiment's results.json to the `--rerun` targets.
+pub fn record_results(results: &std::path::Path, targets: &[Target], recording: &str) -> Result<()> {
+    let rec = sink::open(recording, targets)?;
+    for record in results::records(&results::read(results)?) {
+        sink::log(&rec, &record)?;
+    }
+    rec.flush_blocking().map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// Runs the viz node until Shutdown, SIGINT or SIGTERM.

@@ -1,0 +1,47 @@
+//! An experiment's results.json as a recording: the same cost entities a stack run has, one
+//! group per run, so in-process experiments and stack runs open the same way.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use timeless_core::record::ExperimentResults;
+
+use crate::machine::{Record, Stamp};
+
+/// The records of every run of `results`: eval cost, J* and the best static gain per episode,
+/// under `cost/<method>-n<n>-m<m>-dt<dt>-<intervals>-e<err>-s<seed>/`.
+pub fn records(results: &ExperimentResults) -> Vec<Record> {
+    let mut out = Vec::new();
+    for run in &results.runs {
+        let label =
+            format!("{}-n{}-m{}-dt{}-{}-e{}-s{}", run.method, run.n, run.m, run.dt, run.intervals, run.err, run.seed);
+        for (name, series) in
+            [("eval", "eval cost"), ("optimum", "J* (optimum)"), ("static_optimum", "best static gain")]
+        {
+            out.push(Record::Style {
+                path: format!("cost/{label}/{name}"),
+                name: format!("{label} {series}"),
+                color: match name {
+                    "eval" => [31, 119, 180, 255],
+                    "optimum" => [44, 160, 44, 255],
+                    _ => [255, 127, 14, 255],
+                },
+            });
+        }
+        for ep in &run.episodes {
+            let stamp = Stamp { sim_time: None, episode: ep.episode as u64, wall_ns: 0 };
+            for (name, value) in
+                [("eval", ep.eval_cost), ("optimum", run.optimum), ("static_optimum", run.static_optimum)]
+            {
+                out.push(Record::Scalar { path: format!("cost/{label}/{name}"), stamp, value });
+            }
+        }
+    }
+    out
+}
+
+/// Reads a results.json.
+pub fn read(path: &Path) -> Result<ExperimentResults> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
