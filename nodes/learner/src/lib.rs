@@ -76,7 +76,9 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     shell.subscribe::<Eval>(&keys.eval(), LearnerIn::Eval)?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.position(), |_, q| LearnerIn::Position(q))?;
     shell.watch_peers()?;
-    let policy = shell.publisher(&keys.policy(), Lane::Bulk)?;
+    // The same lane as the Start that names it: one priority queue, so the policy is never
+    // overtaken by its Start (a controller would reject the episode's observations).
+    let policy = shell.publisher(&keys.policy(), Lane::Control)?;
     let episode = shell.publisher(&keys.episode(), Lane::Control)?;
     println!("{}", report::HEADER);
     shell.run(&mut machine, |out, io| {

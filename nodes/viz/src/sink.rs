@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Context, Result};
 use rerun::blueprint::{
-    BarChartView, Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimePanel, TimeSeriesView,
+    Vertical,
 };
 use rerun::sink::{FileSink, GrpcSink, LogSink};
 use rerun::RecordingStream;
@@ -94,9 +95,13 @@ pub fn blueprint() -> Blueprint {
         TextLogView::new("events").with_origin("/log").into(),
     ])
     .with_column_shares([3.0, 1.0]);
+    // Opened on wall time, where every view has data: the episodes' trajectories one after the
+    // other, the cost curve as it was evaluated. `sim_time` overlays the episodes; `episode`
+    // indexes the costs.
     Blueprint::new(
         Vertical::new([Horizontal::new([left.into(), right.into()]).into(), bottom.into()]).with_row_shares([3.0, 1.0]),
     )
+    .with_time_panel(TimePanel::new().with_timeline("wall_time"))
 }
 
 /// Every call is stamped explicitly: time settings persist per thread in the SDK.
