@@ -73,6 +73,10 @@ impl Keys {
     pub fn spec(&self) -> String {
         self.key("plant/spec")
     }
+    /// The learner's report of each episode (model error, training time).
+    pub fn report(&self) -> String {
+        self.key("learner/report")
+    }
     /// Queryable: the learner's position in the run (episode, attempt).
     pub fn position(&self) -> String {
         self.key("learner/position")

@@ -358,6 +358,25 @@ message!(Schedule, |self| {
     Ok(())
 });
 
+/// `learner/report`: what the learner saw of an episode, published after training on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerReport {
+    /// Header.
+    pub header: Header,
+    /// The episode.
+    pub episode: u64,
+    /// The version of the policy trained on it.
+    pub policy_version: u64,
+    /// How well the model fitted before this episode predicted its data (relative error).
+    pub model_error: Option<f64>,
+    /// Seconds of model fitting and policy learning.
+    pub train_seconds: f64,
+}
+message!(LearnerReport, |self| {
+    finite("train_seconds", &[self.train_seconds])?;
+    finite("model_error", &self.model_error.into_iter().collect::<Vec<_>>())
+});
+
 /// Reply of `learner/position`: where the run is (a node that restarts asks it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunPosition {

@@ -41,6 +41,7 @@ fn a_sim_time_run_with_viz_writes_an_rrd_that_rerun_verifies() {
         "/timing/interval_histogram",
         "/cost/eval",
         "/log/events",
+        "/model/prediction_error",
     ] {
         assert!(text.contains(path), "{path} missing from the recording:\n{}", &text[..text.len().min(4000)]);
     }

@@ -219,6 +219,26 @@ impl Learner {
         }
     }
 
+    /// How well the current model predicts `transitions` (new data, before it is fitted on
+    /// them): ‖ŷ − y‖ / ‖y‖ over all of them, where y is ẋ (CT, CE), or for DT the one-step
+    /// change x_{k+1} − x_k (its prior already predicts x_{k+1} ≈ x_k). `None` without data.
+    pub fn prediction_error(&self, transitions: &[Transition]) -> Option<f64> {
+        let model = self.regression.model();
+        let (mut err, mut norm) = (0.0, 0.0);
+        for tr in transitions {
+            let x = nalgebra::DVector::from_column_slice(&tr.x);
+            let u = nalgebra::DVector::from_column_slice(&tr.u);
+            let predicted = model.wx() * &x + model.wu() * &u + model.bias();
+            let (target, base) = match self.config.method {
+                Method::Dt => (nalgebra::DVector::from_column_slice(&tr.x_next), x.clone()),
+                Method::Ct | Method::Ce => (nalgebra::DVector::from_column_slice(&tr.xdot), x.scale(0.0)),
+            };
+            err += (&predicted - &target).norm_squared();
+            norm += (&target - &base).norm_squared();
+        }
+        (norm > 0.0).then(|| (err / norm).sqrt())
+    }
+
     /// Adds externally collected transitions (e.g. from a real plant) to the buffer.
     pub fn observe(&mut self, transitions: Vec<Transition>) -> Result<()> {
         for tr in transitions {

@@ -80,12 +80,14 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     // overtaken by its Start (a controller would reject the episode's observations).
     let policy = shell.publisher(&keys.policy(), Lane::Control)?;
     let episode = shell.publisher(&keys.episode(), Lane::Control)?;
+    let report = shell.publisher(&keys.report(), Lane::Bulk)?;
     println!("{}", report::HEADER);
     shell.run(&mut machine, |out, io| {
         match out {
             LearnerOut::Policy(p) => io.publish(policy, &p),
             LearnerOut::Episode(e) => io.publish(episode, &e),
             LearnerOut::Position(q, pos) => io.reply(q, &pos),
+            LearnerOut::Report(r) => io.publish(report, &r),
             LearnerOut::Completed(done) => {
                 let done = *done;
                 println!("{}", report::line(&done.row));

@@ -59,6 +59,8 @@ pub enum LearnerOut {
     Position(QueryId, RunPosition),
     /// An episode is done: checkpoint it and report it.
     Completed(Box<Completed>),
+    /// `learner/report`.
+    Report(timeless_msgs::LearnerReport),
 }
 
 #[derive(Debug, Default)]
@@ -276,6 +278,7 @@ impl LearnerMachine {
             collect_seconds: c.ended_at - c.started_at,
             attempts: self.attempts,
         };
+        let model_error = self.learner.prediction_error(&transitions);
         let trained = self.learner.observe(transitions.clone()).and_then(|()| self.learner.train());
         match trained {
             Ok(seconds) => self.train_seconds = seconds,
@@ -287,6 +290,14 @@ impl LearnerMachine {
         }
         self.learner.finish_episode();
         self.version += 1;
+        let header = self.header(0.0);
+        out.push(LearnerOut::Report(timeless_msgs::LearnerReport {
+            header,
+            episode: self.episode,
+            policy_version: self.version,
+            model_error,
+            train_seconds: self.train_seconds,
+        }));
         self.pending = Some((row, transitions));
         self.publish_policy(out);
         self.phase = Phase::WaitingEval { last_publish: now };

@@ -24,10 +24,16 @@ fn up(l: &mut LearnerMachine, now: f64, node: &str, is_up: bool) -> Vec<LearnerO
     out
 }
 
-fn feed(l: &mut LearnerMachine, now: f64, input: LearnerIn) -> Vec<LearnerOut> {
+/// Everything the machine emits for `input`.
+fn feed_all(l: &mut LearnerMachine, now: f64, input: LearnerIn) -> Vec<LearnerOut> {
     let mut out = Vec::new();
     l.handle(now, Event::Input(input), &mut out);
     out
+}
+
+/// The same without the learner's reports (checked on their own).
+fn feed(l: &mut LearnerMachine, now: f64, input: LearnerIn) -> Vec<LearnerOut> {
+    feed_all(l, now, input).into_iter().filter(|o| !matches!(o, LearnerOut::Report(_))).collect()
 }
 
 /// The attempt a Start names, checking the policy came first.
@@ -114,7 +120,19 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     let mut l = machine(2);
     let (e, a, v) = all_up(&mut l);
     assert_eq!((e, v), (0, 0));
-    let out = collect(&mut l, e, a, 8);
+    for k in 0..7 {
+        feed(&mut l, 0.1, obs(e, a, k));
+        feed(&mut l, 0.1, cmd(e, a, k));
+    }
+    feed(&mut l, 0.1, obs(e, a, 7));
+    let all = feed_all(&mut l, 0.1, cmd(e, a, 7));
+    assert!(all.is_empty(), "nothing before the End");
+    let all = feed_all(&mut l, 0.2, end(e, a, 8));
+    let Some(LearnerOut::Report(report)) = all.first() else { panic!("a report first: {all:?}") };
+    assert_eq!((report.episode, report.policy_version), (0, 1));
+    let error = report.model_error.expect("a model error");
+    assert!((error - 1.0).abs() < 1e-12, "the zero prior predicts nothing of ẋ: {error}");
+    let out: Vec<LearnerOut> = all.into_iter().skip(1).collect();
     let [LearnerOut::Policy(p)] = out.as_slice() else { panic!("{out:?}") };
     assert_eq!(p.version, 1);
     assert!(p.params.iter().any(|&w| w != 0.0), "the policy trained");
@@ -227,6 +245,7 @@ fn wall_clock_waits_briefly_for_commands_still_in_flight_after_the_end() {
     assert!((l.deadline().unwrap() - 1.2).abs() < 1e-12);
     let mut out = Vec::new();
     l.handle(1.2, Event::Tick, &mut out);
+    out.retain(|o| !matches!(o, LearnerOut::Report(_)));
     assert!(matches!(&out[..], [LearnerOut::Policy(_)]), "{out:?}");
 }
 
@@ -261,6 +280,7 @@ fn wall_clock_trains_on_what_arrived_when_an_observation_was_lost() {
     assert!(feed(&mut l, 1.0, end(e, a, 6)).is_empty(), "6 delivered, 5 arrived: wait out the grace");
     let mut out = Vec::new();
     l.handle(1.2, Event::Tick, &mut out);
+    out.retain(|o| !matches!(o, LearnerOut::Report(_)));
     assert!(matches!(&out[..], [LearnerOut::Policy(p)] if p.version == 1), "{out:?}");
     assert_eq!(l.deadline(), Some(3.2), "now waiting for the evaluation, not spinning");
 }

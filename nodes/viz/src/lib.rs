@@ -14,7 +14,7 @@ pub use sink::{blueprint, Target};
 
 use anyhow::Result;
 use clap::Args;
-use timeless_msgs::{Command, EpisodeEvent, Eval, Observation, PlantState, PolicyMsg};
+use timeless_msgs::{Command, EpisodeEvent, Eval, LearnerReport, Observation, PlantState, PolicyMsg};
 use timeless_node::{CommonArgs, Shell};
 
 /// Flags of the viz node.
@@ -53,6 +53,7 @@ pub fn run(config: VizConfig) -> Result<()> {
     shell.subscribe::<EpisodeEvent>(&keys.episode(), VizIn::Episode)?;
     shell.subscribe::<Eval>(&keys.eval(), VizIn::Eval)?;
     shell.subscribe::<PolicyMsg>(&keys.policy(), VizIn::Policy)?;
+    shell.subscribe::<LearnerReport>(&keys.report(), VizIn::Report)?;
     shell.watch_peers()?;
     let mut machine = VizMachine::new();
     let mut failures = 0u64;

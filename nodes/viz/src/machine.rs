@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use timeless_msgs::{Command, EpisodeEvent, EpisodeKind, Eval, Observation, PlantState, PolicyMsg};
+use timeless_msgs::{Command, EpisodeEvent, EpisodeKind, Eval, LearnerReport, Observation, PlantState, PolicyMsg};
 use timeless_node::{Event, Machine};
 
 /// What viz reacts to.
@@ -21,6 +21,8 @@ pub enum VizIn {
     Eval(Eval),
     /// A published policy.
     Policy(PolicyMsg),
+    /// The learner's report of an episode.
+    Report(LearnerReport),
 }
 
 /// When a record happened.
@@ -229,6 +231,14 @@ impl Machine for VizMachine {
                 EpisodeKind::Shutdown => {}
             },
             Event::Input(VizIn::Eval(e)) => self.eval(e, out),
+            Event::Input(VizIn::Report(r)) => {
+                if let Some(value) = r.model_error {
+                    let path = "model/prediction_error";
+                    self.style(path, "model prediction error (relative)", PALETTE[4], out);
+                    let stamp = Stamp { sim_time: None, episode: r.episode, wall_ns: r.header.wall_time_ns };
+                    out.push(Record::Scalar { path: path.into(), stamp, value });
+                }
+            }
             Event::Input(VizIn::Policy(p)) => out.push(Record::Text {
                 path: "log/events".into(),
                 stamp: Stamp { sim_time: None, episode: p.version.saturating_sub(1), wall_ns: p.header.wall_time_ns },

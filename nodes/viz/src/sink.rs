@@ -92,9 +92,10 @@ pub fn blueprint() -> Blueprint {
     ]);
     let bottom = Horizontal::new([
         TimeSeriesView::new("eval cost, J*, best static gain").with_origin("/cost").into(),
+        TimeSeriesView::new("model prediction error").with_origin("/model").into(),
         TextLogView::new("events").with_origin("/log").into(),
     ])
-    .with_column_shares([3.0, 1.0]);
+    .with_column_shares([3.0, 1.5, 1.5]);
     // Opened on wall time, where every view has data: the episodes' trajectories one after the
     // other, the cost curve as it was evaluated. `sim_time` overlays the episodes; `episode`
     // indexes the costs.

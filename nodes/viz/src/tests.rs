@@ -109,3 +109,21 @@ fn the_histogram_counts_every_interval_in_its_bins() {
     assert_eq!(counts.iter().sum::<f64>(), 5.0);
     assert_eq!(counts[BINS - 1], 1.0, "outliers land in the last bin");
 }
+
+#[test]
+fn the_learners_report_becomes_the_model_error_curve() {
+    let mut v = VizMachine::new();
+    let report = |model_error| {
+        VizIn::Report(LearnerReport {
+            header: Header::new(0, 0.0),
+            episode: 3,
+            policy_version: 4,
+            model_error,
+            train_seconds: 0.01,
+        })
+    };
+    let out = feed(&mut v, report(Some(0.25)));
+    assert!(out.iter().any(|r| matches!(r, Record::Scalar { path, value, stamp }
+        if path == "model/prediction_error" && *value == 0.25 && stamp.episode == 3)));
+    assert!(feed(&mut v, report(None)).is_empty(), "no error, nothing logged");
+}
