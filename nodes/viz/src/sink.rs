@@ -60,7 +60,9 @@ pub fn open(run: &str, targets: &[Target]) -> Result<RecordingStream> {
                 sinks.push(Box::new(GrpcSink::new(uri)));
             }
             Target::Spawn => {
-                let opts = rerun::SpawnOptions::default();
+                // The viewer's gRPC server listens on 0.0.0.0 by default: loopback unless asked.
+                let opts =
+                    rerun::SpawnOptions { extra_args: vec!["--bind".into(), "127.0.0.1".into()], ..Default::default() };
                 rerun::spawn(&opts).map_err(|e| {
                     anyhow!(
                         "--rerun spawn: could not start `rerun` ({e}); install it with pip install rerun-sdk==0.36.3"
