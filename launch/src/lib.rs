@@ -31,6 +31,10 @@ pub struct Cli {
     /// Override how the nodes reach each other: `peer` (direct loopback links) or `router`.
     #[arg(long, value_enum)]
     pub links: Option<Links>,
+    /// Also send the recording to a Rerun target, repeatable: `connect=rerun+http://127.0.0.1:9876/proxy`
+    /// (a running viewer), `spawn`, or `save=PATH` (instead of runs/<run>/run.rrd).
+    #[arg(long)]
+    pub rerun: Vec<String>,
     /// Leave the viz node (the Rerun recording) out.
     #[arg(long)]
     pub no_viz: bool,

@@ -116,8 +116,10 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let _ = std::os::unix::fs::symlink(run_dir.file_name().expect("named"), &latest);
     eprintln!("[launch] run folder {}", run_dir.display());
     if let Some(viz) = file.nodes.iter_mut().find(|n| n.name == "viz") {
-        // The launcher's default: the run's recording next to its logs.
-        if !viz.flags.iter().any(|(k, _)| k == "rerun") {
+        viz.flags.extend(cli.rerun.iter().map(|t| ("rerun".to_string(), t.clone())));
+        // The launcher's default: the run's recording next to its logs, also when streaming live.
+        let saves = viz.flags.iter().any(|(k, v)| k == "rerun" && v.starts_with("save="));
+        if !saves {
             viz.flags.push(("rerun".into(), format!("save={}", run_dir.join("run.rrd").display())));
         }
         viz.flags.push(("recording".into(), run_dir.file_name().expect("named").to_string_lossy().into_owned()));

@@ -161,11 +161,13 @@ impl VizMachine {
         self.style(&path, "observation latency (s)", PALETTE[3], out);
         out.push(Record::Scalar { path, stamp, value: o.latency });
         let trace = self.traces.entry(o.episode).or_default();
-        if let Some(&last) = trace.deliveries.last() {
+        let last = trace.deliveries.last().copied();
+        trace.deliveries.push(delivered);
+        if let Some(last) = last {
             let path = format!("timing/ep{:03}/interval", o.episode);
+            self.style(&path, "control interval (s)", PALETTE[0], out);
             out.push(Record::Scalar { path, stamp, value: delivered - last });
         }
-        trace.deliveries.push(delivered);
         // Older episodes are done: keep memory bounded over a long run.
         while self.traces.len() > 4 {
             self.traces.pop_first();

@@ -61,6 +61,8 @@ fn an_episode_end_logs_the_interval_histogram_and_the_whole_phase_portrait() {
             }),
         );
         assert_eq!(out.iter().filter(|r| matches!(r, Record::Scalar { .. })).count(), if k == 0 { 1 } else { 2 });
+        let styles = out.iter().filter(|r| matches!(r, Record::Style { .. })).count();
+        assert_eq!(styles, if k < 2 { 1 } else { 0 }, "latency, then interval, styled once");
     }
     let end = EpisodeEvent {
         header: Header::new(0, 1.0),
