@@ -147,15 +147,24 @@ fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
     use zenoh::Wait;
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let _router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
-    // A router but no plant: the node waits for a plant/spec that never comes.
+    let router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
+    // A plant/spec that never answers, so the node is stuck in its wait; it tells us when it asks.
+    let (asked_tx, asked) = std::sync::mpsc::channel();
+    let keys = timeless_msgs::Keys::new(&ns).unwrap();
+    let _silent_plant = router
+        .declare_queryable(keys.spec())
+        .callback(move |_query| {
+            let _ = asked_tx.send(());
+        })
+        .wait()
+        .unwrap();
     let mut child = std::process::Command::new(bin_dir().join("timeless-perception"))
         .args(["--ns", &ns, "--connect", &endpoint])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1000)); // let it reach its wait: there is no event to wait for
+    asked.recv_timeout(Duration::from_secs(30)).expect("the node never asked for plant/spec");
     assert!(child.try_wait().unwrap().is_none(), "it should still be waiting for the plant");
     let start = Instant::now();
     signal(child.id(), libc::SIGTERM);

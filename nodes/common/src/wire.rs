@@ -71,8 +71,7 @@ mod tests {
     #[test]
     fn a_learners_policy_survives_the_wire_and_computes_the_same_control() {
         let config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
-        let mut learner = Learner::new(config, DMatrix::identity(3, 3), DMatrix::identity(2, 2), 1.0).unwrap();
-        let _ = &mut learner;
+        let learner = Learner::new(config, DMatrix::identity(3, 3), DMatrix::identity(2, 2), 1.0).unwrap();
         let msg = policy_msg(Header::new(0, 0.0), 3, &learner);
         let decoded = timeless_msgs::decode::<PolicyMsg>(&timeless_msgs::encode(&msg)).unwrap();
         let law = law_from_msg(&decoded, 3, 2).unwrap();
