@@ -11,7 +11,10 @@ use crate::model::Transition;
 use crate::policy::ControlLaw;
 use crate::schedule;
 use crate::seeds::{self, Stream};
-use crate::simulator::{LqrSimulator, Simulator};
+use std::sync::Arc;
+
+use crate::simulator::{Evaluate, Evaluation, LqrSimulator, References, Simulator};
+use crate::task::TaskSpec;
 
 /// The seeds of the streams an episode draws from: the stack's plant (x0), perception
 /// (schedule) and controller (exploration) seeds.
@@ -71,28 +74,47 @@ pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
         .collect()
 }
 
-/// The simulated plant an in-process learner collects from.
-#[derive(Debug)]
+/// The simulated plant an in-process learner collects from, and the judge of its policies.
 pub struct Environment {
-    /// The true task (the agent only sees its Q, R, T and the reset distribution).
-    pub task: LqrTask,
-    sim: SimulatorBox,
+    sim: Box<dyn Simulator>,
+    evaluator: Arc<dyn Evaluate>,
 }
 
-/// The simulator, behind a type that is `Debug`.
-struct SimulatorBox(LqrSimulator);
-
-impl std::fmt::Debug for SimulatorBox {
+impl std::fmt::Debug for Environment {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("LqrSimulator")
+        f.debug_struct("Environment").field("simulator", &self.sim.name()).finish()
     }
 }
 
 impl Environment {
-    /// An environment simulating `task`.
+    /// An environment simulating the LQR `task` (exact ZOH steps; dt 0.01 is only declared).
     pub fn new(task: LqrTask) -> Self {
-        let sim = SimulatorBox(LqrSimulator::new(task.clone()));
-        Self { task, sim }
+        let sim = LqrSimulator::new(task, 0.01).expect("a validated task has a valid spec");
+        Self::from_simulator(Box::new(sim)).expect("the LQR simulator has an evaluator")
+    }
+
+    /// An environment around any simulator that knows how to evaluate a law.
+    pub fn from_simulator(sim: Box<dyn Simulator>) -> Result<Self> {
+        let evaluator = sim.evaluator().ok_or(crate::CoreError::InvalidDimension {
+            field: "simulator",
+            reason: format!("`{}` has no evaluator", sim.name()),
+        })?;
+        Ok(Self { sim, evaluator })
+    }
+
+    /// The task the simulator declares.
+    pub fn spec(&self) -> &TaskSpec {
+        self.sim.spec()
+    }
+
+    /// The true cost of `law` (applied continuously, noise-free).
+    pub fn evaluate(&self, law: &ControlLaw) -> Evaluation {
+        self.evaluator.evaluate(law)
+    }
+
+    /// The costs evaluations are compared with.
+    pub fn references(&self) -> Result<References> {
+        self.evaluator.references()
     }
 
     /// One episode: perception's schedule of `intervals`, x0 from the plant's stream, at each
@@ -106,11 +128,12 @@ impl Environment {
         law: &ControlLaw,
         exploration_std: f64,
     ) -> Result<Vec<Sample>> {
-        let sim = &mut self.sim.0;
+        let sim = &mut self.sim;
         let horizon = sim.horizon();
         let mut rng = seeds::rng(seeds.perception, Stream::Schedule, episode, 0);
         let due = schedule::draw(intervals, horizon, 0.0, 0.0, &mut rng);
-        sim.reset(&seeds::initial_state(seeds.plant, episode, sim.n()));
+        let x0 = seeds::initial_state(seeds.plant, episode, &sim.spec().x0);
+        sim.reset(&x0);
         let (mut t, mut scratch) = (0.0, Vec::new());
         let mut samples = Vec::with_capacity(due.len());
         for d in &due {

@@ -15,10 +15,12 @@ pub mod lqr;
 pub mod model;
 pub mod ode;
 pub mod optim;
+pub mod plants;
 pub mod policy;
 pub mod record;
 pub mod schedule;
 pub mod seeds;
 pub mod simulator;
+pub mod task;
 
 pub use error::{CoreError, Result};

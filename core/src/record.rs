@@ -29,12 +29,22 @@ pub struct RunResult {
     pub intervals: String,
     /// Task seed.
     pub seed: u64,
-    /// J* (finite-horizon Riccati optimum).
-    pub optimum: f64,
-    /// Cost of the best static linear gain.
-    pub static_optimum: f64,
+    /// The plant (`lqr`, `cartpole`, `mujoco-cartpole`, …).
+    #[serde(default = "lqr")]
+    pub simulator: String,
+    /// The learner's dynamics model (`affine`, `mlp:H`).
+    #[serde(default = "affine")]
+    pub model: String,
+    /// J* (finite-horizon Riccati optimum), where a closed form exists.
+    pub optimum: Option<f64>,
+    /// Cost of the best static linear gain, where known.
+    pub static_optimum: Option<f64>,
     /// J(u = 0).
-    pub zero_cost: f64,
+    pub zero_cost: Option<f64>,
+    /// What eval is compared with: J* for LQR; for a nonlinear plant the cost of the LQR gain of
+    /// its linearisation at the set point, on the plant itself.
+    #[serde(default)]
+    pub reference_cost: Option<f64>,
     /// Per-episode evaluation.
     pub episodes: Vec<EpisodeResult>,
 }
@@ -52,17 +62,34 @@ pub struct EpisodeResult {
     /// zero-order hold at dt (sampled-data), instead of continuously. Absent for CE.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub zoh_eval_cost: Option<f64>,
+    /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_deviation: Option<Vec<f64>>,
+}
+
+fn lqr() -> String {
+    "lqr".into()
+}
+
+fn affine() -> String {
+    "affine".into()
 }
 
 impl RunResult {
-    /// eval_cost / optimum of the last episode.
-    pub fn final_ratio(&self) -> f64 {
-        self.episodes.last().map_or(f64::NAN, |e| e.eval_cost / self.optimum)
+    /// The cost evals are reported against: reference_cost, else J* (older files).
+    pub fn reference(&self) -> f64 {
+        self.reference_cost.or(self.optimum).unwrap_or(f64::NAN)
     }
 
-    /// (J − J*) / (J(0) − J*) of the last episode.
+    /// eval_cost / reference of the last episode.
+    pub fn final_ratio(&self) -> f64 {
+        self.episodes.last().map_or(f64::NAN, |e| e.eval_cost / self.reference())
+    }
+
+    /// (J − J_ref) / (J(0) − J_ref) of the last episode.
     pub fn final_regret(&self) -> f64 {
-        self.episodes.last().map_or(f64::NAN, |e| (e.eval_cost - self.optimum) / (self.zero_cost - self.optimum))
+        let (r, z) = (self.reference(), self.zero_cost.unwrap_or(f64::NAN));
+        self.episodes.last().map_or(f64::NAN, |e| (e.eval_cost - r) / (z - r))
     }
 
     /// Mean training seconds per episode.

@@ -41,11 +41,9 @@ pub fn rng(seed: u64, stream: Stream, episode: u64, index: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(key)
 }
 
-/// x0 of an episode: n draws of N(0, 1) from the initial-state stream of (seed, episode).
-pub fn initial_state(seed: u64, episode: u64, n: usize) -> Vec<f64> {
-    use rand_distr::{Distribution, StandardNormal};
-    let mut rng = rng(seed, Stream::InitialState, episode, 0);
-    (0..n).map(|_| StandardNormal.sample(&mut rng)).collect()
+/// x0 of an episode: a draw of the task's distribution from the initial-state stream of (seed, episode).
+pub fn initial_state(seed: u64, episode: u64, dist: &crate::task::InitialDistribution) -> Vec<f64> {
+    dist.sample(&mut rng(seed, Stream::InitialState, episode, 0))
 }
 
 /// Adds exploration noise N(0, std²) to every entry of `u`, from the exploration stream of

@@ -10,34 +10,59 @@ use crate::error::{positive, Result};
 use crate::evaluate::evaluate_law;
 use crate::lqr::{LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
 use crate::policy::ControlLaw;
+use crate::task::TaskSpec;
 
-/// The costs an evaluation is normalised by.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+/// The costs an evaluation is normalised by; each is absent where the plant knows none.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct References {
-    /// J* (the optimum over all policies).
-    pub optimum: f64,
+    /// J* (the optimum over all policies), where a closed form exists.
+    pub optimum: Option<f64>,
     /// The best static linear gain's cost.
-    pub static_optimum: f64,
+    pub static_optimum: Option<f64>,
     /// J(u = 0).
-    pub zero_cost: f64,
+    pub zero_cost: Option<f64>,
+    /// What eval is reported against: J* for LQR; for a nonlinear plant the cost of the LQR gain
+    /// of its linearisation at the set point, evaluated on the plant itself.
+    pub reference_cost: Option<f64>,
+}
+
+impl References {
+    /// `cost` / the reference cost (NaN when there is none).
+    pub fn ratio(&self, cost: f64) -> f64 {
+        self.reference_cost.map_or(f64::NAN, |r| cost / r)
+    }
+}
+
+/// The true cost of a control law, and how far the state strayed from the set point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// Expected cost (+∞ if the closed loop diverges).
+    pub cost: f64,
+    /// max |x_i − x*_i| over the evaluation set and the horizon, where rollouts computed it.
+    pub max_deviation: Option<Vec<f64>>,
 }
 
 /// What knows the true cost of a control law on a simulator's task (run off the simulation).
 pub trait Evaluate: Send + Sync {
-    /// The true expected cost of `law` applied continuously (+∞ if it diverges).
-    fn cost(&self, law: &ControlLaw) -> f64;
+    /// The true expected cost of `law` applied continuously.
+    fn evaluate(&self, law: &ControlLaw) -> Evaluation;
     /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
     fn references(&self) -> Result<References>;
 }
 
 impl Evaluate for LqrTask {
-    fn cost(&self, law: &ControlLaw) -> f64 {
-        evaluate_law(self, law)
+    fn evaluate(&self, law: &ControlLaw) -> Evaluation {
+        Evaluation { cost: evaluate_law(self, law), max_deviation: None }
     }
     fn references(&self) -> Result<References> {
         let ric = RiccatiOptimum::solve(self)?;
         let st = StaticOptimum::solve(self, &ric)?;
-        Ok(References { optimum: ric.cost, static_optimum: st.cost, zero_cost: self.zero_cost() })
+        Ok(References {
+            optimum: Some(ric.cost),
+            static_optimum: Some(st.cost),
+            zero_cost: Some(self.zero_cost()),
+            reference_cost: Some(ric.cost),
+        })
     }
 }
 
@@ -45,14 +70,22 @@ impl Evaluate for LqrTask {
 pub trait Simulator: Send {
     /// The simulator's name (reported in `plant/spec`).
     fn name(&self) -> &str;
+    /// The task it declares: cost, horizon, x0 distribution, names, bounds.
+    fn spec(&self) -> &TaskSpec;
     /// State dimension n.
-    fn n(&self) -> usize;
+    fn n(&self) -> usize {
+        self.spec().n()
+    }
     /// Control dimension m.
-    fn m(&self) -> usize;
+    fn m(&self) -> usize {
+        self.spec().m()
+    }
     /// Episode horizon T.
-    fn horizon(&self) -> f64;
-    /// The stage cost's Q and R.
-    fn cost(&self) -> (&DMatrix<f64>, &DMatrix<f64>);
+    fn horizon(&self) -> f64 {
+        self.spec().horizon
+    }
+    /// Declares another nominal control interval (what perception delivers around).
+    fn set_nominal_dt(&mut self, dt: f64);
     /// Starts an episode from x0 with u = 0.
     fn reset(&mut self, x0: &[f64]);
     /// Holds `u` from now on.
@@ -76,6 +109,7 @@ pub trait Simulator: Send {
 /// matrix exponential per event: what a wall-clock plant needs at 1 kHz.
 pub struct LqrSimulator {
     task: LqrTask,
+    spec: TaskSpec,
     x: DVector<f64>,
     u: DVector<f64>,
     zoh: HashMap<u64, ZohStep>,
@@ -91,10 +125,11 @@ struct TimeQuantum {
 }
 
 impl LqrSimulator {
-    /// The simulator of `task`, stepping each interval exactly.
-    pub fn new(task: LqrTask) -> Self {
+    /// The simulator of `task` at nominal interval `dt`, stepping each interval exactly.
+    pub fn new(task: LqrTask, dt: f64) -> Result<Self> {
         let (n, m) = (task.n(), task.m());
-        Self { x: DVector::zeros(n), u: DVector::zeros(m), task, zoh: HashMap::new(), quantum: None }
+        let spec = task.task_spec(dt)?;
+        Ok(Self { x: DVector::zeros(n), u: DVector::zeros(m), task, spec, zoh: HashMap::new(), quantum: None })
     }
 
     /// Advance time in whole multiples of `q` seconds, the remainder carried to the next step.
@@ -123,17 +158,11 @@ impl Simulator for LqrSimulator {
     fn name(&self) -> &str {
         "lqr"
     }
-    fn n(&self) -> usize {
-        self.task.n()
+    fn spec(&self) -> &TaskSpec {
+        &self.spec
     }
-    fn m(&self) -> usize {
-        self.task.m()
-    }
-    fn horizon(&self) -> f64 {
-        self.task.horizon
-    }
-    fn cost(&self) -> (&DMatrix<f64>, &DMatrix<f64>) {
-        (&self.task.q, &self.task.r)
+    fn set_nominal_dt(&mut self, dt: f64) {
+        self.spec.dt = dt;
     }
     fn reset(&mut self, x0: &[f64]) {
         self.x.copy_from_slice(x0);
@@ -196,8 +225,8 @@ mod tests {
     #[test]
     fn quantised_steps_match_the_exact_exponential_and_carry_the_remainder() {
         let task = LqrTask::random(4, 2, 1).unwrap();
-        let mut exact = LqrSimulator::new(task.clone());
-        let mut fast = LqrSimulator::new(task).with_time_quantum(1e-6).unwrap();
+        let mut exact = LqrSimulator::new(task.clone(), 0.01).unwrap();
+        let mut fast = LqrSimulator::new(task, 0.01).unwrap().with_time_quantum(1e-6).unwrap();
         let x0 = [1.0, -0.5, 0.25, 2.0];
         exact.reset(&x0);
         fast.reset(&x0);

@@ -213,7 +213,7 @@ fn model_vjp_matches_its_transpose() {
     let u = random_matrix(2, 3, &mut rng, 1.0);
     let y_bar = random_matrix(4, 3, &mut rng, 1.0);
     let (mut x_bar, mut u_bar) = (DMatrix::zeros(4, 3), DMatrix::zeros(2, 3));
-    model.vjp(x0.as_view(), u.as_view(), y_bar.as_view(), x_bar.as_view_mut(), u_bar.as_view_mut());
+    model.vjp(x0.as_view(), u.as_view(), y_bar.as_view(), x_bar.as_view_mut(), u_bar.as_view_mut(), &mut []);
     assert!((x_bar - model.wx().transpose() * &y_bar).norm() < 1e-12);
     assert!((u_bar - model.wu().transpose() * &y_bar).norm() < 1e-12);
 }
@@ -242,4 +242,85 @@ fn dt_bptt_with_the_exact_zoh_model_converges_to_the_ct_gradient_as_dt_shrinks()
     // The DT objective is a left Riemann sum of the CT one: first-order convergence.
     assert!(errors[1] < 0.6 * errors[0] && errors[2] < 0.6 * errors[1], "{errors:?}");
     assert!(errors[2] < 0.1, "{errors:?}");
+}
+
+/// An MLP model fitted on a nonlinear field (ẋ = sin of a mix of x and u), so its residual is
+/// far from zero.
+fn fitted_mlp_model(n: usize, m: usize, hidden: usize) -> timeless_core::model::MlpModel {
+    use timeless_core::model::{MlpResidual, Transition};
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let items: Vec<Transition> = (0..200)
+        .map(|_| {
+            let x: Vec<f64> = (0..n).map(|_| StandardNormal.sample(&mut rng)).collect();
+            let u: Vec<f64> = (0..m).map(|_| StandardNormal.sample(&mut rng)).collect();
+            let xdot = (0..n).map(|i| (x[i] + 0.5 * u[i % m]).sin() - 0.3 * x[(i + 1) % n]).collect();
+            Transition { t: 0.0, h: 0.01, x: x.clone(), u, xdot, x_next: x }
+        })
+        .collect();
+    let affine = AffineModel::new(random_matrix(n, n, &mut rng, 0.5), random_matrix(n, m, &mut rng, 0.5));
+    let mut residual = MlpResidual::new(n, m, hidden, 200, 32, 0.01, 5).unwrap();
+    residual.fit(affine, &items, &mut rng).unwrap()
+}
+
+#[test]
+fn mlp_model_vjps_match_finite_differences() {
+    let (n, m, b) = (4, 2, 3);
+    let model = fitted_mlp_model(n, m, 6);
+    let mut rng = ChaCha8Rng::seed_from_u64(32);
+    let x = random_matrix(n, b, &mut rng, 1.0);
+    let u = random_matrix(m, b, &mut rng, 1.0);
+    let y_bar = random_matrix(n, b, &mut rng, 1.0);
+    let mut scratch = vec![0.0; model.scratch_len(b)];
+    let (mut x_bar, mut u_bar) = (DMatrix::zeros(n, b), DMatrix::zeros(m, b));
+    model.vjp(x.as_view(), u.as_view(), y_bar.as_view(), x_bar.as_view_mut(), u_bar.as_view_mut(), &mut scratch);
+    // L = <Ȳ, f(X, U)>; ∂L/∂X and ∂L/∂U by central differences.
+    let loss = |x: &DMatrix<f64>, u: &DMatrix<f64>, scratch: &mut Vec<f64>| {
+        let mut y = DMatrix::zeros(n, b);
+        model.forward(x.as_view(), u.as_view(), y.as_view_mut(), scratch);
+        y.dot(&y_bar)
+    };
+    let eps = 1e-6;
+    for (which, analytic) in [(0, &x_bar), (1, &u_bar)] {
+        for k in 0..analytic.len() {
+            let (mut xp, mut up, mut xm, mut um) = (x.clone(), u.clone(), x.clone(), u.clone());
+            if which == 0 {
+                xp[k] += eps;
+                xm[k] -= eps;
+            } else {
+                up[k] += eps;
+                um[k] -= eps;
+            }
+            let fd = (loss(&xp, &up, &mut scratch) - loss(&xm, &um, &mut scratch)) / (2.0 * eps);
+            assert!(
+                (fd - analytic[k]).abs() < 1e-6 * (1.0 + fd.abs()),
+                "entry {k} of {which}: {fd} vs {}",
+                analytic[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn the_adjoint_through_an_mlp_model_matches_finite_differences() {
+    let (n, m) = (3, 2);
+    let model = fitted_mlp_model(n, m, 5);
+    let task = LqrTask::random(n, m, 33).unwrap();
+    let policy = linear_policy(n, m, 34);
+    let mut rng = ChaCha8Rng::seed_from_u64(35);
+    let x0 = random_matrix(n, 2, &mut rng, 0.5);
+    let opts = SolveOptions::dopri5(1e-10, 1e-12);
+    let cost_of = |p: &LinearPolicy| {
+        let mut closed = ClosedLoopCost::new(&model, p, &task.q, &task.r, 2, 0.5);
+        let mut grad = vec![0.0; p.params().len()];
+        let report = AdjointGradient::new(opts).gradient(&mut closed, &x0, 0.5, &mut grad).unwrap();
+        (report.cost, grad)
+    };
+    let (_, grad) = cost_of(&policy);
+    for k in 0..grad.len() {
+        let (mut plus, mut minus) = (policy.clone(), policy.clone());
+        plus.params_mut()[k] += 1e-6;
+        minus.params_mut()[k] -= 1e-6;
+        let fd = (cost_of(&plus).0 - cost_of(&minus).0) / 2e-6;
+        assert!((fd - grad[k]).abs() < 1e-5 * (1.0 + fd.abs()), "param {k}: fd {fd} vs adjoint {}", grad[k]);
+    }
 }

@@ -13,7 +13,7 @@ fn learn(method: Method, err: f64, episodes: usize, seed: u64) -> (Vec<f64>, f64
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, err).unwrap();
     let mut config = LearnerConfig::new(method, intervals);
     config.seed = seed;
-    let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
+    let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
     let mut env = Environment::new(task);
     let ratios = (0..episodes)
         .map(|_| learner.run_episode(&mut env, EpisodeSeeds::all(seed)).unwrap().eval_cost / optimum)
@@ -55,7 +55,7 @@ fn backprop_learner_matches_the_adjoint_learner() {
         config.gradient = gradient;
         config.tolerances.rtol = 1e-9;
         config.tolerances.atol = 1e-11;
-        let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
+        let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
         let mut env = Environment::new(task.clone());
         curves.push(
             (0..3).map(|_| learner.run_episode(&mut env, EpisodeSeeds::all(2)).unwrap().eval_cost).collect::<Vec<_>>(),
@@ -125,7 +125,7 @@ fn bad_input_is_a_typed_error_never_a_panic() {
     config.batch = 0;
     let task = LqrTask::random(2, 1, 0).unwrap();
     assert!(matches!(
-        Learner::new(config, task.q.clone(), task.r.clone(), 1.0),
+        Learner::new(config, task.task_spec(0.01).unwrap()),
         Err(CoreError::InvalidDimension { field: "batch", .. })
     ));
 }

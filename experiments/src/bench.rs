@@ -106,7 +106,7 @@ fn time_episode(
         let mut policy = s.policy.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let start = Instant::now();
-        step.improve(model, &mut policy, &s.task.q, &s.task.r, s.task.horizon, 8, steps, 0.01, &mut rng)?;
+        step.improve(model, &mut policy, &s.task.task_spec(0.01)?, 8, steps, 0.01, &mut rng)?;
         times.push(start.elapsed().as_secs_f64());
     }
     Ok(median(times))

@@ -71,7 +71,7 @@ fn learning_panel(
     let episodes = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(1);
     let observed = runs
         .iter()
-        .flat_map(|r| r.episodes.iter().filter_map(move |e| metric(e).map(|c| c / r.optimum)))
+        .flat_map(|r| r.episodes.iter().filter_map(move |e| metric(e).map(|c| c / r.reference())))
         .filter(|v| v.is_finite())
         .fold(1.1f64, f64::max);
     let y_max = (observed * 1.15).min(Y_MAX);
@@ -91,7 +91,7 @@ fn learning_panel(
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
     let clip = |v: f64| if v.is_finite() { v.clamp(Y_MIN, y_max) } else { y_max };
-    let static_ratio = median(runs.iter().map(|r| r.static_optimum / r.optimum));
+    let static_ratio = median(runs.iter().map(|r| r.static_optimum.unwrap_or(f64::NAN) / r.reference()));
     chart
         .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
         .map_err(|e| anyhow!("{e}"))?
@@ -120,7 +120,7 @@ fn learning_panel(
             .map(|e| {
                 of_method
                     .iter()
-                    .filter_map(|r| r.episodes.get(e).and_then(|ep| metric(ep)).map(|c| clip(c / r.optimum)))
+                    .filter_map(|r| r.episodes.get(e).and_then(|ep| metric(ep)).map(|c| clip(c / r.reference())))
                     .collect()
             })
             .collect();

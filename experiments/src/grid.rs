@@ -105,7 +105,7 @@ impl GridSpec {
     }
 }
 
-fn bar(len: u64, what: &str) -> ProgressBar {
+pub(crate) fn bar(len: u64, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(len);
     bar.set_style(
         ProgressStyle::with_template("{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} (eta {eta})")
@@ -154,7 +154,7 @@ fn run_one(
     bar: &ProgressBar,
 ) -> Result<RunResult> {
     let config = LearnerConfig { method: run.method, intervals: run.intervals, seed: run.seed, ..template.clone() };
-    let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon)?;
+    let mut learner = Learner::new(config, task.task_spec(run.intervals.dt)?)?;
     let mut env = Environment::new(task.clone());
     let mut out = Vec::with_capacity(episodes);
     for _ in 0..episodes {
@@ -173,6 +173,7 @@ fn run_one(
             eval_cost: outcome.eval_cost,
             train_seconds: outcome.train_seconds,
             zoh_eval_cost,
+            max_deviation: None,
         });
         bar.inc(1);
     }
@@ -184,9 +185,12 @@ fn run_one(
         err: run.intervals.err,
         intervals: run.intervals.kind.to_string(),
         seed: run.seed,
-        optimum: refs.optimum,
-        static_optimum: refs.static_optimum,
-        zero_cost: refs.zero_cost,
+        simulator: "lqr".into(),
+        model: template.model.name(),
+        optimum: Some(refs.optimum),
+        static_optimum: Some(refs.static_optimum),
+        zero_cost: Some(refs.zero_cost),
+        reference_cost: Some(refs.optimum),
         episodes: out,
     })
 }

@@ -5,6 +5,7 @@ mod cli;
 mod figures;
 mod grid;
 mod peak_alloc;
+mod plants;
 mod references;
 mod results;
 mod stack;

@@ -58,10 +58,10 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
                 ep.episode.to_string(),
                 ep.eval_cost.to_string(),
                 ep.train_seconds.to_string(),
-                run.optimum.to_string(),
-                run.static_optimum.to_string(),
-                run.zero_cost.to_string(),
-                (ep.eval_cost / run.optimum).to_string(),
+                run.optimum.map(|c| c.to_string()).unwrap_or_default(),
+                run.static_optimum.map(|c| c.to_string()).unwrap_or_default(),
+                run.zero_cost.map(|c| c.to_string()).unwrap_or_default(),
+                (ep.eval_cost / run.reference()).to_string(),
                 ep.zoh_eval_cost.map(|c| c.to_string()).unwrap_or_default(),
             ])?;
         }
@@ -97,14 +97,17 @@ pub fn print_summary(results: &ExperimentResults) {
             .collect();
         let setting = if intervals == "exponential" { "exponential".to_string() } else { format!("e = {err}") };
         let ratio = median(runs.iter().map(|r| r.final_ratio()));
-        let vs_static =
-            median(runs.iter().map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum)));
+        let vs_static = median(
+            runs.iter()
+                .map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum.unwrap_or(f64::NAN))),
+        );
         let regret = median(runs.iter().map(|r| r.final_regret()));
-        let ceiling = median(runs.iter().map(|r| r.static_optimum / r.optimum));
-        let difficulty = median(runs.iter().map(|r| r.zero_cost / r.optimum));
+        let ceiling = median(runs.iter().map(|r| r.static_optimum.unwrap_or(f64::NAN) / r.reference()));
+        let difficulty = median(runs.iter().map(|r| r.zero_cost.unwrap_or(f64::NAN) / r.reference()));
         let train = median(runs.iter().map(|r| r.mean_train_seconds()));
         let zoh = median(
-            runs.iter().map(|r| r.episodes.last().and_then(|e| e.zoh_eval_cost).map_or(f64::NAN, |c| c / r.optimum)),
+            runs.iter()
+                .map(|r| r.episodes.last().and_then(|e| e.zoh_eval_cost).map_or(f64::NAN, |c| c / r.reference())),
         );
         let zoh = if zoh.is_nan() { "-".to_string() } else { format!("{zoh:.4}") };
         println!(

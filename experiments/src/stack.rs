@@ -64,8 +64,6 @@ pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
             .set("learner", "method", run.method.name())
             .set("learner", "episodes", spec.episodes as i64)
             .set("learner", "seed", seed)
-            .set("learner", "err", run.intervals.err)
-            .set("learner", "intervals", kind.as_str())
             .write(&file)?;
         eprintln!("[{}/{}] {name}", i + 1, runs.len());
         let ns = format!("exp-{}-{name}", std::process::id()).replace('.', "_");

@@ -47,7 +47,14 @@ pub struct Supervisor {
 impl Supervisor {
     fn spawn(&self, restarted: bool) -> Result<Child> {
         let name = &self.node.name;
-        let mut cmd = Command::new(self.bin_dir.join(format!("timeless-{name}")));
+        let mut cmd = match &self.node.command {
+            Some(words) => {
+                let mut cmd = Command::new(&words[0]);
+                cmd.args(&words[1..]);
+                cmd
+            }
+            None => Command::new(self.bin_dir.join(format!("timeless-{name}"))),
+        };
         let mut args: Vec<(String, String)> = self.common.clone();
         args.extend(self.node.flags.iter().cloned());
         if name == "learner" {
@@ -69,7 +76,8 @@ impl Supervisor {
                 Ok(())
             });
         }
-        cmd.spawn().with_context(|| format!("starting timeless-{name}"))
+        let program = self.node.command.as_ref().map_or(format!("timeless-{name}"), |w| w[0].clone());
+        cmd.spawn().with_context(|| format!("starting {program} (the {name} node)"))
     }
 
     /// Runs the node until it finishes or fails for good.

@@ -89,9 +89,6 @@ pub struct LaunchSpec {
     /// `peer` (direct loopback links, the default) or `router` (every message through the router).
     #[serde(default)]
     pub links: Links,
-    /// Passed to every node that has a --dt flag (plant, perception).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dt: Option<f64>,
     /// The plant's flags (+ `restart`, `max_restarts`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<toml::Table>,
@@ -114,8 +111,11 @@ pub struct LaunchSpec {
 pub struct NodeSpec {
     /// `plant`, `perception`, `controller` or `learner`.
     pub name: String,
-    /// Flags (`key = v` becomes `--key v`).
+    /// Flags (`key = v` becomes `--key=v`).
     pub flags: Vec<(String, String)>,
+    /// `command = "…"` or `["…", "arg", …]`: the program to run instead of `timeless-<name>`
+    /// (any language, as long as it keeps the node's contract); the flags follow its arguments.
+    pub command: Option<Vec<String>>,
     /// Restart policy.
     pub restart: Restart,
 }
@@ -165,10 +165,9 @@ impl LaunchSpec {
         self
     }
 
-    /// Sets the nominal interval.
-    pub fn dt(mut self, dt: f64) -> Self {
-        self.dt = Some(dt);
-        self
+    /// Sets the plant's nominal interval (perception delivers around it).
+    pub fn dt(self, dt: f64) -> Self {
+        self.set("plant", "dt", dt)
     }
 
     /// Sets `key = value` in a node's table.
@@ -210,11 +209,6 @@ impl LaunchSpec {
 
     /// Checks every value, naming the first bad one.
     pub fn check(self) -> Result<LaunchFile> {
-        if let Some(dt) = self.dt {
-            if !(dt.is_finite() && dt > 0.0) {
-                return Err(UsageError::new("dt", format!("{dt} (must be > 0)")).into());
-            }
-        }
         let viz = match self.viz {
             VizSetting::Enabled(false) => None,
             VizSetting::Enabled(true) => Some(toml::Table::new()),
@@ -234,8 +228,19 @@ impl LaunchSpec {
             let table = table.unwrap_or_default();
             let (mut on_failure, mut max_restarts) = (true, DEFAULT_MAX_RESTARTS);
             let mut flags = BTreeMap::new();
+            let mut command = None;
             for (key, value) in &table {
                 match key.as_str() {
+                    "command" => {
+                        let words: Option<Vec<String>> = match value {
+                            toml::Value::String(s) => Some(vec![s.clone()]),
+                            toml::Value::Array(a) => a.iter().map(|v| v.as_str().map(String::from)).collect(),
+                            _ => None,
+                        };
+                        command = Some(words.filter(|w| !w.is_empty() && !w[0].is_empty()).ok_or_else(|| {
+                            UsageError::new(format!("{name}.command"), "a program, or a list of program and arguments")
+                        })?);
+                    }
                     "restart" => {
                         on_failure = match value.as_str() {
                             Some("never") => false,
@@ -262,11 +267,8 @@ impl LaunchSpec {
                     }
                 }
             }
-            if let (Some(dt), "plant" | "perception") = (self.dt, name) {
-                flags.entry("dt".into()).or_insert(dt.to_string());
-            }
             let restart = if on_failure { Restart::OnFailure(max_restarts) } else { Restart::Never };
-            nodes.push(NodeSpec { name: name.to_string(), flags: flags.into_iter().collect(), restart });
+            nodes.push(NodeSpec { name: name.to_string(), flags: flags.into_iter().collect(), command, restart });
         }
         debug_assert!(nodes.len() >= NODES.len());
         let ns = self.ns.unwrap_or_else(|| self.name.clone());
@@ -289,7 +291,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_written_spec_reads_back_with_default_restarts_and_dt_passed_down() {
+    fn a_written_spec_reads_back_with_default_restarts() {
         let spec = LaunchSpec::new("t", Clock::Sim)
             .dt(0.02)
             .set("plant", "n", 4)
@@ -302,12 +304,24 @@ mod tests {
         assert_eq!(plant.restart, Restart::OnFailure(DEFAULT_MAX_RESTARTS));
         assert_eq!(file.nodes[3].restart, Restart::Never);
         assert!(file.nodes[2].flags.is_empty());
+        assert!(file.nodes.iter().all(|n| n.command.is_none()));
+    }
+
+    #[test]
+    fn a_node_table_may_name_any_command() {
+        let text = "name = \"x\"\n[plant]\ncommand = [\"python3\", \"-m\", \"sim\"]\nseed = 3\n[controller]\ncommand = \"./ctl\"";
+        let file = LaunchSpec::parse(text).unwrap();
+        assert_eq!(file.nodes[0].command, Some(vec!["python3".into(), "-m".into(), "sim".into()]));
+        assert_eq!(file.nodes[0].flags, vec![("seed".into(), "3".into())]);
+        assert_eq!(file.nodes[2].command, Some(vec!["./ctl".into()]));
+        let err = format!("{:#}", LaunchSpec::parse("name = \"x\"\n[plant]\ncommand = []").unwrap_err());
+        assert!(err.contains("`plant.command`"), "{err}");
     }
 
     #[test]
     fn bad_values_name_their_field() {
         for (text, field) in [
-            ("name = \"x\"\ndt = -1.0", "`dt`"),
+            ("name = \"x\"\ndt = 0.01", "unknown field `dt`"),
             ("name = \"x\"\nclock = \"lunar\"", "launch file"),
             ("name = \"x\"\n[plant]\nrestart = \"always\"", "`plant.restart`"),
             ("name = \"x\"\nns = \"a b\"", "`ns`"),

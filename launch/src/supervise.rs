@@ -36,8 +36,13 @@ fn timestamp() -> String {
 
 /// Checks that every node binary exists; under `cargo run`, builds the missing ones first.
 fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
-    let missing: Vec<String> =
-        file.nodes.iter().map(|n| format!("timeless-{}", n.name)).filter(|b| !bin_dir.join(b).exists()).collect();
+    let missing: Vec<String> = file
+        .nodes
+        .iter()
+        .filter(|n| n.command.is_none())
+        .map(|n| format!("timeless-{}", n.name))
+        .filter(|b| !bin_dir.join(b).exists())
+        .collect();
     if missing.is_empty() {
         return Ok(());
     }

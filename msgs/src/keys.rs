@@ -73,6 +73,10 @@ impl Keys {
     pub fn spec(&self) -> String {
         self.key("plant/spec")
     }
+    /// Queryable: perception's specification (its interval distribution).
+    pub fn perception_spec(&self) -> String {
+        self.key("perception/spec")
+    }
     /// The learner's report of each episode (model error, training time).
     pub fn report(&self) -> String {
         self.key("learner/report")

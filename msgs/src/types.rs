@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::codec::DecodeError;
 
 /// The wire schema version this build speaks.
-pub const SCHEMA_VERSION: u16 = 2;
+pub const SCHEMA_VERSION: u16 = 3;
 
 /// What every message carries.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -248,7 +248,7 @@ pub struct EpisodeEvent {
 }
 message!(EpisodeEvent);
 
-/// `eval`: the true cost of a published policy, computed by the plant (which knows A, B).
+/// `eval`: the true cost of a published policy, computed by the plant (which knows its dynamics).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Eval {
     /// Header.
@@ -257,18 +257,30 @@ pub struct Eval {
     pub episode: u64,
     /// The policy evaluated.
     pub policy_version: u64,
-    /// Its expected cost, applied continuously.
+    /// Its expected cost, applied continuously and noise-free.
     pub eval_cost: f64,
-    /// J* (Riccati optimum).
-    pub optimum: f64,
-    /// The best static linear gain's cost.
-    pub static_optimum: f64,
-    /// J(u = 0).
-    pub zero_cost: f64,
-    /// The learner's method (`ct`, `dt`, `ce`).
+    /// J* (the optimum over all policies), where a closed form exists.
+    pub optimum: Option<f64>,
+    /// The best static linear gain's cost, where known.
+    pub static_optimum: Option<f64>,
+    /// J(u = 0), where known.
+    pub zero_cost: Option<f64>,
+    /// What eval is compared with: J* for LQR, the LQR gain of the linearisation on a nonlinear plant.
+    pub reference_cost: Option<f64>,
+    /// max |x_i − x*_i| over the evaluation rollouts, where the plant computed them.
+    pub max_deviation: Option<Vec<f64>>,
+    /// The learner's method (`ct`, `dt`, `ce`); empty when the plant sends it.
     pub method: String,
 }
-message!(Eval);
+message!(Eval, |self| {
+    let refs = [self.optimum, self.static_optimum, self.zero_cost, self.reference_cost];
+    finite("eval references", &refs.into_iter().flatten().collect::<Vec<_>>())?;
+    finite("max_deviation", self.max_deviation.as_deref().unwrap_or(&[]))?;
+    if self.eval_cost.is_nan() {
+        return Err(DecodeError::NonFinite("eval_cost"));
+    }
+    Ok(())
+});
 
 /// Which clock a stack runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -279,7 +291,26 @@ pub enum ClockMode {
     SimTime,
 }
 
-/// Reply of `plant/spec`: everything an agent may know about the task.
+/// The distribution of each episode's initial state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum X0Distribution {
+    /// x0 = mean + std ⊙ z, z ~ N(0, I).
+    Normal {
+        /// Mean (n).
+        mean: Vec<f64>,
+        /// Per-component standard deviation (n).
+        std: Vec<f64>,
+    },
+    /// x0_i ~ U[low_i, high_i].
+    Uniform {
+        /// Lower bounds (n).
+        low: Vec<f64>,
+        /// Upper bounds (n).
+        high: Vec<f64>,
+    },
+}
+
+/// Reply of `plant/spec`: everything an agent may know about the task (not its dynamics).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlantSpec {
     /// Header.
@@ -288,27 +319,95 @@ pub struct PlantSpec {
     pub n: usize,
     /// Control dimension.
     pub m: usize,
-    /// Episode horizon T.
+    /// Episode horizon T (seconds).
     pub horizon: f64,
-    /// State cost Q, column-major n×n.
+    /// State cost Q, column-major n×n: g = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*).
     pub q: Vec<f64>,
-    /// Control cost R, column-major m×m.
+    /// Control cost R, column-major m×m (positive definite).
     pub r: Vec<f64>,
-    /// x0 ~ N(0, x0_std² I).
-    pub x0_std: f64,
-    /// Nominal control interval.
+    /// State set point x* (n).
+    pub x_star: Vec<f64>,
+    /// Control set point u* (m).
+    pub u_star: Vec<f64>,
+    /// Where each episode starts.
+    pub x0: X0Distribution,
+    /// Nominal control interval (seconds).
     pub dt: f64,
     /// Which simulator answers.
     pub simulator: String,
     /// The clock.
     pub mode: ClockMode,
+    /// One name per state component (n).
+    pub state_names: Vec<String>,
+    /// One name per control component (m).
+    pub control_names: Vec<String>,
+    /// |u_i| ≤ u_max_i, enforced by the plant by clipping; `None`: unbounded.
+    pub u_max: Option<Vec<f64>>,
+    /// The operating region |x_i − x*_i| ≤ region_i (n) where the task lives; a state outside
+    /// it has failed (the pole fell). Learners fit local models inside it. `None`: everywhere.
+    pub region: Option<Vec<f64>>,
 }
 message!(PlantSpec, |self| {
-    if self.q.len() != self.n * self.n || self.r.len() != self.m * self.m {
+    let (n, m) = (self.n, self.m);
+    if n == 0 || m == 0 {
+        return Err(DecodeError::Malformed("n and m must be at least 1".into()));
+    }
+    if self.q.len() != n * n || self.r.len() != m * m {
         return Err(DecodeError::Malformed("q or r has the wrong size".into()));
     }
+    if self.x_star.len() != n || self.u_star.len() != m {
+        return Err(DecodeError::Malformed("x_star or u_star has the wrong size".into()));
+    }
+    let (a, b) = match &self.x0 {
+        X0Distribution::Normal { mean, std } => (mean, std),
+        X0Distribution::Uniform { low, high } => (low, high),
+    };
+    if a.len() != n || b.len() != n {
+        return Err(DecodeError::Malformed("x0 has the wrong size".into()));
+    }
+    if self.state_names.len() != n || self.control_names.len() != m {
+        return Err(DecodeError::Malformed("state_names or control_names has the wrong size".into()));
+    }
+    if self.u_max.as_ref().is_some_and(|u| u.len() != m || !u.iter().all(|v| *v > 0.0)) {
+        return Err(DecodeError::Malformed("u_max must have m entries > 0".into()));
+    }
+    if !(self.horizon > 0.0 && self.dt > 0.0) {
+        return Err(DecodeError::Malformed("horizon and dt must be > 0".into()));
+    }
+    finite("horizon", &[self.horizon, self.dt])?;
     finite("q", &self.q)?;
-    finite("r", &self.r)
+    finite("r", &self.r)?;
+    finite("x_star", &self.x_star)?;
+    finite("u_star", &self.u_star)?;
+    finite("x0", a)?;
+    finite("x0", b)?;
+    if self.region.as_ref().is_some_and(|r| r.len() != n || !r.iter().all(|v| *v > 0.0)) {
+        return Err(DecodeError::Malformed("region must have n entries > 0".into()));
+    }
+    finite("u_max", self.u_max.as_deref().unwrap_or(&[]))?;
+    finite("region", self.region.as_deref().unwrap_or(&[]))
+});
+
+/// Reply of `perception/spec`: how perception delivers observations (the learner records it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PerceptionSpec {
+    /// Header.
+    pub header: Header,
+    /// Interval family: `uniform`, `exponential` or `normal`.
+    pub intervals: String,
+    /// Nominal interval dt (from the plant's spec).
+    pub dt: f64,
+    /// Error rate e of the uniform family U[dt/e, dt·e].
+    pub err: f64,
+    /// Relative standard deviation of the normal family.
+    pub jitter: f64,
+    /// Added latency of each delivery (seconds).
+    pub latency: f64,
+    /// Probability that a sample is dropped.
+    pub drop: f64,
+}
+message!(PerceptionSpec, |self| {
+    finite("perception spec", &[self.dt, self.err, self.jitter, self.latency, self.drop])
 });
 
 /// Query of `plant/spec` and `plant/reset`: which episode.

@@ -54,7 +54,6 @@ pub fn small_stack(name: &str, clock: Clock) -> LaunchSpec {
         .set("learner", "method", "ct")
         .set("learner", "episodes", 15)
         .set("learner", "seed", 3)
-        .set("learner", "err", 2.0)
 }
 
 /// Writes `spec` into `dir` and returns its path.

@@ -79,9 +79,11 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
         episode: far,
         policy_version: far,
         eval_cost: cost,
-        optimum: 1.0,
-        static_optimum: 1.0,
-        zero_cost: 1.0,
+        optimum: Some(1.0),
+        static_optimum: Some(1.0),
+        zero_cost: Some(1.0),
+        reference_cost: Some(1.0),
+        max_deviation: None,
         method: String::new(),
     };
     let schedule = |at: f64, episode| Schedule {

@@ -15,7 +15,7 @@ fn in_process(method: Method) -> Vec<f64> {
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
     let mut config = LearnerConfig::new(method, intervals);
     config.seed = 3;
-    let mut learner = Learner::new(config, task.q.clone(), task.r.clone(), task.horizon).unwrap();
+    let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
     let mut env = Environment::new(task);
     let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
     (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect()

@@ -1,11 +1,12 @@
 //! The augmented closed-loop system y' = (f_θ(X, π_φ(X)), g(X, π_φ(X))) and its VJP.
 
-use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 
 use crate::kernels;
 use crate::model::Dynamics;
 use crate::ode::OdeSystem;
 use crate::policy::Policy;
+use crate::task::QuadraticCost;
 
 /// The closed loop of a model and a policy with quadratic stage cost, on a batch of columns.
 ///
@@ -17,10 +18,14 @@ pub struct ClosedLoopCost<'a> {
     policy: &'a dyn Policy,
     q: &'a DMatrix<f64>,
     r: &'a DMatrix<f64>,
+    set_point: Option<(&'a DVector<f64>, &'a DVector<f64>)>,
     batch: usize,
     /// J = weight · Σ_b c_b.
     pub weight: f64,
     u: DMatrix<f64>,
+    dx: DMatrix<f64>,
+    du: DMatrix<f64>,
+    model_scratch: Vec<f64>,
     qx: DMatrix<f64>,
     ru: DMatrix<f64>,
     u_bar: DMatrix<f64>,
@@ -43,13 +48,46 @@ impl<'a> ClosedLoopCost<'a> {
             policy,
             q,
             r,
+            set_point: None,
             batch,
             weight,
             u: DMatrix::zeros(m, batch),
+            dx: DMatrix::zeros(n, batch),
+            du: DMatrix::zeros(m, batch),
+            model_scratch: vec![0.0; model.scratch_len(batch)],
             qx: DMatrix::zeros(n, batch),
             ru: DMatrix::zeros(m, batch),
             u_bar: DMatrix::zeros(m, batch),
             scratch: vec![0.0; policy.scratch_len(batch)],
+        }
+    }
+
+    /// The loop of `cost`: g = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*).
+    pub fn for_cost(
+        model: &'a dyn Dynamics,
+        policy: &'a dyn Policy,
+        cost: &'a QuadraticCost,
+        batch: usize,
+        weight: f64,
+    ) -> Self {
+        let mut closed = Self::new(model, policy, &cost.q, &cost.r, batch, weight);
+        if cost.x_star.iter().chain(cost.u_star.iter()).any(|v| *v != 0.0) {
+            closed.set_point = Some((&cost.x_star, &cost.u_star));
+        }
+        closed
+    }
+
+    /// X − x* and U − u* into the scratch (the cost's arguments).
+    fn deviations(&mut self, x: &DMatrixView<f64>) {
+        self.dx.copy_from(x);
+        self.du.copy_from(&self.u);
+        if let Some((xs, us)) = self.set_point {
+            for mut c in self.dx.column_iter_mut() {
+                c -= xs;
+            }
+            for mut c in self.du.column_iter_mut() {
+                c -= us;
+            }
         }
     }
 
@@ -104,14 +142,22 @@ impl<'a> ClosedLoopCost<'a> {
         let (x_bar_s, c_bar_out) = y_bar.split_at_mut(nb);
         c_bar_out.fill(0.0);
         let mut x_bar = DMatrixViewMut::from_slice(x_bar_s, n, b);
-        // Stage cost: ∂g/∂x = 2Qx, ∂g/∂u = 2Ru, scaled by each column's cotangent.
-        kernels::gemm(2.0, self.q, &x, 0.0, &mut x_bar);
-        kernels::gemm(2.0, self.r, &self.u, 0.0, &mut self.u_bar);
+        // Stage cost: ∂g/∂x = 2Q(x − x*), ∂g/∂u = 2R(u − u*), scaled by each column's cotangent.
+        self.deviations(&x);
+        kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
+        kernels::gemm(2.0, self.r, &self.du, 0.0, &mut self.u_bar);
         for (j, &cb) in c_bar.iter().enumerate() {
             x_bar.column_mut(j).scale_mut(cb);
             self.u_bar.column_mut(j).scale_mut(cb);
         }
-        self.model.vjp(x, self.u.as_view(), xdot_bar, x_bar.as_view_mut(), self.u_bar.as_view_mut());
+        self.model.vjp(
+            x,
+            self.u.as_view(),
+            xdot_bar,
+            x_bar.as_view_mut(),
+            self.u_bar.as_view_mut(),
+            &mut self.model_scratch,
+        );
         self.policy.vjp(x, self.u_bar.as_view(), x_bar, p_bar, &mut self.scratch);
     }
 }
@@ -127,11 +173,12 @@ impl OdeSystem for ClosedLoopCost<'_> {
         let x = DMatrixView::from_slice(&y[..nb], n, b);
         self.policy.forward(x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
-        self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b));
-        kernels::gemm(1.0, self.q, &x, 0.0, &mut self.qx);
-        kernels::gemm(1.0, self.r, &self.u, 0.0, &mut self.ru);
+        self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
+        self.deviations(&x);
+        kernels::gemm(1.0, self.q, &self.dx, 0.0, &mut self.qx);
+        kernels::gemm(1.0, self.r, &self.du, 0.0, &mut self.ru);
         for (j, c) in dc.iter_mut().enumerate() {
-            *c = x.column(j).dot(&self.qx.column(j)) + self.u.column(j).dot(&self.ru.column(j));
+            *c = self.dx.column(j).dot(&self.qx.column(j)) + self.du.column(j).dot(&self.ru.column(j));
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The learner's settings as command-line flags (feature `cli`).
 
-use super::{GradientMethod, LearnerConfig, PolicyKind};
+use super::{GradientMethod, LearnerConfig, ModelKind, PolicyKind};
 use crate::error::Result;
 use crate::model::FitMethod;
 use crate::ode::Tolerances;
@@ -18,6 +18,10 @@ fn parse_policy(s: &str) -> std::result::Result<PolicyKind, String> {
     s.parse().map_err(|e: crate::CoreError| e.to_string())
 }
 
+fn parse_model(s: &str) -> std::result::Result<ModelKind, String> {
+    s.parse().map_err(|e: crate::CoreError| e.to_string())
+}
+
 /// The learner's settings as command-line flags (defaults: `LearnerConfig::new`), shared by
 /// `timeless-exp` and the learner node so every setting has one name everywhere.
 #[derive(Debug, Clone, clap::Args)]
@@ -25,7 +29,11 @@ pub struct LearnerArgs {
     /// Model fit: `ridge` (least squares) or `adam` (Algorithm 2's minibatch gradient descent).
     #[arg(long, value_enum, default_value = "ridge")]
     pub fit: FitArg,
-    /// Adam steps per model fit (with --fit adam).
+    /// Dynamics model: `affine` (ẋ = Âx + B̂u) or `mlp:H` (affine plus a tanh residual of H units,
+    /// trained by minibatch Adam for --fit-steps steps; CT only).
+    #[arg(long, default_value = "affine", value_parser = parse_model)]
+    pub model: ModelKind,
+    /// Adam steps per model fit (with --fit adam, and for the mlp model's residual).
     #[arg(long, default_value_t = 500)]
     pub fit_steps: usize,
     /// Policy gradient steps per episode (N_steps of Algorithm 3).
@@ -65,6 +73,8 @@ impl LearnerArgs {
             FitArg::Adam => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
         };
         config.gradient = self.gradient;
+        config.model = self.model;
+        config.fit_steps = self.fit_steps;
         config.policy = self.policy;
         config.policy_steps = self.policy_steps;
         config.batch = self.batch;

@@ -5,6 +5,14 @@ use crate::intervals::IntervalDistribution;
 use crate::model::FitMethod;
 use crate::ode::Tolerances;
 
+fn default_fit_steps() -> usize {
+    500
+}
+
+fn affine() -> ModelKind {
+    ModelKind::Affine
+}
+
 /// Which agent learns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
@@ -96,6 +104,41 @@ pub enum PolicyKind {
     },
 }
 
+/// The dynamics model class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum ModelKind {
+    /// ẋ = Âx + B̂u (+ ĉ): ridge or Adam regression.
+    Affine,
+    /// The affine model plus a tanh-MLP residual of `hidden` units, trained by Algorithm 2 (CT only).
+    Mlp {
+        /// Hidden width.
+        hidden: usize,
+    },
+}
+
+impl ModelKind {
+    /// The flag spelling: `affine` or `mlp:H`.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Affine => "affine".into(),
+            Self::Mlp { hidden } => format!("mlp:{hidden}"),
+        }
+    }
+}
+
+impl std::str::FromStr for ModelKind {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self> {
+        match (s, s.strip_prefix("mlp:").map(str::parse::<usize>)) {
+            ("affine", _) => Ok(Self::Affine),
+            (_, Some(Ok(hidden))) if hidden > 0 => Ok(Self::Mlp { hidden }),
+            _ => {
+                Err(CoreError::UnknownName { field: "model", value: s.into(), expected: "affine or mlp:H with H >= 1" })
+            }
+        }
+    }
+}
+
 /// Everything a learner needs besides the environment.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LearnerConfig {
@@ -113,6 +156,12 @@ pub struct LearnerConfig {
     pub fit: FitMethod,
     /// Whether the models learn a bias term.
     pub model_bias: bool,
+    /// The dynamics model class.
+    #[serde(default = "affine")]
+    pub model: ModelKind,
+    /// Adam steps per fit of the mlp model's residual.
+    #[serde(default = "default_fit_steps")]
+    pub fit_steps: usize,
     /// Policy gradient steps per episode (N_steps of Algorithm 3).
     pub policy_steps: usize,
     /// Initial states per gradient step.
@@ -139,6 +188,8 @@ impl LearnerConfig {
             policy: PolicyKind::Linear { bias: false },
             fit: FitMethod::Ridge { lambda: 1e-6 },
             model_bias: false,
+            model: ModelKind::Affine,
+            fit_steps: 500,
             policy_steps: 50,
             batch: 8,
             policy_lr: 0.3,
@@ -167,6 +218,16 @@ impl LearnerConfig {
         positive("atol", self.tolerances.atol)?;
         if let PolicyKind::Mlp { hidden } = self.policy {
             nonzero("hidden", hidden)?;
+        }
+        if let ModelKind::Mlp { hidden } = self.model {
+            nonzero("model hidden", hidden)?;
+            if self.method != Method::Ct {
+                return Err(CoreError::UnknownName {
+                    field: "model",
+                    value: self.model.name(),
+                    expected: "affine (mlp:H fits ẋ, so it needs --method ct)",
+                });
+            }
         }
         Ok(())
     }

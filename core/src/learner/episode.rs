@@ -2,20 +2,22 @@
 
 use std::time::Instant;
 
-use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{GradientMethod, LearnerConfig, Method, PolicyKind, PolicyStep};
+use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep};
 use crate::environment::{transitions, Environment, EpisodeSeeds};
 use crate::error::Result;
-use crate::evaluate::evaluate_law;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
-use crate::model::{FitMethod, LinearRegression, Prior, RegressionState, ReplayBuffer, Transition};
+use crate::model::{
+    Dynamics, FitMethod, LinearRegression, MlpModel, MlpResidual, MlpResidualState, Prior, RegressionState,
+    ReplayBuffer, Transition,
+};
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
 use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy};
+use crate::task::TaskSpec;
 
 /// Knots of certainty equivalence's published time-varying gain, over [0, T].
 pub const CE_KNOTS: usize = 101;
@@ -78,6 +80,9 @@ pub struct LearnerSnapshot {
     pub skipped: usize,
     /// The model regression.
     pub regression: RegressionState,
+    /// The mlp model's residual network.
+    #[serde(default)]
+    pub residual: Option<MlpResidualState>,
     /// The learner's own random stream.
     pub rng: RngState,
 }
@@ -86,11 +91,12 @@ pub struct LearnerSnapshot {
 #[derive(Debug)]
 pub struct Learner {
     config: LearnerConfig,
-    q: DMatrix<f64>,
-    r: DMatrix<f64>,
-    horizon: f64,
+    task: TaskSpec,
     buffer: ReplayBuffer,
     regression: LinearRegression,
+    residual: Option<MlpResidual>,
+    /// The mlp model fitted last (prediction error uses it).
+    fitted: Option<MlpModel>,
     policy: Box<dyn Policy>,
     step: Option<PolicyStep>,
     ce: Option<CertaintyEquivalentGain>,
@@ -99,10 +105,18 @@ pub struct Learner {
 }
 
 impl Learner {
-    /// A fresh agent for a task with the given (known) cost and horizon, state and control dims.
-    pub fn new(config: LearnerConfig, q: DMatrix<f64>, r: DMatrix<f64>, horizon: f64) -> Result<Self> {
+    /// A fresh agent for a task whose cost, horizon and x0 distribution it knows (not its dynamics).
+    pub fn new(config: LearnerConfig, task: TaskSpec) -> Result<Self> {
         config.validate()?;
-        let (n, m) = (q.nrows(), r.nrows());
+        task.validate()?;
+        let (n, m) = (task.n(), task.m());
+        let at_origin = task.cost.x_star.iter().chain(task.cost.u_star.iter()).all(|v| *v == 0.0);
+        if config.method == Method::Ce && !at_origin {
+            return Err(crate::CoreError::InvalidDimension {
+                field: "method",
+                reason: "ce's gain u = K(t)x needs the set point at the origin".into(),
+            });
+        }
         let policy: Box<dyn Policy> = match config.policy {
             PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
             PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
@@ -110,6 +124,12 @@ impl Learner {
         let fit = if config.method == Method::Ce { FitMethod::Ridge { lambda: 1e-6 } } else { config.fit };
         let prior = if config.method == Method::Dt { Prior::Identity } else { Prior::Zero };
         let regression = LinearRegression::new(n, m, config.model_bias, fit, prior)?;
+        let residual = match config.model {
+            ModelKind::Affine => None,
+            ModelKind::Mlp { hidden } => {
+                Some(MlpResidual::new(n, m, hidden, config.fit_steps, 256, 0.01, config.seed)?)
+            }
+        };
         let mut pi = PiController::new(config.tolerances.rtol, config.tolerances.atol);
         pi.max_steps = 10_000;
         let opts = SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(pi) };
@@ -119,15 +139,19 @@ impl Learner {
             (Method::Dt, _) => Some(Box::new(DiscreteBptt::new(config.intervals.dt)?)),
             (Method::Ce, _) => None,
         };
-        let step = gradient.map(|g| PolicyStep::new(g, policy.params().len(), config.policy_lr));
+        let step = gradient.map(|g| {
+            let mut step = PolicyStep::new(g, policy.params().len(), config.policy_lr);
+            step.anneal = config.method == Method::Ct;
+            step
+        });
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {
             buffer: ReplayBuffer::new(n, m),
             config,
-            q,
-            r,
-            horizon,
+            task,
             regression,
+            residual,
+            fitted: None,
             policy,
             step,
             ce: None,
@@ -159,6 +183,7 @@ impl Learner {
             optimizer: self.step.as_ref().map(|s| s.optimizer().clone()),
             skipped: self.step.as_ref().map_or(0, |s| s.skipped),
             regression: self.regression.state(),
+            residual: self.residual.as_ref().map(MlpResidual::state),
             rng: RngState::of(&self.rng),
         }
     }
@@ -178,12 +203,16 @@ impl Learner {
             step.restore(adam, snapshot.skipped)?;
         }
         self.regression.set_state(snapshot.regression)?;
+        if let (Some(residual), Some(state)) = (&mut self.residual, snapshot.residual) {
+            residual.set_state(state)?;
+        }
+        self.fitted = None;
         self.rng = snapshot.rng.rng();
         self.episodes = snapshot.episodes;
         self.ce = None;
         if self.config.method == Method::Ce && self.episodes > 0 {
             let model = self.regression.model();
-            self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, model.wx(), model.wu())?);
+            self.ce = Some(self.certainty_equivalent_gain(&model)?);
         }
         Ok(())
     }
@@ -207,10 +236,11 @@ impl Learner {
     /// [`CE_KNOTS`] knots over [0, T] (zero before any data). What the controller applies and
     /// the plant evaluates, in process and over the wire alike.
     pub fn control_law(&self) -> ControlLaw {
-        let (n, m) = (self.q.nrows(), self.r.nrows());
+        let (n, m) = (self.task.n(), self.task.m());
         match (self.config.method, &self.ce) {
             (Method::Ce, Some(ce)) => {
-                let knots: Vec<f64> = (0..CE_KNOTS).map(|i| self.horizon * i as f64 / (CE_KNOTS - 1) as f64).collect();
+                let horizon = self.task.horizon;
+                let knots: Vec<f64> = (0..CE_KNOTS).map(|i| horizon * i as f64 / (CE_KNOTS - 1) as f64).collect();
                 let gains = knots.iter().map(|&t| ce.gain(t)).collect();
                 ControlLaw::TimeVarying { knots, gains }
             }
@@ -223,12 +253,20 @@ impl Learner {
     /// them): ‖ŷ − y‖ / ‖y‖ over all of them, where y is ẋ (CT, CE), or for DT the one-step
     /// change x_{k+1} − x_k (its prior already predicts x_{k+1} ≈ x_k). `None` without data.
     pub fn prediction_error(&self, transitions: &[Transition]) -> Option<f64> {
-        let model = self.regression.model();
+        let affine = self.regression.model();
+        let model: &dyn Dynamics = match &self.fitted {
+            Some(mlp) => mlp,
+            None => &affine,
+        };
+        let mut scratch = vec![0.0; model.scratch_len(1)];
+        let mut predicted = nalgebra::DVector::zeros(self.task.n());
         let (mut err, mut norm) = (0.0, 0.0);
         for tr in transitions {
             let x = nalgebra::DVector::from_column_slice(&tr.x);
-            let u = nalgebra::DVector::from_column_slice(&tr.u);
-            let predicted = model.wx() * &x + model.wu() * &u + model.bias();
+            let xm = nalgebra::DMatrixView::from_slice(&tr.x, tr.x.len(), 1);
+            let um = nalgebra::DMatrixView::from_slice(&tr.u, tr.u.len(), 1);
+            let pm = nalgebra::DMatrixViewMut::from_slice(predicted.as_mut_slice(), tr.x.len(), 1);
+            model.forward(xm, um, pm, &mut scratch);
             let (target, base) = match self.config.method {
                 Method::Dt => (nalgebra::DVector::from_column_slice(&tr.x_next), x.clone()),
                 Method::Ct | Method::Ce => (nalgebra::DVector::from_column_slice(&tr.xdot), x.scale(0.0)),
@@ -254,19 +292,31 @@ impl Learner {
             Method::Ct | Method::Ce => |tr| &tr.xdot,
             Method::Dt => |tr| &tr.x_next,
         };
-        let model = self.regression.fit(&self.buffer, target, &mut self.rng)?;
+        // The model is fitted where the task lives (the plant's operating region), not on a
+        // fallen pole: enough samples inside it, else all of them.
+        let inside: Vec<Transition> = match self.task.region {
+            None => Vec::new(),
+            Some(_) => self.buffer.items().iter().filter(|tr| self.task.in_region(&tr.x)).cloned().collect(),
+        };
+        let items = if inside.len() > self.task.n() + self.task.m() { &inside[..] } else { self.buffer.items() };
+        let model = self.regression.fit_items(items, target, &mut self.rng)?;
+        if let Some(residual) = &mut self.residual {
+            self.fitted = Some(residual.fit(model.clone(), items, &mut self.rng)?);
+        }
+        let dynamics: &dyn Dynamics = match &self.fitted {
+            Some(mlp) => mlp,
+            None => &model,
+        };
         match (&mut self.step, self.config.method) {
             (_, Method::Ce) => {
-                self.ce = Some(CertaintyEquivalentGain::new(&self.q, &self.r, self.horizon, model.wx(), model.wu())?);
+                self.ce = Some(self.certainty_equivalent_gain(&model)?);
             }
             (Some(step), _) => {
                 let lr = self.config.policy_lr / (1.0 + self.episodes as f64 / self.config.lr_decay_episodes);
                 step.improve(
-                    &model,
+                    dynamics,
                     &mut *self.policy,
-                    &self.q,
-                    &self.r,
-                    self.horizon,
+                    &self.task,
                     self.config.batch,
                     self.config.policy_steps,
                     lr,
@@ -280,7 +330,17 @@ impl Learner {
 
     /// The true expected cost of the current controller on `env` (continuous application).
     pub fn evaluate(&self, env: &Environment) -> Result<f64> {
-        Ok(evaluate_law(&env.task, &self.control_law()))
+        Ok(env.evaluate(&self.control_law()).cost)
+    }
+
+    /// The task the agent plans for.
+    pub fn task(&self) -> &TaskSpec {
+        &self.task
+    }
+
+    fn certainty_equivalent_gain(&self, model: &crate::model::AffineModel) -> Result<CertaintyEquivalentGain> {
+        let (q, r) = (&self.task.cost.q, &self.task.cost.r);
+        CertaintyEquivalentGain::new(q, r, self.task.horizon, model.wx(), model.wu())
     }
 
     /// One full episode of Algorithm 1 on the simulated `env`, collected exactly as the stack

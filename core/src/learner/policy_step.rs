@@ -2,13 +2,13 @@
 
 use nalgebra::DMatrix;
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{CoreError, Result};
 use crate::gradient::{ClosedLoopCost, CostGradient};
-use crate::model::AffineModel;
+use crate::model::{DampedDynamics, Dynamics};
 use crate::optim::Adam;
 use crate::policy::Policy;
+use crate::task::TaskSpec;
 
 /// Runs Algorithm 3's loop (or the DT baseline's) with some [`CostGradient`].
 pub struct PolicyStep {
@@ -17,6 +17,9 @@ pub struct PolicyStep {
     grad: Vec<f64>,
     /// Steps whose gradient failed (diverging model rollouts) and were skipped, in total.
     pub skipped: usize,
+    /// Continuous-time models: anneal a damping σ → 0 over the first half of the steps when
+    /// the current policy does not stabilise the model's linear part.
+    pub anneal: bool,
 }
 
 impl std::fmt::Debug for PolicyStep {
@@ -28,7 +31,7 @@ impl std::fmt::Debug for PolicyStep {
 impl PolicyStep {
     /// A step for a policy with `n_params` parameters.
     pub fn new(gradient: Box<dyn CostGradient + Send>, n_params: usize, lr: f64) -> Self {
-        Self { gradient, adam: Adam::new(n_params, lr), grad: vec![0.0; n_params], skipped: 0 }
+        Self { gradient, adam: Adam::new(n_params, lr), grad: vec![0.0; n_params], skipped: 0, anneal: false }
     }
 
     /// The optimiser's state (a checkpoint keeps it).
@@ -49,15 +52,14 @@ impl PolicyStep {
         Ok(())
     }
 
-    /// `steps` Adam steps, each on a fresh batch of x0 ~ N(0, I); returns the mean model cost.
+    /// `steps` Adam steps, each on a fresh batch of x0 from the task's distribution; returns the
+    /// mean model cost.
     #[allow(clippy::too_many_arguments)]
     pub fn improve<R: Rng>(
         &mut self,
-        model: &AffineModel,
+        model: &dyn Dynamics,
         policy: &mut dyn Policy,
-        q: &DMatrix<f64>,
-        r: &DMatrix<f64>,
-        horizon: f64,
+        task: &TaskSpec,
         batch: usize,
         steps: usize,
         lr: f64,
@@ -68,11 +70,18 @@ impl PolicyStep {
         let mut x0 = DMatrix::zeros(n, batch);
         let mut total = 0.0;
         let mut used = 0usize;
-        for _ in 0..steps {
-            x0.iter_mut().for_each(|v| *v = StandardNormal.sample(rng));
+        let sigma0 = if self.anneal {
+            instability(model, &*policy).map_or(0.0, |a| if a > 0.0 { a + 1.0 } else { 0.0 })
+        } else {
+            0.0
+        };
+        let half = (steps / 2).max(1);
+        for i in 0..steps {
+            task.x0.fill_columns(&mut x0, rng);
+            let damped = DampedDynamics { inner: model, sigma: sigma0 * (1.0 - i as f64 / half as f64).max(0.0) };
             let outcome = {
-                let mut closed = ClosedLoopCost::new(model, &*policy, q, r, batch, 1.0 / batch as f64);
-                self.gradient.gradient(&mut closed, &x0, horizon, &mut self.grad)
+                let mut closed = ClosedLoopCost::for_cost(&damped, &*policy, &task.cost, batch, 1.0 / batch as f64);
+                self.gradient.gradient(&mut closed, &x0, task.horizon, &mut self.grad)
             };
             match outcome {
                 Ok(report) if report.cost.is_finite() && self.grad.iter().all(|g| g.is_finite()) => {
@@ -93,4 +102,13 @@ impl PolicyStep {
         }
         Ok(if used > 0 { total / used as f64 } else { f64::NAN })
     }
+}
+
+/// The spectral abscissa max Re λ(Â + B̂K) of the model's linear part under an affine policy
+/// (`None` when either is not affine).
+fn instability(model: &dyn Dynamics, policy: &dyn Policy) -> Option<f64> {
+    let (a, b) = model.linear_part()?;
+    let (k, _) = policy.as_affine()?;
+    let closed = a + b * k;
+    Some(closed.complex_eigenvalues().iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max))
 }

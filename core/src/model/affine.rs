@@ -10,8 +10,16 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
     fn n(&self) -> usize;
     /// Control dimension m.
     fn m(&self) -> usize;
+    /// (Wx, Wu) of the model's affine part, if it has one (its linearisation for stability checks).
+    fn linear_part(&self) -> Option<(&DMatrix<f64>, &DMatrix<f64>)> {
+        None
+    }
+    /// Scratch entries `forward` and `vjp` need for a batch of `batch` columns.
+    fn scratch_len(&self, _batch: usize) -> usize {
+        0
+    }
     /// Writes Y = f(X, U).
-    fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, y: DMatrixViewMut<f64>);
+    fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, y: DMatrixViewMut<f64>, scratch: &mut [f64]);
     /// Adds (∂f/∂X)ᵀȲ to `x_bar` and (∂f/∂U)ᵀȲ to `u_bar`.
     fn vjp(
         &self,
@@ -20,7 +28,55 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
         y_bar: DMatrixView<f64>,
         x_bar: DMatrixViewMut<f64>,
         u_bar: DMatrixViewMut<f64>,
+        scratch: &mut [f64],
     );
+}
+
+/// f(x, u) − σx: the model with extra damping σ ≥ 0. For a linear model and policy, its cost
+/// is the cost of the original discounted by e^{−2σt}; annealing σ → 0 is the discount
+/// homotopy that stabilises an unstable plant by policy gradient (Perdomo et al. 2021).
+#[derive(Debug)]
+pub struct DampedDynamics<'a> {
+    /// The model.
+    pub inner: &'a dyn Dynamics,
+    /// The damping σ.
+    pub sigma: f64,
+}
+
+impl Dynamics for DampedDynamics<'_> {
+    fn n(&self) -> usize {
+        self.inner.n()
+    }
+    fn m(&self) -> usize {
+        self.inner.m()
+    }
+    fn scratch_len(&self, batch: usize) -> usize {
+        self.inner.scratch_len(batch)
+    }
+    fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>, scratch: &mut [f64]) {
+        self.inner.forward(x, u, y.as_view_mut(), scratch);
+        if self.sigma != 0.0 {
+            for (v, xi) in y.iter_mut().zip(x.iter()) {
+                *v -= self.sigma * xi;
+            }
+        }
+    }
+    fn vjp(
+        &self,
+        x: DMatrixView<f64>,
+        u: DMatrixView<f64>,
+        y_bar: DMatrixView<f64>,
+        mut x_bar: DMatrixViewMut<f64>,
+        u_bar: DMatrixViewMut<f64>,
+        scratch: &mut [f64],
+    ) {
+        self.inner.vjp(x, u, y_bar, x_bar.as_view_mut(), u_bar, scratch);
+        if self.sigma != 0.0 {
+            for (v, yi) in x_bar.iter_mut().zip(y_bar.iter()) {
+                *v -= self.sigma * yi;
+            }
+        }
+    }
 }
 
 /// y = Wx·x + Wu·u + w0.
@@ -70,11 +126,15 @@ impl Dynamics for AffineModel {
         self.wx.nrows()
     }
 
+    fn linear_part(&self) -> Option<(&DMatrix<f64>, &DMatrix<f64>)> {
+        Some((&self.wx, &self.wu))
+    }
+
     fn m(&self) -> usize {
         self.wu.ncols()
     }
 
-    fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>) {
+    fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>, _scratch: &mut [f64]) {
         kernels::gemm(1.0, &self.wx, &x, 0.0, &mut y);
         kernels::gemm(1.0, &self.wu, &u, 1.0, &mut y);
         for mut col in y.column_iter_mut() {
@@ -89,6 +149,7 @@ impl Dynamics for AffineModel {
         y_bar: DMatrixView<f64>,
         mut x_bar: DMatrixViewMut<f64>,
         mut u_bar: DMatrixViewMut<f64>,
+        _scratch: &mut [f64],
     ) {
         kernels::gemm(1.0, &self.wx_t, &y_bar, 1.0, &mut x_bar);
         kernels::gemm(1.0, &self.wu_t, &y_bar, 1.0, &mut u_bar);

@@ -1,9 +1,12 @@
-//! Learned dynamics (Algorithm 2): affine models and their regression fit.
+//! Learned dynamics (Algorithm 2): affine models and their regression fit, and an affine model
+//! with an MLP residual.
 
 mod affine;
 mod buffer;
+mod mlp;
 mod regression;
 
-pub use affine::{AffineModel, Dynamics};
+pub use affine::{AffineModel, DampedDynamics, Dynamics};
 pub use buffer::{ReplayBuffer, Transition};
+pub use mlp::{MlpModel, MlpResidual, MlpResidualState};
 pub use regression::{FitMethod, LinearRegression, Prior, RegressionState};

@@ -101,12 +101,22 @@ impl LinearRegression {
         target: fn(&Transition) -> &[f64],
         rng: &mut R,
     ) -> Result<AffineModel> {
-        if buffer.is_empty() {
-            return Err(CoreError::NotEnoughData { reason: "the replay buffer is empty".into() });
+        self.fit_items(buffer.items(), target, rng)
+    }
+
+    /// Fits on `items` (a selection of the buffer).
+    pub fn fit_items<R: Rng>(
+        &mut self,
+        items: &[Transition],
+        target: fn(&Transition) -> &[f64],
+        rng: &mut R,
+    ) -> Result<AffineModel> {
+        if items.is_empty() {
+            return Err(CoreError::NotEnoughData { reason: "no transitions to fit".into() });
         }
         match self.method {
-            FitMethod::Ridge { lambda } => self.fit_ridge(buffer.items(), target, lambda)?,
-            FitMethod::Adam { steps, batch, lr } => self.fit_adam(buffer.items(), target, steps, batch, lr, rng),
+            FitMethod::Ridge { lambda } => self.fit_ridge(items, target, lambda)?,
+            FitMethod::Adam { steps, batch, lr } => self.fit_adam(items, target, steps, batch, lr, rng),
         }
         Ok(self.model())
     }

@@ -294,7 +294,8 @@ impl<I: Send + 'static> Shell<I> {
     }
 
     /// Sends a query before the machine runs and decodes the first good reply, retrying until
-    /// `patience` has passed (a node started before the one it asks keeps asking).
+    /// `patience` has passed (a node started before the one it asks keeps asking). A node that
+    /// answers three times with a reply that does not decode is reported at once, with why.
     pub fn query<Q: Serialize, R: DeserializeOwned + Message>(
         &self,
         key: &str,
@@ -302,6 +303,7 @@ impl<I: Send + 'static> Shell<I> {
         patience: Duration,
     ) -> Result<R> {
         let deadline = Instant::now() + patience;
+        let mut bad_replies = 0;
         loop {
             let replies = self
                 .session
@@ -313,9 +315,14 @@ impl<I: Send + 'static> Shell<I> {
                 .with_context(|| format!("querying {key}"))?;
             while let Ok(reply) = replies.recv() {
                 if let Ok(sample) = reply.result() {
-                    if let Some(msg) = decode_or_count::<R>(key, &sample.payload().to_bytes(), &self.counters.malformed)
-                    {
+                    let bytes = sample.payload().to_bytes();
+                    if let Some(msg) = decode_or_count::<R>(key, &bytes, &self.counters.malformed) {
                         return Ok(msg);
+                    }
+                    bad_replies += 1;
+                    if bad_replies >= 3 {
+                        let why = decode::<R>(&bytes).err().map_or_else(String::new, |e| e.to_string());
+                        bail!("{key} answered with a malformed reply ({why}): does that node keep the contract (docs/plant-contract.md)?");
                     }
                 }
             }
@@ -330,6 +337,12 @@ impl<I: Send + 'static> Shell<I> {
     pub fn plant_spec(&self) -> Result<timeless_msgs::PlantSpec> {
         let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
         self.query(&self.keys.spec(), &req, Duration::from_secs(150))
+    }
+
+    /// Asks perception for its specification (its interval distribution).
+    pub fn perception_spec(&self) -> Result<timeless_msgs::PerceptionSpec> {
+        let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
+        self.query(&self.keys.perception_spec(), &req, Duration::from_secs(150))
     }
 
     /// Runs `machine` until it finishes, SIGINT or SIGTERM; `route` turns its outputs into I/O

@@ -71,11 +71,80 @@ mod tests {
     #[test]
     fn a_learners_policy_survives_the_wire_and_computes_the_same_control() {
         let config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
-        let learner = Learner::new(config, DMatrix::identity(3, 3), DMatrix::identity(2, 2), 1.0).unwrap();
+        let learner =
+            Learner::new(config, timeless_core::lqr::LqrTask::random(3, 2, 0).unwrap().task_spec(0.01).unwrap())
+                .unwrap();
         let msg = policy_msg(Header::new(0, 0.0), 3, &learner);
         let decoded = timeless_msgs::decode::<PolicyMsg>(&timeless_msgs::encode(&msg)).unwrap();
         let law = law_from_msg(&decoded, 3, 2).unwrap();
         assert_eq!(law.control(0.0, &[1.0, 2.0, 3.0]), vec![0.0, 0.0]);
         assert!(matches!(law_from_msg(&decoded, 4, 2), Err(PolicyError::Shape(3, 2, 4, 2))));
+    }
+}
+
+/// The core task of a wire spec (checked: a malformed spec is an error naming the field).
+pub fn task_from_spec(spec: &timeless_msgs::PlantSpec) -> Result<timeless_core::task::TaskSpec, PolicyError> {
+    use timeless_core::task::{InitialDistribution, QuadraticCost, TaskSpec};
+    let (n, m) = (spec.n, spec.m);
+    let cost = QuadraticCost {
+        q: DMatrix::from_column_slice(n, n, &spec.q),
+        r: DMatrix::from_column_slice(m, m, &spec.r),
+        x_star: nalgebra::DVector::from_column_slice(&spec.x_star),
+        u_star: nalgebra::DVector::from_column_slice(&spec.u_star),
+    };
+    let x0 = match &spec.x0 {
+        timeless_msgs::X0Distribution::Normal { mean, std } => {
+            InitialDistribution::Normal { mean: mean.clone(), std: std.clone() }
+        }
+        timeless_msgs::X0Distribution::Uniform { low, high } => {
+            InitialDistribution::Uniform { low: low.clone(), high: high.clone() }
+        }
+    };
+    let task = TaskSpec {
+        horizon: spec.horizon,
+        cost,
+        x0,
+        dt: spec.dt,
+        state_names: spec.state_names.clone(),
+        control_names: spec.control_names.clone(),
+        u_max: spec.u_max.clone(),
+        region: spec.region.clone(),
+    };
+    task.validate()?;
+    Ok(task)
+}
+
+/// The wire spec of a core task.
+pub fn spec_from_task(
+    task: &timeless_core::task::TaskSpec,
+    simulator: &str,
+    mode: timeless_msgs::ClockMode,
+) -> timeless_msgs::PlantSpec {
+    use timeless_core::task::InitialDistribution;
+    let x0 = match &task.x0 {
+        InitialDistribution::Normal { mean, std } => {
+            timeless_msgs::X0Distribution::Normal { mean: mean.clone(), std: std.clone() }
+        }
+        InitialDistribution::Uniform { low, high } => {
+            timeless_msgs::X0Distribution::Uniform { low: low.clone(), high: high.clone() }
+        }
+    };
+    timeless_msgs::PlantSpec {
+        header: Header::new(0, 0.0),
+        n: task.n(),
+        m: task.m(),
+        horizon: task.horizon,
+        q: task.cost.q.as_slice().to_vec(),
+        r: task.cost.r.as_slice().to_vec(),
+        x_star: task.cost.x_star.as_slice().to_vec(),
+        u_star: task.cost.u_star.as_slice().to_vec(),
+        x0,
+        dt: task.dt,
+        simulator: simulator.to_string(),
+        mode,
+        state_names: task.state_names.clone(),
+        control_names: task.control_names.clone(),
+        u_max: task.u_max.clone(),
+        region: task.region.clone(),
     }
 }

@@ -17,8 +17,11 @@ pub struct EpisodeRow {
     pub episode: u64,
     /// True expected cost of the policy trained after it.
     pub eval_cost: f64,
-    /// J*.
-    pub optimum: f64,
+    /// The cost eval is compared with (J* for LQR; NaN until the plant's references are in).
+    pub reference: f64,
+    /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
+    #[serde(default)]
+    pub max_deviation: Option<Vec<f64>>,
     /// Seconds of model fitting and policy learning.
     pub train_seconds: f64,
     /// Observations delivered.
@@ -167,7 +170,8 @@ mod tests {
         let ckpt = Checkpoint::new(&dir);
         let config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.1).unwrap());
         let learner =
-            Learner::new(config, nalgebra::DMatrix::identity(2, 2), nalgebra::DMatrix::identity(1, 1), 1.0).unwrap();
+            Learner::new(config, timeless_core::lqr::LqrTask::random(2, 1, 0).unwrap().task_spec(0.01).unwrap())
+                .unwrap();
         let mut state = State {
             episodes: 1,
             version: 1,

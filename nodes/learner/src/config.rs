@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use timeless_core::intervals::IntervalKind;
 use timeless_core::learner::{LearnerArgs, Method};
 use timeless_node::{CommonArgs, UsageError};
 
@@ -34,12 +33,6 @@ pub struct LearnerNodeConfig {
     /// Retry the episode in flight after this many seconds without progress.
     #[arg(long, default_value_t = 3.0)]
     pub retry_after: f64,
-    /// Recorded in results.json: the perception's interval error rate e.
-    #[arg(long, default_value_t = 1.0)]
-    pub err: f64,
-    /// Recorded in results.json: the perception's interval family.
-    #[arg(long, value_enum, default_value = "uniform")]
-    pub intervals: IntervalKind,
     /// The learner's settings.
     #[command(flatten)]
     pub learner: LearnerArgs,

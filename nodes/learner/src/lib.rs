@@ -18,11 +18,10 @@ pub use config::LearnerNodeConfig;
 pub use machine::{transitions, Completed, LearnerIn, LearnerMachine, LearnerOut, MAX_ATTEMPTS, NEEDED};
 
 use anyhow::{anyhow, Context, Result};
-use nalgebra::DMatrix;
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerConfig};
 use timeless_msgs::{Command, EpisodeEvent, Eval, Observation};
-use timeless_node::{Lane, Shell};
+use timeless_node::{wire, Lane, Shell};
 
 /// Attempt numbers unique to this process: a restarted learner's attempts never clash.
 fn attempt_base() -> u64 {
@@ -38,13 +37,22 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     // heartbeat, not by how long one event takes.
     shell.max_busy(None);
     let spec = shell.plant_spec()?;
-    let (n, m) = (spec.n, spec.m);
+    let task = wire::task_from_spec(&spec).context("the plant's spec")?;
+    // Recorded in results.json; the learner itself only plans with the nominal dt.
+    let perception = shell.perception_spec()?;
+    tracing::info!(
+        simulator = spec.simulator,
+        n = spec.n,
+        m = spec.m,
+        horizon = spec.horizon,
+        intervals = perception.intervals,
+        err = perception.err,
+        "task from plant/spec and perception/spec"
+    );
     let mut core_config = LearnerConfig::new(config.method, IntervalDistribution::consistent(spec.dt)?);
     core_config.seed = config.seed;
     config.learner.apply(&mut core_config)?;
-    let q = DMatrix::from_column_slice(n, n, &spec.q);
-    let r = DMatrix::from_column_slice(m, m, &spec.r);
-    let mut learner = Learner::new(core_config, q, r, spec.horizon)?;
+    let mut learner = Learner::new(core_config, task)?;
     let checkpoint = Checkpoint::new(&config.out);
     let mut state = State {
         episodes: 0,
@@ -97,7 +105,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
                 state.learner = done.snapshot;
                 state.references = Some(done.references);
                 checkpoint.save(&mut state, &done.transitions)?;
-                report::write(&config, &spec, &state)?;
+                report::write(&config, &spec, &perception, &state)?;
             }
         }
         Ok(())

@@ -269,7 +269,8 @@ impl LearnerMachine {
         let row = EpisodeRow {
             episode: self.episode,
             eval_cost: f64::NAN,
-            optimum: f64::NAN,
+            reference: f64::NAN,
+            max_deviation: None,
             train_seconds: 0.0,
             samples,
             interval_min: if hs.is_empty() { 0.0 } else { lo },
@@ -309,10 +310,15 @@ impl LearnerMachine {
         }
         let Some((mut row, transitions)) = self.pending.take() else { return };
         row.eval_cost = eval.eval_cost;
-        row.optimum = eval.optimum;
+        row.reference = eval.reference_cost.unwrap_or(f64::NAN);
+        row.max_deviation = eval.max_deviation;
         row.train_seconds = self.train_seconds;
-        let references =
-            References { optimum: eval.optimum, static_optimum: eval.static_optimum, zero_cost: eval.zero_cost };
+        let references = References {
+            optimum: eval.optimum,
+            static_optimum: eval.static_optimum,
+            zero_cost: eval.zero_cost,
+            reference_cost: eval.reference_cost,
+        };
         let snapshot = self.learner.snapshot();
         let version = self.version;
         out.push(LearnerOut::Completed(Box::new(Completed { row, transitions, version, snapshot, references })));

@@ -2,13 +2,13 @@
 
 use anyhow::Result;
 use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
-use timeless_msgs::PlantSpec;
+use timeless_msgs::{PerceptionSpec, PlantSpec};
 
 use crate::checkpoint::{write_atomic, EpisodeRow, State};
 use crate::LearnerNodeConfig;
 
 /// The table's header line.
-pub const HEADER: &str = "episode  eval_cost      optimum        ratio    interval min/mean/max (ms)  samples";
+pub const HEADER: &str = "episode  eval_cost      reference      ratio    interval min/mean/max (ms)  samples";
 
 /// One line of the per-episode table.
 pub fn line(row: &EpisodeRow) -> String {
@@ -16,8 +16,8 @@ pub fn line(row: &EpisodeRow) -> String {
         "{:>7}  {:<13.6} {:<13.6} {:<8.4} {:>6.2} / {:>6.2} / {:>6.2}           {}",
         row.episode,
         row.eval_cost,
-        row.optimum,
-        row.eval_cost / row.optimum,
+        row.reference,
+        row.eval_cost / row.reference,
         row.interval_min * 1e3,
         row.interval_mean * 1e3,
         row.interval_max * 1e3,
@@ -26,17 +26,17 @@ pub fn line(row: &EpisodeRow) -> String {
 }
 
 /// Rewrites eval.csv and results.json (both are small: one row per episode).
-pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, state: &State) -> Result<()> {
+pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, perception: &PerceptionSpec, state: &State) -> Result<()> {
     let mut csv = String::from(
-        "episode,eval_cost,optimum,ratio,train_seconds,samples,interval_min,interval_mean,interval_max,collect_seconds,attempts\n",
+        "episode,eval_cost,reference,ratio,train_seconds,samples,interval_min,interval_mean,interval_max,collect_seconds,attempts\n",
     );
     for r in &state.rows {
         csv.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{}\n",
             r.episode,
             r.eval_cost,
-            r.optimum,
-            r.eval_cost / r.optimum,
+            r.reference,
+            r.eval_cost / r.reference,
             r.train_seconds,
             r.samples,
             r.interval_min,
@@ -55,12 +55,15 @@ pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, state: &State) -> Res
             n: spec.n,
             m: spec.m,
             dt: spec.dt,
-            err: config.err,
-            intervals: config.intervals.to_string(),
+            err: perception.err,
+            intervals: perception.intervals.clone(),
             seed: config.seed,
-            optimum: refs.map_or(f64::NAN, |r| r.optimum),
-            static_optimum: refs.map_or(f64::NAN, |r| r.static_optimum),
-            zero_cost: refs.map_or(f64::NAN, |r| r.zero_cost),
+            simulator: spec.simulator.clone(),
+            model: config.learner.model.name(),
+            optimum: refs.and_then(|r| r.optimum),
+            static_optimum: refs.and_then(|r| r.static_optimum),
+            zero_cost: refs.and_then(|r| r.zero_cost),
+            reference_cost: refs.and_then(|r| r.reference_cost),
             episodes: state
                 .rows
                 .iter()
@@ -69,6 +72,7 @@ pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, state: &State) -> Res
                     eval_cost: r.eval_cost,
                     train_seconds: r.train_seconds,
                     zoh_eval_cost: None,
+                    max_deviation: r.max_deviation.clone(),
                 })
                 .collect(),
         }],

@@ -1,6 +1,5 @@
 //! Every transition of the learner's machine, without Zenoh.
 
-use nalgebra::DMatrix;
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_msgs::*;
@@ -11,7 +10,7 @@ use crate::{LearnerIn, LearnerMachine, LearnerOut};
 fn learner(method: Method) -> Learner {
     let mut config = LearnerConfig::new(method, IntervalDistribution::consistent(0.1).unwrap());
     config.policy_steps = 3;
-    Learner::new(config, DMatrix::identity(2, 2), DMatrix::identity(1, 1), 1.0).unwrap()
+    Learner::new(config, timeless_core::lqr::LqrTask::random(2, 1, 0).unwrap().task_spec(0.01).unwrap()).unwrap()
 }
 
 fn machine(episodes: u64) -> LearnerMachine {
@@ -90,9 +89,11 @@ fn eval(version: u64) -> LearnerIn {
         episode: version - 1,
         policy_version: version,
         eval_cost: 2.0,
-        optimum: 1.0,
-        static_optimum: 1.5,
-        zero_cost: 4.0,
+        optimum: Some(1.0),
+        static_optimum: Some(1.5),
+        zero_cost: Some(4.0),
+        reference_cost: Some(1.0),
+        max_deviation: None,
         method: String::new(),
     })
 }

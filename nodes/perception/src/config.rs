@@ -10,9 +10,6 @@ pub struct PerceptionConfig {
     /// Connection, namespace and clock.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Nominal interval dt between deliveries.
-    #[arg(long, default_value_t = 0.01)]
-    pub dt: f64,
     /// Interval distribution: uniform (U[dt/e, dt·e]), exponential (mean dt), normal (N(dt, (jitter·dt)²)).
     #[arg(long, value_enum, default_value = "uniform")]
     pub intervals: IntervalKind,
@@ -34,8 +31,9 @@ pub struct PerceptionConfig {
 }
 
 impl PerceptionConfig {
-    /// The interval distribution, every value checked (naming the first bad one).
-    pub fn intervals(&self) -> anyhow::Result<IntervalDistribution> {
+    /// The interval distribution around the plant's nominal `dt`, every value checked (naming
+    /// the first bad one).
+    pub fn intervals(&self, dt: f64) -> anyhow::Result<IntervalDistribution> {
         if !(self.latency.is_finite() && self.latency >= 0.0) {
             return Err(UsageError::new("latency", format!("{} (must be >= 0)", self.latency)).into());
         }
@@ -43,8 +41,8 @@ impl PerceptionConfig {
             return Err(UsageError::new("drop", format!("{} (must be in [0, 1))", self.drop)).into());
         }
         Ok(match self.intervals {
-            IntervalKind::Normal => IntervalDistribution::normal(self.dt, self.jitter)?,
-            kind => IntervalDistribution::new(kind, self.dt, self.err)?,
+            IntervalKind::Normal => IntervalDistribution::normal(dt, self.jitter)?,
+            kind => IntervalDistribution::new(kind, dt, self.err)?,
         })
     }
 }

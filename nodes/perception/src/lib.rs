@@ -1,6 +1,6 @@
 //! The perception node: decides when observations are delivered, which is what makes the
 //! control interval inconsistent. Consecutive deliveries are `--intervals` apart (uniform
-//! U[dt/e, dt·e] as in the paper, normal, exponential), each sample is `--latency` seconds old
+//! U[dt/e, dt·e] as in the paper, normal, exponential; dt is the plant's nominal interval), each sample is `--latency` seconds old
 //! when delivered, and `--drop` loses some. The controller acts on delivery, so the learner
 //! sees exactly these intervals.
 
@@ -18,9 +18,11 @@ use timeless_node::{Lane, Shell};
 
 /// Runs the perception node until Shutdown, SIGINT or SIGTERM.
 pub fn run(config: PerceptionConfig) -> Result<()> {
-    let intervals = config.intervals()?;
+    config.intervals(0.01)?; // every flag checked before anything starts
     let mut shell = Shell::open("perception", &config.common)?;
     let spec = shell.plant_spec()?;
+    // The nominal interval is the plant's: perception delivers around the task's dt.
+    let intervals = config.intervals(spec.dt)?;
     let mut machine = PerceptionMachine::new(
         shell.clock,
         intervals,
@@ -38,6 +40,7 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         let age = Header::new(0, 0.0).wall_time_ns.saturating_sub(sent) as f64 * 1e-9;
         PerceptionIn::State(state, age.min(1.0))
     })?;
+    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.perception_spec(), |_, q| PerceptionIn::Spec(q))?;
     let obs = shell.publisher(&keys.obs(), Lane::Control)?;
     let schedule = shell.publisher(&keys.schedule(), Lane::Control)?;
     let episode = shell.publisher(&keys.episode(), Lane::Control)?;
@@ -45,5 +48,6 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         PerceptionOut::Obs(o) => Ok(io.publish(obs, &o)),
         PerceptionOut::Schedule(s) => Ok(io.publish(schedule, &s)),
         PerceptionOut::End(e) => Ok(io.publish(episode, &e)),
+        PerceptionOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
     })
 }

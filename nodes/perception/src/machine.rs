@@ -11,8 +11,10 @@ use rand::Rng;
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::schedule;
 use timeless_core::seeds::{self, Stream};
-use timeless_msgs::{ClockMode, Due, EpisodeEvent, EpisodeKind, Header, Observation, PlantState, Schedule};
-use timeless_node::{EpisodeGate, Event, Machine, Rejections, StartVerdict};
+use timeless_msgs::{
+    ClockMode, Due, EpisodeEvent, EpisodeKind, Header, Observation, PerceptionSpec, PlantState, Schedule,
+};
+use timeless_node::{EpisodeGate, Event, Machine, QueryId, Rejections, StartVerdict};
 
 /// What perception reacts to.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,6 +24,8 @@ pub enum PerceptionIn {
     /// The plant's state or due sample, and how old it already was on arrival (wall clock:
     /// the transport's share of the latency, from the header's wall time; 0 in sim time).
     State(PlantState, f64),
+    /// A `perception/spec` query.
+    Spec(QueryId),
 }
 
 /// What perception emits.
@@ -33,6 +37,8 @@ pub enum PerceptionOut {
     Schedule(Schedule),
     /// `episode` End.
     End(EpisodeEvent),
+    /// The reply to a spec query.
+    Spec(QueryId, PerceptionSpec),
 }
 
 #[derive(Debug)]
@@ -266,6 +272,22 @@ impl PerceptionMachine {
     }
 }
 
+impl PerceptionMachine {
+    /// What perception answers on `perception/spec`.
+    pub fn spec(&self) -> PerceptionSpec {
+        let d = &self.intervals;
+        PerceptionSpec {
+            header: Header::new(0, 0.0),
+            intervals: d.kind.to_string(),
+            dt: d.dt,
+            err: d.err,
+            jitter: d.jitter,
+            latency: self.latency,
+            drop: self.drop,
+        }
+    }
+}
+
 impl Machine for PerceptionMachine {
     type In = PerceptionIn;
     type Out = PerceptionOut;
@@ -281,6 +303,7 @@ impl Machine for PerceptionMachine {
                 EpisodeKind::End => {}
             },
             Event::Input(PerceptionIn::State(s, age)) => self.state(now, s, age, out),
+            Event::Input(PerceptionIn::Spec(q)) => out.push(PerceptionOut::Spec(q, self.spec())),
             Event::Tick => self.tick(now, out),
             Event::Start | Event::Peer { .. } => {}
         }

@@ -8,6 +8,9 @@ use timeless_node::{CommonArgs, UsageError};
 pub enum SimulatorArg {
     /// ẋ = Ax + Bu from `LqrTask::random(n, m, seed)`, stepped exactly.
     Lqr,
+    /// The classical cart-pole balancing upright (x = cart position, pole angle, their rates;
+    /// u = force), integrated by Dopri5; T = 3 s, dt = 20 ms (docs/plant-contract.md).
+    Cartpole,
 }
 
 /// Flags of the plant node.
@@ -19,18 +22,20 @@ pub struct PlantConfig {
     /// The simulator.
     #[arg(long, value_enum, default_value = "lqr")]
     pub simulator: SimulatorArg,
-    /// State dimension n.
+    /// LQR: state dimension n.
     #[arg(long, default_value_t = 8)]
     pub n: usize,
-    /// Control dimension m.
+    /// LQR: control dimension m.
     #[arg(long, default_value_t = 8)]
     pub m: usize,
-    /// Task seed: `LqrTask::random(n, m, seed)`; x0 of episode e is drawn from (seed, e).
+    /// Task seed (LQR: `LqrTask::random(n, m, seed)`; cart-pole: its evaluation set); x0 of
+    /// episode e is drawn from (seed, e).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Nominal control interval dt (reported in plant/spec).
-    #[arg(long, default_value_t = 0.01)]
-    pub dt: f64,
+    /// Nominal control interval dt, declared in plant/spec (default: the simulator's, 10 ms for
+    /// LQR, 20 ms for the cart-pole). Perception delivers around it.
+    #[arg(long)]
+    pub dt: Option<f64>,
     /// Wall clock: rate of plant/state publications (Hz).
     #[arg(long, default_value_t = 1000.0)]
     pub state_rate: f64,
@@ -45,8 +50,8 @@ impl PlantConfig {
         if self.m == 0 {
             return Err(UsageError::new("m", "must be at least 1"));
         }
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(UsageError::new("dt", format!("{} (must be > 0)", self.dt)));
+        if let Some(dt) = self.dt.filter(|dt| !(dt.is_finite() && *dt > 0.0)) {
+            return Err(UsageError::new("dt", format!("{dt} (must be > 0)")));
         }
         if !(self.state_rate.is_finite() && self.state_rate > 0.0) {
             return Err(UsageError::new("state-rate", format!("{} (must be > 0)", self.state_rate)));

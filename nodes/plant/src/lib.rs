@@ -13,22 +13,28 @@ pub use machine::{Job, PlantIn, PlantMachine, PlantOut};
 
 use anyhow::Result;
 use timeless_core::lqr::LqrTask;
+use timeless_core::plants::{CartPole, CartPoleSimulator};
 use timeless_core::simulator::{LqrSimulator, Simulator};
 use timeless_msgs::{ClockMode, Command, EpisodeEvent, PolicyMsg, Schedule};
 use timeless_node::{Lane, Shell};
 
 /// The simulator the flags name.
 pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<Box<dyn Simulator>> {
-    Ok(match config.simulator {
+    let mut sim: Box<dyn Simulator> = match config.simulator {
         SimulatorArg::Lqr => {
-            let sim = LqrSimulator::new(LqrTask::random(config.n, config.m, config.seed)?);
+            let sim = LqrSimulator::new(LqrTask::random(config.n, config.m, config.seed)?, 0.01)?;
             match clock {
                 // Real time: events at arbitrary instants, stepped in exact 1 µs quanta.
                 ClockMode::WallClock => Box::new(sim.with_time_quantum(1e-6)?),
                 ClockMode::SimTime => Box::new(sim),
             }
         }
-    })
+        SimulatorArg::Cartpole => Box::new(CartPoleSimulator::new(CartPole::default(), config.seed)),
+    };
+    if let Some(dt) = config.dt {
+        sim.set_nominal_dt(dt);
+    }
+    Ok(sim)
 }
 
 /// Runs the plant node until Shutdown, SIGINT or SIGTERM.
@@ -36,7 +42,7 @@ pub fn run(config: PlantConfig) -> Result<()> {
     config.validate()?;
     let mut shell = Shell::open("plant", &config.common)?;
     let clock = shell.clock;
-    let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, config.seed, config.dt, config.state_rate);
+    let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, config.seed, config.state_rate);
     let keys = shell.keys.clone();
     shell.subscribe::<EpisodeEvent>(&keys.episode(), PlantIn::Episode)?;
     shell.subscribe::<Schedule>(&keys.schedule(), PlantIn::Schedule)?;

@@ -12,10 +12,11 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use timeless_core::seeds;
-use timeless_core::simulator::{Evaluate, References, Simulator};
+use timeless_core::simulator::{Evaluate, Evaluation, References, Simulator};
 use timeless_msgs::{
     ClockMode, Command, Due, EpisodeEvent, EpisodeKind, Eval, Header, PlantSpec, PlantState, PolicyMsg, Schedule,
 };
+
 use timeless_node::{wire, EpisodeGate, Event, Machine, QueryId, Rejections, StartVerdict};
 
 /// What the plant reacts to.
@@ -35,8 +36,8 @@ pub enum PlantIn {
     Evaluated {
         /// The version.
         version: u64,
-        /// Its true cost.
-        cost: f64,
+        /// Its true cost and state deviations.
+        evaluation: Evaluation,
     },
     /// A job finished: the references (or why not).
     References(Result<References, String>),
@@ -95,7 +96,7 @@ pub struct PlantMachine {
     run: Option<Attempt>,
     early_schedule: Option<Schedule>,
     references: Option<References>,
-    evaluated: BTreeMap<u64, f64>,
+    evaluated: BTreeMap<u64, Evaluation>,
     evaluating: BTreeMap<u64, ()>,
     /// Wall clock: delivery-to-application delay of every command (seconds).
     pub delays: Vec<f64>,
@@ -105,20 +106,8 @@ pub struct PlantMachine {
 
 impl PlantMachine {
     /// A plant around `sim`, publishing its state at `state_rate` Hz in wall-clock mode.
-    pub fn new(sim: Box<dyn Simulator>, clock: ClockMode, seed: u64, dt: f64, state_rate: f64) -> Self {
-        let (q, r) = sim.cost();
-        let spec = PlantSpec {
-            header: Header::new(0, 0.0),
-            n: sim.n(),
-            m: sim.m(),
-            horizon: sim.horizon(),
-            q: q.as_slice().to_vec(),
-            r: r.as_slice().to_vec(),
-            x0_std: 1.0,
-            dt,
-            simulator: sim.name().to_string(),
-            mode: clock,
-        };
+    pub fn new(sim: Box<dyn Simulator>, clock: ClockMode, seed: u64, state_rate: f64) -> Self {
+        let spec = wire::spec_from_task(sim.spec(), sim.name(), clock);
         let evaluator = sim.evaluator();
         Self {
             sim,
@@ -168,7 +157,8 @@ impl PlantMachine {
             }
             StartVerdict::Follow => {}
         }
-        self.sim.reset(&seeds::initial_state(self.seed, ev.episode, self.sim.n()));
+        let x0 = seeds::initial_state(self.seed, ev.episode, &self.sim.spec().x0);
+        self.sim.reset(&x0);
         self.run = Some(Attempt {
             episode: ev.episode,
             attempt: ev.attempt,
@@ -334,21 +324,26 @@ impl PlantMachine {
         let Some(evaluator) = self.evaluator.clone() else { return };
         if self.evaluating.insert(msg.version, ()).is_none() {
             let version = msg.version;
-            out.push(PlantOut::Job(Job(Box::new(move || PlantIn::Evaluated { version, cost: evaluator.cost(&law) }))));
+            out.push(PlantOut::Job(Job(Box::new(move || PlantIn::Evaluated {
+                version,
+                evaluation: evaluator.evaluate(&law),
+            }))));
         }
     }
 
     fn publish_eval(&mut self, version: u64, out: &mut Vec<PlantOut>) {
-        let (Some(refs), Some(&cost)) = (self.references, self.evaluated.get(&version)) else { return };
+        let (Some(refs), Some(evaluation)) = (self.references, self.evaluated.get(&version).cloned()) else { return };
         let header = self.header(0.0);
         out.push(PlantOut::Eval(Eval {
             header,
             episode: version.saturating_sub(1),
             policy_version: version,
-            eval_cost: cost,
+            eval_cost: evaluation.cost,
             optimum: refs.optimum,
             static_optimum: refs.static_optimum,
             zero_cost: refs.zero_cost,
+            reference_cost: refs.reference_cost,
+            max_deviation: evaluation.max_deviation,
             method: String::new(),
         }));
     }
@@ -390,9 +385,9 @@ impl Machine for PlantMachine {
                     let spec = self.spec.clone();
                     out.push(PlantOut::Spec(q, spec));
                 }
-                PlantIn::Evaluated { version, cost } => {
+                PlantIn::Evaluated { version, evaluation } => {
                     self.evaluating.remove(&version);
-                    self.evaluated.insert(version, cost);
+                    self.evaluated.insert(version, evaluation);
                     while self.evaluated.len() > 64 {
                         self.evaluated.pop_first();
                     }

@@ -8,8 +8,8 @@ use timeless_node::{Event, Machine, QueryId};
 use crate::{PlantIn, PlantMachine, PlantOut};
 
 fn sim_plant() -> PlantMachine {
-    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap());
-    PlantMachine::new(Box::new(sim), ClockMode::SimTime, 5, 0.1, 1000.0)
+    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap(), 0.1).unwrap();
+    PlantMachine::new(Box::new(sim), ClockMode::SimTime, 5, 1000.0)
 }
 
 fn start(episode: u64, attempt: u64, version: u64) -> PlantIn {
@@ -59,7 +59,7 @@ fn sim_time_pushes_each_due_sample_once_its_commands_are_in_then_the_final_state
     assert_eq!(s.len(), 1);
     assert_eq!((s[0].index, s[0].t), (Some(0), 0.0));
     // The same plant stepped by hand: x0 from the seeded stream, commands held 0.2 s each.
-    let mut reference = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap());
+    let mut reference = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap(), 0.1).unwrap();
     reference.reset(&s[0].x);
     for k in 0..4u64 {
         let out = feed(&mut p, 0.0, cmd(0, 1, k, 0.5 - k as f64));
@@ -167,7 +167,8 @@ fn policies_are_evaluated_off_the_loop_cached_and_checked() {
     let out = feed(&mut p, 0.0, (refs_job.0)());
     let Some(PlantOut::Eval(e)) = out.first() else { panic!("{out:?}") };
     assert_eq!(e.policy_version, 0);
-    assert!(e.optimum <= e.static_optimum && e.static_optimum <= e.eval_cost.max(e.static_optimum));
+    let (opt, st) = (e.optimum.unwrap(), e.static_optimum.unwrap());
+    assert!(opt <= st && st <= e.eval_cost.max(st) && e.reference_cost == Some(opt));
     let again = feed(&mut p, 0.0, policy(0, 2));
     assert!(matches!(again.as_slice(), [PlantOut::Eval(_)]), "a re-sent policy is answered from the cache");
     assert!(feed(&mut p, 0.0, policy(1, 3)).is_empty(), "wrong dimension");
@@ -180,8 +181,8 @@ fn policies_are_evaluated_off_the_loop_cached_and_checked() {
 
 #[test]
 fn wall_clock_ticks_publish_the_state_until_t_and_commands_apply_on_arrival() {
-    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap()).with_time_quantum(1e-6).unwrap();
-    let mut p = PlantMachine::new(Box::new(sim), ClockMode::WallClock, 5, 0.1, 100.0);
+    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap(), 0.1).unwrap().with_time_quantum(1e-6).unwrap();
+    let mut p = PlantMachine::new(Box::new(sim), ClockMode::WallClock, 5, 100.0);
     assert_eq!(p.deadline(), None);
     feed(&mut p, 10.0, start(0, 1, 0));
     assert_eq!(p.deadline(), Some(10.0));

@@ -189,10 +189,17 @@ impl VizMachine {
     fn eval(&mut self, e: Eval, out: &mut Vec<Record>) {
         let stamp = Stamp { sim_time: None, episode: e.episode, wall_ns: e.header.wall_time_ns };
         for (path, name, color, value) in [
-            ("cost/eval", "eval cost", PALETTE[0], e.eval_cost),
+            ("cost/eval", "eval cost", PALETTE[0], Some(e.eval_cost)),
             ("cost/optimum", "J* (optimum)", PALETTE[2], e.optimum),
             ("cost/static_optimum", "best static gain", PALETTE[1], e.static_optimum),
+            (
+                "cost/reference",
+                "reference (LQR of the linearisation)",
+                PALETTE[3],
+                e.reference_cost.filter(|_| e.optimum.is_none()),
+            ),
         ] {
+            let Some(value) = value else { continue };
             self.style(path, name, color, out);
             out.push(Record::Scalar { path: path.into(), stamp, value });
         }

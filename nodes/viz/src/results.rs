@@ -15,25 +15,35 @@ pub fn records(results: &ExperimentResults) -> Vec<Record> {
     for run in &results.runs {
         let label =
             format!("{}-n{}-m{}-dt{}-{}-e{}-s{}", run.method, run.n, run.m, run.dt, run.intervals, run.err, run.seed);
-        for (name, series) in
-            [("eval", "eval cost"), ("optimum", "J* (optimum)"), ("static_optimum", "best static gain")]
-        {
+        for (name, series) in [
+            ("eval", "eval cost"),
+            ("optimum", "J* (optimum)"),
+            ("static_optimum", "best static gain"),
+            ("reference", "reference cost"),
+        ] {
             out.push(Record::Style {
                 path: format!("cost/{label}/{name}"),
                 name: format!("{label} {series}"),
                 color: match name {
                     "eval" => [31, 119, 180, 255],
                     "optimum" => [44, 160, 44, 255],
+                    "reference" => [214, 39, 40, 255],
                     _ => [255, 127, 14, 255],
                 },
             });
         }
         for ep in &run.episodes {
             let stamp = Stamp { sim_time: None, episode: ep.episode as u64, wall_ns: 0 };
-            for (name, value) in
-                [("eval", ep.eval_cost), ("optimum", run.optimum), ("static_optimum", run.static_optimum)]
-            {
-                out.push(Record::Scalar { path: format!("cost/{label}/{name}"), stamp, value });
+            let reference = run.reference_cost.filter(|_| run.optimum.is_none());
+            for (name, value) in [
+                ("eval", Some(ep.eval_cost)),
+                ("optimum", run.optimum),
+                ("static_optimum", run.static_optimum),
+                ("reference", reference),
+            ] {
+                if let Some(value) = value {
+                    out.push(Record::Scalar { path: format!("cost/{label}/{name}"), stamp, value });
+                }
             }
         }
     }

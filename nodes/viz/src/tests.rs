@@ -88,9 +88,11 @@ fn evaluations_policies_and_node_events_are_logged() {
         episode: 4,
         policy_version: 5,
         eval_cost: 2.0,
-        optimum: 1.0,
-        static_optimum: 1.5,
-        zero_cost: 9.0,
+        optimum: Some(1.0),
+        static_optimum: Some(1.5),
+        zero_cost: Some(9.0),
+        reference_cost: Some(1.0),
+        max_deviation: None,
         method: String::new(),
     };
     let out = feed(&mut v, VizIn::Eval(eval));

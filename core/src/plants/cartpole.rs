@@ -1,0 +1,196 @@
+//! The classical cart-pole (Barto, Sutton & Anderson 1983; Florian 2007's corrected equations
+//! without friction), balancing upright, integrated by core's Dopri5.
+
+use std::sync::Arc;
+
+use nalgebra::DMatrix;
+
+use super::{RolloutEvaluator, VectorField};
+use crate::error::Result;
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::simulator::{Evaluate, Simulator};
+use crate::task::{InitialDistribution, QuadraticCost, TaskSpec};
+
+/// Physical parameters. State x = (cart position p, pole angle θ from upright, ṗ, θ̇); control
+/// u = (horizontal force on the cart, N).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CartPole {
+    /// Gravity (m/s²).
+    pub gravity: f64,
+    /// Cart mass (kg).
+    pub cart_mass: f64,
+    /// Pole mass (kg), uniform rod.
+    pub pole_mass: f64,
+    /// Half the pole's length (m): the pivot-to-centre-of-mass distance.
+    pub half_length: f64,
+}
+
+impl Default for CartPole {
+    fn default() -> Self {
+        Self { gravity: 9.81, cart_mass: 1.0, pole_mass: 0.1, half_length: 0.5 }
+    }
+}
+
+impl CartPole {
+    /// The balancing task: T = 3 s, dt = 20 ms, g = xᵀ diag(1, 10, 0.1, 0.1) x + 0.1 u²,
+    /// x0 ~ U[−0.1, 0.1]⁴ (m, rad, m/s, rad/s), |u| ≤ 30 N, operating region |p| ≤ 2.4 m,
+    /// |θ| ≤ 0.5 rad, |ṗ|, |θ̇| ≤ 5.
+    pub fn balancing_task() -> TaskSpec {
+        let q = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, 10.0, 0.1, 0.1]));
+        let r = DMatrix::from_element(1, 1, 0.1);
+        let x0 = InitialDistribution::Uniform { low: vec![-0.1; 4], high: vec![0.1; 4] };
+        let mut spec = TaskSpec::new(3.0, QuadraticCost::at_origin(q, r), x0, 0.02).expect("a valid constant task");
+        spec.state_names =
+            ["cart_position", "pole_angle", "cart_velocity", "pole_angular_velocity"].map(String::from).to_vec();
+        spec.control_names = vec!["force".into()];
+        spec.u_max = Some(vec![30.0]);
+        // Upright: |θ| ≤ 0.5 rad (sin θ within 4 % of θ), the cart within ±2.4 m as in Gym.
+        spec.region = Some(vec![2.4, 0.5, 5.0, 5.0]);
+        spec
+    }
+}
+
+impl VectorField for CartPole {
+    fn n(&self) -> usize {
+        4
+    }
+    fn m(&self) -> usize {
+        1
+    }
+    fn f(&self, x: &[f64], u: &[f64], xdot: &mut [f64]) {
+        let (theta, p_dot, theta_dot) = (x[1], x[2], x[3]);
+        let (s, c) = theta.sin_cos();
+        let total = self.cart_mass + self.pole_mass;
+        let ml = self.pole_mass * self.half_length;
+        let temp = (u[0] + ml * theta_dot * theta_dot * s) / total;
+        let theta_acc =
+            (self.gravity * s - c * temp) / (self.half_length * (4.0 / 3.0 - self.pole_mass * c * c / total));
+        let p_acc = temp - ml * theta_acc * c / total;
+        xdot[0] = p_dot;
+        xdot[1] = theta_dot;
+        xdot[2] = p_acc;
+        xdot[3] = theta_acc;
+    }
+}
+
+/// ẋ = f(x, u) with u held, as an ODE.
+struct HeldControl<'a> {
+    field: &'a dyn VectorField,
+    u: &'a [f64],
+}
+
+impl OdeSystem for HeldControl<'_> {
+    fn dim(&self) -> usize {
+        self.field.n()
+    }
+    fn rhs(&mut self, _t: f64, y: &[f64], dydt: &mut [f64]) {
+        self.field.f(y, self.u, dydt);
+    }
+}
+
+/// The cart-pole behind the [`Simulator`] trait: Dopri5 (rtol 1e-9) between control changes.
+#[derive(Debug)]
+pub struct CartPoleSimulator {
+    plant: Arc<CartPole>,
+    spec: TaskSpec,
+    x: Vec<f64>,
+    u: Vec<f64>,
+    eval_seed: u64,
+}
+
+impl CartPoleSimulator {
+    /// The balancing task on `plant`; its evaluation set is drawn from `eval_seed`.
+    pub fn new(plant: CartPole, eval_seed: u64) -> Self {
+        Self { plant: Arc::new(plant), spec: CartPole::balancing_task(), x: vec![0.0; 4], u: vec![0.0], eval_seed }
+    }
+}
+
+impl Simulator for CartPoleSimulator {
+    fn name(&self) -> &str {
+        "cartpole"
+    }
+    fn spec(&self) -> &TaskSpec {
+        &self.spec
+    }
+    fn set_nominal_dt(&mut self, dt: f64) {
+        self.spec.dt = dt;
+    }
+    fn reset(&mut self, x0: &[f64]) {
+        self.x.copy_from_slice(x0);
+        self.u.fill(0.0);
+    }
+    fn set_control(&mut self, u: &[f64]) {
+        self.u.copy_from_slice(u);
+        self.spec.clip(&mut self.u);
+    }
+    fn advance(&mut self, h: f64) -> Result<()> {
+        if !(h > 0.0) {
+            return Ok(());
+        }
+        let mut sys = HeldControl { field: &*self.plant, u: &self.u };
+        integrate(&mut sys, &SolveOptions::dopri5(1e-9, 1e-11), 0.0, h, &mut self.x, &mut NoObserver)?;
+        Ok(())
+    }
+    fn state(&self) -> &[f64] {
+        &self.x
+    }
+    fn control(&self) -> &[f64] {
+        &self.u
+    }
+    fn derivative(&self) -> Vec<f64> {
+        let mut xdot = vec![0.0; 4];
+        self.plant.f(&self.x, &self.u, &mut xdot);
+        xdot
+    }
+    fn evaluator(&self) -> Option<Arc<dyn Evaluate>> {
+        Some(Arc::new(RolloutEvaluator::new(self.plant.clone(), self.spec.clone(), 32, self.eval_seed)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn energy_is_conserved_without_force() {
+        // No friction and no force: E = ½(M+m)ṗ² + m l ṗ θ̇ cos θ + ½(4/3) m l² θ̇² + m g l cos θ.
+        let cp = CartPole::default();
+        let energy = |x: &[f64]| {
+            let (m, l, total) = (cp.pole_mass, cp.half_length, cp.cart_mass + cp.pole_mass);
+            0.5 * total * x[2] * x[2]
+                + m * l * x[2] * x[3] * x[1].cos()
+                + 0.5 * (4.0 / 3.0) * m * l * l * x[3] * x[3]
+                + m * cp.gravity * l * x[1].cos()
+        };
+        let mut sim = CartPoleSimulator::new(cp, 0);
+        sim.reset(&[0.0, 0.3, 0.2, -0.1]);
+        let e0 = energy(sim.state());
+        let mut lowest = 0.0f64;
+        for _ in 0..100 {
+            sim.advance(0.03).unwrap();
+            lowest = lowest.max(sim.state()[1].abs());
+            assert!((energy(sim.state()) - e0).abs() < 1e-7, "{} vs {e0}", energy(sim.state()));
+        }
+        assert!(lowest > 3.0, "the unforced pole falls through the bottom, reached {lowest}");
+    }
+
+    #[test]
+    fn a_hanging_pole_oscillates_at_its_small_angle_frequency() {
+        // Around θ = π with the cart free: ω² = g / (l (4/3 − m cos²/(M+m))) (the linearisation).
+        let cp = CartPole::default();
+        let total = cp.cart_mass + cp.pole_mass;
+        let omega = (cp.gravity / (cp.half_length * (4.0 / 3.0 - cp.pole_mass / total))).sqrt();
+        let mut sim = CartPoleSimulator::new(cp, 0);
+        sim.reset(&[0.0, std::f64::consts::PI + 1e-4, 0.0, 0.0]);
+        let period = 2.0 * std::f64::consts::PI / omega;
+        sim.advance(period).unwrap();
+        assert!((sim.state()[1] - std::f64::consts::PI - 1e-4).abs() < 1e-7, "{}", sim.state()[1]);
+    }
+
+    #[test]
+    fn commands_are_clipped_to_the_declared_bound() {
+        let mut sim = CartPoleSimulator::new(CartPole::default(), 0);
+        sim.set_control(&[100.0]);
+        assert_eq!(sim.control(), &[30.0]);
+    }
+}

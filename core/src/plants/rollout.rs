@@ -1,0 +1,164 @@
+//! The true cost of a control law on any plant whose dynamics are known: noise-free rollouts
+//! from a fixed, seeded set of initial states (no closed form needed).
+
+use std::sync::Arc;
+
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{infinite_horizon_gain, linearise, VectorField};
+use crate::error::Result;
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::policy::{ControlLaw, LinearPolicy, Policy};
+use crate::simulator::{Evaluate, Evaluation, References};
+use crate::task::TaskSpec;
+
+/// Segments of [0, T] at whose ends the state deviation is checked.
+pub const EVAL_GRID: usize = 300;
+
+/// Evaluates laws by rolling them out on the true dynamics (Dopri5, rtol 1e-8), applied
+/// continuously and clipped to the plant's bounds, from `samples` seeded x0 of the task's
+/// distribution; the cost is the mean over them.
+#[derive(Debug, Clone)]
+pub struct RolloutEvaluator {
+    field: Arc<dyn VectorField>,
+    spec: TaskSpec,
+    x0: DMatrix<f64>,
+}
+
+/// The batch closed loop (X, c) of a law on the true dynamics.
+struct TrueLoop<'a> {
+    field: &'a dyn VectorField,
+    spec: &'a TaskSpec,
+    law: &'a ControlLaw,
+    batch: usize,
+    u: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+impl OdeSystem for TrueLoop<'_> {
+    fn dim(&self) -> usize {
+        (self.spec.n() + 1) * self.batch
+    }
+    fn rhs(&mut self, t: f64, y: &[f64], dydt: &mut [f64]) {
+        let n = self.spec.n();
+        let nb = n * self.batch;
+        let (dx, dc) = dydt.split_at_mut(nb);
+        for b in 0..self.batch {
+            let x = &y[b * n..(b + 1) * n];
+            self.law.control_into(t, x, &mut self.u, &mut self.scratch);
+            self.spec.clip(&mut self.u);
+            self.field.f(x, &self.u, &mut dx[b * n..(b + 1) * n]);
+            dc[b] = self.spec.cost.stage(x, &self.u);
+        }
+    }
+}
+
+impl RolloutEvaluator {
+    /// An evaluator of `spec` on `field` with `samples` x0 drawn from `seed`.
+    pub fn new(field: Arc<dyn VectorField>, spec: TaskSpec, samples: usize, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6576_616c_7365_7421);
+        let mut x0 = DMatrix::zeros(spec.n(), samples.max(1));
+        spec.x0.fill_columns(&mut x0, &mut rng);
+        Self { field, spec, x0 }
+    }
+
+    /// The evaluation set's initial states (columns).
+    pub fn initial_states(&self) -> &DMatrix<f64> {
+        &self.x0
+    }
+
+    /// The static gain of the true linearisation at the set point (the reference controller).
+    pub fn reference_gain(&self) -> Result<DMatrix<f64>> {
+        let cost = &self.spec.cost;
+        let (a, b) = linearise(&*self.field, cost.x_star.as_slice(), cost.u_star.as_slice());
+        infinite_horizon_gain(&a, &b, cost, 10.0)
+    }
+
+    fn rollout(&self, law: &ControlLaw) -> Result<Evaluation> {
+        let (n, batch) = (self.spec.n(), self.x0.ncols());
+        let mut sys = TrueLoop {
+            field: &*self.field,
+            spec: &self.spec,
+            law,
+            batch,
+            u: vec![0.0; self.spec.m()],
+            scratch: Vec::new(),
+        };
+        let mut y = self.x0.as_slice().to_vec();
+        y.resize(sys.dim(), 0.0);
+        let mut worst = vec![0.0f64; n];
+        let opts = SolveOptions::dopri5(1e-8, 1e-10);
+        let horizon = self.spec.horizon;
+        for k in 0..EVAL_GRID {
+            let (t0, t1) = (horizon * k as f64 / EVAL_GRID as f64, horizon * (k + 1) as f64 / EVAL_GRID as f64);
+            integrate(&mut sys, &opts, t0, t1, &mut y, &mut NoObserver)?;
+            for b in 0..batch {
+                for (i, w) in worst.iter_mut().enumerate() {
+                    *w = w.max((y[b * n + i] - self.spec.cost.x_star[i]).abs());
+                }
+            }
+        }
+        let cost = y[n * batch..].iter().sum::<f64>() / batch as f64;
+        Ok(Evaluation { cost: if cost.is_finite() { cost } else { f64::INFINITY }, max_deviation: Some(worst) })
+    }
+}
+
+impl Evaluate for RolloutEvaluator {
+    fn evaluate(&self, law: &ControlLaw) -> Evaluation {
+        self.rollout(law).unwrap_or(Evaluation { cost: f64::INFINITY, max_deviation: None })
+    }
+
+    fn references(&self) -> Result<References> {
+        let (n, m) = (self.spec.n(), self.spec.m());
+        let zero = self.rollout(&ControlLaw::zero(n, m))?.cost;
+        // u = u* + K(x − x*) = Kx + (u* − Kx*): an affine policy.
+        let k = self.reference_gain()?;
+        let cost = &self.spec.cost;
+        let k0 = &cost.u_star - &k * &cost.x_star;
+        let mut policy = LinearPolicy::zeros(n, m, true)?;
+        let params = policy.params_mut();
+        params[..m * n].copy_from_slice(k.as_slice());
+        params[m * n..].copy_from_slice(k0.as_slice());
+        let reference = self.rollout(&ControlLaw::Feedback(Box::new(policy)))?.cost;
+        Ok(References { optimum: None, static_optimum: None, zero_cost: Some(zero), reference_cost: Some(reference) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lqr::LqrTask;
+    use crate::task::{InitialDistribution, QuadraticCost};
+
+    #[derive(Debug)]
+    struct Linear(LqrTask);
+    impl VectorField for Linear {
+        fn n(&self) -> usize {
+            self.0.n()
+        }
+        fn m(&self) -> usize {
+            self.0.m()
+        }
+        fn f(&self, x: &[f64], u: &[f64], xdot: &mut [f64]) {
+            xdot.copy_from_slice(&self.0.derivative(x, u));
+        }
+    }
+
+    #[test]
+    fn rollouts_of_a_linear_plant_match_the_closed_form_cost() {
+        // Many rollouts from N(0, I) estimate E[J] = the Van Loan closed form.
+        let task = LqrTask::random(3, 2, 11).unwrap();
+        let k = DMatrix::from_fn(2, 3, |i, j| -0.5 * ((i + 2 * j) as f64 % 3.0));
+        let exact = crate::lqr::linear_policy_cost(&task, &k);
+        let cost = QuadraticCost::at_origin(task.q.clone(), task.r.clone());
+        let spec = TaskSpec::new(task.horizon, cost, InitialDistribution::standard_normal(3), 0.01).unwrap();
+        let eval = RolloutEvaluator::new(Arc::new(Linear(task)), spec, 4000, 3);
+        let mut policy = LinearPolicy::zeros(3, 2, false).unwrap();
+        policy.params_mut().copy_from_slice(k.as_slice());
+        let got = eval.evaluate(&ControlLaw::Feedback(Box::new(policy))).cost;
+        // E[xᵀPx] over 4000 draws: relative standard error of a quadratic form ≈ √(2/4000)·…
+        assert!((got - exact).abs() < 0.05 * exact, "{got} vs {exact}");
+    }
+}

@@ -1,0 +1,157 @@
+//! `timeless-exp plants`: the learners on the nonlinear cart-pole, against the LQR gain of its
+//! true linearisation (the reference cost), in process.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use rayon::prelude::*;
+use timeless_core::environment::{Environment, EpisodeSeeds};
+use timeless_core::intervals::IntervalDistribution;
+use timeless_core::learner::{Learner, LearnerArgs, LearnerConfig, Method, ModelKind};
+use timeless_core::plants::{CartPole, CartPoleSimulator};
+use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
+use timeless_core::simulator::Simulator;
+
+use crate::cli::UsageError;
+
+/// Flags of `timeless-exp plants`.
+#[derive(Debug, Args)]
+pub struct PlantsArgs {
+    /// Seeds (each: the x0 stream, the schedule, exploration and the learner's own randomness).
+    #[arg(long, default_value_t = 3)]
+    seeds: usize,
+    /// Episodes per run.
+    #[arg(long, default_value_t = 30)]
+    episodes: usize,
+    /// Interval error rate e of U[dt/e, dt·e] (dt = the cart-pole's 20 ms).
+    #[arg(long, default_value_t = 2.0)]
+    err: f64,
+    /// Methods.
+    #[arg(long, value_enum, default_value = "ct,dt,ce", value_delimiter = ',')]
+    methods: Vec<Method>,
+    /// CT's dynamics models to compare (`affine`, `mlp:H`); DT and CE always fit affine models.
+    #[arg(long, default_value = "affine,mlp:32", value_delimiter = ',')]
+    models: Vec<String>,
+    /// Output folder (results.json, results.csv, figures).
+    #[arg(long, default_value = "out/plants")]
+    out: PathBuf,
+    /// The learner's settings.
+    #[command(flatten)]
+    learner: LearnerArgs,
+}
+
+struct Cell {
+    method: Method,
+    model: ModelKind,
+    seed: u64,
+}
+
+/// Runs the grid and writes results.json (the summary names eval / reference per cell).
+pub fn run(args: &PlantsArgs) -> Result<()> {
+    if args.seeds == 0 || args.episodes == 0 {
+        return Err(UsageError::new(if args.seeds == 0 { "seeds" } else { "episodes" }, "must be at least 1").into());
+    }
+    let intervals = IntervalDistribution::new(timeless_core::intervals::IntervalKind::Uniform, 0.02, args.err)?;
+    let models: Vec<ModelKind> = args
+        .models
+        .iter()
+        .map(|m| m.parse())
+        .collect::<Result<_, _>>()
+        .map_err(|e: timeless_core::CoreError| UsageError::new("models", e.to_string()))?;
+    let mut template = LearnerConfig::new(Method::Ct, intervals);
+    args.learner.apply(&mut template)?;
+    let mut cells = Vec::new();
+    for &method in &args.methods {
+        let kinds: Vec<ModelKind> = if method == Method::Ct { models.clone() } else { vec![ModelKind::Affine] };
+        for model in kinds {
+            for seed in 0..args.seeds as u64 {
+                cells.push(Cell { method, model, seed });
+            }
+        }
+    }
+    let bar = crate::grid::bar((cells.len() * args.episodes) as u64, "episodes");
+    let runs = cells
+        .par_iter()
+        .map(|cell| {
+            let config = LearnerConfig { method: cell.method, model: cell.model, seed: cell.seed, ..template.clone() };
+            run_one(config, cell.seed, args.episodes, &bar)
+                .with_context(|| format!("{} {} seed {}", cell.method.name(), cell.model.name(), cell.seed))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    bar.finish();
+    let results = ExperimentResults { experiment: "plants".into(), runs };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    crate::results::write_all(&results, &args.out)?;
+    print_summary(&results);
+    Ok(())
+}
+
+fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::ProgressBar) -> Result<RunResult> {
+    let sim = CartPoleSimulator::new(CartPole::default(), seed);
+    let task = sim.spec().clone();
+    let mut env = Environment::from_simulator(Box::new(sim))?;
+    let refs = env.references()?;
+    let (method, model, intervals) = (config.method, config.model, config.intervals);
+    let mut learner = Learner::new(config, task)?;
+    let mut out = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
+        let evaluation = env.evaluate(&learner.control_law());
+        out.push(EpisodeResult {
+            episode: out.len(),
+            eval_cost: evaluation.cost,
+            train_seconds: 0.0,
+            zoh_eval_cost: None,
+            max_deviation: evaluation.max_deviation,
+        });
+        bar.inc(1);
+    }
+    Ok(RunResult {
+        method: method.name().into(),
+        n: 4,
+        m: 1,
+        dt: intervals.dt,
+        err: intervals.err,
+        intervals: intervals.kind.to_string(),
+        seed,
+        simulator: "cartpole".into(),
+        model: model.name(),
+        optimum: refs.optimum,
+        static_optimum: refs.static_optimum,
+        zero_cost: refs.zero_cost,
+        reference_cost: refs.reference_cost,
+        episodes: out,
+    })
+}
+
+/// Per (method, model): the median over seeds of the final eval / reference, and whether the
+/// pole stayed within ±0.2 rad for every x0 of the evaluation set.
+pub fn print_summary(results: &ExperimentResults) {
+    let mut keys: Vec<(String, String, String)> =
+        results.runs.iter().map(|r| (r.simulator.clone(), r.method.clone(), r.model.clone())).collect();
+    keys.sort();
+    keys.dedup();
+    println!("| plant | method | model | final eval / reference (median) | per seed | best of 30 (median) | max pole angle (rad, worst seed) |");
+    println!("|---|---|---|---|---|---|---|");
+    for (plant, method, model) in keys {
+        let runs: Vec<&RunResult> =
+            results.runs.iter().filter(|r| (&r.simulator, &r.method, &r.model) == (&plant, &method, &model)).collect();
+        let finals: Vec<f64> = runs.iter().map(|r| r.final_ratio()).collect();
+        let best: Vec<f64> = runs
+            .iter()
+            .map(|r| r.episodes.iter().map(|e| e.eval_cost / r.reference()).fold(f64::INFINITY, f64::min))
+            .collect();
+        let angle = runs
+            .iter()
+            .filter_map(|r| r.episodes.last().and_then(|e| e.max_deviation.as_ref()).map(|d| d[1]))
+            .fold(0.0f64, f64::max);
+        let per_seed: Vec<String> = finals.iter().map(|v| format!("{v:.3}")).collect();
+        println!(
+            "| {plant} | {method} | {model} | {:.3} | {} | {:.3} | {angle:.3} |",
+            crate::results::median(finals.iter().copied()),
+            per_seed.join(", "),
+            crate::results::median(best.iter().copied())
+        );
+    }
+}
