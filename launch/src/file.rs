@@ -75,7 +75,8 @@ pub const DEFAULT_MAX_RESTARTS: u32 = 3;
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LaunchSpec {
-    /// Run name (runs/<name>-<timestamp>/).
+    /// Run name (runs/<name>-<timestamp>/); default: the launch file's stem.
+    #[serde(default)]
     pub name: String,
     /// Namespace (default: the name).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -203,7 +204,18 @@ impl LaunchSpec {
 
     /// Parses and checks launch-file text.
     pub fn parse(text: &str) -> Result<LaunchFile> {
-        let raw: Self = toml::from_str(text).map_err(|e| UsageError::new("launch file", e.to_string()))?;
+        Self::parse_named(text, "")
+    }
+
+    /// Parses and checks launch-file text; `default_name` names a run whose file has no `name`.
+    pub fn parse_named(text: &str, default_name: &str) -> Result<LaunchFile> {
+        let mut raw: Self = toml::from_str(text).map_err(|e| UsageError::new("launch file", e.to_string()))?;
+        if raw.name.is_empty() {
+            raw.name = default_name.to_string();
+        }
+        if raw.name.is_empty() {
+            return Err(UsageError::new("name", "a launch file needs a name").into());
+        }
         raw.check()
     }
 
@@ -282,7 +294,8 @@ impl LaunchFile {
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| UsageError::new("launch file", format!("cannot read {}: {e}", path.display())))?;
-        LaunchSpec::parse(&text).with_context(|| format!("in {}", path.display()))
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        LaunchSpec::parse_named(&text, &stem).with_context(|| format!("in {}", path.display()))
     }
 }
 

@@ -140,3 +140,40 @@ fn key_expressions_live_under_one_namespace() {
         assert!(Keys::new(bad).is_err(), "{bad:?} accepted");
     }
 }
+
+/// docs/plant-contract.md's example payloads decode to the message each heading names.
+#[test]
+fn the_contract_documents_payloads_that_decode() {
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/plant-contract.md")).unwrap();
+    let mut checked = 0;
+    let mut kind = String::new();
+    let mut lines = doc.lines();
+    while let Some(line) = lines.next() {
+        if let Some(h) = line.strip_prefix("### `") {
+            // `key (Type)`, `key (reply: Type)` or `key (Type, variant)`.
+            let inside = h.split_once('(').map_or("", |(_, rest)| rest.trim_end_matches(")`"));
+            let typed = inside.rsplit(": ").next().unwrap_or("");
+            kind = typed.split(',').next().unwrap_or("").trim().to_string();
+        }
+        if line == "```hex" {
+            let hex = lines.next().unwrap();
+            let bytes: Vec<u8> =
+                (0..hex.len()).step_by(2).map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap()).collect();
+            let ok = match kind.as_str() {
+                "EpisodeRequest" => decode::<EpisodeRequest>(&bytes).is_ok(),
+                "PlantSpec" => decode::<PlantSpec>(&bytes).is_ok(),
+                "EpisodeEvent" => decode::<EpisodeEvent>(&bytes).is_ok(),
+                "Schedule" => decode::<Schedule>(&bytes).is_ok(),
+                "PlantState" => decode::<PlantState>(&bytes).is_ok(),
+                "Command" => decode::<Command>(&bytes).is_ok(),
+                "PolicyMsg" => decode::<PolicyMsg>(&bytes).is_ok(),
+                "Eval" => decode::<Eval>(&bytes).is_ok(),
+                "Heartbeat" => decode::<Heartbeat>(&bytes).is_ok(),
+                other => panic!("the contract names an unknown message `{other}`"),
+            };
+            assert!(ok, "the documented {kind} payload does not decode");
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 9, "every message of the contract has an example");
+}
