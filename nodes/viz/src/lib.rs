@@ -55,7 +55,15 @@ pub fn run(config: VizConfig) -> Result<()> {
     shell.subscribe::<PolicyMsg>(&keys.policy(), VizIn::Policy)?;
     shell.subscribe::<LearnerReport>(&keys.report(), VizIn::Report)?;
     shell.watch_peers()?;
-    let mut machine = VizMachine::new();
+    // Series are labelled with the plant's names; a cart-pole is drawn (a plant that never
+    // answers leaves the generic labels).
+    let mut machine = match shell.plant_spec() {
+        Ok(spec) => VizMachine::for_plant(&spec),
+        Err(e) => {
+            tracing::warn!("no plant spec, generic labels: {e:#}");
+            VizMachine::new()
+        }
+    };
     let mut failures = 0u64;
     let result = shell.run(&mut machine, |record, _io| {
         // A sink that fails (a viewer gone) must not stop the recording of the others.

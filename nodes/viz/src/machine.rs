@@ -66,6 +66,18 @@ pub enum Record {
         /// Counts per bin.
         counts: Vec<f64>,
     },
+    /// The cart-pole drawn in 2D: the cart a box at `cart` (m), the pole a line at `angle`
+    /// (rad from upright).
+    CartPole {
+        /// Entity path (one per episode).
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// Cart position.
+        cart: f64,
+        /// Pole angle.
+        angle: f64,
+    },
     /// A line of text (policy versions, node events).
     Text {
         /// Entity path.
@@ -99,6 +111,9 @@ struct EpisodeTrace {
 /// The viz node's machine.
 #[derive(Debug, Default)]
 pub struct VizMachine {
+    state_names: Vec<String>,
+    control_names: Vec<String>,
+    cart_pole: bool,
     styled: BTreeMap<String, ()>,
     traces: BTreeMap<u64, EpisodeTrace>,
     rejected: u64,
@@ -122,6 +137,16 @@ impl VizMachine {
         Self::default()
     }
 
+    /// A machine that labels series with the plant's names, and draws a cart-pole plant.
+    pub fn for_plant(spec: &timeless_msgs::PlantSpec) -> Self {
+        Self {
+            state_names: spec.state_names.clone(),
+            control_names: spec.control_names.clone(),
+            cart_pole: spec.simulator.contains("cartpole") && spec.n == 4 && spec.m == 1,
+            ..Self::default()
+        }
+    }
+
     fn style(&mut self, path: &str, name: &str, color: [u8; 4], out: &mut Vec<Record>) {
         if self.styled.insert(path.to_string(), ()).is_none() {
             out.push(Record::Style { path: path.into(), name: name.into(), color });
@@ -132,13 +157,19 @@ impl VizMachine {
         let stamp = Stamp { sim_time: Some(s.t), episode: s.episode, wall_ns: s.header.wall_time_ns };
         for (i, v) in s.x.iter().enumerate() {
             let path = format!("state/ep{:03}/x{i}", s.episode);
-            self.style(&path, &format!("x{i}"), PALETTE[i % PALETTE.len()], out);
+            let name = self.state_names.get(i).cloned().unwrap_or_else(|| format!("x{i}"));
+            self.style(&path, &name, PALETTE[i % PALETTE.len()], out);
             out.push(Record::Scalar { path, stamp, value: *v });
         }
         for (i, v) in s.u.iter().enumerate() {
             let path = format!("control/ep{:03}/u{i}", s.episode);
-            self.style(&path, &format!("u{i}"), PALETTE[i % PALETTE.len()], out);
+            let name = self.control_names.get(i).cloned().unwrap_or_else(|| format!("u{i}"));
+            self.style(&path, &name, PALETTE[i % PALETTE.len()], out);
             out.push(Record::Scalar { path, stamp, value: *v });
+        }
+        if self.cart_pole && s.x.len() == 4 {
+            let path = format!("cartpole/ep{:03}", s.episode);
+            out.push(Record::CartPole { path, stamp, cart: s.x[0], angle: s.x[1] });
         }
         if s.x.len() >= 2 {
             let trace = self.traces.entry(s.episode).or_default();

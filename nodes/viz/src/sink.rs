@@ -89,6 +89,7 @@ pub fn blueprint() -> Blueprint {
     ]);
     let right = Vertical::new([
         Spatial2DView::new("phase portrait (x0, x1)").with_origin("/phase").into(),
+        Spatial2DView::new("cart-pole (cart-pole plants only)").with_origin("/cartpole").into(),
         BarChartView::new("control interval histogram").with_origin("/timing/interval_histogram").into(),
         TimeSeriesView::new("latency and interval").with_origin("/timing").into(),
     ]);
@@ -133,6 +134,21 @@ pub fn log(rec: &RecordingStream, record: &Record) -> Result<()> {
         Record::Bars { path, stamp: s, counts } => {
             stamp(rec, s);
             rec.log(path.as_str(), &rerun::BarChart::new(counts.clone()))
+        }
+        Record::CartPole { path, stamp: s, cart, angle } => {
+            stamp(rec, s);
+            // A 0.4 × 0.2 m cart on the track, a 1 m pole from its top (θ from upright).
+            let (x, a) = (*cart as f32, *angle as f32);
+            let top = [x, 0.1];
+            let tip = [x + a.sin(), 0.1 + a.cos()];
+            rec.log(format!("{path}/cart").as_str(), &rerun::Boxes2D::from_centers_and_sizes([[x, 0.0]], [[0.4, 0.2]]))
+                .and_then(|()| rec.log(format!("{path}/pole").as_str(), &rerun::LineStrips2D::new([[top, tip]])))
+                .and_then(|()| {
+                    rec.log(
+                        format!("{path}/track").as_str(),
+                        &rerun::LineStrips2D::new([[[-2.4f32, -0.1], [2.4, -0.1]]]),
+                    )
+                })
         }
         Record::Text { path, stamp: s, text } => {
             stamp(rec, s);
