@@ -1,0 +1,1 @@
+"""A MuJoCo cart-pole behind timeless' plant contract (docs/plant-contract.md)."""
