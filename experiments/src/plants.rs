@@ -13,6 +13,10 @@ use timeless_core::plants::{CartPole, CartPoleSimulator};
 use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
 use timeless_core::simulator::Simulator;
 
+use std::process::Command;
+
+use timeless_launch::{Clock, LaunchSpec};
+
 use crate::cli::UsageError;
 
 /// Flags of `timeless-exp plants`.
@@ -33,9 +37,17 @@ pub struct PlantsArgs {
     /// CT's dynamics models to compare (`affine`, `mlp:H`); DT and CE always fit affine models.
     #[arg(long, default_value = "affine,mlp:32", value_delimiter = ',')]
     models: Vec<String>,
-    /// Output folder (results.json, results.csv, figures).
+    /// Output folder (results.json, results.csv).
     #[arg(long, default_value = "out/plants")]
     out: PathBuf,
+    /// Run every cell over the real processes (sim time, through timeless-launch) instead of in
+    /// process.
+    #[arg(long)]
+    stack: bool,
+    /// With --stack: the plant command to run instead of `timeless-plant --simulator cartpole`
+    /// (e.g. `.venv/bin/timeless-plant-mujoco`).
+    #[arg(long, requires = "stack")]
+    plant_command: Option<String>,
     /// The learner's settings.
     #[command(flatten)]
     learner: LearnerArgs,
@@ -70,6 +82,28 @@ pub fn run(args: &PlantsArgs) -> Result<()> {
             }
         }
     }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    if args.stack {
+        let runs = cells
+            .iter()
+            .enumerate()
+            .map(|(i, cell)| {
+                eprintln!(
+                    "[{}/{}] {} {} seed {}",
+                    i + 1,
+                    cells.len(),
+                    cell.method.name(),
+                    cell.model.name(),
+                    cell.seed
+                );
+                over_the_stack(args, cell)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let results = ExperimentResults { experiment: "plants-stack".into(), runs };
+        crate::results::write_all(&results, &args.out)?;
+        print_summary(&results);
+        return Ok(());
+    }
     let bar = crate::grid::bar((cells.len() * args.episodes) as u64, "episodes");
     let runs = cells
         .par_iter()
@@ -81,10 +115,45 @@ pub fn run(args: &PlantsArgs) -> Result<()> {
         .collect::<Result<Vec<_>>>()?;
     bar.finish();
     let results = ExperimentResults { experiment: "plants".into(), runs };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     crate::results::write_all(&results, &args.out)?;
     print_summary(&results);
     Ok(())
+}
+
+/// One cell as a sim-time stack: the same seeds for every node, the plant swapped by its table.
+fn over_the_stack(args: &PlantsArgs, cell: &Cell) -> Result<RunResult> {
+    let seed = cell.seed as i64;
+    let name = format!("{}-{}-s{}", cell.method.name(), cell.model.name().replace(':', ""), cell.seed);
+    let dir = args.out.join("stack");
+    std::fs::create_dir_all(&dir)?;
+    let mut spec = LaunchSpec::new(&name, Clock::Sim).with_viz(false);
+    spec = match &args.plant_command {
+        Some(command) => spec.set("plant", "command", command.as_str()),
+        None => spec.set("plant", "simulator", "cartpole"),
+    };
+    let file = dir.join(format!("{name}.toml"));
+    spec.set("plant", "seed", seed)
+        .set("perception", "err", args.err)
+        .set("perception", "seed", seed)
+        .set("controller", "seed", seed)
+        .set("learner", "method", cell.method.name())
+        .set("learner", "model", cell.model.name().as_str())
+        .set("learner", "episodes", args.episodes as i64)
+        .set("learner", "seed", seed)
+        .write(&file)?;
+    let ns = format!("plants-{}-{name}", std::process::id());
+    let output = Command::new(crate::stack::launcher()?)
+        .arg(&file)
+        .args(["--ns", &ns, "--runs-dir"])
+        .arg(dir.join("runs"))
+        .output()
+        .context("running timeless-launch")?;
+    std::fs::write(dir.join(format!("{name}.log")), [output.stdout.as_slice(), output.stderr.as_slice()].concat())?;
+    if !output.status.success() {
+        anyhow::bail!("{name} failed ({}); see {}", output.status, dir.join(format!("{name}.log")).display());
+    }
+    let one = crate::results::read(&dir.join("runs/latest/results.json"))?;
+    one.runs.into_iter().next().ok_or_else(|| anyhow::anyhow!("{name}: empty results"))
 }
 
 fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::ProgressBar) -> Result<RunResult> {

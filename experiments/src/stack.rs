@@ -11,7 +11,7 @@ use crate::grid::GridSpec;
 use crate::results::{ExperimentResults, RunResult};
 
 /// The launcher next to this executable, built first when run under `cargo run`.
-fn launcher() -> Result<PathBuf> {
+pub(crate) fn launcher() -> Result<PathBuf> {
     let dir =
         std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?;
     let bin = dir.join("timeless-launch");

@@ -34,3 +34,102 @@ fn the_cart_pole_learns_in_sim_time_against_its_linearisation_reference() {
     assert!(angle < 0.2, "the pole left ±0.2 rad: {angle}");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
+
+/// The MuJoCo plant, installed into the workspace's .venv by the README's set-up.
+fn mujoco_plant() -> std::path::PathBuf {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/timeless-plant-mujoco");
+    assert!(
+        path.exists(),
+        "{} is missing: python3 -m venv .venv && .venv/bin/pip install ./nodes/plant-mujoco",
+        path.display()
+    );
+    path
+}
+
+fn check(plant: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(bin_dir().join("timeless-plant-check"))
+        .arg("--")
+        .args(plant)
+        .output()
+        .expect("running timeless-plant-check");
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+#[test]
+fn every_plant_keeps_the_contract() {
+    let plant = bin_dir().join("timeless-plant");
+    let mujoco = mujoco_plant();
+    for command in [
+        vec![plant.to_str().unwrap()],
+        vec![plant.to_str().unwrap(), "--simulator", "cartpole"],
+        vec![mujoco.to_str().unwrap()],
+    ] {
+        let (ok, out) = check(&command);
+        assert!(ok, "{command:?}:\n{out}");
+        assert_eq!(out.matches("PASS").count(), 8, "{out}");
+    }
+}
+
+#[test]
+fn a_process_that_does_not_keep_the_contract_fails_the_check() {
+    let out = std::process::Command::new(bin_dir().join("timeless-plant-check"))
+        .args(["--spec-timeout", "2", "--", "sh", "-c", "sleep 20", "sh"])
+        .output()
+        .expect("running timeless-plant-check");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains("FAIL  spec answered and well-formed"), "{text}");
+}
+
+#[test]
+fn the_mujoco_cart_pole_learns_in_sim_time() {
+    let (dir, ns) = scratch("mujoco");
+    let spec = LaunchSpec::new("mujoco", Clock::Sim)
+        .with_viz(false)
+        .set("plant", "command", mujoco_plant().to_str().unwrap())
+        .set("perception", "err", 2.0)
+        .set("learner", "episodes", 5);
+    let file = write_launch(&dir, &spec);
+    run_to_end(&file, &ns, &dir.join("runs"), &[]);
+    let rows = eval_rows(&dir.join("runs"));
+    assert_eq!(rows.len(), 5);
+    assert!(rows[4].0 < rows[0].0, "eval_cost did not improve: {rows:?}");
+    let results = std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap();
+    assert!(results.contains("\"simulator\": \"mujoco-cartpole\""), "{results}");
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
+
+/// A plant that answers `plant/spec` with bytes that are not a PlantSpec.
+const BROKEN_PLANT: &str = r#"
+import sys, time, zenoh
+args = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--") and "=" in a)
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("connect/endpoints", '["%s"]' % args["connect"])
+s = zenoh.open(conf)
+root = "timeless/%s" % args["ns"]
+q = s.declare_queryable(root + "/plant/spec", lambda query: query.reply(query.key_expr, b"\xa1\x61n\x61x"))
+t = s.liveliness().declare_token(root + "/alive/plant")
+time.sleep(60)
+"#;
+
+#[test]
+fn a_plant_with_a_malformed_spec_is_reported_by_name() {
+    let (dir, ns) = scratch("brokenspec");
+    let python = mujoco_plant().with_file_name("python");
+    let spec = LaunchSpec::new("brokenspec", Clock::Sim)
+        .with_viz(false)
+        .set("plant", "command", vec![python.to_str().unwrap(), "-c", BROKEN_PLANT])
+        .set("plant", "restart", "never")
+        .set("perception", "restart", "never")
+        .set("controller", "restart", "never")
+        .set("learner", "restart", "never");
+    let file = write_launch(&dir, &spec);
+    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &[]);
+    let status = run.finish(std::time::Duration::from_secs(60));
+    let out = run.output();
+    assert!(!status.success(), "{out}");
+    assert!(out.contains("plant/spec answered with a malformed reply"), "{out}");
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
