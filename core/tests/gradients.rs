@@ -324,3 +324,41 @@ fn the_adjoint_through_an_mlp_model_matches_finite_differences() {
         assert!((fd - grad[k]).abs() < 1e-5 * (1.0 + fd.abs()), "param {k}: fd {fd} vs adjoint {}", grad[k]);
     }
 }
+
+#[test]
+fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
+    // g = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*) with x*, u* away from the origin.
+    let (task, model, x0) = problem(3, 2, 41);
+    let cost = timeless_core::task::QuadraticCost {
+        q: task.q.clone(),
+        r: task.r.clone(),
+        x_star: nalgebra::DVector::from_vec(vec![0.5, -0.25, 1.0]),
+        u_star: nalgebra::DVector::from_vec(vec![0.3, -0.7]),
+    };
+    let mut policy = LinearPolicy::zeros(3, 2, true).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    for p in policy.params_mut() {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        *p = 0.3 * z;
+    }
+    let opts = SolveOptions::dopri5(1e-10, 1e-12);
+    let cost_of = |p: &LinearPolicy| {
+        let mut closed = ClosedLoopCost::for_cost(&model, p, &cost, x0.ncols(), 1.0 / x0.ncols() as f64);
+        let mut grad = vec![0.0; p.params().len()];
+        let report = AdjointGradient::new(opts).gradient(&mut closed, &x0, 0.7, &mut grad).unwrap();
+        (report.cost, grad)
+    };
+    let (_, grad) = cost_of(&policy);
+    for k in 0..grad.len() {
+        let (mut plus, mut minus) = (policy.clone(), policy.clone());
+        plus.params_mut()[k] += 1e-6;
+        minus.params_mut()[k] -= 1e-6;
+        let fd = (cost_of(&plus).0 - cost_of(&minus).0) / 2e-6;
+        assert!((fd - grad[k]).abs() < 1e-5 * (1.0 + fd.abs()), "param {k}: fd {fd} vs adjoint {}", grad[k]);
+    }
+    // The set point matters: the same loop around the origin costs something else.
+    let mut origin = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, x0.ncols(), 1.0 / x0.ncols() as f64);
+    let mut g = vec![0.0; policy.params().len()];
+    let at_origin = AdjointGradient::new(opts).gradient(&mut origin, &x0, 0.7, &mut g).unwrap().cost;
+    assert!((at_origin - cost_of(&policy).0).abs() > 1e-3);
+}

@@ -129,3 +129,41 @@ fn bad_input_is_a_typed_error_never_a_panic() {
         Err(CoreError::InvalidDimension { field: "batch", .. })
     ));
 }
+
+/// The cart-pole's true linearisation from K = 0: with the damping homotopy the policy step
+/// reaches the LQR gain's neighbourhood; plain Adam stalls at gains that never balance it.
+#[test]
+fn annealing_a_damping_stabilises_an_unstable_plant_from_zero_gain() {
+    use rand::SeedableRng;
+    use timeless_core::gradient::AdjointGradient;
+    use timeless_core::learner::PolicyStep;
+    use timeless_core::model::AffineModel;
+    use timeless_core::ode::{PiController, SolveOptions, StepControl, DOPRI5};
+    use timeless_core::plants::{infinite_horizon_gain, linearise, CartPole};
+    use timeless_core::policy::{LinearPolicy, Policy};
+    let task = CartPole::balancing_task();
+    let (a, b) = linearise(&CartPole::default(), &[0.0; 4], &[0.0]);
+    let reference = infinite_horizon_gain(&a, &b, &task.cost, 10.0).unwrap();
+    let model = AffineModel::new(a, b);
+    let mut pi = PiController::new(1e-6, 1e-8);
+    pi.max_steps = 10_000;
+    let opts = SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(pi) };
+    let learn = |anneal: bool| {
+        let mut policy = LinearPolicy::zeros(4, 1, false).unwrap();
+        let mut step = PolicyStep::new(Box::new(AdjointGradient::new(opts)), 4, 0.3);
+        step.anneal = anneal;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut cost = 0.0;
+        for episode in 0..10 {
+            cost =
+                step.improve(&model, &mut policy, &task, 8, 50, 0.3 / (1.0 + episode as f64 / 30.0), &mut rng).unwrap();
+        }
+        (cost, policy.params().to_vec())
+    };
+    let (annealed, gain) = learn(true);
+    let (plain, _) = learn(false);
+    assert!(annealed < 0.2, "annealed model cost {annealed}, gain {gain:?}");
+    assert!(plain > 10.0 * annealed, "plain Adam reached {plain} (annealed {annealed})");
+    // The pole-angle gain approaches the LQR gain's.
+    assert!(gain[1] > 0.5 * reference[(0, 1)], "{gain:?} vs {reference}");
+}

@@ -17,8 +17,8 @@ pub struct PolicyStep {
     grad: Vec<f64>,
     /// Steps whose gradient failed (diverging model rollouts) and were skipped, in total.
     pub skipped: usize,
-    /// Continuous-time models: anneal a damping σ → 0 over the first half of the steps when
-    /// the current policy does not stabilise the model's linear part.
+    /// Continuous-time models: anneal a damping σ → 0 over the first half of the steps when,
+    /// under the current policy, the model's linear part grows more than tenfold over T.
     pub anneal: bool,
 }
 
@@ -70,10 +70,11 @@ impl PolicyStep {
         let mut x0 = DMatrix::zeros(n, batch);
         let mut total = 0.0;
         let mut used = 0usize;
-        let sigma0 = if self.anneal {
-            instability(model, &*policy).map_or(0.0, |a| if a > 0.0 { a + 1.0 } else { 0.0 })
-        } else {
-            0.0
+        // Only a policy under which the model grows more than tenfold over the horizon is
+        // annealed: a finite-horizon optimum may itself be mildly unstable.
+        let sigma0 = match instability(model, &*policy) {
+            Some(a) if self.anneal && a * task.horizon > 10f64.ln() => a + 1.0,
+            _ => 0.0,
         };
         let half = (steps / 2).max(1);
         for i in 0..steps {
