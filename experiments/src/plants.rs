@@ -165,12 +165,12 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::P
     let mut learner = Learner::new(config, task)?;
     let mut out = Vec::with_capacity(episodes);
     for _ in 0..episodes {
-        learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
+        let outcome = learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
         let evaluation = env.evaluate(&learner.control_law());
         out.push(EpisodeResult {
-            episode: out.len(),
+            episode: outcome.episode,
             eval_cost: evaluation.cost,
-            train_seconds: 0.0,
+            train_seconds: outcome.train_seconds,
             zoh_eval_cost: None,
             max_deviation: evaluation.max_deviation,
         });
@@ -201,8 +201,8 @@ pub fn print_summary(results: &ExperimentResults) {
         results.runs.iter().map(|r| (r.simulator.clone(), r.method.clone(), r.model.clone())).collect();
     keys.sort();
     keys.dedup();
-    println!("| plant | method | model | final eval / reference (median) | per seed | best of 30 (median) | max pole angle (rad, worst seed) |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| plant | method | model | final eval / reference (median) | per seed | best episode (median) | max pole angle (rad, worst seed) | train s/episode (median) |");
+    println!("|---|---|---|---|---|---|---|---|");
     for (plant, method, model) in keys {
         let runs: Vec<&RunResult> =
             results.runs.iter().filter(|r| (&r.simulator, &r.method, &r.model) == (&plant, &method, &model)).collect();
@@ -217,10 +217,11 @@ pub fn print_summary(results: &ExperimentResults) {
             .fold(0.0f64, f64::max);
         let per_seed: Vec<String> = finals.iter().map(|v| format!("{v:.3}")).collect();
         println!(
-            "| {plant} | {method} | {model} | {:.3} | {} | {:.3} | {angle:.3} |",
+            "| {plant} | {method} | {model} | {:.3} | {} | {:.3} | {angle:.3} | {:.3} |",
             crate::results::median(finals.iter().copied()),
             per_seed.join(", "),
-            crate::results::median(best.iter().copied())
+            crate::results::median(best.iter().copied()),
+            crate::results::median(runs.iter().map(|r| r.mean_train_seconds()))
         );
     }
 }

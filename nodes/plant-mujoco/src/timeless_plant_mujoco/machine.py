@@ -39,7 +39,6 @@ class PlantMachine:
         self.shutdown = False
         self.seq = 0
         self.out = []
-        self.eval_set = sim.evaluation_set(seed)
 
     def reject(self, what):
         self.rejected += 1
@@ -202,8 +201,8 @@ class PlantMachine:
 
     # Evaluation -----------------------------------------------------------------------------
 
-    def handle_policy(self, version, law):
-        """Returns a job (a function to run off the loop) or None."""
+    def handle_policy(self, version, payload):
+        """Returns a job for the evaluator process, or None."""
         if self.version is not None and version not in (self.version, self.version + 1):
             return self.reject(f"policy version {version} is not this run's")
         if version in self.evaluated:
@@ -211,12 +210,10 @@ class PlantMachine:
         if version in self.evaluating:
             return None
         self.evaluating.add(version)
-        x0s, model = self.eval_set, sim.load_model()
-        return lambda: ("evaluated", version, sim.evaluate(law, x0s, model))
+        return ("evaluate", version, payload)
 
     def references_job(self):
-        x0s, model = self.eval_set, sim.load_model()
-        return lambda: ("references", sim.references(x0s, model))
+        return ("references",)
 
     def handle_evaluated(self, version, result):
         self.evaluating.discard(version)

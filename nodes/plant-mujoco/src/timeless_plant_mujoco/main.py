@@ -2,6 +2,7 @@
 thread so it never stalls the simulation; heartbeat from a thread of its own."""
 
 import argparse
+import multiprocessing
 import os
 import queue
 import signal
@@ -11,7 +12,7 @@ import time
 
 import zenoh
 
-from . import wire
+from . import wire, worker
 from .machine import PlantMachine
 
 MAX_BUSY_MS = 1000
@@ -74,7 +75,10 @@ def main(argv=None):
     machine = PlantMachine(clock, a.seed, a.dt, a.state_rate)
     root = f"timeless/{a.ns}"
     events = queue.Queue(maxsize=10000)
-    jobs = queue.Queue()
+    spawn = multiprocessing.get_context("spawn")
+    jobs, results = spawn.Queue(), spawn.Queue()
+    evaluator = spawn.Process(target=worker.evaluator, args=(a.seed, jobs, results), daemon=True)
+    evaluator.start()
     counters = {"handled": 0, "malformed": 0, "busy_since": 0.0}
     stop = threading.Event()
     started = time.monotonic()
@@ -95,12 +99,16 @@ def main(argv=None):
 
         return callback
 
-    session = zenoh.open(zenoh_config(a))
+    try:
+        session = zenoh.open(zenoh_config(a))
+    except zenoh.ZError as e:
+        log(f"error: cannot open the Zenoh session (--connect {a.connect}): {e}")
+        return 1
     subs = [
         session.declare_subscriber(f"{root}/episode", inbox("episode", wire.episode_event)),
         session.declare_subscriber(f"{root}/perception/schedule", inbox("schedule", wire.schedule)),
         session.declare_subscriber(f"{root}/controller/cmd", inbox("command", wire.command)),
-        session.declare_subscriber(f"{root}/learner/policy", inbox("policy", lambda b: wire.policy(b, 4, 1))),
+        session.declare_subscriber(f"{root}/learner/policy", inbox("policy", lambda b: (wire.policy(b, 4, 1)[0], b))),
     ]
 
     def on_spec(query):
@@ -142,14 +150,14 @@ def main(argv=None):
             )
             stop.wait(0.1)
 
-    def worker():
+    def forward_results():
         while True:
-            job = jobs.get()
-            if job is None:
+            result = results.get()
+            if result is None:
                 return
-            events.put(job())
+            events.put(result)
 
-    threads = [threading.Thread(target=heartbeat, daemon=True), threading.Thread(target=worker, daemon=True)]
+    threads = [threading.Thread(target=heartbeat, daemon=True), threading.Thread(target=forward_results, daemon=True)]
     for t in threads:
         t.start()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -196,6 +204,10 @@ def main(argv=None):
     log(f"shutting down: malformed={counters['malformed']} rejected={machine.rejected} handled={counters['handled']}")
     stop.set()
     jobs.put(None)
+    results.put(None)
+    evaluator.join(timeout=1.0)
+    if evaluator.is_alive():
+        evaluator.terminate()
     token.undeclare()
     for s in subs:
         s.undeclare()
