@@ -16,7 +16,11 @@ use zenoh::Wait;
 
 /// Checks a plant command against the plant contract.
 #[derive(Debug, Parser)]
-#[command(name = "timeless-plant-check", version, about)]
+#[command(
+    name = "timeless-plant-check",
+    version,
+    about = "Checks any plant command against the plant contract (docs/plant-contract.md): PASS/FAIL per duty"
+)]
 struct Cli {
     /// Seconds to wait for each eval (a plant evaluating by rollouts may take a while).
     #[arg(long, default_value_t = 60.0)]
