@@ -141,7 +141,11 @@ pub fn run(cli: Cli) -> Result<()> {
             let out = args.out.clone().unwrap_or_else(|| args.results.parent().unwrap_or(Path::new(".")).to_path_buf());
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             crate::figures::draw_all(&results, &out)?;
-            crate::results::print_summary(&results);
+            if results.experiment.starts_with("plants") {
+                crate::plants::print_summary(&results);
+            } else {
+                crate::results::print_summary(&results);
+            }
             Ok(())
         }
     }

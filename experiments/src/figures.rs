@@ -68,6 +68,8 @@ fn learning_panel(
     runs: &[&RunResult],
     metric: Metric,
 ) -> Result<()> {
+    // An LQR run is judged against J*; any other plant against its reference cost.
+    let lqr = runs.iter().all(|r| r.optimum.is_some());
     let episodes = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(1);
     let observed = runs
         .iter()
@@ -85,7 +87,7 @@ fn learning_panel(
     chart
         .configure_mesh()
         .x_desc("episode")
-        .y_desc("eval cost / J*")
+        .y_desc(if lqr { "eval cost / J*" } else { "eval cost / reference" })
         .light_line_style(TRANSPARENT)
         .y_label_formatter(&|v| format!("{v:.2}"))
         .draw()
@@ -95,18 +97,20 @@ fn learning_panel(
     chart
         .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
         .map_err(|e| anyhow!("{e}"))?
-        .label("Riccati optimum J*")
+        .label(if lqr { "Riccati optimum J*" } else { "reference: LQR gain of the linearisation" })
         .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
-    chart
-        .draw_series(DashedLineSeries::new(
-            [(0.0, clip(static_ratio)), ((episodes - 1) as f64, clip(static_ratio))],
-            6,
-            4,
-            RGBColor(120, 120, 120).stroke_width(2),
-        ))
-        .map_err(|e| anyhow!("{e}"))?
-        .label("best static gain")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RGBColor(120, 120, 120)));
+    if static_ratio.is_finite() {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, clip(static_ratio)), ((episodes - 1) as f64, clip(static_ratio))],
+                6,
+                4,
+                RGBColor(120, 120, 120).stroke_width(2),
+            ))
+            .map_err(|e| anyhow!("{e}"))?
+            .label("best static gain")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RGBColor(120, 120, 120)));
+    }
     let mut methods: Vec<&str> = runs.iter().map(|r| r.method.as_str()).collect();
     methods.sort();
     methods.dedup();
@@ -268,11 +272,27 @@ fn exp2_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
     )
 }
 
+/// One panel per (plant, CT model): eval / reference per episode, every method.
+fn plants_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
+    let mut panels: Vec<(String, String)> =
+        results.runs.iter().map(|r| (r.simulator.clone(), r.model.clone())).collect();
+    panels.sort();
+    panels.dedup();
+    save_grid(&out.join("fig_plants.png"), (460 * panels.len() as u32, 400), 1, panels.len(), |_, c, area| {
+        let (plant, model) = &panels[c];
+        // The affine panel shows every method; another model's panel shows CT with it.
+        let runs: Vec<&RunResult> =
+            results.runs.iter().filter(|r| &r.simulator == plant && (&r.model == model)).collect();
+        learning_panel(area, &format!("{plant}, e = {}, {model} model", runs[0].err), &runs, continuous_eval)
+    })
+}
+
 /// Draws the experiment's figures into `out`.
 pub fn draw_all(results: &ExperimentResults, out: &Path) -> Result<()> {
     ensure_font()?;
     match results.experiment.as_str() {
         "exp1" => exp1_figures(results, out),
+        e if e.starts_with("plants") => plants_figure(results, out),
         _ => exp2_figure(results, out),
     }
 }

@@ -101,6 +101,7 @@ pub fn run(args: &PlantsArgs) -> Result<()> {
             .collect::<Result<Vec<_>>>()?;
         let results = ExperimentResults { experiment: "plants-stack".into(), runs };
         crate::results::write_all(&results, &args.out)?;
+        crate::figures::draw_all(&results, &args.out)?;
         print_summary(&results);
         return Ok(());
     }
@@ -116,6 +117,7 @@ pub fn run(args: &PlantsArgs) -> Result<()> {
     bar.finish();
     let results = ExperimentResults { experiment: "plants".into(), runs };
     crate::results::write_all(&results, &args.out)?;
+    crate::figures::draw_all(&results, &args.out)?;
     print_summary(&results);
     Ok(())
 }
