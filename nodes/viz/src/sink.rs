@@ -94,7 +94,7 @@ pub fn blueprint() -> Blueprint {
         TimeSeriesView::new("latency and interval").with_origin("/timing").into(),
     ]);
     let bottom = Horizontal::new([
-        TimeSeriesView::new("eval cost, J*, best static gain").with_origin("/cost").into(),
+        TimeSeriesView::new("eval cost and its references").with_origin("/cost").into(),
         TimeSeriesView::new("model prediction error").with_origin("/model").into(),
         TextLogView::new("events").with_origin("/log").into(),
     ])

@@ -131,3 +131,45 @@ fn the_learners_report_becomes_the_model_error_curve() {
         if path == "model/prediction_error" && *value == 0.25 && stamp.episode == 3)));
     assert!(feed(&mut v, report(None)).is_empty(), "no error, nothing logged");
 }
+
+#[test]
+fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
+    let spec = PlantSpec {
+        header: Header::new(0, 0.0),
+        n: 4,
+        m: 1,
+        horizon: 3.0,
+        q: vec![0.0; 16],
+        r: vec![1.0],
+        x_star: vec![0.0; 4],
+        u_star: vec![0.0],
+        x0: X0Distribution::Uniform { low: vec![-0.1; 4], high: vec![0.1; 4] },
+        dt: 0.02,
+        simulator: "mujoco-cartpole".into(),
+        mode: ClockMode::SimTime,
+        state_names: ["p", "theta", "p_dot", "theta_dot"].map(String::from).to_vec(),
+        control_names: vec!["force".into()],
+        u_max: None,
+        region: None,
+    };
+    let mut v = VizMachine::for_plant(&spec);
+    let s = PlantState {
+        header: Header::new(0, 0.5),
+        episode: 1,
+        attempt: 1,
+        index: None,
+        t: 0.5,
+        x: vec![0.3, -0.1, 0.0, 0.0],
+        u: vec![2.0],
+        xdot: vec![0.0; 4],
+    };
+    let out = feed(&mut v, VizIn::State(s.clone()));
+    assert!(out.iter().any(|r| matches!(r, Record::Style { name, .. } if name == "theta")));
+    assert!(out.iter().any(|r| matches!(r, Record::Style { name, .. } if name == "force")));
+    assert!(out.iter().any(
+        |r| matches!(r, Record::CartPole { path, cart, angle, .. } if path == "cartpole/ep001" && *cart == 0.3 && *angle == -0.1)
+    ));
+    // Any other plant is not drawn as a cart-pole.
+    let mut lqr = VizMachine::for_plant(&PlantSpec { simulator: "lqr".into(), ..spec });
+    assert!(!feed(&mut lqr, VizIn::State(s)).iter().any(|r| matches!(r, Record::CartPole { .. })));
+}
