@@ -1,6 +1,6 @@
 //! The controller node: keeps the policies the learner published (versioned), applies the one
 //! the current episode names to every observation, u = π(t, x) plus seeded exploration noise,
-//! and publishes `controller/cmd`. A watchdog sends the safe command (zero) when observations
+//! and publishes `controller/cmd`. A watchdog sends the safe command (the plant's u*, zero by default) when observations
 //! stop for `watchdog`·dt during an episode (wall clock). It never sends a non-finite command.
 
 mod machine;
@@ -35,7 +35,8 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     }
     let mut shell = Shell::open("controller", &config.common)?;
     let spec = shell.plant_spec()?;
-    let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, config.seed, config.watchdog * spec.dt);
+    let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, config.seed, config.watchdog * spec.dt)
+        .with_safe_command(&spec.u_star);
     let keys = shell.keys.clone();
     shell.subscribe::<PolicyMsg>(&keys.policy(), ControllerIn::Policy)?;
     shell.subscribe::<EpisodeEvent>(&keys.episode(), ControllerIn::Episode)?;

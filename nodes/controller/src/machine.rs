@@ -39,6 +39,7 @@ pub struct ControllerMachine {
     tripped: bool,
     seq: u64,
     scratch: Vec<f64>,
+    safe: Vec<f64>,
     rejections: Rejections,
     shutdown: bool,
 }
@@ -62,9 +63,18 @@ impl ControllerMachine {
             tripped: false,
             seq: 0,
             scratch: Vec::new(),
+            safe: vec![0.0; m],
             rejections: Rejections::default(),
             shutdown: false,
         }
+    }
+
+    /// The safe command: the plant's control set point u* (zero unless its spec says otherwise).
+    pub fn with_safe_command(mut self, u_star: &[f64]) -> Self {
+        if u_star.len() == self.m && u_star.iter().all(|v| v.is_finite()) {
+            self.safe = u_star.to_vec();
+        }
+        self
     }
 
     fn header(&mut self, t: f64) -> Header {
@@ -131,7 +141,7 @@ impl ControllerMachine {
         };
         if !u.iter().all(|v| v.is_finite()) {
             tracing::warn!(version, "policy produced a non-finite control; sending the safe command");
-            u.fill(0.0);
+            u.copy_from_slice(&self.safe);
         }
         self.last_obs = now;
         self.tripped = false;
@@ -188,7 +198,7 @@ impl Machine for ControllerMachine {
                         attempt,
                         obs_seq: None,
                         t: 0.0,
-                        u: vec![0.0; self.m],
+                        u: self.safe.clone(),
                         policy_version: 0,
                     }));
                 }

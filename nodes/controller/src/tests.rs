@@ -130,3 +130,20 @@ fn the_wall_clock_watchdog_trips_once_per_silence_and_only_during_an_episode() {
     feed(&mut c, 1.21, event(EpisodeKind::End, 0, 1, 0));
     assert_eq!(c.deadline(), None, "no watchdog between episodes");
 }
+
+#[test]
+fn the_safe_command_is_the_plants_control_set_point() {
+    let mut c = ControllerMachine::new(ClockMode::WallClock, 2, 1, 0, 0.05).with_safe_command(&[0.75]);
+    feed(&mut c, 1.0, event(EpisodeKind::Start, 0, 1, 0));
+    let mut out = Vec::new();
+    c.handle(1.06, Event::Tick, &mut out);
+    let [ControllerOut::Cmd(safe)] = out.as_slice() else { panic!("{out:?}") };
+    assert_eq!((safe.obs_seq, &safe.u), (None, &vec![0.75]));
+    // A set point of the wrong size is ignored: the safe command stays zero.
+    let mut d = ControllerMachine::new(ClockMode::WallClock, 2, 1, 0, 0.05).with_safe_command(&[1.0, 2.0]);
+    feed(&mut d, 1.0, event(EpisodeKind::Start, 0, 1, 0));
+    let mut out = Vec::new();
+    d.handle(1.06, Event::Tick, &mut out);
+    let [ControllerOut::Cmd(safe)] = out.as_slice() else { panic!("{out:?}") };
+    assert_eq!(safe.u, vec![0.0]);
+}
