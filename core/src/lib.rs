@@ -10,6 +10,7 @@ pub mod evaluate;
 pub mod gradient;
 pub mod intervals;
 pub mod kernels;
+pub mod latency;
 pub mod learner;
 pub mod lqr;
 pub mod model;

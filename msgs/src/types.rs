@@ -405,6 +405,13 @@ pub struct PerceptionSpec {
     pub latency: f64,
     /// Probability that a sample is dropped.
     pub drop: f64,
+    /// The pipeline's processing-time distribution (`lognormal:0.005,0.5` …), if frames are
+    /// captured at a fixed rate and processed instead of delivered on the interval schedule.
+    #[serde(default)]
+    pub latency_dist: Option<String>,
+    /// The pipeline's delivery policy: `fifo` or `freshest`.
+    #[serde(default)]
+    pub delivery: Option<String>,
 }
 message!(PerceptionSpec, |self| {
     finite("perception spec", &[self.dt, self.err, self.jitter, self.latency, self.drop])

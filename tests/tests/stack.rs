@@ -221,3 +221,25 @@ fn a_learner_busy_training_stops_within_two_seconds_of_sigterm() {
     assert!(log.contains("did not stop within 1.5 s of the signal"), "the shell's own exit stopped it: {log}");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
+
+#[test]
+fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_in_sim_time() {
+    let (dir, ns) = scratch("pipeline");
+    // Frames at 100 Hz taking U[0, 40] ms: up to four in flight, the overtaken ones dropped.
+    let spec = small_stack("pipeline", Clock::Sim)
+        .set("perception", "err", 1.0)
+        .set("perception", "latency_dist", "uniform:0.0,0.04")
+        .set("perception", "delivery", "freshest")
+        .set("learner", "episodes", 6);
+    let file = write_launch(&dir, &spec);
+    let mut curves = Vec::new();
+    for _ in 0..2 {
+        run_to_end(&file, &ns, &dir.join("runs"), &[]);
+        curves.push(curve(&dir.join("runs")));
+    }
+    assert_eq!(curves[0].len(), 6);
+    assert_eq!(curves[0], curves[1], "the same seed gives the same curve");
+    assert!(curves[0][5] < curves[0][0], "{:?}", curves[0]);
+    let log = std::fs::read_to_string(dir.join("runs/latest/perception.log")).unwrap();
+    assert!(log.contains("freshest delivery dropped frames"), "{log}");
+}

@@ -19,6 +19,7 @@ use timeless_node::{Lane, Shell};
 /// Runs the perception node until Shutdown, SIGINT or SIGTERM.
 pub fn run(config: PerceptionConfig) -> Result<()> {
     config.intervals(0.01)?; // every flag checked before anything starts
+    let pipeline = config.latency_dist()?;
     let mut shell = Shell::open("perception", &config.common)?;
     let spec = shell.plant_spec()?;
     // The nominal interval is the plant's: perception delivers around the task's dt.
@@ -32,6 +33,10 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         spec.horizon,
         (spec.n, spec.m),
     );
+    if let Some(latency) = pipeline {
+        tracing::info!(latency = latency.name(), delivery = ?config.delivery, "perception pipeline");
+        machine = machine.with_pipeline(latency, config.delivery);
+    }
     let keys = shell.keys.clone();
     shell.subscribe::<EpisodeEvent>(&keys.episode(), PerceptionIn::Episode)?;
     shell.subscribe::<PlantState>(&keys.plant_state(), |state| {
@@ -49,5 +54,9 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         PerceptionOut::Schedule(s) => Ok(io.publish(schedule, &s)),
         PerceptionOut::End(e) => Ok(io.publish(episode, &e)),
         PerceptionOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
-    })
+    })?;
+    if machine.stale_dropped > 0 {
+        tracing::info!(dropped = machine.stale_dropped, "freshest delivery dropped frames a newer one overtook");
+    }
+    Ok(())
 }

@@ -9,6 +9,7 @@ use std::collections::VecDeque;
 
 use rand::Rng;
 use timeless_core::intervals::IntervalDistribution;
+use timeless_core::latency::{draw_captures, DeliveryPolicy, LatencyDistribution};
 use timeless_core::schedule;
 use timeless_core::seeds::{self, Stream};
 use timeless_msgs::{
@@ -55,7 +56,7 @@ struct Attempt {
     /// waiting out their latency, the drawn stream, the observation index.
     next_delivery: f64,
     latest: Option<(PlantState, f64)>,
-    waiting: VecDeque<(f64, Observation)>,
+    waiting: VecDeque<(f64, f64, Observation)>,
     rng: rand_chacha::ChaCha8Rng,
     index: u64,
     delivered: u64,
@@ -71,6 +72,9 @@ pub struct PerceptionMachine {
     seed: u64,
     horizon: f64,
     dims: (usize, usize),
+    pipeline: Option<(LatencyDistribution, DeliveryPolicy)>,
+    /// Frames `freshest` dropped because a newer one was ready first, over the run.
+    pub stale_dropped: u64,
     gate: EpisodeGate,
     run: Option<Attempt>,
     seq: u64,
@@ -100,6 +104,8 @@ impl PerceptionMachine {
             seed,
             horizon,
             dims,
+            pipeline: None,
+            stale_dropped: 0,
             gate: EpisodeGate::new(),
             run: None,
             seq: 0,
@@ -108,18 +114,31 @@ impl PerceptionMachine {
         }
     }
 
+    /// Frames are captured on the interval schedule and each takes a draw of `latency` to
+    /// process (a camera pipeline), delivered by `policy`; replaces the constant `latency`.
+    pub fn with_pipeline(mut self, latency: LatencyDistribution, policy: DeliveryPolicy) -> Self {
+        self.pipeline = Some((latency, policy));
+        self
+    }
+
     fn header(&mut self, t: f64) -> Header {
         self.seq += 1;
         Header::new(self.seq, t)
     }
 
-    /// The attempt's schedule (core's, from the episode's schedule stream).
-    pub fn draw_schedule(&self, episode: u64) -> Vec<Due> {
+    /// The attempt's schedule (core's, from the episode's schedule stream) and the frames
+    /// `freshest` dropped from it.
+    pub fn draw_schedule(&self, episode: u64) -> (Vec<Due>, u64) {
         let mut rng = seeds::rng(self.seed, Stream::Schedule, episode, 0);
-        schedule::draw(&self.intervals, self.horizon, self.latency, self.drop, &mut rng)
-            .into_iter()
-            .map(|d| Due { index: d.index, sample_at: d.sample_at, deliver_at: d.deliver_at })
-            .collect()
+        let (due, dropped) = match &self.pipeline {
+            None => (schedule::draw(&self.intervals, self.horizon, self.latency, self.drop, &mut rng), 0),
+            Some((latency, policy)) => {
+                let captured = draw_captures(&self.intervals, latency, *policy, self.horizon, &mut rng);
+                (captured.due, captured.dropped)
+            }
+        };
+        let due = due.into_iter().map(|d| Due { index: d.index, sample_at: d.sample_at, deliver_at: d.deliver_at });
+        (due.collect(), dropped)
     }
 
     fn start(&mut self, now: f64, ev: &EpisodeEvent, out: &mut Vec<PerceptionOut>) {
@@ -130,7 +149,13 @@ impl PerceptionMachine {
             }
             StartVerdict::Follow => {}
         }
-        let due = if self.clock == ClockMode::SimTime { self.draw_schedule(ev.episode) } else { Vec::new() };
+        let due = if self.clock == ClockMode::SimTime {
+            let (due, dropped) = self.draw_schedule(ev.episode);
+            self.stale_dropped += dropped;
+            due
+        } else {
+            Vec::new()
+        };
         self.run = Some(Attempt {
             episode: ev.episode,
             attempt: ev.attempt,
@@ -222,10 +247,28 @@ impl PerceptionMachine {
         if self.clock != ClockMode::WallClock || run.ended {
             return;
         }
-        while run.waiting.front().is_some_and(|(at, _)| *at <= now) {
-            let (_, mut obs) = run.waiting.pop_front().expect("checked");
-            obs.latency += latency;
+        let release = |obs: (f64, f64, Observation), out: &mut Vec<PerceptionOut>| {
+            // Its age: the plant-to-capture share, then the time it was in processing.
+            let (_, captured_at, mut obs) = obs;
+            obs.latency += now - captured_at;
             out.push(PerceptionOut::Obs(obs));
+        };
+        match &self.pipeline {
+            // FIFO (and the constant latency): in capture order, once it and every frame
+            // before it are ready.
+            None | Some((_, DeliveryPolicy::Fifo)) => {
+                while run.waiting.front().is_some_and(|(at, _, _)| *at <= now) {
+                    release(run.waiting.pop_front().expect("checked"), out);
+                }
+            }
+            // Freshest: the newest ready frame; every older one still processing is dropped.
+            Some((_, DeliveryPolicy::Freshest)) => {
+                if let Some(newest) = run.waiting.iter().rposition(|(at, _, _)| *at <= now) {
+                    self.stale_dropped += newest as u64;
+                    run.waiting.drain(..newest);
+                    release(run.waiting.pop_front().expect("found"), out);
+                }
+            }
         }
         if now < run.next_delivery {
             return;
@@ -251,8 +294,12 @@ impl PerceptionMachine {
                         xdot: state.xdot.clone(),
                     };
                     run.delivered += 1;
-                    if latency > 0.0 {
-                        run.waiting.push_back((now + latency, obs));
+                    let processing = match &self.pipeline {
+                        Some((dist, _)) => dist.sample(&mut run.rng),
+                        None => latency,
+                    };
+                    if processing > 0.0 {
+                        run.waiting.push_back((now + processing, now, obs));
                     } else {
                         out.push(PerceptionOut::Obs(obs));
                     }
@@ -284,6 +331,8 @@ impl PerceptionMachine {
             jitter: d.jitter,
             latency: self.latency,
             drop: self.drop,
+            latency_dist: self.pipeline.as_ref().map(|(l, _)| l.name()),
+            delivery: self.pipeline.as_ref().map(|(_, p)| format!("{p:?}").to_lowercase()),
         }
     }
 }
@@ -311,7 +360,8 @@ impl Machine for PerceptionMachine {
 
     fn deadline(&self) -> Option<f64> {
         let run = self.run.as_ref().filter(|r| self.clock == ClockMode::WallClock && !r.ended)?;
-        Some(run.waiting.front().map_or(run.next_delivery, |(at, _)| at.min(run.next_delivery)))
+        let next_ready = run.waiting.iter().map(|(at, _, _)| *at).fold(f64::INFINITY, f64::min);
+        Some(next_ready.min(run.next_delivery))
     }
 
     fn finished(&self) -> bool {

@@ -1,6 +1,7 @@
 //! Every transition of perception's machine, without Zenoh.
 
 use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
 use timeless_msgs::*;
 use timeless_node::{Event, Machine};
 
@@ -49,7 +50,7 @@ fn sim_time_sends_the_seeded_schedule_turns_samples_into_observations_and_ends_o
     let mut p = machine(ClockMode::SimTime, 0.02, 0.5);
     let out = feed(&mut p, 0.0, event(EpisodeKind::Start, 0, 1));
     let [PerceptionOut::Schedule(s)] = out.as_slice() else { panic!("{out:?}") };
-    assert_eq!(s.due, p.draw_schedule(0), "the schedule is the seeded stream's");
+    assert_eq!(s.due, p.draw_schedule(0).0, "the schedule is the seeded stream's");
     assert!(s.due.len() > 2 && s.due.last().unwrap().deliver_at < 1.0);
     let gaps: Vec<u64> = s.due.windows(2).map(|w| w[1].index - w[0].index).collect();
     assert!(gaps.iter().any(|&g| g > 1), "drops leave gaps in the indices: {gaps:?}");
@@ -136,4 +137,87 @@ fn wall_clock_delivers_the_freshest_state_after_its_latency_and_ends_at_t() {
     p.handle(d, Event::Tick, &mut out);
     assert!(matches!(out.as_slice(), [PerceptionOut::End(e)] if e.samples == 1), "{out:?}");
     assert_eq!(p.deadline(), None);
+}
+
+/// A 100 Hz camera whose frames take `latency` to process, delivered by `policy`.
+fn pipeline(clock: ClockMode, latency: &str, policy: DeliveryPolicy) -> PerceptionMachine {
+    let capture = IntervalDistribution::consistent(0.01).unwrap();
+    PerceptionMachine::new(clock, capture, 0.0, 0.0, 4, 1.0, (2, 1))
+        .with_pipeline(LatencyDistribution::parse(latency).unwrap(), policy)
+}
+
+#[test]
+fn sim_time_ages_follow_the_configured_latency_distribution_and_the_seed() {
+    let p = pipeline(ClockMode::SimTime, "lognormal:0.005,0.5", DeliveryPolicy::Fifo);
+    let mut ages: Vec<f64> = (0..100).flat_map(|e| p.draw_schedule(e).0).map(|d| d.deliver_at - d.sample_at).collect();
+    assert!(ages.len() > 9_000);
+    ages.sort_by(f64::total_cmp);
+    let q = |p: f64| ages[(p * (ages.len() - 1) as f64) as usize];
+    // Quantiles of exp(N(ln 5 ms, 0.5²)): median·e^{σ z_p}; FIFO only ever delays the ≈1 % of
+    // frames overtaken by a faster successor, so the quantiles stay within sampling error.
+    for (p, z) in [(0.25, -0.6745), (0.5, 0.0), (0.75, 0.6745)] {
+        let expected = 0.005 * (0.5f64 * z).exp();
+        assert!((q(p) / expected - 1.0).abs() < 0.03, "quantile {p}: {} vs {expected}", q(p));
+    }
+    assert_eq!(p.draw_schedule(7), p.draw_schedule(7), "the same seed, the same schedule");
+    let other = PerceptionMachine::new(
+        ClockMode::SimTime,
+        IntervalDistribution::consistent(0.01).unwrap(),
+        0.0,
+        0.0,
+        5,
+        1.0,
+        (2, 1),
+    )
+    .with_pipeline(LatencyDistribution::parse("lognormal:0.005,0.5").unwrap(), DeliveryPolicy::Fifo);
+    assert_ne!(p.draw_schedule(7), other.draw_schedule(7), "another seed, another schedule");
+}
+
+#[test]
+fn a_latency_longer_than_the_period_keeps_several_frames_in_flight_in_sim_time() {
+    let mut p = pipeline(ClockMode::SimTime, "const:0.035", DeliveryPolicy::Fifo);
+    let out = feed(&mut p, 0.0, event(EpisodeKind::Start, 0, 1));
+    let [PerceptionOut::Schedule(s)] = out.as_slice() else { panic!("{out:?}") };
+    // Frame k+3 is captured before frame k is delivered: three in flight.
+    assert!(s.due.windows(4).all(|w| w[3].sample_at < w[0].deliver_at));
+    assert!(s.due.iter().all(|d| (d.deliver_at - d.sample_at - 0.035).abs() < 1e-12));
+    assert!(timeless_msgs::Message::validate(s).is_ok(), "the plant accepts it");
+}
+
+/// Runs a wall-clock pipeline for 0.5 s of plant time: a state every 1 ms, ticks at every deadline.
+fn run_wall(p: &mut PerceptionMachine) -> Vec<Observation> {
+    feed(p, 0.0, event(EpisodeKind::Start, 0, 1));
+    let (mut t, mut obs, mut out) = (0.0, Vec::new(), Vec::new());
+    while t < 0.5 {
+        out.extend(feed(p, t, state(0, 1, None, t)));
+        let next = t + 0.001;
+        while let Some(d) = p.deadline().filter(|d| *d < next) {
+            p.handle(d.max(t), Event::Tick, &mut out);
+            if p.deadline() == Some(d) {
+                break;
+            }
+        }
+        t = next;
+    }
+    for o in out {
+        if let PerceptionOut::Obs(o) = o {
+            obs.push(o);
+        }
+    }
+    obs
+}
+
+#[test]
+fn wall_clock_freshest_never_delivers_an_older_frame_after_a_newer_one_and_fifo_delivers_all() {
+    // Processing up to four capture periods: several frames in flight, often overtaken.
+    let mut fresh = pipeline(ClockMode::WallClock, "uniform:0.0,0.04", DeliveryPolicy::Freshest);
+    let delivered = run_wall(&mut fresh);
+    assert!(delivered.windows(2).all(|w| w[0].t_sample < w[1].t_sample), "an older frame came after a newer one");
+    assert!(fresh.stale_dropped > 5, "dropped {}", fresh.stale_dropped);
+    let mut fifo = pipeline(ClockMode::WallClock, "uniform:0.0,0.04", DeliveryPolicy::Fifo);
+    let all = run_wall(&mut fifo);
+    assert!(all.windows(2).all(|w| w[0].t_sample < w[1].t_sample));
+    assert_eq!(fifo.stale_dropped, 0);
+    assert!(all.len() > delivered.len(), "fifo {} vs freshest {}", all.len(), delivered.len());
+    assert!(all.iter().any(|o| o.latency > 0.02), "a frame older than two periods was delivered");
 }
