@@ -344,4 +344,31 @@ mod tests {
             assert!(err.contains(field), "{text}: {err}");
         }
     }
+
+    #[test]
+    fn the_committed_launch_files_parse_and_the_plants_differ_only_in_their_plant_table() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut names = Vec::new();
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") && path.file_name().unwrap() != "Cargo.toml" {
+                LaunchFile::read(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                names.push(path.file_stem().unwrap().to_string_lossy().into_owned());
+            }
+        }
+        assert!(names.len() >= 6, "{names:?}");
+        let lqr = LaunchFile::read(&dir.join("lqr.toml")).unwrap();
+        for other in ["cartpole.toml", "mujoco-cartpole.toml"] {
+            let file = LaunchFile::read(&dir.join(other)).unwrap();
+            let rest = |f: &LaunchFile| {
+                f.nodes
+                    .iter()
+                    .filter(|n| n.name != "plant")
+                    .map(|n| (n.name.clone(), n.flags.clone()))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(rest(&file), rest(&lqr), "{other} differs from lqr.toml outside [plant]");
+            assert_eq!((file.clock, file.links, file.port), (lqr.clock, lqr.links, lqr.port));
+        }
+    }
 }
