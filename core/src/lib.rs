@@ -11,6 +11,7 @@ pub mod gradient;
 pub mod intervals;
 pub mod kernels;
 pub mod latency;
+pub mod latency_cost;
 pub mod learner;
 pub mod lqr;
 pub mod model;

@@ -1,0 +1,185 @@
+//! The expected cost of a closed loop that acts on stale observations: each command answers a
+//! state captured earlier, and holds from its delivery until the next one. With model-based
+//! compensation the controller first predicts the state at delivery by integrating a model over
+//! the commands it has applied since the capture.
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::error::{CoreError, Result};
+use crate::evaluate::Estimate;
+use crate::intervals::IntervalDistribution;
+use crate::latency::{draw_captures, DeliveryPolicy, LatencyDistribution};
+use crate::lqr::LqrTask;
+use crate::model::AffineModel;
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::policy::ControlLaw;
+
+/// How a perception pipeline delivers: capture schedule, processing latency, delivery policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pipeline {
+    /// Capture intervals.
+    pub capture: IntervalDistribution,
+    /// Processing time per frame.
+    pub latency: LatencyDistribution,
+    /// Which frames are delivered.
+    pub delivery: DeliveryPolicy,
+}
+
+/// ẋ = Ax + Bu with u held, plus the running cost xᵀQx + uᵀRu (or only the state, for a model).
+struct Held<'a> {
+    a: &'a DMatrix<f64>,
+    b: &'a DMatrix<f64>,
+    bias: Option<&'a DVector<f64>>,
+    cost: Option<(&'a DMatrix<f64>, &'a DMatrix<f64>)>,
+    u: DVector<f64>,
+}
+
+impl OdeSystem for Held<'_> {
+    fn dim(&self) -> usize {
+        self.a.nrows() + usize::from(self.cost.is_some())
+    }
+    fn rhs(&mut self, _t: f64, y: &[f64], dydt: &mut [f64]) {
+        let n = self.a.nrows();
+        let x = nalgebra::DVectorView::from_slice(&y[..n], n);
+        let mut xdot = self.a * x + self.b * &self.u;
+        if let Some(c) = self.bias {
+            xdot += c;
+        }
+        dydt[..n].copy_from_slice(xdot.as_slice());
+        if let Some((q, r)) = self.cost {
+            dydt[n] = x.dot(&(q * x)) + self.u.dot(&(r * &self.u));
+        }
+    }
+}
+
+fn advance(sys: &mut Held<'_>, y: &mut [f64], from: f64, to: f64) -> Result<()> {
+    if to > from {
+        integrate(sys, &SolveOptions::dopri5(1e-9, 1e-11), from, to, y, &mut NoObserver)?;
+    }
+    Ok(())
+}
+
+/// x̂(to) from x(from) by the model, over the commands `history` (time from which each holds).
+fn predict(model: &AffineModel, x: &[f64], from: f64, to: f64, history: &[(f64, DVector<f64>)]) -> Result<Vec<f64>> {
+    let m = model.wu().ncols();
+    let mut sys = Held { a: model.wx(), b: model.wu(), bias: Some(model.bias()), cost: None, u: DVector::zeros(m) };
+    let in_effect = |s: f64| history.iter().rev().find(|(start, _)| *start <= s).map(|(_, u)| u);
+    let mut cuts: Vec<f64> = history.iter().map(|(s, _)| *s).filter(|s| *s > from && *s < to).collect();
+    cuts.push(to);
+    let (mut y, mut t) = (x.to_vec(), from);
+    for cut in cuts {
+        match in_effect(t) {
+            Some(u) => sys.u.copy_from(u),
+            None => sys.u.fill(0.0),
+        }
+        advance(&mut sys, &mut y, t, cut)?;
+        t = cut;
+    }
+    Ok(y)
+}
+
+/// E[J] of `law` on `task` when it acts through `pipeline`, by `rollouts` seeded rollouts (x0 and
+/// the pipeline's draws from the same stream, so two calls with the same seed see the same x0).
+/// With `compensate`, each command acts on the model's prediction of the state at delivery.
+pub fn cost_under_latency(
+    task: &LqrTask,
+    law: &ControlLaw,
+    pipeline: &Pipeline,
+    compensate: Option<&AffineModel>,
+    rollouts: usize,
+    seed: u64,
+) -> Result<Estimate> {
+    if rollouts < 2 {
+        return Err(CoreError::InvalidDimension { field: "rollouts", reason: "need at least 2".into() });
+    }
+    let (n, m) = (task.n(), task.m());
+    let mut costs = Vec::with_capacity(rollouts);
+    let mut scratch = Vec::new();
+    for r in 0..rollouts {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (r as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let x0: Vec<f64> = (0..n).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let due = draw_captures(&pipeline.capture, &pipeline.latency, pipeline.delivery, task.horizon, &mut rng).due;
+        // Events in time order: captures record the true state, deliveries set the command.
+        let mut events: Vec<(f64, bool, usize)> = Vec::with_capacity(2 * due.len());
+        for (k, d) in due.iter().enumerate() {
+            events.push((d.sample_at, false, k));
+            events.push((d.deliver_at, true, k));
+        }
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut sys = Held { a: &task.a, b: &task.b, bias: None, cost: Some((&task.q, &task.r)), u: DVector::zeros(m) };
+        let mut y = x0;
+        y.push(0.0);
+        let (mut t, mut captured) = (0.0, vec![Vec::new(); due.len()]);
+        let mut history: Vec<(f64, DVector<f64>)> = Vec::new();
+        let mut u = vec![0.0; m];
+        for (at, delivery, k) in events {
+            advance(&mut sys, &mut y, t, at)?;
+            t = t.max(at);
+            if !delivery {
+                captured[k] = y[..n].to_vec();
+                continue;
+            }
+            let x = match compensate {
+                Some(model) => predict(model, &captured[k], due[k].sample_at, at, &history)?,
+                None => captured[k].clone(),
+            };
+            law.control_into(at, &x, &mut u, &mut scratch);
+            sys.u.copy_from_slice(&u);
+            history.push((at, sys.u.clone()));
+        }
+        advance(&mut sys, &mut y, t, task.horizon)?;
+        costs.push(if y[n].is_finite() { y[n] } else { f64::INFINITY });
+    }
+    let mean = costs.iter().sum::<f64>() / rollouts as f64;
+    let var = costs.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / (rollouts - 1) as f64;
+    Ok(Estimate { mean, std_error: (var / rollouts as f64).sqrt() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lqr::{RiccatiOptimum, StaticOptimum};
+    use crate::policy::{LinearPolicy, Policy};
+
+    fn setting(latency: LatencyDistribution) -> Pipeline {
+        Pipeline { capture: IntervalDistribution::consistent(0.01).unwrap(), latency, delivery: DeliveryPolicy::Fifo }
+    }
+
+    /// The (4, 2) task and its best static gain.
+    fn task_and_gain() -> (LqrTask, ControlLaw) {
+        let task = LqrTask::random(4, 2, 3).unwrap();
+        let k = StaticOptimum::solve(&task, &RiccatiOptimum::solve(&task).unwrap()).unwrap().gain;
+        let mut p = LinearPolicy::zeros(4, 2, false).unwrap();
+        p.params_mut().copy_from_slice(k.as_slice());
+        (task, ControlLaw::Feedback(Box::new(p)))
+    }
+
+    #[test]
+    fn with_the_true_model_compensation_recovers_the_no_latency_cost() {
+        let (task, law) = task_and_gain();
+        let exact = AffineModel::new(task.a.clone(), task.b.clone());
+        let none = cost_under_latency(&task, &law, &setting(LatencyDistribution::Const(0.0)), None, 64, 1).unwrap();
+        let stale = setting(LatencyDistribution::Const(0.005));
+        let late = cost_under_latency(&task, &law, &stale, None, 64, 1).unwrap();
+        let fixed = cost_under_latency(&task, &law, &stale, Some(&exact), 64, 1).unwrap();
+        // The same x0 in each: the compensated loop differs only by u = 0 in the first 5 ms.
+        assert!((fixed.mean / none.mean - 1.0).abs() < 0.01, "{} vs {}", fixed.mean, none.mean);
+        assert!(late.mean > fixed.mean, "latency without compensation costs more: {} vs {}", late.mean, fixed.mean);
+    }
+
+    #[test]
+    fn zero_latency_at_a_fine_rate_approaches_the_continuous_cost() {
+        let (task, law) = task_and_gain();
+        let fine = Pipeline {
+            capture: IntervalDistribution::consistent(0.001).unwrap(),
+            ..setting(LatencyDistribution::Const(0.0))
+        };
+        let est = cost_under_latency(&task, &law, &fine, None, 400, 5).unwrap();
+        let continuous = crate::evaluate::evaluate_law(&task, &law);
+        // Monte Carlo over x0 ~ N(0, I): within 4 standard errors (plus the 1 ms hold's bias).
+        assert!((est.mean - continuous).abs() < 4.0 * est.std_error + 0.01 * continuous, "{est:?} vs {continuous}");
+    }
+}
