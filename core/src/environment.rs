@@ -13,6 +13,8 @@ use crate::schedule;
 use crate::seeds::{self, Stream};
 use std::sync::Arc;
 
+use crate::latency::draw_captures;
+use crate::latency_cost::Pipeline;
 use crate::simulator::{Evaluate, Evaluation, LqrSimulator, References, Simulator};
 use crate::task::TaskSpec;
 
@@ -78,6 +80,7 @@ pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
 pub struct Environment {
     sim: Box<dyn Simulator>,
     evaluator: Arc<dyn Evaluate>,
+    pipeline: Option<Pipeline>,
 }
 
 impl std::fmt::Debug for Environment {
@@ -99,7 +102,15 @@ impl Environment {
             field: "simulator",
             reason: format!("`{}` has no evaluator", sim.name()),
         })?;
-        Ok(Self { sim, evaluator })
+        Ok(Self { sim, evaluator, pipeline: None })
+    }
+
+    /// Collects through a perception pipeline (frames captured on its schedule, each command
+    /// answering a frame and holding from its delivery), as a sim-time stack with that
+    /// perception does, instead of on the interval schedule.
+    pub fn with_pipeline(mut self, pipeline: Pipeline) -> Self {
+        self.pipeline = Some(pipeline);
+        self
     }
 
     /// The task the simulator declares.
@@ -128,6 +139,9 @@ impl Environment {
         law: &ControlLaw,
         exploration_std: f64,
     ) -> Result<Vec<Sample>> {
+        if let Some(pipeline) = self.pipeline.clone() {
+            return self.rollout_through(&pipeline, seeds, episode, law, exploration_std);
+        }
         let sim = &mut self.sim;
         let horizon = sim.horizon();
         let mut rng = seeds::rng(seeds.perception, Stream::Schedule, episode, 0);
@@ -155,6 +169,58 @@ impl Environment {
                 command: Some(u.clone()),
             });
             sim.set_control(&u);
+        }
+        sim.advance(horizon - t)?;
+        Ok(samples)
+    }
+
+    /// [`Environment::rollout`] through a pipeline: at each capture the sample (x, the control
+    /// in effect, ẋ); at its delivery the command law(t, x_captured) + exploration.
+    fn rollout_through(
+        &mut self,
+        pipeline: &Pipeline,
+        seeds: EpisodeSeeds,
+        episode: u64,
+        law: &ControlLaw,
+        exploration_std: f64,
+    ) -> Result<Vec<Sample>> {
+        let sim = &mut self.sim;
+        let horizon = sim.horizon();
+        let mut rng = seeds::rng(seeds.perception, Stream::Schedule, episode, 0);
+        let due = draw_captures(&pipeline.capture, &pipeline.latency, pipeline.delivery, horizon, &mut rng).due;
+        let x0 = seeds::initial_state(seeds.plant, episode, &sim.spec().x0);
+        sim.reset(&x0);
+        let mut events: Vec<(f64, bool, usize)> = Vec::with_capacity(2 * due.len());
+        for (k, d) in due.iter().enumerate() {
+            events.push((d.sample_at, false, k));
+            events.push((d.deliver_at, true, k));
+        }
+        // Captures before deliveries at the same instant (a zero latency samples, then acts).
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let (mut t, mut scratch) = (0.0, Vec::new());
+        let mut samples: Vec<Sample> = Vec::with_capacity(due.len());
+        for (at, delivery, k) in events {
+            sim.advance(at - t)?;
+            t = t.max(at);
+            if !delivery {
+                samples.push(Sample {
+                    index: due[k].index,
+                    t,
+                    x: sim.state().to_vec(),
+                    u_applied: sim.control().to_vec(),
+                    xdot: sim.derivative(),
+                    command: None,
+                });
+                continue;
+            }
+            let mut u = vec![0.0; sim.m()];
+            law.control_into(t, &samples[k].x, &mut u, &mut scratch);
+            seeds::add_exploration(&mut u, exploration_std, seeds.controller, episode, due[k].index);
+            if !u.iter().all(|v| v.is_finite()) {
+                u.fill(0.0);
+            }
+            sim.set_control(&u);
+            samples[k].command = Some(u);
         }
         sim.advance(horizon - t)?;
         Ok(samples)

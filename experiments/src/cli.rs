@@ -29,6 +29,8 @@ enum Command {
     Bench(crate::bench::BenchArgs),
     /// Print each task's difficulty J(0)/J* and static-gain ceiling J_static/J*.
     Tasks(TasksArgs),
+    /// Experiment 3: learning through a perception pipeline with random latency, scored under it, with and without model-based compensation (in process).
+    Exp3(crate::exp3::Exp3Args),
     /// The learners on the nonlinear cart-pole against the LQR gain of its linearisation.
     Plants(crate::plants::PlantsArgs),
     /// Redraw the figures and print the summary table of an existing results.json.
@@ -135,6 +137,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Exp2(args) => run_experiment(&args, Experiment::Exp2),
         Command::Bench(args) => crate::bench::run(&args),
         Command::Plants(args) => crate::plants::run(&args),
+        Command::Exp3(args) => crate::exp3::run(&args),
         Command::Tasks(args) => crate::references::print_tasks(args.n, args.m, args.seeds),
         Command::Plot(args) => {
             let results = crate::results::read(&args.results)?;

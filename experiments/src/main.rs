@@ -2,6 +2,7 @@
 
 mod bench;
 mod cli;
+mod exp3;
 mod figures;
 mod grid;
 mod peak_alloc;

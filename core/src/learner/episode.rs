@@ -333,6 +333,11 @@ impl Learner {
         Ok(env.evaluate(&self.control_law()).cost)
     }
 
+    /// The affine part of the model fitted last (ẋ for CT and CE, x_{k+1} for DT).
+    pub fn model(&self) -> crate::model::AffineModel {
+        self.regression.model()
+    }
+
     /// The task the agent plans for.
     pub fn task(&self) -> &TaskSpec {
         &self.task
