@@ -23,6 +23,10 @@ fn bad_values_exit_2_and_name_the_field() {
         (vec!["exp1", "--fit", "sgd"], "fit"),
         (vec!["bench", "--dts", "0.1,-1"], "dts"),
         (vec!["bench", "--sizes", "8x8"], "sizes"),
+        (vec!["exp3", "--latencies", "gauss:1"], "latencies"),
+        (vec!["exp3", "--seeds", "0"], "seeds"),
+        (vec!["plants", "--models", "mlp:0"], "models"),
+        (vec!["plants", "--seeds", "0"], "seeds"),
     ] {
         let out = exp().args(&args).output().unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);

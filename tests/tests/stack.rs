@@ -90,7 +90,7 @@ fn a_node_that_must_never_restart_makes_the_launcher_exit_non_zero_naming_it() {
 #[test]
 fn bad_values_exit_2_naming_the_field() {
     let (dir, ns) = scratch("bad");
-    let cases: [(LaunchSpec, &str); 7] = [
+    let cases: [(LaunchSpec, &str); 10] = [
         (small_stack("bad0", Clock::Sim).set("plant", "n", 0), "`n`"),
         (small_stack("bad1", Clock::Sim).set("perception", "err", 0.5), "`err`"),
         (small_stack("bad2", Clock::Sim).set("perception", "intervals", "gaussian"), "--intervals"),
@@ -98,6 +98,9 @@ fn bad_values_exit_2_naming_the_field() {
         (small_stack("bad4", Clock::Sim).set("controller", "watchdog", -1.0), "`watchdog`"),
         (small_stack("bad5", Clock::Sim).set("perception", "drop", 1.5), "`drop`"),
         (small_stack("bad6", Clock::Sim).dt(-0.01), "`dt`"),
+        (small_stack("bad7", Clock::Sim).set("perception", "latency_dist", "gauss:1"), "`latency-dist`"),
+        (small_stack("bad8", Clock::Sim).set("perception", "latency_dist", "empirical:/no/such.csv"), "`latency-dist`"),
+        (small_stack("bad9", Clock::Sim).set("perception", "capture_rate", 100.0), "`capture-rate`"),
     ];
     for (i, (spec, field)) in cases.iter().enumerate() {
         let file = write_launch(&dir, spec);

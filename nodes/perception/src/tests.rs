@@ -221,3 +221,24 @@ fn wall_clock_freshest_never_delivers_an_older_frame_after_a_newer_one_and_fifo_
     assert!(all.len() > delivered.len(), "fifo {} vs freshest {}", all.len(), delivered.len());
     assert!(all.iter().any(|o| o.latency > 0.02), "a frame older than two periods was delivered");
 }
+
+#[test]
+fn an_empirical_latency_file_is_resampled() {
+    use clap::Parser;
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        config: crate::PerceptionConfig,
+    }
+    let path = std::env::temp_dir().join(format!("latencies-{}.csv", std::process::id()));
+    std::fs::write(&path, "latency_s\n0.004\n0.006,camera\n0.012\n").unwrap();
+    let cli = Cli::parse_from(["p", &format!("--latency-dist=empirical:{}", path.display())]);
+    let dist = cli.config.latency_dist().unwrap().unwrap();
+    assert_eq!(dist, LatencyDistribution::Empirical(vec![0.004, 0.006, 0.012]), "header skipped, first column read");
+    let mut rng = rand::SeedableRng::seed_from_u64(1);
+    let draws: Vec<f64> = (0..300).map(|_| dist.sample::<rand_chacha::ChaCha8Rng>(&mut rng)).collect();
+    for v in [0.004, 0.006, 0.012] {
+        assert!(draws.contains(&v), "{v} never drawn");
+    }
+    std::fs::remove_file(path).unwrap();
+}
