@@ -62,8 +62,15 @@ fn advance(sys: &mut Held<'_>, y: &mut [f64], from: f64, to: f64) -> Result<()> 
     Ok(())
 }
 
-/// x̂(to) from x(from) by the model, over the commands `history` (time from which each holds).
-fn predict(model: &AffineModel, x: &[f64], from: f64, to: f64, history: &[(f64, DVector<f64>)]) -> Result<Vec<f64>> {
+/// x̂(to) from x(from) by the model, over the commands `history` (time from which each holds,
+/// in order): what a controller that compensates latency acts on.
+pub fn predict(
+    model: &AffineModel,
+    x: &[f64],
+    from: f64,
+    to: f64,
+    history: &[(f64, DVector<f64>)],
+) -> Result<Vec<f64>> {
     let m = model.wu().ncols();
     let mut sys = Held { a: model.wx(), b: model.wu(), bias: Some(model.bias()), cost: None, u: DVector::zeros(m) };
     let in_effect = |s: f64| history.iter().rev().find(|(start, _)| *start <= s).map(|(_, u)| u);

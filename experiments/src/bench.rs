@@ -38,6 +38,35 @@ pub struct BenchArgs {
     /// Task sizes n:m, comma separated.
     #[arg(long, default_value = "8:8,64:8", value_delimiter = ',')]
     sizes: Vec<String>,
+    /// Only the latency-compensation table: one prediction of the state at delivery.
+    #[arg(long)]
+    compensation: bool,
+}
+
+/// The controller's latency compensation: x̂(t + 5 ms) from x(t) by the model over two held
+/// commands, per size, against a 10 ms control period.
+fn compensation_table(sizes: &[(usize, usize)], reps: usize) -> Result<()> {
+    println!("## Latency compensation: one prediction of the state 5 ms ahead over 2 commands (core's Dopri5, rtol 1e-9), median of {reps}\n");
+    println!("| (n, m) | median µs | p99 µs | share of a 10 ms control period |");
+    println!("|---|---|---|---|");
+    for &(n, m) in sizes {
+        let s = setup(n, m)?;
+        let x: Vec<f64> = s.x0.column(0).iter().copied().collect();
+        let history =
+            [(0.0, nalgebra::DVector::from_element(m, 0.3)), (0.0025, nalgebra::DVector::from_element(m, -0.2))];
+        let mut times = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let start = Instant::now();
+            let x_hat = timeless_core::latency_cost::predict(&s.model, &x, 0.0, 0.005, &history)?;
+            times.push(start.elapsed().as_secs_f64());
+            std::hint::black_box(x_hat);
+        }
+        times.sort_by(f64::total_cmp);
+        let (p50, p99) = (times[reps / 2], times[(reps * 99 / 100).min(reps - 1)]);
+        println!("| ({n}, {m}) | {:.1} | {:.1} | {:.2} % |", p50 * 1e6, p99 * 1e6, 100.0 * p50 / 0.01);
+    }
+    println!();
+    Ok(())
 }
 
 struct Setup {
@@ -139,6 +168,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         return Err(crate::cli::UsageError::new("dts", format!("{bad} is not > 0")).into());
     }
     let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
+    compensation_table(&sizes, 1001)?;
+    if args.compensation {
+        return Ok(());
+    }
     let opts = SolveOptions::dopri5(1e-6, 1e-8);
     println!(
         "## One policy-gradient step (batch 8, Dopri5 rtol 1e-6, atol 1e-8), single thread, median of {}\n",

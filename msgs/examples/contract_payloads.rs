@@ -94,6 +94,7 @@ fn main() {
             kind: PolicyKind::Linear { n: 4, m: 1, bias: false },
             params: vec![3.1, 42.2, 4.3, 10.2],
             exploration_std: 1.0,
+            model: None,
         },
     );
     show(

@@ -187,6 +187,22 @@ impl PolicyKind {
     }
 }
 
+/// A learned continuous-time model ẋ = Wx·x + Wu·u + w0, published with the policy it was
+/// trained with so a controller can predict the state past a stale observation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinearModelMsg {
+    /// State dimension.
+    pub n: usize,
+    /// Control dimension.
+    pub m: usize,
+    /// Wx, column-major n×n.
+    pub wx: Vec<f64>,
+    /// Wu, column-major n×m.
+    pub wu: Vec<f64>,
+    /// w0 (n).
+    pub bias: Vec<f64>,
+}
+
 /// `learner/policy`: a versioned policy, swapped atomically by the controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyMsg {
@@ -200,6 +216,9 @@ pub struct PolicyMsg {
     pub params: Vec<f64>,
     /// Standard deviation of the exploration noise the controller adds.
     pub exploration_std: f64,
+    /// The continuous-time model the policy was trained with (CT only), for compensation.
+    #[serde(default)]
+    pub model: Option<LinearModelMsg>,
 }
 message!(PolicyMsg, |self| {
     finite("params", &self.params)?;
@@ -208,6 +227,15 @@ message!(PolicyMsg, |self| {
         if knots.is_empty() || knots.windows(2).any(|w| !(w[0] < w[1])) {
             return Err(DecodeError::Malformed("knots must be non-empty and increasing".into()));
         }
+    }
+    if let Some(model) = &self.model {
+        let (n, m) = (model.n, model.m);
+        if model.wx.len() != n * n || model.wu.len() != n * m || model.bias.len() != n {
+            return Err(DecodeError::Malformed("model weights do not fit (n, m)".into()));
+        }
+        finite("model", &model.wx)?;
+        finite("model", &model.wu)?;
+        finite("model", &model.bias)?;
     }
     if self.params.len() != self.kind.n_params() {
         return Err(DecodeError::Malformed(format!(

@@ -22,6 +22,7 @@ fn policy() -> PolicyMsg {
         kind: PolicyKind::Linear { n: 3, m: 1, bias: false },
         params: vec![0.1, 0.2, 0.3],
         exploration_std: 1.0,
+        model: None,
     }
 }
 

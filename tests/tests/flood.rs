@@ -71,6 +71,7 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
         kind: PolicyKind::Linear { n, m: 2, bias: false },
         params,
         exploration_std: 0.0,
+        model: None,
     };
     let event =
         |kind, episode| EpisodeEvent { header: header(), episode, attempt: i, kind, policy_version: far, samples: 3 };

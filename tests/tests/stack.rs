@@ -245,4 +245,11 @@ fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_i
     assert!(curves[0][5] < curves[0][0], "{:?}", curves[0]);
     let log = std::fs::read_to_string(dir.join("runs/latest/perception.log")).unwrap();
     assert!(log.contains("freshest delivery dropped frames"), "{log}");
+    // The controller compensating with the learner's model acts on other states: other data.
+    let compensated = write_launch(&dir, &spec.clone().set("controller", "compensate", "model"));
+    run_to_end(&compensated, &ns, &dir.join("runs"), &[]);
+    let with_model = curve(&dir.join("runs"));
+    assert_eq!(with_model.len(), 6);
+    assert_ne!(with_model[1..], curves[0][1..], "compensation changed nothing");
+    assert!(with_model[5] < with_model[0], "{with_model:?}");
 }

@@ -302,6 +302,7 @@ fn sim_time_checks(cli: &Cli, endpoint: &str, failures: &mut u32) -> Result<()> 
         kind: PolicyKind::Linear { n: spec.n, m: spec.m, bias: false },
         params: vec![0.0; spec.n * spec.m],
         exploration_std: 0.0,
+        model: None,
     };
     c.put(&c.keys.policy(), &policy)?;
     report(

@@ -59,7 +59,28 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
             (kind, policy.params().to_vec())
         }
     };
-    PolicyMsg { header, version, kind, params, exploration_std: config.exploration_std }
+    // CT's model is one of ẋ: a controller can integrate it past a stale observation.
+    let model = (config.method == Method::Ct).then(|| {
+        let model = learner.model();
+        timeless_msgs::LinearModelMsg {
+            n,
+            m,
+            wx: model.wx().as_slice().to_vec(),
+            wu: model.wu().as_slice().to_vec(),
+            bias: model.bias().as_slice().to_vec(),
+        }
+    });
+    PolicyMsg { header, version, kind, params, exploration_std: config.exploration_std, model }
+}
+
+/// The core model of a wire model.
+pub fn model_from_msg(msg: &timeless_msgs::LinearModelMsg) -> timeless_core::model::AffineModel {
+    let (n, m) = (msg.n, msg.m);
+    timeless_core::model::AffineModel::with_bias(
+        DMatrix::from_column_slice(n, n, &msg.wx),
+        DMatrix::from_column_slice(n, m, &msg.wu),
+        nalgebra::DVector::from_column_slice(&msg.bias),
+    )
 }
 
 #[cfg(test)]

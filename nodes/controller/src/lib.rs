@@ -26,6 +26,20 @@ pub struct ControllerConfig {
     /// Watchdog: send the safe command after this many nominal intervals without an observation.
     #[arg(long, default_value_t = 5.0)]
     pub watchdog: f64,
+    /// `model`: act on the state predicted at delivery by the learner's continuous-time model
+    /// (sent with each CT policy) over the commands applied since the capture; `none`: on the
+    /// observed state, however stale.
+    #[arg(long, value_enum, default_value = "none")]
+    pub compensate: Compensate,
+}
+
+/// Latency compensation of the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Compensate {
+    /// Act on the observed state.
+    None,
+    /// Predict the state at delivery with the learner's model.
+    Model,
 }
 
 /// Runs the controller node until Shutdown, SIGINT or SIGTERM.
@@ -36,7 +50,8 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     let mut shell = Shell::open("controller", &config.common)?;
     let spec = shell.plant_spec()?;
     let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, config.seed, config.watchdog * spec.dt)
-        .with_safe_command(&spec.u_star);
+        .with_safe_command(&spec.u_star)
+        .with_compensation(config.compensate == Compensate::Model);
     let keys = shell.keys.clone();
     shell.subscribe::<PolicyMsg>(&keys.policy(), ControllerIn::Policy)?;
     shell.subscribe::<EpisodeEvent>(&keys.episode(), ControllerIn::Episode)?;

@@ -1,6 +1,9 @@
 //! The controller's state machine.
 
+use nalgebra::DVector;
 use std::collections::BTreeMap;
+use timeless_core::latency_cost::predict;
+use timeless_core::model::AffineModel;
 
 use timeless_core::policy::ControlLaw;
 use timeless_core::seeds;
@@ -40,6 +43,10 @@ pub struct ControllerMachine {
     seq: u64,
     scratch: Vec<f64>,
     safe: Vec<f64>,
+    compensate: bool,
+    models: BTreeMap<u64, AffineModel>,
+    /// This attempt's commands: the time from which each holds, and the control.
+    history: Vec<(f64, DVector<f64>)>,
     rejections: Rejections,
     shutdown: bool,
 }
@@ -64,6 +71,9 @@ impl ControllerMachine {
             seq: 0,
             scratch: Vec::new(),
             safe: vec![0.0; m],
+            compensate: false,
+            models: BTreeMap::new(),
+            history: Vec::new(),
             rejections: Rejections::default(),
             shutdown: false,
         }
@@ -74,6 +84,13 @@ impl ControllerMachine {
         if u_star.len() == self.m && u_star.iter().all(|v| v.is_finite()) {
             self.safe = u_star.to_vec();
         }
+        self
+    }
+
+    /// Acts on the state predicted at delivery, not the observed one: the learner's model
+    /// (published with the policy) integrated from the capture over the commands sent since.
+    pub fn with_compensation(mut self, on: bool) -> Self {
+        self.compensate = on;
         self
     }
 
@@ -94,6 +111,15 @@ impl ControllerMachine {
                 self.policies.insert(msg.version, (law, msg.exploration_std));
                 while self.policies.len() > KEPT_POLICIES {
                     self.policies.pop_first();
+                }
+                match &msg.model {
+                    Some(model) if (model.n, model.m) == (self.n, self.m) => {
+                        self.models.insert(msg.version, wire::model_from_msg(model));
+                        while self.models.len() > KEPT_POLICIES {
+                            self.models.pop_first();
+                        }
+                    }
+                    _ => {}
                 }
             }
             Err(e) => self.rejections.reject("policy", format_args!("{e}")),
@@ -123,8 +149,15 @@ impl ControllerMachine {
         }
         let mut u = vec![0.0; self.m];
         let mut scratch = std::mem::take(&mut self.scratch);
+        let t = obs.t_sample + obs.latency;
         let chosen = self.law().map(|(version, law, std)| {
-            law.control_into(obs.t_sample, &obs.x, &mut u, &mut scratch);
+            match self.models.get(&version).filter(|_| self.compensate) {
+                Some(model) => {
+                    let x = predict(model, &obs.x, obs.t_sample, t, &self.history).unwrap_or_else(|_| obs.x.clone());
+                    law.control_into(t, &x, &mut u, &mut scratch);
+                }
+                None => law.control_into(obs.t_sample, &obs.x, &mut u, &mut scratch),
+            }
             (version, std)
         });
         self.scratch = scratch;
@@ -145,7 +178,12 @@ impl ControllerMachine {
         }
         self.last_obs = now;
         self.tripped = false;
-        let t = obs.t_sample + obs.latency;
+        if self.compensate {
+            self.history.push((t, DVector::from_column_slice(&u)));
+            if self.history.len() > 1024 {
+                self.history.drain(..512);
+            }
+        }
         let header = self.header(t);
         out.push(ControllerOut::Cmd(Command {
             header,
@@ -169,6 +207,7 @@ impl Machine for ControllerMachine {
             Event::Input(ControllerIn::Episode(ev)) => match ev.kind {
                 EpisodeKind::Start => match self.gate.start(ev.episode, ev.attempt, ev.policy_version) {
                     StartVerdict::Follow => {
+                        self.history.clear();
                         self.running = true;
                         self.last_obs = now;
                         self.tripped = false;

@@ -12,6 +12,7 @@ fn policy(version: u64, gain: f64, n: usize, std: f64) -> ControllerIn {
         kind: PolicyKind::Linear { n, m: 1, bias: false },
         params: vec![gain; n],
         exploration_std: std,
+        model: None,
     })
 }
 
@@ -146,4 +147,52 @@ fn the_safe_command_is_the_plants_control_set_point() {
     d.handle(1.06, Event::Tick, &mut out);
     let [ControllerOut::Cmd(safe)] = out.as_slice() else { panic!("{out:?}") };
     assert_eq!(safe.u, vec![0.0]);
+}
+
+#[test]
+fn with_compensation_the_controller_acts_on_the_models_prediction_at_delivery() {
+    // ẋ = u (n = m = 1) and u = −x: a stale x = 1 captured at 0.1, delivered at 0.2, after the
+    // command u = 2 sent at 0.15, is predicted to 1 + 2·0.05 = 1.1.
+    let model = LinearModelMsg { n: 1, m: 1, wx: vec![0.0], wu: vec![1.0], bias: vec![0.0] };
+    let policy = |model: Option<LinearModelMsg>| {
+        ControllerIn::Policy(PolicyMsg {
+            header: Header::new(0, 0.0),
+            version: 0,
+            kind: PolicyKind::Linear { n: 1, m: 1, bias: false },
+            params: vec![-1.0],
+            exploration_std: 0.0,
+            model,
+        })
+    };
+    let observe = |c: &mut ControllerMachine, seq: u64, t_sample: f64, latency: f64, x: f64| {
+        feed(
+            c,
+            0.0,
+            ControllerIn::Obs(Observation {
+                header: Header::new(seq, t_sample),
+                episode: 0,
+                attempt: 1,
+                t_sample,
+                x: vec![x],
+                u_applied: vec![0.0],
+                xdot: vec![0.0],
+                latency,
+            }),
+        )
+    };
+    for (compensate, expected) in [(true, -1.1), (false, -1.0)] {
+        let mut c = ControllerMachine::new(ClockMode::SimTime, 1, 1, 0, 1.0).with_compensation(compensate);
+        feed(&mut c, 0.0, policy(Some(model.clone())));
+        feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
+        // A first frame, fresh: x = −2 at 0.15 → u = 2 from 0.15 on.
+        assert_eq!(observe(&mut c, 0, 0.15, 0.0, -2.0)[0].u, vec![2.0]);
+        let cmds = observe(&mut c, 1, 0.1, 0.1, 1.0);
+        assert!((cmds[0].u[0] - expected).abs() < 1e-9, "compensate {compensate}: {:?}", cmds[0].u);
+    }
+    // A policy without a model: no compensation possible, the observed state is used.
+    let mut c = ControllerMachine::new(ClockMode::SimTime, 1, 1, 0, 1.0).with_compensation(true);
+    feed(&mut c, 0.0, policy(None));
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
+    observe(&mut c, 0, 0.15, 0.0, -2.0);
+    assert_eq!(observe(&mut c, 1, 0.1, 0.1, 1.0)[0].u, vec![-1.0]);
 }

@@ -158,6 +158,7 @@ fn policies_are_evaluated_off_the_loop_cached_and_checked() {
             kind: PolicyKind::Linear { n, m: 1, bias: false },
             params: vec![-0.5; n],
             exploration_std: 0.0,
+            model: None,
         })
     };
     let out = feed(&mut p, 0.0, policy(0, 2));
