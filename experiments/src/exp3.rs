@@ -37,16 +37,19 @@ pub struct Exp3Args {
     /// Rollouts per score under latency.
     #[arg(long, default_value_t = 64)]
     rollouts: usize,
-    /// Output folder (exp3.json).
+    /// Output folder (exp3.json, fig_exp3_latency.png).
     #[arg(long, default_value = "out/exp3")]
     out: PathBuf,
+    /// Redraw the table and figure of an earlier run's exp3.json (into its folder) instead of running.
+    #[arg(long)]
+    from: Option<PathBuf>,
     /// The learner's settings.
     #[command(flatten)]
     learner: LearnerArgs,
 }
 
 /// One cell's scores of the final policy.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Exp3Cell {
     method: String,
     n: usize,
@@ -73,6 +76,22 @@ fn pipeline(latency: LatencyDistribution) -> Result<Pipeline> {
 
 /// Runs the grid, prints the table and writes exp3.json.
 pub fn run(args: &Exp3Args) -> Result<()> {
+    if let Some(path) = &args.from {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let cells: Vec<Exp3Cell> =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        let mut names: Vec<String> = Vec::new();
+        for c in &cells {
+            if !names.contains(&c.latency_dist) {
+                names.push(c.latency_dist.clone());
+            }
+        }
+        let latencies: Vec<LatencyDistribution> =
+            names.iter().map(|n| LatencyDistribution::parse(n)).collect::<Result<_, _>>()?;
+        print_table(&cells, &latencies);
+        let dir = path.parent().unwrap_or(std::path::Path::new("."));
+        return draw(&cells, &latencies, &dir.join("fig_exp3_latency.png"));
+    }
     let (seeds, episodes) =
         if args.quick { (args.seeds.min(2), args.episodes.min(10)) } else { (args.seeds, args.episodes) };
     if seeds == 0 || episodes == 0 || args.rollouts < 2 {
@@ -110,7 +129,44 @@ pub fn run(args: &Exp3Args) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("exp3.json"), serde_json::to_string_pretty(&results)?)?;
     print_table(&results, &latencies);
-    Ok(())
+    draw(&results, &latencies, &args.out.join("fig_exp3_latency.png"))
+}
+
+/// The figure: median loss against zero latency per distribution, per size, method, compensation.
+fn draw(cells: &[Exp3Cell], latencies: &[LatencyDistribution], path: &std::path::Path) -> Result<()> {
+    let names: Vec<String> = latencies.iter().map(LatencyDistribution::name).collect();
+    let mut panels = Vec::new();
+    for (n, m) in [(8, 8), (64, 8)] {
+        let loss = |method: &str, compensated: bool| -> Vec<f64> {
+            names
+                .iter()
+                .map(|l| {
+                    let of =
+                        cells.iter().filter(|c| (c.n, c.m) == (n, m) && &c.latency_dist == l && c.method == method);
+                    let values = of.filter_map(|c| {
+                        let j = if compensated { c.compensated? } else { c.eval_latency };
+                        Some(100.0 * (j / c.no_latency - 1.0))
+                    });
+                    crate::results::median(values)
+                })
+                .collect()
+        };
+        let line = |label: &str, method: &str, dashed: bool| crate::figures::LossLine {
+            label: label.into(),
+            method: method.into(),
+            dashed,
+            losses: loss(method, dashed),
+        };
+        panels.push((
+            format!("({n}, {m})"),
+            vec![
+                line("CT, no compensation", "ct", false),
+                line("CT, model compensation", "ct", true),
+                line("DT, no compensation", "dt", false),
+            ],
+        ));
+    }
+    crate::figures::latency_figure(&panels, &names, path)
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -296,3 +296,65 @@ pub fn draw_all(results: &ExperimentResults, out: &Path) -> Result<()> {
         _ => exp2_figure(results, out),
     }
 }
+
+/// One line of the latency figure: a label, its colour, dashed or not, and the loss (%) per latency.
+pub struct LossLine {
+    /// Legend label.
+    pub label: String,
+    /// The method's colour key (`ct`, `dt`).
+    pub method: String,
+    /// Dashed (compensated).
+    pub dashed: bool,
+    /// Median loss in % per latency distribution, in the order of the x axis.
+    pub losses: Vec<f64>,
+}
+
+/// Experiment 3: the loss against zero latency, per latency distribution (by spread), one panel
+/// per task size, one line per method and compensation.
+pub fn latency_figure(panels: &[(String, Vec<LossLine>)], latencies: &[String], path: &Path) -> Result<()> {
+    ensure_font()?;
+    save_grid(path, (560 * panels.len() as u32, 420), 1, panels.len(), |_, c, area| {
+        let (title, lines) = &panels[c];
+        let top = lines.iter().flat_map(|l| l.losses.iter().copied()).filter(|v| v.is_finite()).fold(1.0f64, f64::max);
+        let bottom =
+            lines.iter().flat_map(|l| l.losses.iter().copied()).filter(|v| v.is_finite()).fold(0.0f64, f64::min);
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(52)
+            .build_cartesian_2d(-0.3f64..(latencies.len() as f64 - 0.7), (bottom * 1.1 - 0.1)..(top * 1.15))
+            .map_err(|e| anyhow!("{e}"))?;
+        let names = latencies.to_vec();
+        chart
+            .configure_mesh()
+            .x_labels(latencies.len())
+            .x_label_formatter(&|v| names.get(v.round() as usize).cloned().unwrap_or_default())
+            .x_desc("latency distribution (100 Hz capture, FIFO)")
+            .y_desc("cost vs zero latency (%)")
+            .light_line_style(TRANSPARENT)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        for line in lines {
+            let color = method_color(&line.method);
+            let points: Vec<(f64, f64)> = line.losses.iter().enumerate().map(|(i, v)| (i as f64, *v)).collect();
+            let style = color.stroke_width(2);
+            let series = if line.dashed {
+                chart.draw_series(DashedLineSeries::new(points.clone(), 6, 4, style)).map_err(|e| anyhow!("{e}"))?
+            } else {
+                chart.draw_series(LineSeries::new(points.clone(), style)).map_err(|e| anyhow!("{e}"))?
+            };
+            series.label(line.label.clone()).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color));
+            chart
+                .draw_series(points.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))
+    })
+}
