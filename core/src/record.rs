@@ -45,6 +45,9 @@ pub struct RunResult {
     /// its linearisation at the set point, on the plant itself.
     #[serde(default)]
     pub reference_cost: Option<f64>,
+    /// Perception's latency distribution, when it ran a pipeline.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latency_dist: Option<String>,
     /// Per-episode evaluation.
     pub episodes: Vec<EpisodeResult>,
 }
@@ -65,6 +68,15 @@ pub struct EpisodeResult {
     /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_deviation: Option<Vec<f64>>,
+    /// The cost acting through perception's pipeline (stale states), where the plant scored it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_latency: Option<f64>,
+    /// Its standard error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_latency_se: Option<f64>,
+    /// The same with model-based compensation by the policy's model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_latency_compensated: Option<f64>,
 }
 
 fn lqr() -> String {

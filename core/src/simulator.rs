@@ -48,6 +48,27 @@ pub trait Evaluate: Send + Sync {
     fn evaluate(&self, law: &ControlLaw) -> Evaluation;
     /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
     fn references(&self) -> Result<References>;
+    /// The cost of `law` acting through a perception pipeline (mean, standard error), and with
+    /// compensation by `model`, where this evaluator can score it.
+    fn under_latency(
+        &self,
+        _law: &ControlLaw,
+        _pipeline: &crate::latency_cost::Pipeline,
+        _model: Option<&crate::model::AffineModel>,
+    ) -> Option<LatencyScore> {
+        None
+    }
+}
+
+/// A law's cost through a perception pipeline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LatencyScore {
+    /// Acting on the stale observed state.
+    pub cost: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// Acting on the model's prediction at delivery.
+    pub compensated: Option<f64>,
 }
 
 impl Evaluate for LqrTask {
@@ -63,6 +84,18 @@ impl Evaluate for LqrTask {
             zero_cost: Some(self.zero_cost()),
             reference_cost: Some(ric.cost),
         })
+    }
+    fn under_latency(
+        &self,
+        law: &ControlLaw,
+        pipeline: &crate::latency_cost::Pipeline,
+        model: Option<&crate::model::AffineModel>,
+    ) -> Option<LatencyScore> {
+        use crate::latency_cost::cost_under_latency;
+        // 64 rollouts, the same x0 and latency draws for both scores (paired).
+        let stale = cost_under_latency(self, law, pipeline, None, 64, 0xe3).ok()?;
+        let compensated = model.and_then(|m| cost_under_latency(self, law, pipeline, Some(m), 64, 0xe3).ok());
+        Some(LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated: compensated.map(|c| c.mean) })
     }
 }
 

@@ -174,6 +174,9 @@ fn run_one(
             train_seconds: outcome.train_seconds,
             zoh_eval_cost,
             max_deviation: None,
+            eval_latency: None,
+            eval_latency_se: None,
+            eval_latency_compensated: None,
         });
         bar.inc(1);
     }
@@ -191,6 +194,7 @@ fn run_one(
         static_optimum: Some(refs.static_optimum),
         zero_cost: Some(refs.zero_cost),
         reference_cost: Some(refs.optimum),
+        latency_dist: None,
         episodes: out,
     })
 }

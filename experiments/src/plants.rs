@@ -175,6 +175,9 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::P
             train_seconds: outcome.train_seconds,
             zoh_eval_cost: None,
             max_deviation: evaluation.max_deviation,
+            eval_latency: None,
+            eval_latency_se: None,
+            eval_latency_compensated: None,
         });
         bar.inc(1);
     }
@@ -192,6 +195,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::P
         static_optimum: refs.static_optimum,
         zero_cost: refs.zero_cost,
         reference_cost: refs.reference_cost,
+        latency_dist: None,
         episodes: out,
     })
 }

@@ -77,6 +77,10 @@ impl Keys {
     pub fn perception_spec(&self) -> String {
         self.key("perception/spec")
     }
+    /// Perception's specification, published at every Start (the plant scores policies under it).
+    pub fn perception_info(&self) -> String {
+        self.key("perception/info")
+    }
     /// The learner's report of each episode (model error, training time).
     pub fn report(&self) -> String {
         self.key("learner/report")

@@ -297,6 +297,15 @@ pub struct Eval {
     pub reference_cost: Option<f64>,
     /// max |x_i − x*_i| over the evaluation rollouts, where the plant computed them.
     pub max_deviation: Option<Vec<f64>>,
+    /// The cost acting through perception's pipeline (stale states), where the plant can score it.
+    #[serde(default)]
+    pub eval_latency: Option<f64>,
+    /// Its standard error (Monte Carlo over x0 and the latency draws).
+    #[serde(default)]
+    pub eval_latency_se: Option<f64>,
+    /// The same with the controller's model-based compensation (the policy's model).
+    #[serde(default)]
+    pub eval_latency_compensated: Option<f64>,
     /// The learner's method (`ct`, `dt`, `ce`); empty when the plant sends it.
     pub method: String,
 }

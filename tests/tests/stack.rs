@@ -245,6 +245,16 @@ fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_i
     assert!(curves[0][5] < curves[0][0], "{:?}", curves[0]);
     let log = std::fs::read_to_string(dir.join("runs/latest/perception.log")).unwrap();
     assert!(log.contains("freshest delivery dropped frames"), "{log}");
+    // The plant scores each policy through the pipeline too; results.json records it.
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap()).unwrap();
+    let run = &results["runs"][0];
+    assert_eq!(run["latency_dist"], "uniform:0,0.04");
+    let last = &run["episodes"][5];
+    let (stale, continuous) = (last["eval_latency"].as_f64().unwrap(), last["eval_cost"].as_f64().unwrap());
+    assert!(stale > 0.0 && last["eval_latency_se"].as_f64().unwrap() > 0.0, "{last}");
+    assert!(last["eval_latency_compensated"].as_f64().is_some(), "CT's policy carries its model: {last}");
+    assert!((stale / continuous - 1.0).abs() < 1.0, "{stale} vs {continuous}");
     // The controller compensating with the learner's model acts on other states: other data.
     let compensated = write_launch(&dir, &spec.clone().set("controller", "compensate", "model"));
     run_to_end(&compensated, &ns, &dir.join("runs"), &[]);

@@ -169,3 +169,18 @@ pub fn spec_from_task(
         region: task.region.clone(),
     }
 }
+
+/// The pipeline perception's spec describes, if it runs one (an empirical distribution, known
+/// only by its sample count, is not reconstructed).
+pub fn pipeline_from_spec(spec: &timeless_msgs::PerceptionSpec) -> Option<timeless_core::latency_cost::Pipeline> {
+    use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+    use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
+    let latency = LatencyDistribution::parse(spec.latency_dist.as_deref()?).ok()?;
+    let capture = match spec.intervals.parse::<IntervalKind>().ok()? {
+        IntervalKind::Normal => IntervalDistribution::normal(spec.dt, spec.jitter).ok()?,
+        kind => IntervalDistribution::new(kind, spec.dt, spec.err).ok()?,
+    };
+    let delivery =
+        if spec.delivery.as_deref() == Some("freshest") { DeliveryPolicy::Freshest } else { DeliveryPolicy::Fifo };
+    Some(timeless_core::latency_cost::Pipeline { capture, latency, delivery })
+}

@@ -22,6 +22,9 @@ pub struct EpisodeRow {
     /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
     #[serde(default)]
     pub max_deviation: Option<Vec<f64>>,
+    /// The cost through perception's pipeline, its standard error, and compensated.
+    #[serde(default)]
+    pub eval_latency: Option<(f64, f64, Option<f64>)>,
     /// Seconds of model fitting and policy learning.
     pub train_seconds: f64,
     /// Observations delivered.

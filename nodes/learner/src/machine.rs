@@ -271,6 +271,7 @@ impl LearnerMachine {
             eval_cost: f64::NAN,
             reference: f64::NAN,
             max_deviation: None,
+            eval_latency: None,
             train_seconds: 0.0,
             samples,
             interval_min: if hs.is_empty() { 0.0 } else { lo },
@@ -312,6 +313,8 @@ impl LearnerMachine {
         row.eval_cost = eval.eval_cost;
         row.reference = eval.reference_cost.unwrap_or(f64::NAN);
         row.max_deviation = eval.max_deviation;
+        row.eval_latency =
+            eval.eval_latency.map(|c| (c, eval.eval_latency_se.unwrap_or(f64::NAN), eval.eval_latency_compensated));
         row.train_seconds = self.train_seconds;
         let references = References {
             optimum: eval.optimum,

@@ -64,6 +64,7 @@ pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, perception: &Percepti
             static_optimum: refs.and_then(|r| r.static_optimum),
             zero_cost: refs.and_then(|r| r.zero_cost),
             reference_cost: refs.and_then(|r| r.reference_cost),
+            latency_dist: perception.latency_dist.clone(),
             episodes: state
                 .rows
                 .iter()
@@ -73,6 +74,9 @@ pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, perception: &Percepti
                     train_seconds: r.train_seconds,
                     zoh_eval_cost: None,
                     max_deviation: r.max_deviation.clone(),
+                    eval_latency: r.eval_latency.map(|l| l.0),
+                    eval_latency_se: r.eval_latency.map(|l| l.1),
+                    eval_latency_compensated: r.eval_latency.and_then(|l| l.2),
                 })
                 .collect(),
         }],

@@ -94,6 +94,9 @@ fn eval(version: u64) -> LearnerIn {
         zero_cost: Some(4.0),
         reference_cost: Some(1.0),
         max_deviation: None,
+        eval_latency: None,
+        eval_latency_se: None,
+        eval_latency_compensated: None,
         method: String::new(),
     })
 }

@@ -47,6 +47,7 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
     })?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.perception_spec(), |_, q| PerceptionIn::Spec(q))?;
     let obs = shell.publisher(&keys.obs(), Lane::Control)?;
+    let info = shell.publisher(&keys.perception_info(), Lane::Bulk)?;
     let schedule = shell.publisher(&keys.schedule(), Lane::Control)?;
     let episode = shell.publisher(&keys.episode(), Lane::Control)?;
     shell.run(&mut machine, |out, io| match out {
@@ -54,6 +55,7 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         PerceptionOut::Schedule(s) => Ok(io.publish(schedule, &s)),
         PerceptionOut::End(e) => Ok(io.publish(episode, &e)),
         PerceptionOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
+        PerceptionOut::Info(spec) => Ok(io.publish(info, &spec)),
     })?;
     if machine.stale_dropped > 0 {
         tracing::info!(dropped = machine.stale_dropped, "freshest delivery dropped frames a newer one overtook");

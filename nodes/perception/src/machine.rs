@@ -40,6 +40,8 @@ pub enum PerceptionOut {
     End(EpisodeEvent),
     /// The reply to a spec query.
     Spec(QueryId, PerceptionSpec),
+    /// `perception/info`: the spec again, at every Start.
+    Info(PerceptionSpec),
 }
 
 #[derive(Debug)]
@@ -149,6 +151,7 @@ impl PerceptionMachine {
             }
             StartVerdict::Follow => {}
         }
+        out.push(PerceptionOut::Info(self.spec()));
         let due = if self.clock == ClockMode::SimTime {
             let (due, dropped) = self.draw_schedule(ev.episode);
             self.stale_dropped += dropped;

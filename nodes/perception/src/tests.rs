@@ -39,10 +39,24 @@ fn state(episode: u64, attempt: u64, index: Option<u64>, t: f64) -> PerceptionIn
     )
 }
 
+/// The machine's outputs for one input, without the spec it republishes at every Start
+/// (checked on its own below).
 fn feed(p: &mut PerceptionMachine, now: f64, input: PerceptionIn) -> Vec<PerceptionOut> {
     let mut out = Vec::new();
     p.handle(now, Event::Input(input), &mut out);
+    out.retain(|o| !matches!(o, PerceptionOut::Info(_)));
     out
+}
+
+#[test]
+fn every_start_republishes_the_spec_with_its_pipeline() {
+    let mut p = pipeline(ClockMode::SimTime, "lognormal:0.005,0.5", DeliveryPolicy::Freshest);
+    let mut out = Vec::new();
+    p.handle(0.0, Event::Input(event(EpisodeKind::Start, 0, 1)), &mut out);
+    let [PerceptionOut::Info(spec), PerceptionOut::Schedule(_)] = out.as_slice() else { panic!("{out:?}") };
+    assert_eq!(spec.latency_dist.as_deref(), Some("lognormal:0.005,0.5"));
+    assert_eq!(spec.delivery.as_deref(), Some("freshest"));
+    assert_eq!(spec.dt, 0.01);
 }
 
 #[test]

@@ -48,6 +48,7 @@ pub fn run(config: PlantConfig) -> Result<()> {
     shell.subscribe::<Schedule>(&keys.schedule(), PlantIn::Schedule)?;
     shell.subscribe::<Command>(&keys.cmd(), PlantIn::Cmd)?;
     shell.subscribe::<PolicyMsg>(&keys.policy(), PlantIn::Policy)?;
+    shell.subscribe::<timeless_msgs::PerceptionSpec>(&keys.perception_info(), PlantIn::Perception)?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.spec(), |_, q| PlantIn::Spec(q))?;
     let state = shell.publisher(&keys.plant_state(), Lane::Control)?;
     let eval = shell.publisher(&keys.eval(), Lane::Bulk)?;

@@ -11,8 +11,9 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
+use timeless_core::latency_cost::Pipeline;
 use timeless_core::seeds;
-use timeless_core::simulator::{Evaluate, Evaluation, References, Simulator};
+use timeless_core::simulator::{Evaluate, Evaluation, LatencyScore, References, Simulator};
 use timeless_msgs::{
     ClockMode, Command, Due, EpisodeEvent, EpisodeKind, Eval, Header, PlantSpec, PlantState, PolicyMsg, Schedule,
 };
@@ -38,7 +39,11 @@ pub enum PlantIn {
         version: u64,
         /// Its true cost and state deviations.
         evaluation: Evaluation,
+        /// Its cost through perception's pipeline, where scored.
+        latency: Option<LatencyScore>,
     },
+    /// Perception's spec (`perception/info`): the pipeline policies are also scored through.
+    Perception(timeless_msgs::PerceptionSpec),
     /// A job finished: the references (or why not).
     References(Result<References, String>),
 }
@@ -96,7 +101,8 @@ pub struct PlantMachine {
     run: Option<Attempt>,
     early_schedule: Option<Schedule>,
     references: Option<References>,
-    evaluated: BTreeMap<u64, Evaluation>,
+    evaluated: BTreeMap<u64, (Evaluation, Option<LatencyScore>)>,
+    pipeline: Option<Pipeline>,
     evaluating: BTreeMap<u64, ()>,
     /// Wall clock: delivery-to-application delay of every command (seconds).
     pub delays: Vec<f64>,
@@ -122,6 +128,7 @@ impl PlantMachine {
             early_schedule: None,
             references: None,
             evaluated: BTreeMap::new(),
+            pipeline: None,
             evaluating: BTreeMap::new(),
             delays: Vec::new(),
             rejections: Rejections::default(),
@@ -324,15 +331,20 @@ impl PlantMachine {
         let Some(evaluator) = self.evaluator.clone() else { return };
         if self.evaluating.insert(msg.version, ()).is_none() {
             let version = msg.version;
+            let pipeline = self.pipeline.clone();
+            let model = msg.model.as_ref().map(wire::model_from_msg);
             out.push(PlantOut::Job(Job(Box::new(move || PlantIn::Evaluated {
                 version,
                 evaluation: evaluator.evaluate(&law),
+                latency: pipeline.and_then(|p| evaluator.under_latency(&law, &p, model.as_ref())),
             }))));
         }
     }
 
     fn publish_eval(&mut self, version: u64, out: &mut Vec<PlantOut>) {
-        let (Some(refs), Some(evaluation)) = (self.references, self.evaluated.get(&version).cloned()) else { return };
+        let (Some(refs), Some((evaluation, latency))) = (self.references, self.evaluated.get(&version).cloned()) else {
+            return;
+        };
         let header = self.header(0.0);
         out.push(PlantOut::Eval(Eval {
             header,
@@ -344,6 +356,9 @@ impl PlantMachine {
             zero_cost: refs.zero_cost,
             reference_cost: refs.reference_cost,
             max_deviation: evaluation.max_deviation,
+            eval_latency: latency.map(|l| l.cost),
+            eval_latency_se: latency.map(|l| l.std_error),
+            eval_latency_compensated: latency.and_then(|l| l.compensated),
             method: String::new(),
         }));
     }
@@ -385,9 +400,16 @@ impl Machine for PlantMachine {
                     let spec = self.spec.clone();
                     out.push(PlantOut::Spec(q, spec));
                 }
-                PlantIn::Evaluated { version, evaluation } => {
+                PlantIn::Perception(spec) => {
+                    let pipeline = wire::pipeline_from_spec(&spec);
+                    if pipeline != self.pipeline {
+                        tracing::info!(latency = ?spec.latency_dist, "scoring policies through perception's pipeline too");
+                    }
+                    self.pipeline = pipeline;
+                }
+                PlantIn::Evaluated { version, evaluation, latency } => {
                     self.evaluating.remove(&version);
-                    self.evaluated.insert(version, evaluation);
+                    self.evaluated.insert(version, (evaluation, latency));
                     while self.evaluated.len() > 64 {
                         self.evaluated.pop_first();
                     }
