@@ -35,6 +35,21 @@ struct Held<'a> {
     bias: Option<&'a DVector<f64>>,
     cost: Option<(&'a DMatrix<f64>, &'a DMatrix<f64>)>,
     u: DVector<f64>,
+    /// Scratch for ẋ, Qx and Ru: the right-hand side allocates nothing.
+    scratch: (DVector<f64>, DVector<f64>, DVector<f64>),
+}
+
+impl<'a> Held<'a> {
+    fn new(
+        a: &'a DMatrix<f64>,
+        b: &'a DMatrix<f64>,
+        bias: Option<&'a DVector<f64>>,
+        cost: Option<(&'a DMatrix<f64>, &'a DMatrix<f64>)>,
+    ) -> Self {
+        let (n, m) = (a.nrows(), b.ncols());
+        let scratch = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(m));
+        Self { a, b, bias, cost, u: DVector::zeros(m), scratch }
+    }
 }
 
 impl OdeSystem for Held<'_> {
@@ -44,13 +59,17 @@ impl OdeSystem for Held<'_> {
     fn rhs(&mut self, _t: f64, y: &[f64], dydt: &mut [f64]) {
         let n = self.a.nrows();
         let x = nalgebra::DVectorView::from_slice(&y[..n], n);
-        let mut xdot = self.a * x + self.b * &self.u;
+        let (xdot, qx, ru) = &mut self.scratch;
+        xdot.gemv(1.0, self.a, &x, 0.0);
+        xdot.gemv(1.0, self.b, &self.u, 1.0);
         if let Some(c) = self.bias {
-            xdot += c;
+            *xdot += c;
         }
         dydt[..n].copy_from_slice(xdot.as_slice());
         if let Some((q, r)) = self.cost {
-            dydt[n] = x.dot(&(q * x)) + self.u.dot(&(r * &self.u));
+            qx.gemv(1.0, q, &x, 0.0);
+            ru.gemv(1.0, r, &self.u, 0.0);
+            dydt[n] = x.dot(qx) + self.u.dot(ru);
         }
     }
 }
@@ -71,8 +90,7 @@ pub fn predict(
     to: f64,
     history: &[(f64, DVector<f64>)],
 ) -> Result<Vec<f64>> {
-    let m = model.wu().ncols();
-    let mut sys = Held { a: model.wx(), b: model.wu(), bias: Some(model.bias()), cost: None, u: DVector::zeros(m) };
+    let mut sys = Held::new(model.wx(), model.wu(), Some(model.bias()), None);
     let in_effect = |s: f64| history.iter().rev().find(|(start, _)| *start <= s).map(|(_, u)| u);
     let mut cuts: Vec<f64> = history.iter().map(|(s, _)| *s).filter(|s| *s > from && *s < to).collect();
     cuts.push(to);
@@ -116,7 +134,7 @@ pub fn cost_under_latency(
             events.push((d.deliver_at, true, k));
         }
         events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut sys = Held { a: &task.a, b: &task.b, bias: None, cost: Some((&task.q, &task.r)), u: DVector::zeros(m) };
+        let mut sys = Held::new(&task.a, &task.b, None, Some((&task.q, &task.r)));
         let mut y = x0;
         y.push(0.0);
         let (mut t, mut captured) = (0.0, vec![Vec::new(); due.len()]);

@@ -315,14 +315,7 @@ fn the_adjoint_through_an_mlp_model_matches_finite_differences() {
         let report = AdjointGradient::new(opts).gradient(&mut closed, &x0, 0.5, &mut grad).unwrap();
         (report.cost, grad)
     };
-    let (_, grad) = cost_of(&policy);
-    for k in 0..grad.len() {
-        let (mut plus, mut minus) = (policy.clone(), policy.clone());
-        plus.params_mut()[k] += 1e-6;
-        minus.params_mut()[k] -= 1e-6;
-        let fd = (cost_of(&plus).0 - cost_of(&minus).0) / 2e-6;
-        assert!((fd - grad[k]).abs() < 1e-5 * (1.0 + fd.abs()), "param {k}: fd {fd} vs adjoint {}", grad[k]);
-    }
+    adjoint_matches_central_differences(&policy, cost_of);
 }
 
 #[test]
@@ -348,7 +341,17 @@ fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
         let report = AdjointGradient::new(opts).gradient(&mut closed, &x0, 0.7, &mut grad).unwrap();
         (report.cost, grad)
     };
-    let (_, grad) = cost_of(&policy);
+    adjoint_matches_central_differences(&policy, cost_of);
+    // The set point matters: the same loop around the origin costs something else.
+    let mut origin = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, x0.ncols(), 1.0 / x0.ncols() as f64);
+    let mut g = vec![0.0; policy.params().len()];
+    let at_origin = AdjointGradient::new(opts).gradient(&mut origin, &x0, 0.7, &mut g).unwrap().cost;
+    assert!((at_origin - cost_of(&policy).0).abs() > 1e-3);
+}
+
+/// Every parameter's adjoint derivative against central differences of the cost (step 1e-6).
+fn adjoint_matches_central_differences(policy: &LinearPolicy, cost_of: impl Fn(&LinearPolicy) -> (f64, Vec<f64>)) {
+    let (_, grad) = cost_of(policy);
     for k in 0..grad.len() {
         let (mut plus, mut minus) = (policy.clone(), policy.clone());
         plus.params_mut()[k] += 1e-6;
@@ -356,9 +359,4 @@ fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
         let fd = (cost_of(&plus).0 - cost_of(&minus).0) / 2e-6;
         assert!((fd - grad[k]).abs() < 1e-5 * (1.0 + fd.abs()), "param {k}: fd {fd} vs adjoint {}", grad[k]);
     }
-    // The set point matters: the same loop around the origin costs something else.
-    let mut origin = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, x0.ncols(), 1.0 / x0.ncols() as f64);
-    let mut g = vec![0.0; policy.params().len()];
-    let at_origin = AdjointGradient::new(opts).gradient(&mut origin, &x0, 0.7, &mut g).unwrap().cost;
-    assert!((at_origin - cost_of(&policy).0).abs() > 1e-3);
 }

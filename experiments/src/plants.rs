@@ -13,8 +13,6 @@ use timeless_core::plants::{CartPole, CartPoleSimulator};
 use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
 use timeless_core::simulator::Simulator;
 
-use std::process::Command;
-
 use timeless_launch::{Clock, LaunchSpec};
 
 use crate::cli::UsageError;
@@ -144,18 +142,7 @@ fn over_the_stack(args: &PlantsArgs, cell: &Cell) -> Result<RunResult> {
         .set("learner", "seed", seed)
         .write(&file)?;
     let ns = format!("plants-{}-{name}", std::process::id());
-    let output = Command::new(crate::stack::launcher()?)
-        .arg(&file)
-        .args(["--ns", &ns, "--runs-dir"])
-        .arg(dir.join("runs"))
-        .output()
-        .context("running timeless-launch")?;
-    std::fs::write(dir.join(format!("{name}.log")), [output.stdout.as_slice(), output.stderr.as_slice()].concat())?;
-    if !output.status.success() {
-        anyhow::bail!("{name} failed ({}); see {}", output.status, dir.join(format!("{name}.log")).display());
-    }
-    let one = crate::results::read(&dir.join("runs/latest/results.json"))?;
-    one.runs.into_iter().next().ok_or_else(|| anyhow::anyhow!("{name}: empty results"))
+    crate::stack::launch_one(&crate::stack::launcher()?, &file, &ns, &dir, &name)
 }
 
 fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::ProgressBar) -> Result<RunResult> {

@@ -30,6 +30,24 @@ pub(crate) fn launcher() -> Result<PathBuf> {
     Ok(bin)
 }
 
+/// Runs one launch file to its end (log in `dir/<name>.log`, runs under `dir/runs`) and returns
+/// the learner's run from its results.json.
+pub(crate) fn launch_one(launcher: &Path, file: &Path, ns: &str, dir: &Path, name: &str) -> Result<RunResult> {
+    let output = Command::new(launcher)
+        .arg(file)
+        .args(["--ns", ns, "--runs-dir"])
+        .arg(dir.join("runs"))
+        .output()
+        .context("running timeless-launch")?;
+    let log = dir.join(format!("{name}.log"));
+    std::fs::write(&log, [output.stdout.as_slice(), output.stderr.as_slice()].concat())?;
+    if !output.status.success() {
+        bail!("{name} failed ({}); see {}", output.status, log.display());
+    }
+    let one = crate::results::read(&dir.join("runs/latest/results.json"))?;
+    one.runs.into_iter().next().ok_or_else(|| anyhow!("{name}: empty results"))
+}
+
 /// Runs every cell of the grid as a sim-time stack, one after the other.
 pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
     let launcher = launcher()?;
@@ -67,18 +85,7 @@ pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
             .write(&file)?;
         eprintln!("[{}/{}] {name}", i + 1, runs.len());
         let ns = format!("exp-{}-{name}", std::process::id()).replace('.', "_");
-        let output = Command::new(&launcher)
-            .arg(&file)
-            .args(["--ns", &ns, "--runs-dir"])
-            .arg(dir.join("runs"))
-            .output()
-            .context("running timeless-launch")?;
-        std::fs::write(dir.join(format!("{name}.log")), [output.stdout.as_slice(), output.stderr.as_slice()].concat())?;
-        if !output.status.success() {
-            bail!("{name} failed ({}); see {}", output.status, dir.join(format!("{name}.log")).display());
-        }
-        let one = crate::results::read(&dir.join("runs/latest/results.json"))?;
-        let mut run_result: RunResult = one.runs.into_iter().next().ok_or_else(|| anyhow!("{name}: empty results"))?;
+        let mut run_result = launch_one(&launcher, &file, &ns, &dir, &name)?;
         run_result.intervals = kind;
         results.push(run_result);
     }
