@@ -6,7 +6,6 @@
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{CoreError, Result};
 use crate::evaluate::Estimate;
@@ -16,6 +15,7 @@ use crate::lqr::LqrTask;
 use crate::model::AffineModel;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::policy::ControlLaw;
+use crate::task::TaskSpec;
 
 /// How a perception pipeline delivers: capture schedule, processing latency, delivery policy.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,7 +74,7 @@ impl OdeSystem for Held<'_> {
     }
 }
 
-fn advance(sys: &mut Held<'_>, y: &mut [f64], from: f64, to: f64) -> Result<()> {
+fn advance<S: OdeSystem + ?Sized>(sys: &mut S, y: &mut [f64], from: f64, to: f64) -> Result<()> {
     if to > from {
         integrate(sys, &SolveOptions::dopri5(1e-9, 1e-11), from, to, y, &mut NoObserver)?;
     }
@@ -106,9 +106,89 @@ pub fn predict(
     Ok(y)
 }
 
-/// E[J] of `law` on `task` when it acts through `pipeline`, by `rollouts` seeded rollouts (x0 and
-/// the pipeline's draws from the same stream, so two calls with the same seed see the same x0).
-/// With `compensate`, each command acts on the model's prediction of the state at delivery.
+/// A closed loop integrated between deliveries with its control held; the ODE's state is
+/// (x, running cost), the cost last.
+pub trait HeldLoop: OdeSystem {
+    /// Holds `u` from now on (a plant with bounds clips it).
+    fn hold(&mut self, u: &[f64]);
+}
+
+impl HeldLoop for Held<'_> {
+    fn hold(&mut self, u: &[f64]) {
+        self.u.copy_from_slice(u);
+    }
+}
+
+/// How to score a law under latency: the pipeline, the model a compensating controller
+/// predicts with, and the Monte Carlo size and seed.
+#[derive(Debug, Clone, Copy)]
+pub struct LatencyScoring<'a> {
+    /// The perception pipeline the law acts through.
+    pub pipeline: &'a Pipeline,
+    /// With a model, each command acts on its prediction of the state at delivery.
+    pub compensate: Option<&'a AffineModel>,
+    /// Rollouts (≥ 2).
+    pub rollouts: usize,
+    /// Seed of the x0 and latency draws.
+    pub seed: u64,
+}
+
+impl LatencyScoring<'_> {
+    /// E[J] of `law` on the closed loop `sys` of the task `spec`, by seeded rollouts (x0 and the
+    /// pipeline's draws from one stream per rollout, so two scorings with the same seed see the
+    /// same x0 and latencies: their difference is paired).
+    pub fn estimate<S: HeldLoop>(&self, sys: &mut S, spec: &TaskSpec, law: &ControlLaw) -> Result<Estimate> {
+        if self.rollouts < 2 {
+            return Err(CoreError::InvalidDimension { field: "rollouts", reason: "need at least 2".into() });
+        }
+        let (n, m, horizon, pipeline) = (spec.n(), spec.m(), spec.horizon, self.pipeline);
+        let mut costs = Vec::with_capacity(self.rollouts);
+        let mut scratch = Vec::new();
+        for r in 0..self.rollouts {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ (r as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+            let x0 = spec.x0.sample(&mut rng);
+            let due = draw_captures(&pipeline.capture, &pipeline.latency, pipeline.delivery, horizon, &mut rng).due;
+            // Events in time order: captures record the true state, deliveries set the command.
+            let mut events: Vec<(f64, bool, usize)> = Vec::with_capacity(2 * due.len());
+            for (k, d) in due.iter().enumerate() {
+                events.push((d.sample_at, false, k));
+                events.push((d.deliver_at, true, k));
+            }
+            events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let mut y = x0;
+            y.push(0.0);
+            let mut u = vec![0.0; m];
+            sys.hold(&u);
+            let (mut t, mut captured) = (0.0, vec![Vec::new(); due.len()]);
+            let mut history: Vec<(f64, DVector<f64>)> = Vec::new();
+            for (at, delivery, k) in events {
+                advance(sys, &mut y, t, at)?;
+                t = t.max(at);
+                if !delivery {
+                    captured[k] = y[..n].to_vec();
+                    continue;
+                }
+                let x = match self.compensate {
+                    Some(model) => predict(model, &captured[k], due[k].sample_at, at, &history)?,
+                    None => captured[k].clone(),
+                };
+                law.control_into(at, &x, &mut u, &mut scratch);
+                sys.hold(&u);
+                // What the controller knows: the commands it sent.
+                history.push((at, DVector::from_column_slice(&u)));
+            }
+            advance(sys, &mut y, t, horizon)?;
+            costs.push(if y[n].is_finite() { y[n] } else { f64::INFINITY });
+        }
+        let mean = costs.iter().sum::<f64>() / self.rollouts as f64;
+        let var = costs.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / (self.rollouts - 1) as f64;
+        Ok(Estimate { mean, std_error: (var / self.rollouts as f64).sqrt() })
+    }
+}
+
+/// E[J] of `law` on `task` when it acts through `pipeline`, by `rollouts` seeded rollouts (see
+/// [`LatencyScoring::estimate`]). With `compensate`, each command acts on the model's
+/// prediction of the state at delivery.
 pub fn cost_under_latency(
     task: &LqrTask,
     law: &ControlLaw,
@@ -117,50 +197,10 @@ pub fn cost_under_latency(
     rollouts: usize,
     seed: u64,
 ) -> Result<Estimate> {
-    if rollouts < 2 {
-        return Err(CoreError::InvalidDimension { field: "rollouts", reason: "need at least 2".into() });
-    }
-    let (n, m) = (task.n(), task.m());
-    let mut costs = Vec::with_capacity(rollouts);
-    let mut scratch = Vec::new();
-    for r in 0..rollouts {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (r as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-        let x0: Vec<f64> = (0..n).map(|_| StandardNormal.sample(&mut rng)).collect();
-        let due = draw_captures(&pipeline.capture, &pipeline.latency, pipeline.delivery, task.horizon, &mut rng).due;
-        // Events in time order: captures record the true state, deliveries set the command.
-        let mut events: Vec<(f64, bool, usize)> = Vec::with_capacity(2 * due.len());
-        for (k, d) in due.iter().enumerate() {
-            events.push((d.sample_at, false, k));
-            events.push((d.deliver_at, true, k));
-        }
-        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut sys = Held::new(&task.a, &task.b, None, Some((&task.q, &task.r)));
-        let mut y = x0;
-        y.push(0.0);
-        let (mut t, mut captured) = (0.0, vec![Vec::new(); due.len()]);
-        let mut history: Vec<(f64, DVector<f64>)> = Vec::new();
-        let mut u = vec![0.0; m];
-        for (at, delivery, k) in events {
-            advance(&mut sys, &mut y, t, at)?;
-            t = t.max(at);
-            if !delivery {
-                captured[k] = y[..n].to_vec();
-                continue;
-            }
-            let x = match compensate {
-                Some(model) => predict(model, &captured[k], due[k].sample_at, at, &history)?,
-                None => captured[k].clone(),
-            };
-            law.control_into(at, &x, &mut u, &mut scratch);
-            sys.u.copy_from_slice(&u);
-            history.push((at, sys.u.clone()));
-        }
-        advance(&mut sys, &mut y, t, task.horizon)?;
-        costs.push(if y[n].is_finite() { y[n] } else { f64::INFINITY });
-    }
-    let mean = costs.iter().sum::<f64>() / rollouts as f64;
-    let var = costs.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / (rollouts - 1) as f64;
-    Ok(Estimate { mean, std_error: (var / rollouts as f64).sqrt() })
+    // x0 ~ N(0, I), the LQR task's distribution; dt is only declared.
+    let spec = task.task_spec(0.01)?;
+    let mut sys = Held::new(&task.a, &task.b, None, Some((&task.q, &task.r)));
+    LatencyScoring { pipeline, compensate, rollouts, seed }.estimate(&mut sys, &spec, law)
 }
 
 #[cfg(test)]

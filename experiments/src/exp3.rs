@@ -68,6 +68,10 @@ pub struct Exp3Cell {
     /// Through the pipeline, the state predicted by the learner's model (CT only).
     compensated: Option<f64>,
     compensated_se: Option<f64>,
+    /// Through the pipeline, the state predicted by the true model: what compensation can buy
+    /// at best (the rest is the first frame's wait and the jittered holds).
+    #[serde(default)]
+    compensated_true: Option<f64>,
 }
 
 fn pipeline(latency: LatencyDistribution) -> Result<Pipeline> {
@@ -199,6 +203,8 @@ fn run_one(
         Method::Ct => Some(cost_under_latency(&task, &law, &stale, Some(&learner.model()), rollouts, score)?),
         _ => None,
     };
+    let exact = timeless_core::model::AffineModel::new(task.a.clone(), task.b.clone());
+    let bound = cost_under_latency(&task, &law, &stale, Some(&exact), rollouts, score)?;
     Ok(Exp3Cell {
         method: method.name().into(),
         n,
@@ -212,12 +218,13 @@ fn run_one(
         eval_latency_se: late.std_error,
         compensated: compensated.map(|c| c.mean),
         compensated_se: compensated.map(|c| c.std_error),
+        compensated_true: Some(bound.mean),
     })
 }
 
 fn print_table(cells: &[Exp3Cell], latencies: &[LatencyDistribution]) {
-    println!("| (n, m) | latency | method | eval/J* (continuous) | no latency /J* | latency: loss vs no latency | compensated: loss vs no latency |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| (n, m) | latency | method | eval/J* (continuous) | no latency /J* | latency: loss vs no latency | compensated: loss vs no latency | true-model compensation: loss |");
+    println!("|---|---|---|---|---|---|---|---|");
     for (n, m) in [(8, 8), (64, 8)] {
         for l in latencies {
             for method in ["ct", "dt"] {
@@ -234,13 +241,19 @@ fn print_table(cells: &[Exp3Cell], latencies: &[LatencyDistribution]) {
                     .iter()
                     .all(|c| c.compensated.is_some())
                     .then(|| med(&|c| c.compensated.unwrap() / c.no_latency - 1.0));
+                let bound = of
+                    .iter()
+                    .all(|c| c.compensated_true.is_some())
+                    .then(|| med(&|c| c.compensated_true.unwrap() / c.no_latency - 1.0));
+                let percent = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:+.2} %", 100.0 * v));
                 println!(
-                    "| ({n}, {m}) | {} | {method} | {:.4} | {:.4} | {:+.2} % | {} |",
+                    "| ({n}, {m}) | {} | {method} | {:.4} | {:.4} | {:+.2} % | {} | {} |",
                     l.name(),
                     med(&|c| c.eval_cost / c.optimum),
                     med(&|c| c.no_latency / c.optimum),
                     100.0 * loss,
-                    comp.map_or("–".into(), |v| format!("{:+.2} %", 100.0 * v))
+                    percent(comp),
+                    percent(bound)
                 );
             }
         }

@@ -195,6 +195,7 @@ fn run_one(
         zero_cost: Some(refs.zero_cost),
         reference_cost: Some(refs.optimum),
         latency_dist: None,
+        compensate: None,
         episodes: out,
     })
 }

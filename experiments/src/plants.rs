@@ -183,6 +183,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::P
         zero_cost: refs.zero_cost,
         reference_cost: refs.reference_cost,
         latency_dist: None,
+        compensate: None,
         episodes: out,
     })
 }

@@ -77,6 +77,10 @@ impl Keys {
     pub fn perception_spec(&self) -> String {
         self.key("perception/spec")
     }
+    /// Queryable: the controller's specification (its latency compensation).
+    pub fn controller_spec(&self) -> String {
+        self.key("controller/spec")
+    }
     /// Perception's specification, published at every Start (the plant scores policies under it).
     pub fn perception_info(&self) -> String {
         self.key("perception/info")

@@ -103,23 +103,36 @@ pub struct Observation {
     pub episode: u64,
     /// The episode attempt.
     pub attempt: u64,
-    /// When the plant was sampled.
-    pub t_sample: f64,
-    /// State at t_sample.
+    /// When the plant was sampled (the frame was captured), in episode time.
+    #[serde(alias = "t_sample")]
+    pub t_capture: f64,
+    /// State at t_capture.
     pub x: Vec<f64>,
-    /// Control applied at t_sample.
+    /// Control in effect at t_capture.
     pub u_applied: Vec<f64>,
-    /// State derivative at t_sample.
+    /// State derivative at t_capture.
     pub xdot: Vec<f64>,
-    /// Age of the sample when delivered (seconds, in the clock's time).
-    pub latency: f64,
+    /// When perception delivered it, in episode time (wall clock: t_capture plus the age
+    /// perception measured on its own clock).
+    pub t_delivered: f64,
 }
 message!(Observation, |self| {
-    finite("t_sample", &[self.t_sample, self.latency])?;
+    finite("t_capture", &[self.t_capture])?;
+    finite("t_delivered", &[self.t_delivered])?;
+    if self.t_delivered < self.t_capture {
+        return Err(DecodeError::Malformed("t_delivered is before t_capture".into()));
+    }
     finite("x", &self.x)?;
     finite("u_applied", &self.u_applied)?;
     finite("xdot", &self.xdot)
 });
+
+impl Observation {
+    /// The observation's age when delivered, t_delivered − t_capture.
+    pub fn latency(&self) -> f64 {
+        self.t_delivered - self.t_capture
+    }
+}
 
 /// `controller/cmd`: the control to hold from time t on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -453,6 +466,18 @@ pub struct PerceptionSpec {
 message!(PerceptionSpec, |self| {
     finite("perception spec", &[self.dt, self.err, self.jitter, self.latency, self.drop])
 });
+
+/// Reply of `controller/spec`: how the controller acts (the learner records it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerSpec {
+    /// Header.
+    pub header: Header,
+    /// Latency compensation: `none` or `model`.
+    pub compensate: String,
+    /// The watchdog's timeout (seconds without an observation before the safe command).
+    pub watchdog: f64,
+}
+message!(ControllerSpec, |self| { finite("watchdog", &[self.watchdog]) });
 
 /// Query of `plant/spec` and `plant/reset`: which episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

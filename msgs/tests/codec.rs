@@ -7,11 +7,11 @@ fn obs() -> Observation {
         header: Header::new(7, 0.25),
         episode: 3,
         attempt: 9,
-        t_sample: 0.25,
+        t_capture: 0.25,
         x: vec![1.0, -2.0, 0.5],
         u_applied: vec![0.1],
         xdot: vec![0.0, 1.0, 2.0],
-        latency: 0.004,
+        t_delivered: 0.254,
     }
 }
 

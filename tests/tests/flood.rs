@@ -50,11 +50,11 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
         header: Header::new(i % 50, 0.0),
         episode,
         attempt: i,
-        t_sample: 0.0,
+        t_capture: 0.0,
         x,
         u_applied: vec![0.0; 2],
         xdot: vec![0.0; 4],
-        latency: 0.0,
+        t_delivered: 0.0,
     };
     let cmd = |u: Vec<f64>, episode| Command {
         header: header(),

@@ -250,6 +250,7 @@ fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_i
         serde_json::from_str(&std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap()).unwrap();
     let run = &results["runs"][0];
     assert_eq!(run["latency_dist"], "uniform:0,0.04");
+    assert_eq!(run["compensate"], "none", "the controller's spec is recorded");
     let last = &run["episodes"][5];
     let (stale, continuous) = (last["eval_latency"].as_f64().unwrap(), last["eval_cost"].as_f64().unwrap());
     assert!(stale > 0.0 && last["eval_latency_se"].as_f64().unwrap() > 0.0, "{last}");
@@ -262,4 +263,7 @@ fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_i
     assert_eq!(with_model.len(), 6);
     assert_ne!(with_model[1..], curves[0][1..], "compensation changed nothing");
     assert!(with_model[5] < with_model[0], "{with_model:?}");
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap()).unwrap();
+    assert_eq!(results["runs"][0]["compensate"], "model");
 }

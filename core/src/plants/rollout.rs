@@ -11,7 +11,9 @@ use super::{infinite_horizon_gain, linearise, VectorField};
 use crate::error::Result;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::policy::{ControlLaw, LinearPolicy, Policy};
-use crate::simulator::{Evaluate, Evaluation, References};
+use crate::latency_cost::{HeldLoop, LatencyScoring, Pipeline};
+use crate::model::AffineModel;
+use crate::simulator::{Evaluate, Evaluation, LatencyScore, References};
 use crate::task::TaskSpec;
 
 /// Segments of [0, T] at whose ends the state deviation is checked.
@@ -105,6 +107,32 @@ impl RolloutEvaluator {
     }
 }
 
+/// One closed loop on the true dynamics with its control held between deliveries (clipped to
+/// the plant's bounds), and the running cost.
+struct HeldField<'a> {
+    field: &'a dyn VectorField,
+    spec: &'a TaskSpec,
+    u: Vec<f64>,
+}
+
+impl OdeSystem for HeldField<'_> {
+    fn dim(&self) -> usize {
+        self.spec.n() + 1
+    }
+    fn rhs(&mut self, _t: f64, y: &[f64], dydt: &mut [f64]) {
+        let n = self.spec.n();
+        self.field.f(&y[..n], &self.u, &mut dydt[..n]);
+        dydt[n] = self.spec.cost.stage(&y[..n], &self.u);
+    }
+}
+
+impl HeldLoop for HeldField<'_> {
+    fn hold(&mut self, u: &[f64]) {
+        self.u.copy_from_slice(u);
+        self.spec.clip(&mut self.u);
+    }
+}
+
 impl Evaluate for RolloutEvaluator {
     fn evaluate(&self, law: &ControlLaw) -> Evaluation {
         self.rollout(law).unwrap_or(Evaluation { cost: f64::INFINITY, max_deviation: None })
@@ -123,6 +151,18 @@ impl Evaluate for RolloutEvaluator {
         params[m * n..].copy_from_slice(k0.as_slice());
         let reference = self.rollout(&ControlLaw::Feedback(Box::new(policy)))?.cost;
         Ok(References { optimum: None, static_optimum: None, zero_cost: Some(zero), reference_cost: Some(reference) })
+    }
+
+    fn under_latency(&self, law: &ControlLaw, pipeline: &Pipeline, model: Option<&AffineModel>) -> Option<LatencyScore> {
+        let mut sys = HeldField { field: &*self.field, spec: &self.spec, u: vec![0.0; self.spec.m()] };
+        // 64 rollouts, the same x0 and latency draws for both scores (paired), as for LQR plants.
+        let mut score = |compensate| {
+            let scoring = LatencyScoring { pipeline, compensate, rollouts: 64, seed: 0xe3 };
+            scoring.estimate(&mut sys, &self.spec, law).ok()
+        };
+        let stale = score(None)?;
+        let compensated = model.and_then(|m| score(Some(m)));
+        Some(LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated: compensated.map(|c| c.mean) })
     }
 }
 
@@ -160,5 +200,67 @@ mod tests {
         let got = eval.evaluate(&ControlLaw::Feedback(Box::new(policy))).cost;
         // E[xᵀPx] over 4000 draws: relative standard error of a quadratic form ≈ √(2/4000)·…
         assert!((got - exact).abs() < 0.05 * exact, "{got} vs {exact}");
+    }
+
+    #[test]
+    fn the_score_under_latency_of_a_linear_plant_matches_the_lqr_one() {
+        use crate::intervals::IntervalDistribution;
+        use crate::latency::{DeliveryPolicy, LatencyDistribution};
+        use crate::latency_cost::{cost_under_latency, Pipeline};
+        // The generic held loop (any vector field, clipping, set-point cost) against the LQR
+        // one on the same draws: the same law, latency and model must give the same numbers.
+        let task = LqrTask::random(3, 2, 11).unwrap();
+        let k = DMatrix::from_fn(2, 3, |i, j| -0.5 * ((i + 2 * j) as f64 % 3.0));
+        let mut policy = LinearPolicy::zeros(3, 2, false).unwrap();
+        policy.params_mut().copy_from_slice(k.as_slice());
+        let law = ControlLaw::Feedback(Box::new(policy));
+        let pipeline = Pipeline {
+            capture: IntervalDistribution::consistent(0.01).unwrap(),
+            latency: LatencyDistribution::parse("lognormal:0.005,0.5").unwrap(),
+            delivery: DeliveryPolicy::Fifo,
+        };
+        let model = AffineModel::new(task.a.clone() * 0.9, task.b.clone());
+        let eval = RolloutEvaluator::new(Arc::new(Linear(task.clone())), task.task_spec(0.01).unwrap(), 1, 0);
+        let generic = eval.under_latency(&law, &pipeline, Some(&model)).unwrap();
+        let stale = cost_under_latency(&task, &law, &pipeline, None, 64, 0xe3).unwrap();
+        let fixed = cost_under_latency(&task, &law, &pipeline, Some(&model), 64, 0xe3).unwrap();
+        assert!((generic.cost / stale.mean - 1.0).abs() < 1e-6, "{generic:?} vs {stale:?}");
+        assert!((generic.compensated.unwrap() / fixed.mean - 1.0).abs() < 1e-6, "{generic:?} vs {fixed:?}");
+        assert!((generic.std_error / stale.std_error - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn the_cart_pole_pays_for_latency_and_compensation_with_its_linearisation_pays_less() {
+        use crate::intervals::IntervalDistribution;
+        use crate::latency::{DeliveryPolicy, LatencyDistribution};
+        use crate::latency_cost::Pipeline;
+        let plant = crate::plants::CartPole::default();
+        let spec = crate::plants::CartPole::balancing_task();
+        let eval = RolloutEvaluator::new(Arc::new(plant), spec.clone(), 32, 1);
+        let refs = eval.references().unwrap();
+        let k = eval.reference_gain().unwrap();
+        let mut policy = LinearPolicy::zeros(4, 1, false).unwrap();
+        policy.params_mut().copy_from_slice(k.as_slice());
+        let law = ControlLaw::Feedback(Box::new(policy));
+        let at = |latency: &str| Pipeline {
+            capture: IntervalDistribution::consistent(0.01).unwrap(),
+            latency: LatencyDistribution::parse(latency).unwrap(),
+            delivery: DeliveryPolicy::Fifo,
+        };
+        let (a, b) = linearise(&plant, spec.cost.x_star.as_slice(), spec.cost.u_star.as_slice());
+        let model = AffineModel::new(a, b);
+        let fresh = eval.under_latency(&law, &at("const:0"), None).unwrap();
+        let late = eval.under_latency(&law, &at("const:0.03"), Some(&model)).unwrap();
+        // 100 Hz with no latency is close to acting continuously (the reference's cost, on
+        // other x0: within the Monte Carlo error).
+        let continuous = refs.reference_cost.unwrap();
+        assert!((fresh.cost - continuous).abs() < 4.0 * fresh.std_error + 0.05 * continuous, "{fresh:?} vs {continuous}");
+        assert!(late.cost > 1.05 * fresh.cost, "30 ms of latency costs: {late:?} vs {fresh:?}");
+        // The same x0 and draws (paired). Most of the loss is the first 30 ms, before any frame
+        // has arrived, when the pole falls uncontrolled (θ grows by e^{0.03·√(g/l)} ≈ 1.14):
+        // no compensation can buy that back. What it can, it does.
+        let compensated = late.compensated.unwrap();
+        assert!(compensated < 0.98 * late.cost, "compensation bought nothing: {compensated} vs {late:?}");
+        assert!(compensated > fresh.cost, "{compensated} vs {fresh:?}");
     }
 }

@@ -136,11 +136,11 @@ fn observation() -> Observation {
         header: Header::new(0, 0.0),
         episode: 0,
         attempt: 0,
-        t_sample: 0.0,
+        t_capture: 0.0,
         x: (0..64).map(|i| i as f64 * 0.1).collect(),
         u_applied: vec![0.0; 8],
         xdot: vec![0.0; 64],
-        latency: 0.0,
+        t_delivered: 0.0,
     }
 }
 

@@ -345,6 +345,12 @@ impl<I: Send + 'static> Shell<I> {
         self.query(&self.keys.perception_spec(), &req, Duration::from_secs(150))
     }
 
+    /// Asks the controller for its specification.
+    pub fn controller_spec(&self) -> Result<timeless_msgs::ControllerSpec> {
+        let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
+        self.query(&self.keys.controller_spec(), &req, Duration::from_secs(150))
+    }
+
     /// Runs `machine` until it finishes, SIGINT or SIGTERM; `route` turns its outputs into I/O
     /// (an error there stops the node with that error).
     pub fn run<M: Machine<In = I>>(

@@ -56,8 +56,10 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     shell.subscribe::<PolicyMsg>(&keys.policy(), ControllerIn::Policy)?;
     shell.subscribe::<EpisodeEvent>(&keys.episode(), ControllerIn::Episode)?;
     shell.subscribe::<Observation>(&keys.obs(), ControllerIn::Obs)?;
+    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.controller_spec(), |_, q| ControllerIn::Spec(q))?;
     let cmd = shell.publisher(&keys.cmd(), Lane::Control)?;
     shell.run(&mut machine, |out, io| match out {
         ControllerOut::Cmd(c) => Ok(io.publish(cmd, &c)),
+        ControllerOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
     })
 }

@@ -7,8 +7,8 @@ use timeless_core::model::AffineModel;
 
 use timeless_core::policy::ControlLaw;
 use timeless_core::seeds;
-use timeless_msgs::{ClockMode, Command, EpisodeEvent, EpisodeKind, Header, Observation, PolicyMsg};
-use timeless_node::{wire, EpisodeGate, Event, Machine, Rejections, StartVerdict};
+use timeless_msgs::{ClockMode, Command, ControllerSpec, EpisodeEvent, EpisodeKind, Header, Observation, PolicyMsg};
+use timeless_node::{wire, EpisodeGate, Event, Machine, QueryId, Rejections, StartVerdict};
 
 /// What the controller reacts to.
 #[derive(Debug, Clone, PartialEq)]
@@ -19,6 +19,8 @@ pub enum ControllerIn {
     Episode(EpisodeEvent),
     /// An observation from perception.
     Obs(Observation),
+    /// A query of `controller/spec`.
+    Spec(QueryId),
 }
 
 /// What the controller emits.
@@ -26,6 +28,8 @@ pub enum ControllerIn {
 pub enum ControllerOut {
     /// `controller/cmd`.
     Cmd(Command),
+    /// The reply to a query of `controller/spec`.
+    Spec(QueryId, ControllerSpec),
 }
 
 /// The controller node's machine.
@@ -94,6 +98,15 @@ impl ControllerMachine {
         self
     }
 
+    /// What `controller/spec` answers.
+    pub fn spec(&self) -> ControllerSpec {
+        ControllerSpec {
+            header: Header::new(0, 0.0),
+            compensate: if self.compensate { "model" } else { "none" }.into(),
+            watchdog: self.watchdog,
+        }
+    }
+
     fn header(&mut self, t: f64) -> Header {
         self.seq += 1;
         Header::new(self.seq, t)
@@ -149,14 +162,14 @@ impl ControllerMachine {
         }
         let mut u = vec![0.0; self.m];
         let mut scratch = std::mem::take(&mut self.scratch);
-        let t = obs.t_sample + obs.latency;
+        let t = obs.t_delivered;
         let chosen = self.law().map(|(version, law, std)| {
             match self.models.get(&version).filter(|_| self.compensate) {
                 Some(model) => {
-                    let x = predict(model, &obs.x, obs.t_sample, t, &self.history).unwrap_or_else(|_| obs.x.clone());
+                    let x = predict(model, &obs.x, obs.t_capture, t, &self.history).unwrap_or_else(|_| obs.x.clone());
                     law.control_into(t, &x, &mut u, &mut scratch);
                 }
-                None => law.control_into(obs.t_sample, &obs.x, &mut u, &mut scratch),
+                None => law.control_into(obs.t_capture, &obs.x, &mut u, &mut scratch),
             }
             (version, std)
         });
@@ -225,6 +238,7 @@ impl Machine for ControllerMachine {
                 }
             },
             Event::Input(ControllerIn::Obs(obs)) => self.observe(now, obs, out),
+            Event::Input(ControllerIn::Spec(q)) => out.push(ControllerOut::Spec(q, self.spec())),
             Event::Tick => {
                 let Some((episode, attempt)) = self.gate.current() else { return };
                 if self.running && !self.tripped && now >= self.last_obs + self.watchdog {

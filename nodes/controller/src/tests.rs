@@ -1,7 +1,7 @@
 //! Every transition of the controller's machine, without Zenoh.
 
 use timeless_msgs::*;
-use timeless_node::{Event, Machine};
+use timeless_node::{Event, Machine, QueryId};
 
 use crate::{ControllerIn, ControllerMachine, ControllerOut};
 
@@ -32,18 +32,18 @@ fn obs(episode: u64, attempt: u64, k: u64, x: Vec<f64>) -> ControllerIn {
         header: Header::new(k, 0.1),
         episode,
         attempt,
-        t_sample: 0.1,
+        t_capture: 0.1,
         x,
         u_applied: vec![0.0],
         xdot: vec![0.0, 0.0],
-        latency: 0.01,
+        t_delivered: 0.11,
     })
 }
 
 fn feed(c: &mut ControllerMachine, now: f64, input: ControllerIn) -> Vec<Command> {
     let mut out = Vec::new();
     c.handle(now, Event::Input(input), &mut out);
-    out.into_iter().map(|ControllerOut::Cmd(c)| c).collect()
+    out.into_iter().filter_map(|o| match o { ControllerOut::Cmd(c) => Some(c), ControllerOut::Spec(..) => None }).collect()
 }
 
 #[test]
@@ -164,19 +164,19 @@ fn with_compensation_the_controller_acts_on_the_models_prediction_at_delivery() 
             model,
         })
     };
-    let observe = |c: &mut ControllerMachine, seq: u64, t_sample: f64, latency: f64, x: f64| {
+    let observe = |c: &mut ControllerMachine, seq: u64, t_capture: f64, latency: f64, x: f64| {
         feed(
             c,
             0.0,
             ControllerIn::Obs(Observation {
-                header: Header::new(seq, t_sample),
+                header: Header::new(seq, t_capture),
                 episode: 0,
                 attempt: 1,
-                t_sample,
+                t_capture,
                 x: vec![x],
                 u_applied: vec![0.0],
                 xdot: vec![0.0],
-                latency,
+                t_delivered: t_capture + latency,
             }),
         )
     };
@@ -195,4 +195,15 @@ fn with_compensation_the_controller_acts_on_the_models_prediction_at_delivery() 
     feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
     observe(&mut c, 0, 0.15, 0.0, -2.0);
     assert_eq!(observe(&mut c, 1, 0.1, 0.1, 1.0)[0].u, vec![-1.0]);
+}
+
+#[test]
+fn the_spec_answers_with_the_compensation_in_use() {
+    for (on, name) in [(false, "none"), (true, "model")] {
+        let mut c = ControllerMachine::new(ClockMode::SimTime, 1, 1, 0, 0.05).with_compensation(on);
+        let mut out = Vec::new();
+        c.handle(0.0, Event::Input(ControllerIn::Spec(QueryId::for_tests(7))), &mut out);
+        let [ControllerOut::Spec(q, spec)] = out.as_slice() else { panic!("{out:?}") };
+        assert_eq!((*q, spec.compensate.as_str(), spec.watchdog), (QueryId::for_tests(7), name, 0.05));
+    }
 }

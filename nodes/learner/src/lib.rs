@@ -40,6 +40,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     let task = wire::task_from_spec(&spec).context("the plant's spec")?;
     // Recorded in results.json; the learner itself only plans with the nominal dt.
     let perception = shell.perception_spec()?;
+    let controller = shell.controller_spec()?;
     tracing::info!(
         simulator = spec.simulator,
         n = spec.n,
@@ -47,6 +48,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
         horizon = spec.horizon,
         intervals = perception.intervals,
         err = perception.err,
+        compensate = controller.compensate,
         "task from plant/spec and perception/spec"
     );
     let mut core_config = LearnerConfig::new(config.method, IntervalDistribution::consistent(spec.dt)?);
@@ -105,7 +107,8 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
                 state.learner = done.snapshot;
                 state.references = Some(done.references);
                 checkpoint.save(&mut state, &done.transitions)?;
-                report::write(&config, &spec, &perception, &state)?;
+                let specs = report::Specs { plant: &spec, perception: &perception, controller: &controller };
+                report::write(&config, &specs, &state)?;
             }
         }
         Ok(())

@@ -264,7 +264,7 @@ impl LearnerMachine {
         let obs: Vec<&Observation> = c.obs.values().collect();
         let transitions = transitions(&obs, &c.cmds, method);
         let hs: Vec<f64> =
-            obs.windows(2).map(|w| (w[1].t_sample + w[1].latency) - (w[0].t_sample + w[0].latency)).collect();
+            obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered).collect();
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
         let row = EpisodeRow {
             episode: self.episode,
@@ -338,7 +338,7 @@ pub fn transitions(obs: &[&Observation], cmds: &HashMap<u64, Command>, method: M
         .iter()
         .map(|o| Sample {
             index: o.header.seq,
-            t: o.t_sample,
+            t: o.t_capture,
             x: o.x.clone(),
             u_applied: o.u_applied.clone(),
             xdot: o.xdot.clone(),

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
-use timeless_msgs::{PerceptionSpec, PlantSpec};
+use timeless_msgs::{ControllerSpec, PerceptionSpec, PlantSpec};
 
 use crate::checkpoint::{write_atomic, EpisodeRow, State};
 use crate::LearnerNodeConfig;
@@ -25,8 +25,19 @@ pub fn line(row: &EpisodeRow) -> String {
     )
 }
 
+/// The other nodes' specifications a run records.
+pub struct Specs<'a> {
+    /// The plant's.
+    pub plant: &'a PlantSpec,
+    /// Perception's.
+    pub perception: &'a PerceptionSpec,
+    /// The controller's.
+    pub controller: &'a ControllerSpec,
+}
+
 /// Rewrites eval.csv and results.json (both are small: one row per episode).
-pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, perception: &PerceptionSpec, state: &State) -> Result<()> {
+pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result<()> {
+    let (spec, perception) = (specs.plant, specs.perception);
     let mut csv = String::from(
         "episode,eval_cost,reference,ratio,train_seconds,samples,interval_min,interval_mean,interval_max,collect_seconds,attempts\n",
     );
@@ -65,6 +76,7 @@ pub fn write(config: &LearnerNodeConfig, spec: &PlantSpec, perception: &Percepti
             zero_cost: refs.and_then(|r| r.zero_cost),
             reference_cost: refs.and_then(|r| r.reference_cost),
             latency_dist: perception.latency_dist.clone(),
+            compensate: Some(specs.controller.compensate.clone()),
             episodes: state
                 .rows
                 .iter()

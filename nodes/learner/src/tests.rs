@@ -52,11 +52,11 @@ fn obs(episode: u64, attempt: u64, k: u64) -> LearnerIn {
         header: Header::new(k, t),
         episode,
         attempt,
-        t_sample: t,
+        t_capture: t,
         x: vec![1.0 + t, (3.0 * t).sin()],
         u_applied: vec![(7.0 * t).cos()],
         xdot: vec![0.5 - t, 2.0 * t],
-        latency: 0.0,
+        t_delivered: t,
     })
 }
 

@@ -225,8 +225,8 @@ impl PerceptionMachine {
                     header: Header::new(k, due.deliver_at),
                     episode: run.episode,
                     attempt: run.attempt,
-                    t_sample: state.t,
-                    latency: due.deliver_at - state.t,
+                    t_capture: state.t,
+                    t_delivered: due.deliver_at,
                     x: state.x,
                     u_applied: state.u,
                     xdot: state.xdot,
@@ -253,7 +253,7 @@ impl PerceptionMachine {
         let release = |obs: (f64, f64, Observation), out: &mut Vec<PerceptionOut>| {
             // Its age: the plant-to-capture share, then the time it was in processing.
             let (_, captured_at, mut obs) = obs;
-            obs.latency += now - captured_at;
+            obs.t_delivered += now - captured_at;
             out.push(PerceptionOut::Obs(obs));
         };
         match &self.pipeline {
@@ -290,8 +290,8 @@ impl PerceptionMachine {
                         header: Header::new(run.index, state.t),
                         episode: run.episode,
                         attempt: run.attempt,
-                        t_sample: state.t,
-                        latency: now - received,
+                        t_capture: state.t,
+                        t_delivered: state.t + (now - received),
                         x: state.x.clone(),
                         u_applied: state.u.clone(),
                         xdot: state.xdot.clone(),

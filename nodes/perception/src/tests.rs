@@ -77,8 +77,8 @@ fn sim_time_sends_the_seeded_schedule_turns_samples_into_observations_and_ends_o
     for d in &due {
         let out = feed(&mut p, 0.0, state(0, 1, Some(d.index), d.sample_at));
         let [PerceptionOut::Obs(o)] = out.as_slice() else { panic!("{out:?}") };
-        assert_eq!((o.header.seq, o.t_sample), (d.index, d.sample_at));
-        assert!((o.t_sample + o.latency - d.deliver_at).abs() < 1e-12);
+        assert_eq!((o.header.seq, o.t_capture), (d.index, d.sample_at));
+        assert!((o.t_delivered - d.deliver_at).abs() < 1e-12);
     }
     let out = feed(&mut p, 0.0, state(0, 1, None, 1.0));
     let [PerceptionOut::End(e)] = out.as_slice() else { panic!("{out:?}") };
@@ -143,8 +143,8 @@ fn wall_clock_delivers_the_freshest_state_after_its_latency_and_ends_at_t() {
     assert!((p.deadline().unwrap() - (next + 0.005)).abs() < 1e-12);
     p.handle(next + 0.005, Event::Tick, &mut out);
     let [PerceptionOut::Obs(o)] = out.as_slice() else { panic!("{out:?}") };
-    assert_eq!(o.t_sample, 0.001, "the freshest state");
-    assert!((o.latency - (next - 100.002 + 0.0005 + 0.005)).abs() < 1e-9);
+    assert_eq!(o.t_capture, 0.001, "the freshest state");
+    assert!((o.latency() - (next - 100.002 + 0.0005 + 0.005)).abs() < 1e-9);
     out.clear();
     feed(&mut p, 101.0, state(0, 1, None, 1.0));
     let d = p.deadline().unwrap();
@@ -226,14 +226,14 @@ fn wall_clock_freshest_never_delivers_an_older_frame_after_a_newer_one_and_fifo_
     // Processing up to four capture periods: several frames in flight, often overtaken.
     let mut fresh = pipeline(ClockMode::WallClock, "uniform:0.0,0.04", DeliveryPolicy::Freshest);
     let delivered = run_wall(&mut fresh);
-    assert!(delivered.windows(2).all(|w| w[0].t_sample < w[1].t_sample), "an older frame came after a newer one");
+    assert!(delivered.windows(2).all(|w| w[0].t_capture < w[1].t_capture), "an older frame came after a newer one");
     assert!(fresh.stale_dropped > 5, "dropped {}", fresh.stale_dropped);
     let mut fifo = pipeline(ClockMode::WallClock, "uniform:0.0,0.04", DeliveryPolicy::Fifo);
     let all = run_wall(&mut fifo);
-    assert!(all.windows(2).all(|w| w[0].t_sample < w[1].t_sample));
+    assert!(all.windows(2).all(|w| w[0].t_capture < w[1].t_capture));
     assert_eq!(fifo.stale_dropped, 0);
     assert!(all.len() > delivered.len(), "fifo {} vs freshest {}", all.len(), delivered.len());
-    assert!(all.iter().any(|o| o.latency > 0.02), "a frame older than two periods was delivered");
+    assert!(all.iter().any(|o| o.latency() > 0.02), "a frame older than two periods was delivered");
 }
 
 #[test]

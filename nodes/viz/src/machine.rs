@@ -186,11 +186,11 @@ impl VizMachine {
     }
 
     fn obs(&mut self, o: Observation, out: &mut Vec<Record>) {
-        let delivered = o.t_sample + o.latency;
+        let delivered = o.t_delivered;
         let stamp = Stamp { sim_time: Some(delivered), episode: o.episode, wall_ns: o.header.wall_time_ns };
         let path = format!("timing/ep{:03}/latency", o.episode);
         self.style(&path, "observation latency (s)", PALETTE[3], out);
-        out.push(Record::Scalar { path, stamp, value: o.latency });
+        out.push(Record::Scalar { path, stamp, value: o.latency() });
         let trace = self.traces.entry(o.episode).or_default();
         let last = trace.deliveries.last().copied();
         trace.deliveries.push(delivered);

@@ -53,11 +53,11 @@ fn an_episode_end_logs_the_interval_histogram_and_the_whole_phase_portrait() {
                 header: Header::new(k, 0.0),
                 episode: 0,
                 attempt: 1,
-                t_sample: 0.01 * k as f64 * (1.0 + 0.3 * (k % 2) as f64),
+                t_capture: 0.01 * k as f64 * (1.0 + 0.3 * (k % 2) as f64),
                 x: vec![0.0; 3],
                 u_applied: vec![0.0],
                 xdot: vec![0.0; 3],
-                latency: 0.001,
+                t_delivered: 0.01 * k as f64 * (1.0 + 0.3 * (k % 2) as f64) + 0.001,
             }),
         );
         assert_eq!(out.iter().filter(|r| matches!(r, Record::Scalar { .. })).count(), if k == 0 { 1 } else { 2 });
