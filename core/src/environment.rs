@@ -123,6 +123,17 @@ impl Environment {
         self.evaluator.evaluate(law)
     }
 
+    /// The plant's score of `law` through `pipeline` (stale, compensated by `model`, and with
+    /// zero latency), as a stack's plant publishes it; `None` where the plant cannot score it.
+    pub fn under_latency(
+        &self,
+        law: &ControlLaw,
+        pipeline: &Pipeline,
+        model: Option<&crate::model::AffineModel>,
+    ) -> Option<crate::simulator::LatencyScore> {
+        self.evaluator.under_latency(law, pipeline, model)
+    }
+
     /// The costs evaluations are compared with.
     pub fn references(&self) -> Result<References> {
         self.evaluator.references()

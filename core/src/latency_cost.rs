@@ -29,7 +29,7 @@ pub struct Pipeline {
 }
 
 /// ẋ = Ax + Bu with u held, plus the running cost xᵀQx + uᵀRu (or only the state, for a model).
-struct Held<'a> {
+pub struct Held<'a> {
     a: &'a DMatrix<f64>,
     b: &'a DMatrix<f64>,
     bias: Option<&'a DVector<f64>>,
@@ -49,6 +49,13 @@ impl<'a> Held<'a> {
         let (n, m) = (a.nrows(), b.ncols());
         let scratch = (DVector::zeros(n), DVector::zeros(n), DVector::zeros(m));
         Self { a, b, bias, cost, u: DVector::zeros(m), scratch }
+    }
+}
+
+impl<'a> Held<'a> {
+    /// The closed loop of an LQR task, with its running cost.
+    pub fn lqr(task: &'a LqrTask) -> Self {
+        Self::new(&task.a, &task.b, None, Some((&task.q, &task.r)))
     }
 }
 
@@ -186,6 +193,32 @@ impl LatencyScoring<'_> {
     }
 }
 
+/// Rollouts of a plant's score under latency (each Monte Carlo estimate).
+pub const SCORE_ROLLOUTS: usize = 64;
+/// Seed of the x0 and latency draws of a plant's score under latency.
+pub const SCORE_SEED: u64 = 0xe3;
+
+/// A plant's score of `law` through `pipeline` (what it publishes with each evaluation): the
+/// cost acting on stale states, with `model`'s compensation, and through the same capture with
+/// zero latency, all on the same x0 and draws ([`SCORE_ROLLOUTS`] from [`SCORE_SEED`]).
+pub fn score_under_latency<S: HeldLoop>(
+    sys: &mut S,
+    spec: &TaskSpec,
+    law: &ControlLaw,
+    pipeline: &Pipeline,
+    model: Option<&AffineModel>,
+) -> Result<crate::simulator::LatencyScore> {
+    let scoring = |pipeline, compensate| LatencyScoring { pipeline, compensate, rollouts: SCORE_ROLLOUTS, seed: SCORE_SEED };
+    let fresh = Pipeline { latency: LatencyDistribution::Const(0.0), ..pipeline.clone() };
+    let stale = scoring(pipeline, None).estimate(sys, spec, law)?;
+    let compensated = match model {
+        Some(m) => Some(scoring(pipeline, Some(m)).estimate(sys, spec, law)?.mean),
+        None => None,
+    };
+    let no_latency = scoring(&fresh, None).estimate(sys, spec, law)?.mean;
+    Ok(crate::simulator::LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated, no_latency })
+}
+
 /// E[J] of `law` on `task` when it acts through `pipeline`, by `rollouts` seeded rollouts (see
 /// [`LatencyScoring::estimate`]). With `compensate`, each command acts on the model's
 /// prediction of the state at delivery.
@@ -199,7 +232,7 @@ pub fn cost_under_latency(
 ) -> Result<Estimate> {
     // x0 ~ N(0, I), the LQR task's distribution; dt is only declared.
     let spec = task.task_spec(0.01)?;
-    let mut sys = Held::new(&task.a, &task.b, None, Some((&task.q, &task.r)));
+    let mut sys = Held::lqr(task);
     LatencyScoring { pipeline, compensate, rollouts, seed }.estimate(&mut sys, &spec, law)
 }
 

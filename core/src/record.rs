@@ -80,6 +80,9 @@ pub struct EpisodeResult {
     /// The same with model-based compensation by the policy's model.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval_latency_compensated: Option<f64>,
+    /// The same policy through the same capture with zero latency.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_no_latency: Option<f64>,
 }
 
 fn lqr() -> String {

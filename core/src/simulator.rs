@@ -69,6 +69,9 @@ pub struct LatencyScore {
     pub std_error: f64,
     /// Acting on the model's prediction at delivery.
     pub compensated: Option<f64>,
+    /// Through the same capture schedule with zero latency: what the latency costs is measured
+    /// against this (paired: the same x0 and capture draws).
+    pub no_latency: f64,
 }
 
 impl Evaluate for LqrTask {
@@ -91,11 +94,9 @@ impl Evaluate for LqrTask {
         pipeline: &crate::latency_cost::Pipeline,
         model: Option<&crate::model::AffineModel>,
     ) -> Option<LatencyScore> {
-        use crate::latency_cost::cost_under_latency;
-        // 64 rollouts, the same x0 and latency draws for both scores (paired).
-        let stale = cost_under_latency(self, law, pipeline, None, 64, 0xe3).ok()?;
-        let compensated = model.and_then(|m| cost_under_latency(self, law, pipeline, Some(m), 64, 0xe3).ok());
-        Some(LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated: compensated.map(|c| c.mean) })
+        let spec = self.task_spec(0.01).ok()?;
+        let mut sys = crate::latency_cost::Held::lqr(self);
+        crate::latency_cost::score_under_latency(&mut sys, &spec, law, pipeline, model).ok()
     }
 }
 

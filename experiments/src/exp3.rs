@@ -1,17 +1,19 @@
 //! `timeless-exp exp3`: learning through a perception pipeline with random latency, scored under
 //! that latency with and without model-based compensation (in process).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use rayon::prelude::*;
 use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
-use timeless_core::latency_cost::{cost_under_latency, Pipeline};
+use timeless_core::latency_cost::Pipeline;
 use timeless_core::learner::{Learner, LearnerArgs, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+
+use timeless_launch::{Clock, LaunchSpec};
 
 use crate::cli::UsageError;
 
@@ -34,9 +36,10 @@ pub struct Exp3Args {
         value_delimiter = ';'
     )]
     latencies: Vec<String>,
-    /// Rollouts per score under latency.
-    #[arg(long, default_value_t = 64)]
-    rollouts: usize,
+    /// Run every cell over the real processes (sim time, through `timeless-launch`) instead
+    /// of in process. The plant scores each policy exactly as in process, so the cells agree.
+    #[arg(long)]
+    stack: bool,
     /// Output folder (exp3.json, fig_exp3_latency.png).
     #[arg(long, default_value = "out/exp3")]
     out: PathBuf,
@@ -49,7 +52,7 @@ pub struct Exp3Args {
 }
 
 /// One cell's scores of the final policy.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Exp3Cell {
     method: String,
     n: usize,
@@ -67,11 +70,13 @@ pub struct Exp3Cell {
     eval_latency_se: f64,
     /// Through the pipeline, the state predicted by the learner's model (CT only).
     compensated: Option<f64>,
-    compensated_se: Option<f64>,
     /// Through the pipeline, the state predicted by the true model: what compensation can buy
-    /// at best (the rest is the first frame's wait and the jittered holds).
+    /// at best (the rest is the first frame's wait and the jittered holds). In process only.
     #[serde(default)]
     compensated_true: Option<f64>,
+    /// Run over the real processes.
+    #[serde(default)]
+    stack: bool,
 }
 
 fn pipeline(latency: LatencyDistribution) -> Result<Pipeline> {
@@ -98,8 +103,11 @@ pub fn run(args: &Exp3Args) -> Result<()> {
     }
     let (seeds, episodes) =
         if args.quick { (args.seeds.min(2), args.episodes.min(10)) } else { (args.seeds, args.episodes) };
-    if seeds == 0 || episodes == 0 || args.rollouts < 2 {
-        return Err(UsageError::new("seeds", "seeds, episodes >= 1 and rollouts >= 2").into());
+    if seeds == 0 {
+        return Err(UsageError::new("seeds", "must be >= 1").into());
+    }
+    if episodes == 0 {
+        return Err(UsageError::new("episodes", "must be >= 1").into());
     }
     let latencies: Vec<LatencyDistribution> = args
         .latencies
@@ -120,15 +128,28 @@ pub fn run(args: &Exp3Args) -> Result<()> {
     }
     cells.sort_by_key(|c| std::cmp::Reverse(c.0));
     let bar = crate::grid::bar(cells.len() as u64, "runs");
-    let results = cells
-        .par_iter()
-        .map(|(n, m, latency, method, seed)| {
-            let out = run_one(*n, *m, latency, *method, *seed, episodes, args.rollouts, &template)
-                .with_context(|| format!("{} ({n}, {m}) {} seed {seed}", method.name(), latency.name()));
+    let label = |c: &Cell| format!("{} ({}, {}) {} seed {}", c.3.name(), c.0, c.1, c.2.name(), c.4);
+    let results = if args.stack {
+        // One stack at a time: each is five processes on this machine's two cores.
+        let launcher = crate::stack::launcher()?;
+        let dir = args.out.join("stack");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut results = Vec::with_capacity(cells.len());
+        for c in &cells {
+            results.push(run_stack(c, episodes, &launcher, &dir).with_context(|| label(c))?);
             bar.inc(1);
-            out
-        })
-        .collect::<Result<Vec<_>>>()?;
+        }
+        results
+    } else {
+        cells
+            .par_iter()
+            .map(|c| {
+                let out = run_one(c, episodes, &template).with_context(|| label(c));
+                bar.inc(1);
+                out
+            })
+            .collect::<Result<Vec<_>>>()?
+    };
     bar.finish();
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("exp3.json"), serde_json::to_string_pretty(&results)?)?;
@@ -173,52 +194,86 @@ fn draw(cells: &[Exp3Cell], latencies: &[LatencyDistribution], path: &std::path:
     crate::figures::latency_figure(&panels, &names, path)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_one(
-    n: usize,
-    m: usize,
-    latency: &LatencyDistribution,
-    method: Method,
-    seed: u64,
-    episodes: usize,
-    rollouts: usize,
-    template: &LearnerConfig,
-) -> Result<Exp3Cell> {
-    let task = LqrTask::random(n, m, seed)?;
+/// One cell of the grid: (n, m, latency, method, seed).
+type Cell = (usize, usize, LatencyDistribution, Method, u64);
+
+/// One cell in process: learn through the pipeline, then the plant's scores of the final policy.
+fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp3Cell> {
+    let (n, m, latency, method, seed) = cell;
+    let task = LqrTask::random(*n, *m, *seed)?;
     let optimum = timeless_core::lqr::RiccatiOptimum::solve(&task)?.cost;
-    let config = LearnerConfig { method, seed, ..template.clone() };
+    let config = LearnerConfig { method: *method, seed: *seed, ..template.clone() };
     let mut learner = Learner::new(config, task.task_spec(0.01)?)?;
-    let mut env = Environment::new(task.clone()).with_pipeline(pipeline(latency.clone())?);
+    let stale = pipeline(latency.clone())?;
+    let mut env = Environment::new(task.clone()).with_pipeline(stale.clone());
     for _ in 0..episodes {
-        learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
+        learner.run_episode(&mut env, EpisodeSeeds::all(*seed))?;
     }
     let law = learner.control_law();
-    let stale = pipeline(latency.clone())?;
-    let score = 0xe3 ^ seed;
-    let no_latency =
-        cost_under_latency(&task, &law, &pipeline(LatencyDistribution::Const(0.0))?, None, rollouts, score)?;
-    let late = cost_under_latency(&task, &law, &stale, None, rollouts, score)?;
-    // Compensation integrates a model of ẋ: CT's. DT's one-step model is not one.
-    let compensated = match method {
-        Method::Ct => Some(cost_under_latency(&task, &law, &stale, Some(&learner.model()), rollouts, score)?),
-        _ => None,
-    };
+    // The controller compensates with the model a CT policy carries; DT's one-step model is
+    // not a model of ẋ, so a DT policy is sent without one (as over the stack).
+    let model = (*method == Method::Ct).then(|| learner.model());
+    let score = env.under_latency(&law, &stale, model.as_ref()).context("the LQR plant scores under latency")?;
     let exact = timeless_core::model::AffineModel::new(task.a.clone(), task.b.clone());
-    let bound = cost_under_latency(&task, &law, &stale, Some(&exact), rollouts, score)?;
+    let bound = env.under_latency(&law, &stale, Some(&exact)).and_then(|s| s.compensated);
     Ok(Exp3Cell {
         method: method.name().into(),
-        n,
-        m,
+        n: *n,
+        m: *m,
         latency_dist: latency.name(),
-        seed,
+        seed: *seed,
         optimum,
         eval_cost: learner.evaluate(&env)?,
-        no_latency: no_latency.mean,
-        eval_latency: late.mean,
-        eval_latency_se: late.std_error,
-        compensated: compensated.map(|c| c.mean),
-        compensated_se: compensated.map(|c| c.std_error),
-        compensated_true: Some(bound.mean),
+        no_latency: score.no_latency,
+        eval_latency: score.cost,
+        eval_latency_se: score.std_error,
+        compensated: score.compensated,
+        compensated_true: bound,
+        stack: false,
+    })
+}
+
+/// One cell over the real processes: the same seeds as in process, the plant's scores of the
+/// final policy from results.json.
+fn run_stack(cell: &Cell, episodes: usize, launcher: &Path, dir: &Path) -> Result<Exp3Cell> {
+    let (n, m, latency, method, seed) = cell;
+    let name = format!("{}-n{n}-m{m}-{}-s{seed}", method.name(), latency.name())
+        .replace([':', ','], "_")
+        .replace('.', "p");
+    let file = dir.join(format!("{name}.toml"));
+    let s = *seed as i64;
+    LaunchSpec::new(&name, Clock::Sim)
+        .with_viz(false)
+        .dt(0.01)
+        .set("plant", "n", *n as i64)
+        .set("plant", "m", *m as i64)
+        .set("plant", "seed", s)
+        .set("perception", "latency_dist", latency.name().as_str())
+        .set("perception", "capture_rate", 100.0)
+        .set("perception", "seed", s)
+        .set("controller", "seed", s)
+        .set("learner", "method", method.name())
+        .set("learner", "episodes", episodes as i64)
+        .set("learner", "seed", s)
+        .write(&file)?;
+    let ns = format!("exp3-{}-{name}", std::process::id());
+    let run = crate::stack::launch_one(launcher, &file, &ns, dir, &name)?;
+    let last = run.episodes.last().ok_or_else(|| anyhow!("{name}: no episodes"))?;
+    let missing = || anyhow!("{name}: the plant published no score under latency");
+    Ok(Exp3Cell {
+        method: method.name().into(),
+        n: *n,
+        m: *m,
+        latency_dist: latency.name(),
+        seed: *seed,
+        optimum: run.optimum.ok_or_else(|| anyhow!("{name}: no J*"))?,
+        eval_cost: last.eval_cost,
+        no_latency: last.eval_no_latency.ok_or_else(missing)?,
+        eval_latency: last.eval_latency.ok_or_else(missing)?,
+        eval_latency_se: last.eval_latency_se.ok_or_else(missing)?,
+        compensated: last.eval_latency_compensated,
+        compensated_true: None,
+        stack: true,
     })
 }
 

@@ -177,6 +177,7 @@ fn run_one(
             eval_latency: None,
             eval_latency_se: None,
             eval_latency_compensated: None,
+            eval_no_latency: None,
         });
         bar.inc(1);
     }

@@ -165,6 +165,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::P
             eval_latency: None,
             eval_latency_se: None,
             eval_latency_compensated: None,
+            eval_no_latency: None,
         });
         bar.inc(1);
     }

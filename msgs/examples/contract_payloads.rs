@@ -112,6 +112,7 @@ fn main() {
             eval_latency: None,
             eval_latency_se: None,
             eval_latency_compensated: None,
+            eval_no_latency: None,
             method: String::new(),
         },
     );

@@ -319,6 +319,9 @@ pub struct Eval {
     /// The same with the controller's model-based compensation (the policy's model).
     #[serde(default)]
     pub eval_latency_compensated: Option<f64>,
+    /// The same policy through the same capture schedule with zero latency (paired draws).
+    #[serde(default)]
+    pub eval_no_latency: Option<f64>,
     /// The learner's method (`ct`, `dt`, `ce`); empty when the plant sends it.
     pub method: String,
 }

@@ -88,6 +88,7 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
         eval_latency: None,
         eval_latency_se: None,
         eval_latency_compensated: None,
+        eval_no_latency: None,
         method: String::new(),
     };
     let schedule = |at: f64, episode| Schedule {

@@ -11,7 +11,7 @@ use super::{infinite_horizon_gain, linearise, VectorField};
 use crate::error::Result;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::policy::{ControlLaw, LinearPolicy, Policy};
-use crate::latency_cost::{HeldLoop, LatencyScoring, Pipeline};
+use crate::latency_cost::{score_under_latency, HeldLoop, Pipeline};
 use crate::model::AffineModel;
 use crate::simulator::{Evaluate, Evaluation, LatencyScore, References};
 use crate::task::TaskSpec;
@@ -155,14 +155,7 @@ impl Evaluate for RolloutEvaluator {
 
     fn under_latency(&self, law: &ControlLaw, pipeline: &Pipeline, model: Option<&AffineModel>) -> Option<LatencyScore> {
         let mut sys = HeldField { field: &*self.field, spec: &self.spec, u: vec![0.0; self.spec.m()] };
-        // 64 rollouts, the same x0 and latency draws for both scores (paired), as for LQR plants.
-        let mut score = |compensate| {
-            let scoring = LatencyScoring { pipeline, compensate, rollouts: 64, seed: 0xe3 };
-            scoring.estimate(&mut sys, &self.spec, law).ok()
-        };
-        let stale = score(None)?;
-        let compensated = model.and_then(|m| score(Some(m)));
-        Some(LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated: compensated.map(|c| c.mean) })
+        score_under_latency(&mut sys, &self.spec, law, pipeline, model).ok()
     }
 }
 

@@ -10,6 +10,19 @@ use timeless_core::learner::LearnerSnapshot;
 use timeless_core::model::Transition;
 use timeless_core::simulator::References;
 
+/// The plant's score of a policy through perception's pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LatencyEval {
+    /// Acting on stale states.
+    pub cost: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// With the controller's model-based compensation.
+    pub compensated: Option<f64>,
+    /// Through the same capture with zero latency.
+    pub no_latency: Option<f64>,
+}
+
 /// One evaluated episode (a row of eval.csv).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRow {
@@ -22,9 +35,9 @@ pub struct EpisodeRow {
     /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
     #[serde(default)]
     pub max_deviation: Option<Vec<f64>>,
-    /// The cost through perception's pipeline, its standard error, and compensated.
+    /// The plant's score through perception's pipeline.
     #[serde(default)]
-    pub eval_latency: Option<(f64, f64, Option<f64>)>,
+    pub eval_latency: Option<LatencyEval>,
     /// Seconds of model fitting and policy learning.
     pub train_seconds: f64,
     /// Observations delivered.

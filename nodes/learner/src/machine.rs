@@ -313,8 +313,12 @@ impl LearnerMachine {
         row.eval_cost = eval.eval_cost;
         row.reference = eval.reference_cost.unwrap_or(f64::NAN);
         row.max_deviation = eval.max_deviation;
-        row.eval_latency =
-            eval.eval_latency.map(|c| (c, eval.eval_latency_se.unwrap_or(f64::NAN), eval.eval_latency_compensated));
+        row.eval_latency = eval.eval_latency.map(|cost| crate::checkpoint::LatencyEval {
+            cost,
+            std_error: eval.eval_latency_se.unwrap_or(f64::NAN),
+            compensated: eval.eval_latency_compensated,
+            no_latency: eval.eval_no_latency,
+        });
         row.train_seconds = self.train_seconds;
         let references = References {
             optimum: eval.optimum,

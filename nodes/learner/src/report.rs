@@ -86,9 +86,10 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
                     train_seconds: r.train_seconds,
                     zoh_eval_cost: None,
                     max_deviation: r.max_deviation.clone(),
-                    eval_latency: r.eval_latency.map(|l| l.0),
-                    eval_latency_se: r.eval_latency.map(|l| l.1),
-                    eval_latency_compensated: r.eval_latency.and_then(|l| l.2),
+                    eval_latency: r.eval_latency.map(|l| l.cost),
+                    eval_latency_se: r.eval_latency.map(|l| l.std_error),
+                    eval_latency_compensated: r.eval_latency.and_then(|l| l.compensated),
+                    eval_no_latency: r.eval_latency.and_then(|l| l.no_latency),
                 })
                 .collect(),
         }],

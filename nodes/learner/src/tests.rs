@@ -97,6 +97,7 @@ fn eval(version: u64) -> LearnerIn {
         eval_latency: None,
         eval_latency_se: None,
         eval_latency_compensated: None,
+        eval_no_latency: None,
         method: String::new(),
     })
 }

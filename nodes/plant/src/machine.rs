@@ -359,6 +359,7 @@ impl PlantMachine {
             eval_latency: latency.map(|l| l.cost),
             eval_latency_se: latency.map(|l| l.std_error),
             eval_latency_compensated: latency.and_then(|l| l.compensated),
+            eval_no_latency: latency.map(|l| l.no_latency),
             method: String::new(),
         }));
     }

@@ -96,6 +96,7 @@ fn evaluations_policies_and_node_events_are_logged() {
         eval_latency: None,
         eval_latency_se: None,
         eval_latency_compensated: None,
+        eval_no_latency: None,
         method: String::new(),
     };
     let out = feed(&mut v, VizIn::Eval(eval));
