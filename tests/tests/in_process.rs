@@ -32,3 +32,44 @@ fn a_sim_time_stack_and_the_in_process_learner_give_the_same_curve_bit_for_bit()
         assert_eq!(curve(&runs), in_process(method), "{name}: the stack and the in-process learner differ");
     }
 }
+
+#[test]
+fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data_and_scores() {
+    use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
+    use timeless_core::latency_cost::Pipeline;
+    let (dir, ns) = scratch("inproc-pipeline");
+    let episodes = 5;
+    for (method, name) in [(Method::Ct, "ct"), (Method::Dt, "dt")] {
+        // Jittered capture, up to three frames in flight, overtaken ones dropped.
+        let spec = small_stack(&format!("inproc-pipeline-{name}"), Clock::Sim)
+            .set("perception", "latency_dist", "uniform:0,0.03")
+            .set("perception", "delivery", "freshest")
+            .set("learner", "method", name);
+        let runs = dir.join(format!("runs-{name}"));
+        run_to_end(&write_launch(&dir, &spec), &format!("{ns}-{name}"), &runs, &["--episodes", &episodes.to_string()]);
+
+        let task = LqrTask::random(4, 2, 3).unwrap();
+        let capture = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
+        let latency = LatencyDistribution::parse("uniform:0,0.03").unwrap();
+        let pipeline = Pipeline { capture: capture.clone(), latency, delivery: DeliveryPolicy::Freshest };
+        let mut config = LearnerConfig::new(method, IntervalDistribution::consistent(0.01).unwrap());
+        config.seed = 3;
+        let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
+        let mut env = Environment::new(task).with_pipeline(pipeline.clone());
+        let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
+        let expected: Vec<f64> =
+            (0..episodes).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect();
+        assert_eq!(curve(&runs), expected, "{name}: the stack collected other data through the pipeline");
+
+        // The plant's score of the final policy under latency is the in-process one, bit for bit.
+        let results: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
+        let last = &results["runs"][0]["episodes"][episodes - 1];
+        let model = (method == Method::Ct).then(|| learner.model());
+        let score = env.under_latency(&learner.control_law(), &pipeline, model.as_ref()).unwrap();
+        assert_eq!(last["eval_latency"].as_f64(), Some(score.cost), "{name}: {last}");
+        assert_eq!(last["eval_no_latency"].as_f64(), Some(score.no_latency), "{name}: {last}");
+        assert_eq!(last["eval_latency_compensated"].as_f64(), score.compensated, "{name}: {last}");
+        assert!(score.cost > score.no_latency, "{name}: up to 30 ms of latency costs: {score:?}");
+    }
+}
