@@ -232,3 +232,48 @@ fn sampled_data_cost_matches_integration_and_tends_to_the_continuous_cost() {
         .collect();
     assert!(gaps[1] < 0.6 * gaps[0] && gaps[2] < 0.6 * gaps[1], "first-order convergence: {gaps:?}");
 }
+
+#[test]
+fn riccati_matches_the_hamiltonian_exponential_on_a_non_symmetric_task() {
+    // A transpose error in the Riccati right-hand side (AP instead of AᵀP, BᵀP instead of PB …)
+    // is invisible on symmetric or scalar tasks. Here A is far from symmetric, n = 4 > m = 2,
+    // and R is not a multiple of the identity; the reference is independent of the ODE solver:
+    // [X; Y](t) = exp(−H (T − t)) [I; 0] with H = [[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]], P(t) = Y X⁻¹.
+    let a = DMatrix::from_row_slice(4, 4, &[
+        0.2, 1.5, 0.0, -0.7, //
+        -0.3, 0.1, 2.0, 0.0, //
+        0.0, 0.0, -0.4, 1.1, //
+        0.9, 0.0, 0.0, 0.3,
+    ]);
+    let b = DMatrix::from_row_slice(4, 2, &[1.0, 0.0, 0.5, -0.2, 0.0, 0.0, 0.0, 1.3]);
+    let q = DMatrix::from_row_slice(4, 4, &[
+        2.0, 0.3, 0.0, 0.0, //
+        0.3, 1.0, 0.1, 0.0, //
+        0.0, 0.1, 0.5, 0.0, //
+        0.0, 0.0, 0.0, 1.5,
+    ]);
+    let r = DMatrix::from_row_slice(2, 2, &[0.4, 0.1, 0.1, 0.9]);
+    let horizon = 1.2;
+    let task = LqrTask::new(a.clone(), b.clone(), q.clone(), r.clone(), horizon).unwrap();
+    let riccati = RiccatiOptimum::solve(&task).unwrap();
+    let s = &b * r.clone().try_inverse().unwrap() * b.transpose();
+    let mut h = DMatrix::zeros(8, 8);
+    h.view_mut((0, 0), (4, 4)).copy_from(&a);
+    h.view_mut((0, 4), (4, 4)).copy_from(&(-&s));
+    h.view_mut((4, 0), (4, 4)).copy_from(&(-&q));
+    h.view_mut((4, 4), (4, 4)).copy_from(&(-a.transpose()));
+    let p_at = |t: f64| {
+        let mut end = DMatrix::zeros(8, 4);
+        end.view_mut((0, 0), (4, 4)).fill_with_identity();
+        let xy = (&h * -(horizon - t)).exp() * end;
+        xy.rows(4, 4) * xy.rows(0, 4).into_owned().try_inverse().unwrap()
+    };
+    let p0 = p_at(0.0);
+    assert!((&riccati.p0 - &p0).norm() < 1e-8 * p0.norm(), "P(0):\n{}\nvs\n{p0}", riccati.p0);
+    assert!((riccati.cost - p0.trace()).abs() < 1e-8 * p0.trace());
+    let r_inv_bt = r.try_inverse().unwrap() * b.transpose();
+    for t in [0.3, 0.8] {
+        let k = -&r_inv_bt * p_at(t);
+        assert!((riccati.gain(t) - &k).norm() < 1e-6 * k.norm(), "K({t}):\n{}\nvs\n{k}", riccati.gain(t));
+    }
+}

@@ -105,7 +105,7 @@ impl GridSpec {
     }
 }
 
-pub(crate) fn bar(len: u64, what: &str) -> ProgressBar {
+pub(crate) fn bar(len: u64, what: &str) -> Progress {
     let bar = ProgressBar::new(len);
     bar.set_style(
         ProgressStyle::with_template("{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} (eta {eta})")
@@ -113,7 +113,32 @@ pub(crate) fn bar(len: u64, what: &str) -> ProgressBar {
             .progress_chars("=> "),
     );
     bar.set_message(what.to_string());
-    bar
+    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    Progress { bar, plain, what: what.to_string(), every: (len / 20).max(1) }
+}
+
+/// Progress of long work: a bar on a terminal, else a line every 5 % (a log, CI).
+pub(crate) struct Progress {
+    bar: ProgressBar,
+    plain: bool,
+    what: String,
+    every: u64,
+}
+
+impl Progress {
+    /// One more done.
+    pub(crate) fn inc(&self, k: u64) {
+        self.bar.inc(k);
+        let (pos, len) = (self.bar.position(), self.bar.length().unwrap_or(0));
+        if self.plain && (pos % self.every == 0 || pos == len) {
+            eprintln!("{}: {pos}/{len} after {:.0} s", self.what, self.bar.elapsed().as_secs_f64());
+        }
+    }
+
+    /// All done.
+    pub(crate) fn finish(&self) {
+        self.bar.finish();
+    }
 }
 
 /// Runs every cell of the grid (in parallel) and collects the results.
