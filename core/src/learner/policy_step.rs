@@ -107,9 +107,43 @@ impl PolicyStep {
 
 /// The spectral abscissa max Re λ(Â + B̂K) of the model's linear part under an affine policy
 /// (`None` when either is not affine).
-fn instability(model: &dyn Dynamics, policy: &dyn Policy) -> Option<f64> {
+pub(crate) fn instability(model: &dyn Dynamics, policy: &dyn Policy) -> Option<f64> {
     let (a, b) = model.linear_part()?;
     let (k, _) = policy.as_affine()?;
-    let closed = a + b * k;
-    Some(closed.complex_eigenvalues().iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max))
+    Some(spectral_abscissa(a + b * k))
+}
+
+/// max Re λ(M). nalgebra's default Schur iterates without bound, and on some matrices never
+/// converges (it hung a learner for half an hour): its QR iterations are capped here, and
+/// when they do not converge, the bound max Re λ ≤ ‖M‖ (any induced norm) stands in for it.
+pub(crate) fn spectral_abscissa(m: nalgebra::DMatrix<f64>) -> f64 {
+    if !m.iter().all(|v| v.is_finite()) {
+        return f64::INFINITY;
+    }
+    let bound = m.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    match nalgebra::Schur::try_new(m, f64::EPSILON, 10_000) {
+        Some(schur) => schur.complex_eigenvalues().iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max),
+        None => bound,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::spectral_abscissa;
+    use nalgebra::DMatrix;
+
+    #[test]
+    fn the_spectral_abscissa_is_the_largest_real_part_and_never_hangs() {
+        // Eigenvalues 0.5 ± 2i and −3.
+        let m = DMatrix::from_row_slice(3, 3, &[0.5, 2.0, 0.0, -2.0, 0.5, 0.0, 0.0, 0.0, -3.0]);
+        assert!((spectral_abscissa(m) - 0.5).abs() < 1e-12);
+        assert_eq!(spectral_abscissa(DMatrix::from_element(2, 2, f64::NAN)), f64::INFINITY);
+        // A defective, badly scaled matrix still returns (a value or the norm bound).
+        let mut j = DMatrix::<f64>::zeros(64, 64);
+        for i in 0..63 {
+            j[(i, i + 1)] = 1e8;
+        }
+        j[(63, 0)] = 1e-300;
+        assert!(spectral_abscissa(j).is_finite());
+    }
 }
