@@ -176,7 +176,7 @@ fn run_one(
     task: &LqrTask,
     refs: &TaskReferences,
     episodes: usize,
-    bar: &ProgressBar,
+    bar: &Progress,
 ) -> Result<RunResult> {
     let config = LearnerConfig { method: run.method, intervals: run.intervals, seed: run.seed, ..template.clone() };
     let mut learner = Learner::new(config, task.task_spec(run.intervals.dt)?)?;

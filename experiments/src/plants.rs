@@ -145,7 +145,7 @@ fn over_the_stack(args: &PlantsArgs, cell: &Cell) -> Result<RunResult> {
     crate::stack::launch_one(&crate::stack::launcher()?, &file, &ns, &dir, &name)
 }
 
-fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &indicatif::ProgressBar) -> Result<RunResult> {
+fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid::Progress) -> Result<RunResult> {
     let sim = CartPoleSimulator::new(CartPole::default(), seed);
     let task = sim.spec().clone();
     let mut env = Environment::from_simulator(Box::new(sim))?;
