@@ -168,8 +168,9 @@ fn draw(cells: &[Exp3Cell], latencies: &[LatencyDistribution], path: &std::path:
                 .map(|l| {
                     let of =
                         cells.iter().filter(|c| (c.n, c.m) == (n, m) && &c.latency_dist == l && c.method == method);
+                    // DT's policy carries no model of ẋ: its dashed line is the true model's.
                     let values = of.filter_map(|c| {
-                        let j = if compensated { c.compensated? } else { c.eval_latency };
+                        let j = if compensated { c.compensated.or(c.compensated_true)? } else { c.eval_latency };
                         Some(100.0 * (j / c.no_latency - 1.0))
                     });
                     crate::results::median(values)
@@ -188,6 +189,7 @@ fn draw(cells: &[Exp3Cell], latencies: &[LatencyDistribution], path: &std::path:
                 line("CT, no compensation", "ct", false),
                 line("CT, model compensation", "ct", true),
                 line("DT, no compensation", "dt", false),
+                line("DT, true-model compensation", "dt", true),
             ],
         ));
     }

@@ -344,7 +344,14 @@ pub fn latency_figure(panels: &[(String, Vec<LossLine>)], latencies: &[String], 
             } else {
                 chart.draw_series(LineSeries::new(points.clone(), style)).map_err(|e| anyhow!("{e}"))?
             };
-            series.label(line.label.clone()).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color));
+            let dashed = line.dashed;
+            series.label(line.label.clone()).legend(move |(x, y)| {
+                let style = color.stroke_width(2);
+                let gap = if dashed { 6 } else { 0 };
+                EmptyElement::at((x, y))
+                    + PathElement::new([(0, 0), (5, 0)], style)
+                    + PathElement::new([(5 + gap, 0), (16, 0)], style)
+            });
             chart
                 .draw_series(points.iter().map(|&(x, y)| Circle::new((x, y), 3, color.filled())))
                 .map_err(|e| anyhow!("{e}"))?;
