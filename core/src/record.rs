@@ -83,6 +83,14 @@ pub struct EpisodeResult {
     /// The same policy through the same capture with zero latency.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval_no_latency: Option<f64>,
+    /// What this episode's policy learning did: steps skipped (backtracked), cost rises, clipped
+    /// gradients, damped steps, accepted and rejected solver steps (CT and DT).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_steps: Option<crate::learner::StepTally>,
+    /// The ridge penalty of this episode's model fit (relative to the features' scale; GCV's
+    /// choice by default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ridge_lambda: Option<f64>,
 }
 
 fn lqr() -> String {
@@ -102,6 +110,19 @@ impl RunResult {
     /// eval_cost / reference of the last episode.
     pub fn final_ratio(&self) -> f64 {
         self.episodes.last().map_or(f64::NAN, |e| e.eval_cost / self.reference())
+    }
+
+    /// Policy steps skipped (backtracked) over the run, where recorded.
+    pub fn skipped_steps(&self) -> usize {
+        self.episodes.iter().filter_map(|e| e.policy_steps).map(|t| t.skipped + t.rises).sum()
+    }
+
+    /// Episodes after which the policy did not change: every policy step was skipped, or the
+    /// eval is bit-identical to the previous episode's (a method that stopped learning).
+    pub fn stalled_episodes(&self) -> usize {
+        let no_update = |e: &EpisodeResult| e.policy_steps.is_some_and(|t| t.skipped + t.rises >= t.steps);
+        let same = self.episodes.windows(2).filter(|w| w[1].eval_cost == w[0].eval_cost || no_update(&w[1])).count();
+        same + usize::from(self.episodes.first().is_some_and(no_update))
     }
 
     /// (J − J_ref) / (J(0) − J_ref) of the last episode.

@@ -166,6 +166,8 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
             eval_latency_se: None,
             eval_latency_compensated: None,
             eval_no_latency: None,
+            policy_steps: outcome.policy_steps,
+            ridge_lambda: outcome.ridge_lambda,
         });
         bar.inc(1);
     }

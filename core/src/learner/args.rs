@@ -14,6 +14,21 @@ pub enum FitArg {
     Adam,
 }
 
+/// `gcv` (None) or a fixed relative ridge penalty ≥ 0.
+fn parse_ridge_lambda(s: &str) -> std::result::Result<RidgePenalty, String> {
+    if s == "gcv" {
+        return Ok(RidgePenalty(None));
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v >= 0.0 && v.is_finite() => Ok(RidgePenalty(Some(v))),
+        _ => Err(format!("`{s}`: expected gcv or a number >= 0")),
+    }
+}
+
+/// The ridge penalty flag: chosen by GCV (`None`) or fixed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RidgePenalty(pub Option<f64>);
+
 fn parse_policy(s: &str) -> std::result::Result<PolicyKind, String> {
     s.parse().map_err(|e: crate::CoreError| e.to_string())
 }
@@ -29,6 +44,10 @@ pub struct LearnerArgs {
     /// Model fit: `ridge` (least squares) or `adam` (Algorithm 2's minibatch gradient descent).
     #[arg(long, value_enum, default_value = "ridge")]
     pub fit: FitArg,
+    /// Ridge penalty (relative to the features' scale): `gcv` chooses it per fit by generalised
+    /// cross-validation (the chosen values are reported), or a fixed value such as 1e-6.
+    #[arg(long, default_value = "gcv", value_parser = parse_ridge_lambda)]
+    pub ridge_lambda: RidgePenalty,
     /// Dynamics model: `affine` (ẋ = Âx + B̂u) or `mlp:H` (affine plus a tanh residual of H units,
     /// trained by minibatch Adam for --fit-steps steps; CT only).
     #[arg(long, default_value = "affine", value_parser = parse_model)]
@@ -69,7 +88,10 @@ impl LearnerArgs {
     /// Applies these settings to a learner configuration, validating each.
     pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
         config.fit = match self.fit {
-            FitArg::Ridge => FitMethod::Ridge { lambda: 1e-6 },
+            FitArg::Ridge => match self.ridge_lambda.0 {
+                Some(lambda) => FitMethod::Ridge { lambda },
+                None => FitMethod::RidgeGcv,
+            },
             FitArg::Adam => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
         };
         config.gradient = self.gradient;

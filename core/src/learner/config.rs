@@ -186,7 +186,7 @@ impl LearnerConfig {
             intervals,
             exploration_std: 1.0,
             policy: PolicyKind::Linear { bias: false },
-            fit: FitMethod::Ridge { lambda: 1e-6 },
+            fit: FitMethod::RidgeGcv,
             model_bias: false,
             model: ModelKind::Affine,
             fit_steps: 500,

@@ -5,7 +5,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep};
+use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep, StepTally};
 use crate::environment::{transitions, Environment, EpisodeSeeds};
 use crate::error::Result;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
@@ -37,6 +37,10 @@ pub struct EpisodeOutcome {
     pub intervals: (f64, f64, f64),
     /// Policy gradient steps skipped so far because the model rollout diverged.
     pub skipped_steps: usize,
+    /// What this episode's policy learning did (CT and DT).
+    pub policy_steps: Option<StepTally>,
+    /// The ridge penalty of this episode's model fit (relative; `None` for Adam fits).
+    pub ridge_lambda: Option<f64>,
 }
 
 /// A ChaCha8 stream's exact position.
@@ -121,7 +125,11 @@ impl Learner {
             PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
             PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
         };
-        let fit = if config.method == Method::Ce { FitMethod::Ridge { lambda: 1e-6 } } else { config.fit };
+        // CE needs least squares; it takes the configured ridge penalty (GCV by default).
+        let fit = match (config.method, config.fit) {
+            (Method::Ce, FitMethod::Adam { .. }) => FitMethod::RidgeGcv,
+            (_, fit) => fit,
+        };
         let prior = if config.method == Method::Dt { Prior::Identity } else { Prior::Zero };
         let regression = LinearRegression::new(n, m, config.model_bias, fit, prior)?;
         let residual = match config.model {
@@ -141,7 +149,9 @@ impl Learner {
         };
         let step = gradient.map(|g| {
             let mut step = PolicyStep::new(g, policy.params().len(), config.policy_lr);
-            step.anneal = config.method == Method::Ct;
+            // One safeguard for every method (damping a model that blows up under the policy).
+            step.anneal = true;
+            step.discrete_dt = (config.method == Method::Dt).then_some(config.intervals.dt);
             step
         });
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -338,6 +348,16 @@ impl Learner {
         self.regression.model()
     }
 
+    /// The ridge penalty of the last model fit (relative to the features' scale).
+    pub fn ridge_lambda(&self) -> Option<f64> {
+        self.regression.chosen_lambda()
+    }
+
+    /// What the last policy learning did (CT and DT; `None` for CE or before any).
+    pub fn last_tally(&self) -> Option<StepTally> {
+        self.step.as_ref().filter(|s| s.last.steps > 0).map(|s| s.last)
+    }
+
     /// The task the agent plans for.
     pub fn task(&self) -> &TaskSpec {
         &self.task
@@ -361,6 +381,7 @@ impl Learner {
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
         let skipped_steps = self.step.as_ref().map_or(0, |s| s.skipped);
+        let policy_steps = self.last_tally();
         let outcome = EpisodeOutcome {
             episode: self.episodes,
             eval_cost,
@@ -368,6 +389,8 @@ impl Learner {
             samples: samples.len(),
             intervals: (lo, mean, hi),
             skipped_steps,
+            policy_steps,
+            ridge_lambda: self.regression.chosen_lambda(),
         };
         self.episodes += 1;
         Ok(outcome)

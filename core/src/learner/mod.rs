@@ -10,7 +10,7 @@ mod episode;
 mod policy_step;
 
 #[cfg(feature = "cli")]
-pub use args::{FitArg, LearnerArgs};
+pub use args::{FitArg, LearnerArgs, RidgePenalty};
 pub use config::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{EpisodeOutcome, Learner, LearnerSnapshot, RngState, CE_KNOTS};
-pub use policy_step::PolicyStep;
+pub use policy_step::{PolicyStep, StepTally, RISE_FACTOR};

@@ -10,16 +10,61 @@ use crate::optim::Adam;
 use crate::policy::Policy;
 use crate::task::TaskSpec;
 
-/// Runs Algorithm 3's loop (or the DT baseline's) with some [`CostGradient`].
+/// What one call of [`PolicyStep::improve`] did: results.json records it per episode, so a
+/// method that stopped updating is visible instead of frozen silently.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct StepTally {
+    /// Gradient steps attempted.
+    pub steps: usize,
+    /// Steps whose model rollout diverged or whose cost or gradient was not finite: the policy
+    /// was moved back towards the last parameters that gave a finite cost (backtracking).
+    pub skipped: usize,
+    /// Steps whose cost rose above [`RISE_FACTOR`] times the accepted steps' running mean:
+    /// backtracked like a divergence.
+    pub rises: usize,
+    /// Gradients whose norm was clipped.
+    pub clipped: usize,
+    /// Steps taken with the model damped (its rollout grew more than tenfold, or diverged).
+    pub damped: usize,
+    /// Solver steps accepted (forward and backward; DT counts its H steps).
+    pub solver_accepted: usize,
+    /// Solver steps rejected.
+    pub solver_rejected: usize,
+}
+
+impl StepTally {
+    /// Adds `other` into `self`.
+    pub fn add(&mut self, other: &StepTally) {
+        self.steps += other.steps;
+        self.skipped += other.skipped;
+        self.rises += other.rises;
+        self.clipped += other.clipped;
+        self.damped += other.damped;
+        self.solver_accepted += other.solver_accepted;
+        self.solver_rejected += other.solver_rejected;
+    }
+}
+
+/// Runs Algorithm 3's loop (or the DT baseline's) with some [`CostGradient`], with one safeguard
+/// for every method: gradient-norm clipping, backtracking when the model rollout diverges, a
+/// halved step after a cost rise, and damping when the model grows without bound under the
+/// policy.
 pub struct PolicyStep {
     gradient: Box<dyn CostGradient + Send>,
     adam: Adam,
     grad: Vec<f64>,
-    /// Steps whose gradient failed (diverging model rollouts) and were skipped, in total.
+    /// Steps whose gradient failed (diverging model rollouts), in total.
     pub skipped: usize,
-    /// Continuous-time models: anneal a damping σ → 0 over the first half of the steps when,
-    /// under the current policy, the model's linear part grows more than tenfold over T.
+    /// Damp the model (σ annealed → 0 over the first half of the steps) when, under the current
+    /// policy, its linear part grows more than tenfold over T.
     pub anneal: bool,
+    /// A one-step model of this interval (DT): its growth rate is ln ρ(F + GK)/dt and damping
+    /// scales the step by e^{−σ·dt}. `None`: a model of ẋ (CT), damped by f − σx.
+    pub discrete_dt: Option<f64>,
+    /// The running scale of accepted gradient norms (clipping is relative to it).
+    grad_scale: Option<f64>,
+    /// What the last call did.
+    pub last: StepTally,
 }
 
 impl std::fmt::Debug for PolicyStep {
@@ -28,10 +73,25 @@ impl std::fmt::Debug for PolicyStep {
     }
 }
 
+/// A gradient more than this many times the running scale of accepted norms is clipped to it.
+const CLIP_FACTOR: f64 = 10.0;
+/// A cost more than this many times the running mean of accepted costs is a rise (batch noise
+/// of 8 x0 is far smaller).
+pub const RISE_FACTOR: f64 = 3.0;
+
 impl PolicyStep {
     /// A step for a policy with `n_params` parameters.
     pub fn new(gradient: Box<dyn CostGradient + Send>, n_params: usize, lr: f64) -> Self {
-        Self { gradient, adam: Adam::new(n_params, lr), grad: vec![0.0; n_params], skipped: 0, anneal: false }
+        Self {
+            gradient,
+            adam: Adam::new(n_params, lr),
+            grad: vec![0.0; n_params],
+            skipped: 0,
+            anneal: false,
+            discrete_dt: None,
+            grad_scale: None,
+            last: StepTally::default(),
+        }
     }
 
     /// The optimiser's state (a checkpoint keeps it).
@@ -52,8 +112,22 @@ impl PolicyStep {
         Ok(())
     }
 
+    /// The damping σ that makes the model contract under `policy`, if it grows more than
+    /// tenfold over the horizon (CT: the spectral abscissa; DT: ln ρ / dt).
+    fn damping_needed(&self, model: &dyn Dynamics, policy: &dyn Policy, horizon: f64) -> Option<f64> {
+        let growth = match self.discrete_dt {
+            None => instability(model, policy)?,
+            Some(dt) => {
+                let (f, g) = model.linear_part()?;
+                let (k, _) = policy.as_affine()?;
+                spectral_radius(f + g * k).ln() / dt
+            }
+        };
+        (growth * horizon > 10f64.ln()).then_some(growth + 1.0)
+    }
+
     /// `steps` Adam steps, each on a fresh batch of x0 from the task's distribution; returns the
-    /// mean model cost.
+    /// mean model cost of the accepted steps. [`PolicyStep::last`] tells what happened.
     #[allow(clippy::too_many_arguments)]
     pub fn improve<R: Rng>(
         &mut self,
@@ -66,26 +140,65 @@ impl PolicyStep {
         rng: &mut R,
     ) -> Result<f64> {
         let n = policy.n_inputs();
-        self.adam.lr = lr;
+        let mut tally = StepTally::default();
+        let mut lr = lr;
         let mut x0 = DMatrix::zeros(n, batch);
         let mut total = 0.0;
         let mut used = 0usize;
         // Only a policy under which the model grows more than tenfold over the horizon is
         // annealed: a finite-horizon optimum may itself be mildly unstable.
-        let sigma0 = match instability(model, &*policy) {
-            Some(a) if self.anneal && a * task.horizon > 10f64.ln() => a + 1.0,
-            _ => 0.0,
-        };
+        let mut sigma0 = if self.anneal { self.damping_needed(model, &*policy, task.horizon).unwrap_or(0.0) } else { 0.0 };
+        let mut anneal_from = 0usize;
         let half = (steps / 2).max(1);
+        // The last parameters whose cost was finite, and that cost.
+        let mut good = policy.params().to_vec();
+        let mut typical = f64::INFINITY;
         for i in 0..steps {
+            tally.steps += 1;
             task.x0.fill_columns(&mut x0, rng);
-            let damped = DampedDynamics { inner: model, sigma: sigma0 * (1.0 - i as f64 / half as f64).max(0.0) };
-            let outcome = {
-                let mut closed = ClosedLoopCost::for_cost(&damped, &*policy, &task.cost, batch, 1.0 / batch as f64);
-                self.gradient.gradient(&mut closed, &x0, task.horizon, &mut self.grad)
+            let progress = (i - anneal_from) as f64 / half as f64;
+            let sigma = sigma0 * (1.0 - progress).max(0.0);
+            if sigma > 0.0 {
+                tally.damped += 1;
+            }
+            let outcome = match self.discrete_dt {
+                None => {
+                    let damped = DampedDynamics { inner: model, sigma };
+                    let mut closed = ClosedLoopCost::for_cost(&damped, &*policy, &task.cost, batch, 1.0 / batch as f64);
+                    self.gradient.gradient(&mut closed, &x0, task.horizon, &mut self.grad)
+                }
+                Some(dt) => {
+                    let damped = DiscountedStep { inner: model, factor: (-sigma * dt).exp() };
+                    let mut closed = ClosedLoopCost::for_cost(&damped, &*policy, &task.cost, batch, 1.0 / batch as f64);
+                    self.gradient.gradient(&mut closed, &x0, task.horizon, &mut self.grad)
+                }
             };
             match outcome {
                 Ok(report) if report.cost.is_finite() && self.grad.iter().all(|g| g.is_finite()) => {
+                    tally.solver_accepted += report.forward.accepted + report.backward.accepted;
+                    tally.solver_rejected += report.forward.rejected + report.backward.rejected;
+                    if report.cost > RISE_FACTOR * typical && sigma == 0.0 {
+                        // Far above the accepted steps' typical cost (not batch noise): back
+                        // halfway towards the last good parameters, with half the step.
+                        tally.rises += 1;
+                        for (p, g) in policy.params_mut().iter_mut().zip(&good) {
+                            *p = 0.5 * (*p + g);
+                        }
+                        lr *= 0.5;
+                        continue;
+                    }
+                    good.copy_from_slice(policy.params());
+                    typical = if typical.is_finite() { 0.8 * typical + 0.2 * report.cost } else { report.cost };
+                    let norm = self.grad.iter().map(|g| g * g).sum::<f64>().sqrt();
+                    let scale = *self.grad_scale.get_or_insert(norm);
+                    if norm > CLIP_FACTOR * scale && norm > 0.0 {
+                        tally.clipped += 1;
+                        let shrink = CLIP_FACTOR * scale / norm;
+                        self.grad.iter_mut().for_each(|g| *g *= shrink);
+                    }
+                    // A slow running scale: one outlier does not move it much.
+                    self.grad_scale = Some(0.9 * scale + 0.1 * norm.min(CLIP_FACTOR * scale));
+                    self.adam.lr = lr;
                     self.adam.step(policy.params_mut(), &self.grad);
                     total += report.cost;
                     used += 1;
@@ -97,11 +210,90 @@ impl PolicyStep {
                     | CoreError::MaxStepsExceeded { .. },
                 ) => {
                     self.skipped += 1;
+                    tally.skipped += 1;
+                    let params = policy.params_mut();
+                    if params == &good[..] {
+                        // The last good parameters diverge under this model: damp it from here on
+                        // (the annealing schedule restarts), rather than retry the same step.
+                        let needed = self.damping_needed(model, &*policy, task.horizon).unwrap_or(1.0 / task.horizon);
+                        sigma0 = (2.0 * sigma.max(needed)).max(sigma0);
+                        anneal_from = i + 1;
+                    } else {
+                        // Halfway back towards the last parameters with a finite cost.
+                        for (p, g) in params.iter_mut().zip(&good) {
+                            *p = 0.5 * (*p + g);
+                        }
+                        lr *= 0.5;
+                    }
                 }
                 Err(e) => return Err(e),
             }
         }
+        self.last = tally;
         Ok(if used > 0 { total / used as f64 } else { f64::NAN })
+    }
+}
+
+/// y = factor · f(x, u): a one-step model discounted (factor = e^{−σ·dt} < 1), the discrete
+/// twin of [`DampedDynamics`].
+#[derive(Debug)]
+struct DiscountedStep<'a> {
+    inner: &'a dyn Dynamics,
+    factor: f64,
+}
+
+impl Dynamics for DiscountedStep<'_> {
+    fn n(&self) -> usize {
+        self.inner.n()
+    }
+    fn m(&self) -> usize {
+        self.inner.m()
+    }
+    fn scratch_len(&self, batch: usize) -> usize {
+        self.inner.scratch_len(batch)
+    }
+    fn forward(
+        &self,
+        x: nalgebra::DMatrixView<f64>,
+        u: nalgebra::DMatrixView<f64>,
+        mut y: nalgebra::DMatrixViewMut<f64>,
+        scratch: &mut [f64],
+    ) {
+        self.inner.forward(x, u, y.as_view_mut(), scratch);
+        if self.factor != 1.0 {
+            y *= self.factor;
+        }
+    }
+    fn vjp(
+        &self,
+        x: nalgebra::DMatrixView<f64>,
+        u: nalgebra::DMatrixView<f64>,
+        y_bar: nalgebra::DMatrixView<f64>,
+        mut x_bar: nalgebra::DMatrixViewMut<f64>,
+        mut u_bar: nalgebra::DMatrixViewMut<f64>,
+        scratch: &mut [f64],
+    ) {
+        if self.factor == 1.0 {
+            return self.inner.vjp(x, u, y_bar, x_bar, u_bar, scratch);
+        }
+        // vjp accumulates and is linear in ȳ: scale what is there by 1/factor, add, scale back.
+        x_bar /= self.factor;
+        u_bar /= self.factor;
+        self.inner.vjp(x, u, y_bar, x_bar.as_view_mut(), u_bar.as_view_mut(), scratch);
+        x_bar *= self.factor;
+        u_bar *= self.factor;
+    }
+}
+
+/// max |λ(M)|, with the same capped Schur as [`spectral_abscissa`] (the norm bound otherwise).
+fn spectral_radius(m: nalgebra::DMatrix<f64>) -> f64 {
+    if !m.iter().all(|v| v.is_finite()) {
+        return f64::INFINITY;
+    }
+    let bound = m.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    match nalgebra::Schur::try_new(m, f64::EPSILON, 10_000) {
+        Some(schur) => schur.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max),
+        None => bound,
     }
 }
 

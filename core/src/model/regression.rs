@@ -24,6 +24,9 @@ pub enum FitMethod {
         /// The ridge penalty.
         lambda: f64,
     },
+    /// Ridge regression whose penalty is chosen per fit by generalised cross-validation over
+    /// a log grid (relative to the features' scale, 1e-12 … 1).
+    RidgeGcv,
 }
 
 impl Default for FitMethod {
@@ -64,6 +67,13 @@ pub struct LinearRegression {
     /// Weights W (n × (n + m + 1)), column-major.
     weights: DMatrix<f64>,
     adam: Option<Adam>,
+    /// The penalty the last ridge fit used (relative to the features' scale).
+    chosen: Option<f64>,
+}
+
+/// The relative penalties GCV chooses from: 10^(−12 … 0) in quarter decades.
+fn gcv_grid() -> impl Iterator<Item = f64> {
+    (0..=48).map(|k| 10f64.powf(-12.0 + 0.25 * k as f64))
 }
 
 impl LinearRegression {
@@ -86,12 +96,19 @@ impl LinearRegression {
                     });
                 }
             }
+            FitMethod::RidgeGcv => {}
         }
         let mut weights = DMatrix::zeros(n, n + m + 1);
         if prior == Prior::Identity {
             weights.view_mut((0, 0), (n, n)).fill_with_identity();
         }
-        Ok(Self { method, prior, n, m, bias, weights, adam: None })
+        Ok(Self { method, prior, n, m, bias, weights, adam: None, chosen: None })
+    }
+
+    /// The penalty of the last ridge fit, relative to the features' scale (GCV's choice, or the
+    /// fixed one); `None` before a fit or for Adam.
+    pub fn chosen_lambda(&self) -> Option<f64> {
+        self.chosen
     }
 
     /// Fits on every transition in `buffer`, with `target` picking ẋ or x_{k+1}.
@@ -115,7 +132,8 @@ impl LinearRegression {
             return Err(CoreError::NotEnoughData { reason: "no transitions to fit".into() });
         }
         match self.method {
-            FitMethod::Ridge { lambda } => self.fit_ridge(items, target, lambda)?,
+            FitMethod::Ridge { lambda } => self.fit_ridge(items, target, Some(lambda))?,
+            FitMethod::RidgeGcv => self.fit_ridge(items, target, None)?,
             FitMethod::Adam { steps, batch, lr } => self.fit_adam(items, target, steps, batch, lr, rng),
         }
         Ok(self.model())
@@ -156,7 +174,8 @@ impl LinearRegression {
         z[n + m] = if self.bias { 1.0 } else { 0.0 };
     }
 
-    fn fit_ridge(&mut self, items: &[Transition], target: fn(&Transition) -> &[f64], lambda: f64) -> Result<()> {
+    /// Ridge with the relative penalty `lambda`, or GCV's choice when `None`.
+    fn fit_ridge(&mut self, items: &[Transition], target: fn(&Transition) -> &[f64], lambda: Option<f64>) -> Result<()> {
         let d = self.n + self.m + 1;
         let mut z = DMatrix::zeros(d, items.len());
         let mut y = DMatrix::zeros(self.n, items.len());
@@ -168,6 +187,14 @@ impl LinearRegression {
         // The penalty is relative to the features' scale, so it stays meaningful (and the
         // Gram matrix invertible) whatever the magnitude of the data.
         let scale = (0..self.n + self.m).map(|i| gram[(i, i)]).sum::<f64>() / (self.n + self.m) as f64;
+        if !gram.iter().all(|v| v.is_finite()) {
+            return Err(CoreError::NonFinite { field: "ridge regression data (the rollouts diverged)" });
+        }
+        let lambda = match lambda {
+            Some(l) => l,
+            None => self.gcv(&z, &y, &gram, scale.max(1.0))?,
+        };
+        self.chosen = Some(lambda);
         let penalty = lambda.max(1e-12) * scale.max(1.0);
         for i in 0..self.n + self.m {
             gram[(i, i)] += penalty;
@@ -196,6 +223,45 @@ impl LinearRegression {
         }
         self.weights = solution.transpose();
         Ok(())
+    }
+
+    /// The relative penalty minimising GCV(λ) = N·RSS(λ) / (N − df(λ))², from one symmetric
+    /// eigendecomposition of the Gram matrix G = ZZᵀ = V diag(s) Vᵀ (with the prior W0 taken out
+    /// of the targets: Y' = Y − W0 Z). With P̃ = Y'ZᵀV, df = Σ s/(s+λ) and
+    /// RSS = ‖Y'‖² − Σ_i ‖P̃_i‖² (2/(s_i+λ) − s_i/(s_i+λ)²). The penalty here falls on every
+    /// feature alike (the bias too); the final solve then uses the chosen value.
+    fn gcv(&self, z: &DMatrix<f64>, y: &DMatrix<f64>, gram: &DMatrix<f64>, scale: f64) -> Result<f64> {
+        let (n, samples) = (self.n, z.ncols() as f64);
+        // Without a bias the constant feature is all zeros: leave it out.
+        let d = if self.bias { gram.nrows() } else { gram.nrows() - 1 };
+        let g = gram.view((0, 0), (d, d)).into_owned();
+        let mut y_prime = y.clone();
+        if self.prior == Prior::Identity {
+            y_prime -= z.rows(0, n);
+        }
+        let p = &y_prime * z.rows(0, d).transpose();
+        let eig = nalgebra::SymmetricEigen::try_new(g, f64::EPSILON, 10_000)
+            .ok_or(CoreError::Singular { what: "ridge regression Gram matrix (GCV)" })?;
+        let projected = p * &eig.eigenvectors;
+        let weights: Vec<f64> = projected.column_iter().map(|c| c.norm_squared()).collect();
+        let total = y_prime.norm_squared();
+        let mut best = (f64::INFINITY, 1e-6);
+        for rel in gcv_grid() {
+            let lambda = rel * scale;
+            let (mut df, mut explained) = (0.0, 0.0);
+            for (s, w) in eig.eigenvalues.iter().zip(&weights) {
+                let s = s.max(0.0);
+                df += s / (s + lambda);
+                explained += w * (2.0 / (s + lambda) - s / (s + lambda).powi(2));
+            }
+            let rss = (total - explained).max(0.0);
+            let denominator = (samples - df).max(1e-9);
+            let score = samples * rss / (denominator * denominator);
+            if score < best.0 {
+                best = (score, rel);
+            }
+        }
+        Ok(best.1)
     }
 
     fn fit_adam<R: Rng>(

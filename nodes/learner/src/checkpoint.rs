@@ -40,6 +40,12 @@ pub struct EpisodeRow {
     pub eval_latency: Option<LatencyEval>,
     /// Seconds of model fitting and policy learning.
     pub train_seconds: f64,
+    /// What the policy learning did (skipped steps, solver steps).
+    #[serde(default)]
+    pub policy_steps: Option<timeless_core::learner::StepTally>,
+    /// The ridge penalty of the model fit (relative).
+    #[serde(default)]
+    pub ridge_lambda: Option<f64>,
     /// Observations delivered.
     pub samples: u64,
     /// Smallest control interval.

@@ -273,6 +273,8 @@ impl LearnerMachine {
             max_deviation: None,
             eval_latency: None,
             train_seconds: 0.0,
+            policy_steps: None,
+            ridge_lambda: None,
             samples,
             interval_min: if hs.is_empty() { 0.0 } else { lo },
             interval_mean: hs.iter().sum::<f64>() / hs.len().max(1) as f64,
@@ -320,6 +322,8 @@ impl LearnerMachine {
             no_latency: eval.eval_no_latency,
         });
         row.train_seconds = self.train_seconds;
+        row.policy_steps = self.learner.last_tally();
+        row.ridge_lambda = self.learner.ridge_lambda();
         let references = References {
             optimum: eval.optimum,
             static_optimum: eval.static_optimum,

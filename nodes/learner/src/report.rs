@@ -90,6 +90,8 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
                     eval_latency_se: r.eval_latency.map(|l| l.std_error),
                     eval_latency_compensated: r.eval_latency.and_then(|l| l.compensated),
                     eval_no_latency: r.eval_latency.and_then(|l| l.no_latency),
+                    policy_steps: r.policy_steps,
+                    ridge_lambda: r.ridge_lambda,
                 })
                 .collect(),
         }],
