@@ -68,8 +68,8 @@ pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
             let (u, h, x_next) = match (method, successor(k)) {
                 (Method::Dt, Some(b)) => (a.command.clone()?, b.t - a.t, b.x.clone()),
                 (Method::Dt, None) => return None,
-                (Method::Ct | Method::Ce, Some(b)) => (a.u_applied.clone(), b.t - a.t, b.x.clone()),
-                (Method::Ct | Method::Ce, None) => (a.u_applied.clone(), 0.0, a.x.clone()),
+                (Method::Ct | Method::DtEuler | Method::Ce, Some(b)) => (a.u_applied.clone(), b.t - a.t, b.x.clone()),
+                (Method::Ct | Method::DtEuler | Method::Ce, None) => (a.u_applied.clone(), 0.0, a.x.clone()),
             };
             Some(Transition { t: a.t, h, x: a.x.clone(), u, xdot: a.xdot.clone(), x_next })
         })

@@ -76,6 +76,10 @@ pub struct LearnerArgs {
     /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0) or `mlp:H` (tanh network, H hidden units).
     #[arg(long, default_value = "linear", value_parser = parse_policy)]
     pub policy: PolicyKind,
+    /// DT and DT-Euler: plan H = round(T/dt) steps of the `nominal` dt, or of the `observed`
+    /// mean interval of the buffer.
+    #[arg(long, value_enum, default_value = "nominal")]
+    pub dt_horizon: super::DtHorizon,
     /// CT solver relative tolerance.
     #[arg(long, default_value_t = 1e-6)]
     pub rtol: f64,
@@ -95,6 +99,7 @@ impl LearnerArgs {
             FitArg::Adam => FitMethod::Adam { steps: self.fit_steps, batch: 256, lr: 0.01 },
         };
         config.gradient = self.gradient;
+        config.dt_horizon = self.dt_horizon;
         config.model = self.model;
         config.fit_steps = self.fit_steps;
         config.policy = self.policy;

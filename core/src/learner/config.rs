@@ -20,8 +20,14 @@ fn affine() -> ModelKind {
 pub enum Method {
     /// Continuous time: fit ẋ = f_θ(x, u), gradient through an ODE solve (Algorithm 3).
     Ct,
-    /// Discrete-time baseline: fit x_{k+1} = F x_k + G u_k, BPTT through H = round(T/dt) steps.
+    /// Discrete-time baseline (`dt-onestep` too): fit x_{k+1} = F x_k + G u_k, BPTT through
+    /// H = round(T/dt) steps.
+    #[cfg_attr(feature = "cli", value(alias = "dt-onestep"))]
     Dt,
+    /// Discrete-time policy step on CT's model: fit ẋ exactly as CT, then BPTT through H Euler
+    /// steps x_{k+1} = x_k + dt·f̂(x_k, u_k) with the sum cost (6). Differs from CT only there.
+    #[serde(rename = "dt-euler")]
+    DtEuler,
     /// Certainty equivalence: least-squares model, its Riccati gain, no gradient learning.
     Ce,
 }
@@ -32,8 +38,19 @@ impl Method {
         match self {
             Self::Ct => "ct",
             Self::Dt => "dt",
+            Self::DtEuler => "dt-euler",
             Self::Ce => "ce",
         }
+    }
+
+    /// Whether the model is one of ẋ (CT, DT-Euler, CE), not a one-step map.
+    pub fn fits_derivative(self) -> bool {
+        self != Self::Dt
+    }
+
+    /// Whether the policy step plans over discrete steps (DT, DT-Euler).
+    pub fn plans_in_steps(self) -> bool {
+        matches!(self, Self::Dt | Self::DtEuler)
     }
 }
 
@@ -71,11 +88,28 @@ impl std::str::FromStr for Method {
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "ct" => Ok(Self::Ct),
-            "dt" => Ok(Self::Dt),
+            "dt" | "dt-onestep" => Ok(Self::Dt),
+            "dt-euler" => Ok(Self::DtEuler),
             "ce" => Ok(Self::Ce),
-            _ => Err(CoreError::UnknownName { field: "method", value: s.into(), expected: "ct, dt or ce" }),
+            _ => Err(CoreError::UnknownName {
+                field: "method",
+                value: s.into(),
+                expected: "ct, dt (dt-onestep), dt-euler or ce",
+            }),
         }
     }
+}
+
+/// The horizon H of a discrete-time policy step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum DtHorizon {
+    /// H = round(T/dt) with the nominal dt.
+    #[default]
+    Nominal,
+    /// H = round(T/h̄) with h̄ the mean interval observed in the buffer.
+    Observed,
 }
 
 /// How the continuous-time learner differentiates through the solve.
@@ -176,6 +210,9 @@ pub struct LearnerConfig {
     pub tolerances: Tolerances,
     /// Seed of the learner's own randomness (batches, noise, minibatches).
     pub seed: u64,
+    /// DT and DT-Euler: plan with the nominal dt or the observed mean interval.
+    #[serde(default)]
+    pub dt_horizon: DtHorizon,
 }
 
 impl LearnerConfig {
@@ -197,6 +234,7 @@ impl LearnerConfig {
             gradient: GradientMethod::Adjoint,
             tolerances: Tolerances::default(),
             seed: 0,
+            dt_horizon: DtHorizon::Nominal,
         }
     }
 

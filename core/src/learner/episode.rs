@@ -144,14 +144,14 @@ impl Learner {
         let gradient: Option<Box<dyn CostGradient + Send>> = match (config.method, config.gradient) {
             (Method::Ct, GradientMethod::Adjoint) => Some(Box::new(AdjointGradient::new(opts))),
             (Method::Ct, GradientMethod::Backprop) => Some(Box::new(BackpropGradient::new(opts))),
-            (Method::Dt, _) => Some(Box::new(DiscreteBptt::new(config.intervals.dt)?)),
+            (Method::Dt | Method::DtEuler, _) => Some(Box::new(DiscreteBptt::new(config.intervals.dt)?)),
             (Method::Ce, _) => None,
         };
         let step = gradient.map(|g| {
             let mut step = PolicyStep::new(g, policy.params().len(), config.policy_lr);
             // One safeguard for every method (damping a model that blows up under the policy).
             step.anneal = true;
-            step.discrete_dt = (config.method == Method::Dt).then_some(config.intervals.dt);
+            step.discrete_dt = config.method.plans_in_steps().then_some(config.intervals.dt);
             step
         });
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -279,7 +279,7 @@ impl Learner {
             model.forward(xm, um, pm, &mut scratch);
             let (target, base) = match self.config.method {
                 Method::Dt => (nalgebra::DVector::from_column_slice(&tr.x_next), x.clone()),
-                Method::Ct | Method::Ce => (nalgebra::DVector::from_column_slice(&tr.xdot), x.scale(0.0)),
+                _ => (nalgebra::DVector::from_column_slice(&tr.xdot), x.scale(0.0)),
             };
             err += (&predicted - &target).norm_squared();
             norm += (&target - &base).norm_squared();
@@ -299,8 +299,8 @@ impl Learner {
     pub fn train(&mut self) -> Result<f64> {
         let start = Instant::now();
         let target: fn(&Transition) -> &[f64] = match self.config.method {
-            Method::Ct | Method::Ce => |tr| &tr.xdot,
             Method::Dt => |tr| &tr.x_next,
+            _ => |tr| &tr.xdot,
         };
         // The model is fitted where the task lives (the plant's operating region), not on a
         // fallen pole: enough samples inside it, else all of them.
@@ -321,8 +321,24 @@ impl Learner {
             (_, Method::Ce) => {
                 self.ce = Some(self.certainty_equivalent_gain(&model)?);
             }
-            (Some(step), _) => {
+            (Some(step), method) => {
                 let lr = self.config.policy_lr / (1.0 + self.episodes as f64 / self.config.lr_decay_episodes);
+                let step_dt = match (method.plans_in_steps(), self.config.dt_horizon) {
+                    (false, _) => None,
+                    (true, super::DtHorizon::Nominal) => Some(self.config.intervals.dt),
+                    (true, super::DtHorizon::Observed) => Some(observed_interval(self.buffer.items(), self.config.intervals.dt)),
+                };
+                if let Some(dt) = step_dt {
+                    step.plan_with_step(dt)?;
+                }
+                let euler = match (method, step_dt) {
+                    (Method::DtEuler, Some(dt)) => Some(crate::model::EulerStep::new(dynamics, dt)),
+                    _ => None,
+                };
+                let dynamics: &dyn Dynamics = match &euler {
+                    Some(e) => e,
+                    None => dynamics,
+                };
                 step.improve(
                     dynamics,
                     &mut *self.policy,
@@ -395,4 +411,10 @@ impl Learner {
         self.episodes += 1;
         Ok(outcome)
     }
+}
+
+/// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.
+fn observed_interval(items: &[Transition], nominal: f64) -> f64 {
+    let (sum, count) = items.iter().filter(|t| t.h > 0.0).fold((0.0, 0usize), |(s, c), t| (s + t.h, c + 1));
+    if count > 0 { sum / count as f64 } else { nominal }
 }

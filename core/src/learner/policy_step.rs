@@ -94,6 +94,15 @@ impl PolicyStep {
         }
     }
 
+    /// Plans discrete steps of `dt` from now on (DT's horizon H = round(T/dt)).
+    pub fn plan_with_step(&mut self, dt: f64) -> Result<()> {
+        if self.discrete_dt != Some(dt) {
+            self.gradient = Box::new(crate::gradient::DiscreteBptt::new(dt)?);
+            self.discrete_dt = Some(dt);
+        }
+        Ok(())
+    }
+
     /// The optimiser's state (a checkpoint keeps it).
     pub fn optimizer(&self) -> &Adam {
         &self.adam

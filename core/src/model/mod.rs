@@ -3,10 +3,12 @@
 
 mod affine;
 mod buffer;
+mod euler;
 mod mlp;
 mod regression;
 
 pub use affine::{AffineModel, DampedDynamics, Dynamics};
+pub use euler::EulerStep;
 pub use buffer::{ReplayBuffer, Transition};
 pub use mlp::{MlpModel, MlpResidual, MlpResidualState};
 pub use regression::{FitMethod, LinearRegression, Prior, RegressionState};

@@ -60,7 +60,7 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
         }
     };
     // CT's model is one of ẋ: a controller can integrate it past a stale observation.
-    let model = (config.method == Method::Ct).then(|| {
+    let model = config.method.fits_derivative().then(|| {
         let model = learner.model();
         timeless_msgs::LinearModelMsg {
             n,
