@@ -91,6 +91,13 @@ pub struct EpisodeResult {
     /// choice by default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ridge_lambda: Option<f64>,
+    /// The policy acting through a zero-order hold at intervals drawn from the run's own
+    /// distribution (64 sequences, exact per sequence; the final episode of a static gain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_sampled: Option<f64>,
+    /// Its standard error over the sequences.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_sampled_se: Option<f64>,
 }
 
 fn lqr() -> String {

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
-use timeless_core::lqr::{sampled_data_cost, LqrTask};
+use timeless_core::lqr::{sampled_data_cost, LqrTask, SampledIntervalsCost};
 
 use crate::references::TaskReferences;
 use crate::results::{EpisodeResult, ExperimentResults, RunResult};
@@ -182,7 +182,9 @@ fn run_one(
     let mut learner = Learner::new(config, task.task_spec(run.intervals.dt)?)?;
     let mut env = Environment::new(task.clone());
     let mut out = Vec::with_capacity(episodes);
-    for _ in 0..episodes {
+    // The final policy is also scored acting through a ZOH at the run's own intervals.
+    let sampled = SampledIntervalsCost::new(task, &run.intervals, 64, 256, run.seed)?;
+    for episode in 0..episodes {
         let outcome = learner
             .run_episode(&mut env, EpisodeSeeds::all(run.seed))
             .with_context(|| format!("{} on ({}, {}) seed {}", run.method.name(), run.n, run.m, run.seed))?;
@@ -190,6 +192,12 @@ fn run_one(
         let zoh_eval_cost = match learner.policy().as_affine() {
             Some((k, k0)) if consistent && run.method != Method::Ce && k0.iter().all(|v| *v == 0.0) => {
                 Some(sampled_data_cost(task, &k, run.intervals.dt)?)
+            }
+            _ => None,
+        };
+        let eval_sampled = match learner.policy().as_affine() {
+            Some((k, k0)) if episode + 1 == episodes && run.method != Method::Ce && k0.iter().all(|v| *v == 0.0) => {
+                Some(sampled.cost(&k))
             }
             _ => None,
         };
@@ -205,6 +213,8 @@ fn run_one(
             eval_no_latency: None,
             policy_steps: outcome.policy_steps,
             ridge_lambda: outcome.ridge_lambda,
+            eval_sampled: eval_sampled.map(|e| e.mean),
+            eval_sampled_se: eval_sampled.map(|e| e.std_error),
         });
         bar.inc(1);
     }

@@ -168,6 +168,8 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
             eval_no_latency: None,
             policy_steps: outcome.policy_steps,
             ridge_lambda: outcome.ridge_lambda,
+            eval_sampled: None,
+            eval_sampled_se: None,
         });
         bar.inc(1);
     }

@@ -86,9 +86,9 @@ pub fn print_summary(results: &ExperimentResults) {
         }
     }
     println!(
-        "| method | (n, m) | dt | intervals | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode | ZOH eval/J* | skipped steps | stalled episodes |"
+        "| method | (n, m) | dt | intervals | eval/J* (median) | eval/J_static | regret | static/J* | J(0)/J* | train s/episode | ZOH eval/J* | sampled eval/J* | skipped steps | stalled episodes |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (method, n, m, dt, err, intervals) in groups {
         let runs: Vec<&RunResult> = results
             .runs
@@ -110,12 +110,16 @@ pub fn print_summary(results: &ExperimentResults) {
                 .map(|r| r.episodes.last().and_then(|e| e.zoh_eval_cost).map_or(f64::NAN, |c| c / r.reference())),
         );
         let zoh = if zoh.is_nan() { "-".to_string() } else { format!("{zoh:.4}") };
+        let sampled = median(
+            runs.iter().map(|r| r.episodes.last().and_then(|e| e.eval_sampled).map_or(f64::NAN, |c| c / r.reference())),
+        );
+        let sampled = if sampled.is_nan() { "-".to_string() } else { format!("{sampled:.4}") };
         // Totals over the seeds; a stalled episode is one after which the policy did not move.
         let skipped: usize = runs.iter().map(|r| r.skipped_steps()).sum();
         let stalled: Vec<String> = runs.iter().map(|r| r.stalled_episodes().to_string()).collect();
         let flag = if runs.iter().any(|r| r.stalled_episodes() >= 3) { " ⚠ stopped updating" } else { "" };
         println!(
-            "| {method} | ({n}, {m}) | {dt} | {setting} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} | {zoh} | {skipped} | {}{flag} |",
+            "| {method} | ({n}, {m}) | {dt} | {setting} | {ratio:.4} | {vs_static:.4} | {regret:.4} | {ceiling:.4} | {difficulty:.2} | {train:.4} | {zoh} | {sampled} | {skipped} | {}{flag} |",
             stalled.join(", ")
         );
     }

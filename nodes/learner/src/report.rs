@@ -92,6 +92,8 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
                     eval_no_latency: r.eval_latency.and_then(|l| l.no_latency),
                     policy_steps: r.policy_steps,
                     ridge_lambda: r.ridge_lambda,
+                    eval_sampled: None,
+                    eval_sampled_se: None,
                 })
                 .collect(),
         }],
