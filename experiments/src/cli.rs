@@ -62,8 +62,9 @@ pub struct ExpArgs {
     /// A reduced run (2 seeds, 10 episodes) that finishes in about two minutes.
     #[arg(long)]
     quick: bool,
-    /// Methods to run, comma separated: ct (continuous time), dt (discrete-time baseline), ce (certainty equivalence).
-    #[arg(long, value_enum, default_value = "ct,dt,ce", value_delimiter = ',')]
+    /// Methods to run, comma separated: ct (continuous time), dt (discrete-time baseline, one-step
+    /// model; also dt-onestep), dt-euler (CT's model, discrete policy step), ce (certainty equivalence).
+    #[arg(long, value_enum, default_value = "ct,dt,dt-euler,ce", value_delimiter = ',')]
     methods: Vec<Method>,
     /// Interval distribution for the inconsistent runs: uniform U[dt/e, dt·e], exponential (mean dt)
     /// or normal (N(dt, (0.25·dt)²)).

@@ -35,6 +35,7 @@ fn method_color(method: &str) -> RGBColor {
     match method {
         "ct" => RGBColor(31, 119, 180),
         "dt" => RGBColor(214, 39, 40),
+        "dt-euler" => RGBColor(148, 103, 189),
         _ => RGBColor(44, 160, 44),
     }
 }
@@ -42,7 +43,8 @@ fn method_color(method: &str) -> RGBColor {
 fn method_label(method: &str) -> &'static str {
     match method {
         "ct" => "continuous time (CT)",
-        "dt" => "discrete time (DT)",
+        "dt" => "discrete time, one-step model (DT)",
+        "dt-euler" => "discrete time, Euler steps of CT's model (DT-Euler)",
         _ => "certainty equivalence (CE)",
     }
 }
