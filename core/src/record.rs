@@ -128,7 +128,14 @@ impl RunResult {
     /// eval is bit-identical to the previous episode's (a method that stopped learning).
     pub fn stalled_episodes(&self) -> usize {
         let no_update = |e: &EpisodeResult| e.policy_steps.is_some_and(|t| t.skipped + t.rises >= t.steps);
-        let same = self.episodes.windows(2).filter(|w| w[1].eval_cost == w[0].eval_cost || no_update(&w[1])).count();
+        // Only learners with a policy step can stall (CE's gain is recomputed, and an exact
+        // model legitimately gives the same one every episode).
+        let stepping = |e: &EpisodeResult| e.policy_steps.is_some();
+        let same = self
+            .episodes
+            .windows(2)
+            .filter(|w| stepping(&w[1]) && (w[1].eval_cost == w[0].eval_cost || no_update(&w[1])))
+            .count();
         same + usize::from(self.episodes.first().is_some_and(no_update))
     }
 

@@ -155,6 +155,9 @@ fn discrete_bptt_matches_finite_differences() {
     assert_eq!(bptt.steps(1.0), 20);
 }
 
+/// The time at which policy VJPs are checked (a time-varying policy between its knots).
+const T_CHECK: f64 = 0.37;
+
 /// Checks a policy's VJPs with respect to input and parameters against finite differences of
 /// the scalar L = Σ W ⊙ π(X) for a random cotangent W.
 fn check_policy_vjp<P: Policy + Clone>(policy: &P, batch: usize) {
@@ -165,12 +168,12 @@ fn check_policy_vjp<P: Policy + Clone>(policy: &P, batch: usize) {
     let mut scratch = vec![0.0; policy.scratch_len(batch)];
     let loss = |p: &P, x: &DMatrix<f64>, scratch: &mut Vec<f64>| {
         let mut u = DMatrix::zeros(m, batch);
-        p.forward(x.as_view(), u.as_view_mut(), scratch);
+        p.forward(T_CHECK, x.as_view(), u.as_view_mut(), scratch);
         u.component_mul(&w).sum()
     };
     let mut x_bar = DMatrix::zeros(n, batch);
     let mut p_bar = vec![0.0; policy.params().len()];
-    policy.vjp(x.as_view(), w.as_view(), x_bar.as_view_mut(), &mut p_bar, &mut scratch);
+    policy.vjp(T_CHECK, x.as_view(), w.as_view(), x_bar.as_view_mut(), &mut p_bar, &mut scratch);
     let eps = 1e-6;
     let fd_p: Vec<f64> = (0..p_bar.len())
         .map(|i| {
@@ -359,4 +362,36 @@ fn adjoint_matches_central_differences(policy: &LinearPolicy, cost_of: impl Fn(&
         let fd = (cost_of(&plus).0 - cost_of(&minus).0) / 2e-6;
         assert!((fd - grad[k]).abs() < 1e-5 * (1.0 + fd.abs()), "param {k}: fd {fd} vs adjoint {}", grad[k]);
     }
+}
+
+#[test]
+fn time_varying_linear_policy_vjps_match_finite_differences() {
+    use timeless_core::policy::TvLinearPolicy;
+    // 5 knots on [0, 1]: T_CHECK = 0.37 lies between the second and third.
+    let mut policy = TvLinearPolicy::zeros(4, 3, 5, 1.0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for p in policy.params_mut() {
+        *p = StandardNormal.sample::<ChaCha8Rng>(&mut rng);
+    }
+    check_policy_vjp(&policy, 3);
+}
+
+#[test]
+fn adjoint_and_backprop_match_finite_differences_for_a_time_varying_gain() {
+    use timeless_core::policy::TvLinearPolicy;
+    // The gain depends on t: the adjoint must evaluate the policy's VJP at the backward time.
+    let (task, model, x0) = problem(4, 2, 1);
+    let mut policy = TvLinearPolicy::zeros(4, 2, 4, task.horizon).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    for p in policy.params_mut() {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        *p = 0.5 * z - 0.3;
+    }
+    let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-12, 1e-14));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut adjoint, 1e-5);
+    assert!(relative_error(&grad, &fd) < 1e-5, "adjoint: {}", relative_error(&grad, &fd));
+    // Fixed steps: backprop is then the exact gradient of the discrete solve, stage times included.
+    let mut backprop = BackpropGradient::new(SolveOptions::fixed(&DOPRI5, 40));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut backprop, 1e-5);
+    assert!(relative_error(&grad, &fd) < 1e-5, "backprop: {}", relative_error(&grad, &fd));
 }

@@ -53,7 +53,7 @@ impl OdeSystem for AdjointOde<'_, '_> {
         self.forward.eval(self.horizon - s, &mut self.y);
         let (da, dg) = dz.split_at_mut(self.ny);
         dg.fill(0.0);
-        self.closed.vjp(&self.y, &z[..self.ny], da, dg);
+        self.closed.vjp(self.horizon - s, &self.y, &z[..self.ny], da, dg);
     }
 }
 

@@ -108,7 +108,7 @@ impl CostGradient for BackpropGradient {
                         crate::ode::axpy(h * a, &k[j * dim..(j + 1) * dim], &mut stage);
                     }
                 }
-                closed.vjp(&stage, &k_bar, &mut stage_bar[i], grad);
+                closed.vjp(self.tape.t[step] + tab.c[i] * h, &stage, &k_bar, &mut stage_bar[i], grad);
                 backward.rhs_evals += 1;
             }
             for sb in &stage_bar {

@@ -69,7 +69,7 @@ impl CostGradient for DiscreteBptt {
             for (c, yb) in cot[nb..].iter_mut().zip(&y_bar[nb..]) {
                 *c = dt * yb;
             }
-            closed.vjp(&self.tape[k * dim..(k + 1) * dim], &cot, &mut prev_bar, grad);
+            closed.vjp(k as f64 * dt, &self.tape[k * dim..(k + 1) * dim], &cot, &mut prev_bar, grad);
             // The cost entries pass through unchanged (c_{k+1} = c_k + …).
             let (px, pc) = prev_bar.split_at(nb);
             y_bar[..nb].copy_from_slice(px);

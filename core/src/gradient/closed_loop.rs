@@ -132,11 +132,11 @@ impl<'a> ClosedLoopCost<'a> {
     }
 
     /// ȳ = (∂F/∂y)ᵀ·cot into `y_bar` (overwritten); (∂F/∂φ)ᵀ·cot added to `p_bar`.
-    pub fn vjp(&mut self, y: &[f64], cot: &[f64], y_bar: &mut [f64], p_bar: &mut [f64]) {
+    pub fn vjp(&mut self, t: f64, y: &[f64], cot: &[f64], y_bar: &mut [f64], p_bar: &mut [f64]) {
         let (n, b) = (self.n(), self.batch);
         let nb = n * b;
         let x = DMatrixView::from_slice(&y[..nb], n, b);
-        self.policy.forward(x, self.u.as_view_mut(), &mut self.scratch);
+        self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let xdot_bar = DMatrixView::from_slice(&cot[..nb], n, b);
         let c_bar = &cot[nb..];
         let (x_bar_s, c_bar_out) = y_bar.split_at_mut(nb);
@@ -158,7 +158,7 @@ impl<'a> ClosedLoopCost<'a> {
             self.u_bar.as_view_mut(),
             &mut self.model_scratch,
         );
-        self.policy.vjp(x, self.u_bar.as_view(), x_bar, p_bar, &mut self.scratch);
+        self.policy.vjp(t, x, self.u_bar.as_view(), x_bar, p_bar, &mut self.scratch);
     }
 }
 
@@ -167,11 +167,11 @@ impl OdeSystem for ClosedLoopCost<'_> {
         (self.n() + 1) * self.batch
     }
 
-    fn rhs(&mut self, _t: f64, y: &[f64], dydt: &mut [f64]) {
+    fn rhs(&mut self, t: f64, y: &[f64], dydt: &mut [f64]) {
         let (n, b) = (self.n(), self.batch);
         let nb = n * b;
         let x = DMatrixView::from_slice(&y[..nb], n, b);
-        self.policy.forward(x, self.u.as_view_mut(), &mut self.scratch);
+        self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
         self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
         self.deviations(&x);

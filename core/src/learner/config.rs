@@ -61,6 +61,7 @@ impl PolicyKind {
             Self::Linear { bias: false } => "linear".into(),
             Self::Linear { bias: true } => "affine".into(),
             Self::Mlp { hidden } => format!("mlp:{hidden}"),
+            Self::TvLinear { knots } => format!("tv-linear:{knots}"),
         }
     }
 }
@@ -71,12 +72,16 @@ impl std::str::FromStr for PolicyKind {
         match s {
             "linear" => Ok(Self::Linear { bias: false }),
             "affine" => Ok(Self::Linear { bias: true }),
-            other => match other.strip_prefix("mlp:").map(str::parse::<usize>) {
-                Some(Ok(hidden)) if hidden > 0 => Ok(Self::Mlp { hidden }),
+            other => match (
+                other.strip_prefix("mlp:").map(str::parse::<usize>),
+                other.strip_prefix("tv-linear:").map(str::parse::<usize>),
+            ) {
+                (Some(Ok(hidden)), _) if hidden > 0 => Ok(Self::Mlp { hidden }),
+                (_, Some(Ok(knots))) if knots >= 2 => Ok(Self::TvLinear { knots }),
                 _ => Err(CoreError::UnknownName {
                     field: "policy",
                     value: other.into(),
-                    expected: "linear, affine or mlp:H with H >= 1",
+                    expected: "linear, affine, mlp:H with H >= 1, or tv-linear:K with K >= 2",
                 }),
             },
         }
@@ -135,6 +140,11 @@ pub enum PolicyKind {
     Mlp {
         /// Hidden width.
         hidden: usize,
+    },
+    /// u = K(t)x, K piecewise-linear on `knots` equally spaced knots over [0, T].
+    TvLinear {
+        /// Knots K ≥ 2.
+        knots: usize,
     },
 }
 

@@ -16,7 +16,7 @@ use crate::model::{
 };
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
-use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy};
+use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy, TvLinearPolicy};
 use crate::task::TaskSpec;
 
 /// Knots of certainty equivalence's published time-varying gain, over [0, T].
@@ -124,6 +124,7 @@ impl Learner {
         let policy: Box<dyn Policy> = match config.policy {
             PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
             PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
+            PolicyKind::TvLinear { knots } => Box::new(TvLinearPolicy::zeros(n, m, knots, task.horizon)?),
         };
         // CE needs least squares; it takes the configured ridge penalty (GCV by default).
         let fit = match (config.method, config.fit) {
@@ -255,7 +256,11 @@ impl Learner {
                 ControlLaw::TimeVarying { knots, gains }
             }
             (Method::Ce, None) => ControlLaw::zero(n, m),
-            _ => ControlLaw::Feedback(self.policy.clone_box()),
+            // A time-varying gain travels and is evaluated as one (exactly, like CE's).
+            _ => match self.policy.as_time_varying() {
+                Some((knots, gains)) => ControlLaw::TimeVarying { knots, gains },
+                None => ControlLaw::Feedback(self.policy.clone_box()),
+            },
         }
     }
 

@@ -86,7 +86,7 @@ impl Dynamics for MlpModel {
         self.standardise(&x, &u, &mut zn);
         let mut g = DMatrixViewMut::from_slice(g, n, b);
         let net_scratch = &mut rest[(n + m) * b + self.net.params().len()..];
-        self.net.forward(zn.as_view(), g.as_view_mut(), net_scratch);
+        self.net.forward(0.0, zn.as_view(), g.as_view_mut(), net_scratch);
         for j in 0..b {
             for i in 0..n {
                 y[(i, j)] += self.y_scale[i] * g[(i, j)];
@@ -120,7 +120,7 @@ impl Dynamics for MlpModel {
         }
         z_bar.fill(0.0);
         let mut z_bar = DMatrixViewMut::from_slice(z_bar, n + m, b);
-        self.net.vjp(zn.as_view(), g_bar.as_view(), z_bar.as_view_mut(), p_bar, net_scratch);
+        self.net.vjp(0.0, zn.as_view(), g_bar.as_view(), z_bar.as_view_mut(), p_bar, net_scratch);
         for j in 0..b {
             for i in 0..n {
                 x_bar[(i, j)] += z_bar[(i, j)] / self.z_scale[i];
@@ -215,13 +215,13 @@ impl MlpResidual {
                     target[(i, j)] = residuals[k][i] / model.y_scale[i];
                 }
             }
-            self.net.forward(zn.as_view(), out.as_view_mut(), &mut scratch);
+            self.net.forward(0.0, zn.as_view(), out.as_view_mut(), &mut scratch);
             out_bar.copy_from(&out);
             out_bar -= &target;
             out_bar *= 2.0 / bsz as f64;
             grad.fill(0.0);
             z_bar.fill(0.0);
-            self.net.vjp(zn.as_view(), out_bar.as_view(), z_bar.as_view_mut(), &mut grad, &mut scratch);
+            self.net.vjp(0.0, zn.as_view(), out_bar.as_view(), z_bar.as_view_mut(), &mut grad, &mut scratch);
             let progress = step as f64 / self.steps as f64;
             adam.lr = self.lr * (0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
             adam.step(self.net.params_mut(), &grad);

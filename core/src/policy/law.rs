@@ -40,7 +40,7 @@ impl ControlLaw {
         match self {
             Self::Feedback(p) => {
                 scratch.resize(p.scratch_len(1), 0.0);
-                p.forward(xv, out, scratch);
+                p.forward(t, xv, out, scratch);
             }
             Self::TimeVarying { knots, gains } => {
                 // (1 − w)·K_i x + w·K_{i+1} x: the same as interpolating K, without building it.

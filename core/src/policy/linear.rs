@@ -57,7 +57,7 @@ impl Policy for LinearPolicy {
         0
     }
 
-    fn forward(&self, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, _scratch: &mut [f64]) {
+    fn forward(&self, _t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, _scratch: &mut [f64]) {
         kernels::gemm(1.0, &self.gain(), &x, 0.0, &mut u);
         if self.bias {
             let k0 = &self.params[self.m * self.n..];
@@ -71,6 +71,7 @@ impl Policy for LinearPolicy {
 
     fn vjp(
         &self,
+        _t: f64,
         x: DMatrixView<f64>,
         u_bar: DMatrixView<f64>,
         mut x_bar: DMatrixViewMut<f64>,

@@ -77,7 +77,7 @@ impl Policy for MlpPolicy {
         2 * self.hidden * batch
     }
 
-    fn forward(&self, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
+    fn forward(&self, _t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
         let batch = x.ncols();
         let (_, o2, o3) = self.offsets();
         let mut h = DMatrixViewMut::from_slice(&mut scratch[..self.hidden * batch], self.hidden, batch);
@@ -94,6 +94,7 @@ impl Policy for MlpPolicy {
 
     fn vjp(
         &self,
+        _t: f64,
         x: DMatrixView<f64>,
         u_bar: DMatrixView<f64>,
         mut x_bar: DMatrixViewMut<f64>,

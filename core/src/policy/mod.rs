@@ -6,10 +6,12 @@
 mod law;
 mod linear;
 mod mlp;
+mod time_varying;
 
 pub use law::ControlLaw;
 pub use linear::LinearPolicy;
 pub use mlp::MlpPolicy;
+pub use time_varying::TvLinearPolicy;
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
 
@@ -25,11 +27,12 @@ pub trait Policy: Send + Sync + std::fmt::Debug {
     fn params_mut(&mut self) -> &mut [f64];
     /// Scratch entries `forward` and `vjp` need for a batch of `batch` columns.
     fn scratch_len(&self, batch: usize) -> usize;
-    /// Writes U = π(X) (m×B) for states X (n×B).
-    fn forward(&self, x: DMatrixView<f64>, u: DMatrixViewMut<f64>, scratch: &mut [f64]);
-    /// Given Ū = ∂L/∂U, adds (∂U/∂X)ᵀŪ to `x_bar` and (∂U/∂φ)ᵀŪ to `p_bar`.
+    /// Writes U = π(t, X) (m×B) for states X (n×B) at time t (most policies ignore t).
+    fn forward(&self, t: f64, x: DMatrixView<f64>, u: DMatrixViewMut<f64>, scratch: &mut [f64]);
+    /// Given Ū = ∂L/∂U at time t, adds (∂U/∂X)ᵀŪ to `x_bar` and (∂U/∂φ)ᵀŪ to `p_bar`.
     fn vjp(
         &self,
+        t: f64,
         x: DMatrixView<f64>,
         u_bar: DMatrixView<f64>,
         x_bar: DMatrixViewMut<f64>,
@@ -40,6 +43,10 @@ pub trait Policy: Send + Sync + std::fmt::Debug {
     fn clone_box(&self) -> Box<dyn Policy>;
     /// The linear gain and bias if this policy is affine in x (enables closed-form evaluation).
     fn as_affine(&self) -> Option<(nalgebra::DMatrix<f64>, nalgebra::DVector<f64>)> {
+        None
+    }
+    /// Its knots and gains if it is a gain piecewise-linear in time, u = K(t)x.
+    fn as_time_varying(&self) -> Option<(Vec<f64>, Vec<nalgebra::DMatrix<f64>>)> {
         None
     }
 }

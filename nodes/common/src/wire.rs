@@ -55,6 +55,7 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
                 (Method::Ce, _) => PolicyKind::Linear { n, m, bias: false },
                 (_, CorePolicyKind::Linear { bias }) => PolicyKind::Linear { n, m, bias },
                 (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden },
+                (_, CorePolicyKind::TvLinear { .. }) => unreachable!("a time-varying gain's law is TimeVarying"),
             };
             (kind, policy.params().to_vec())
         }
