@@ -208,7 +208,8 @@ pub fn score_under_latency<S: HeldLoop>(
     pipeline: &Pipeline,
     model: Option<&AffineModel>,
 ) -> Result<crate::simulator::LatencyScore> {
-    let scoring = |pipeline, compensate| LatencyScoring { pipeline, compensate, rollouts: SCORE_ROLLOUTS, seed: SCORE_SEED };
+    let scoring =
+        |pipeline, compensate| LatencyScoring { pipeline, compensate, rollouts: SCORE_ROLLOUTS, seed: SCORE_SEED };
     let fresh = Pipeline { latency: LatencyDistribution::Const(0.0), ..pipeline.clone() };
     let stale = scoring(pipeline, None).estimate(sys, spec, law)?;
     let compensated = match model {

@@ -239,19 +239,27 @@ fn riccati_matches_the_hamiltonian_exponential_on_a_non_symmetric_task() {
     // is invisible on symmetric or scalar tasks. Here A is far from symmetric, n = 4 > m = 2,
     // and R is not a multiple of the identity; the reference is independent of the ODE solver:
     // [X; Y](t) = exp(−H (T − t)) [I; 0] with H = [[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]], P(t) = Y X⁻¹.
-    let a = DMatrix::from_row_slice(4, 4, &[
-        0.2, 1.5, 0.0, -0.7, //
-        -0.3, 0.1, 2.0, 0.0, //
-        0.0, 0.0, -0.4, 1.1, //
-        0.9, 0.0, 0.0, 0.3,
-    ]);
+    let a = DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            0.2, 1.5, 0.0, -0.7, //
+            -0.3, 0.1, 2.0, 0.0, //
+            0.0, 0.0, -0.4, 1.1, //
+            0.9, 0.0, 0.0, 0.3,
+        ],
+    );
     let b = DMatrix::from_row_slice(4, 2, &[1.0, 0.0, 0.5, -0.2, 0.0, 0.0, 0.0, 1.3]);
-    let q = DMatrix::from_row_slice(4, 4, &[
-        2.0, 0.3, 0.0, 0.0, //
-        0.3, 1.0, 0.1, 0.0, //
-        0.0, 0.1, 0.5, 0.0, //
-        0.0, 0.0, 0.0, 1.5,
-    ]);
+    let q = DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            2.0, 0.3, 0.0, 0.0, //
+            0.3, 1.0, 0.1, 0.0, //
+            0.0, 0.1, 0.5, 0.0, //
+            0.0, 0.0, 0.0, 1.5,
+        ],
+    );
     let r = DMatrix::from_row_slice(2, 2, &[0.4, 0.1, 0.1, 0.9]);
     let horizon = 1.2;
     let task = LqrTask::new(a.clone(), b.clone(), q.clone(), r.clone(), horizon).unwrap();

@@ -239,9 +239,8 @@ fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp
 /// final policy from results.json.
 fn run_stack(cell: &Cell, episodes: usize, launcher: &Path, dir: &Path) -> Result<Exp3Cell> {
     let (n, m, latency, method, seed) = cell;
-    let name = format!("{}-n{n}-m{m}-{}-s{seed}", method.name(), latency.name())
-        .replace([':', ','], "_")
-        .replace('.', "p");
+    let name =
+        format!("{}-n{n}-m{m}-{}-s{seed}", method.name(), latency.name()).replace([':', ','], "_").replace('.', "p");
     let file = dir.join(format!("{name}.toml"));
     let s = *seed as i64;
     LaunchSpec::new(&name, Clock::Sim)

@@ -331,7 +331,9 @@ impl Learner {
                 let step_dt = match (method.plans_in_steps(), self.config.dt_horizon) {
                     (false, _) => None,
                     (true, super::DtHorizon::Nominal) => Some(self.config.intervals.dt),
-                    (true, super::DtHorizon::Observed) => Some(observed_interval(self.buffer.items(), self.config.intervals.dt)),
+                    (true, super::DtHorizon::Observed) => {
+                        Some(observed_interval(self.buffer.items(), self.config.intervals.dt))
+                    }
                 };
                 if let Some(dt) = step_dt {
                     step.plan_with_step(dt)?;
@@ -421,5 +423,9 @@ impl Learner {
 /// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.
 fn observed_interval(items: &[Transition], nominal: f64) -> f64 {
     let (sum, count) = items.iter().filter(|t| t.h > 0.0).fold((0.0, 0usize), |(s, c), t| (s + t.h, c + 1));
-    if count > 0 { sum / count as f64 } else { nominal }
+    if count > 0 {
+        sum / count as f64
+    } else {
+        nominal
+    }
 }

@@ -156,7 +156,8 @@ impl PolicyStep {
         let mut used = 0usize;
         // Only a policy under which the model grows more than tenfold over the horizon is
         // annealed: a finite-horizon optimum may itself be mildly unstable.
-        let mut sigma0 = if self.anneal { self.damping_needed(model, &*policy, task.horizon).unwrap_or(0.0) } else { 0.0 };
+        let mut sigma0 =
+            if self.anneal { self.damping_needed(model, &*policy, task.horizon).unwrap_or(0.0) } else { 0.0 };
         let mut anneal_from = 0usize;
         let half = (steps / 2).max(1);
         // The last parameters whose cost was finite, and that cost.

@@ -40,9 +40,18 @@ pub struct SampledIntervalsCost {
 
 impl SampledIntervalsCost {
     /// Draws `sequences` sequences (≥ 2) from a pool of `pool` intervals of `intervals`.
-    pub fn new(task: &LqrTask, intervals: &IntervalDistribution, sequences: usize, pool: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        task: &LqrTask,
+        intervals: &IntervalDistribution,
+        sequences: usize,
+        pool: usize,
+        seed: u64,
+    ) -> Result<Self> {
         if sequences < 2 || pool == 0 {
-            return Err(CoreError::InvalidDimension { field: "sequences", reason: "need >= 2 sequences and a pool".into() });
+            return Err(CoreError::InvalidDimension {
+                field: "sequences",
+                reason: "need >= 2 sequences and a pool".into(),
+            });
         }
         let (n, m) = (task.n(), task.m());
         let mut m_block = DMatrix::zeros(n + m, n + m);
@@ -61,7 +70,9 @@ impl SampledIntervalsCost {
                 let j = rng.random_range(0..pool);
                 if t + lengths[j] >= task.horizon {
                     let rest = task.horizon - t;
-                    break (rest > 1e-12 * task.horizon).then(|| Held::new(task, rest, &m_block, &weight)).transpose()?;
+                    break (rest > 1e-12 * task.horizon)
+                        .then(|| Held::new(task, rest, &m_block, &weight))
+                        .transpose()?;
                 }
                 t += lengths[j];
                 order.push(j);
@@ -92,7 +103,11 @@ impl SampledIntervalsCost {
                     p = cost + phi.transpose() * p * phi;
                 }
                 let j = p.trace();
-                if j.is_finite() { j } else { f64::INFINITY }
+                if j.is_finite() {
+                    j
+                } else {
+                    f64::INFINITY
+                }
             })
             .collect();
         let count = costs.len() as f64;
@@ -112,7 +127,8 @@ mod tests {
     fn with_consistent_intervals_it_is_the_sampled_data_cost_and_spread_costs_more() {
         let task = LqrTask::random(4, 2, 3).unwrap();
         let k = StaticOptimum::solve(&task, &RiccatiOptimum::solve(&task).unwrap()).unwrap().gain;
-        let fixed = SampledIntervalsCost::new(&task, &IntervalDistribution::consistent(0.05).unwrap(), 4, 8, 1).unwrap();
+        let fixed =
+            SampledIntervalsCost::new(&task, &IntervalDistribution::consistent(0.05).unwrap(), 4, 8, 1).unwrap();
         let exact = sampled_data_cost(&task, &k, 0.05).unwrap();
         let est = fixed.cost(&k);
         assert!((est.mean / exact - 1.0).abs() < 1e-9 && est.std_error < 1e-9 * exact, "{est:?} vs {exact}");

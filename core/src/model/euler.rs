@@ -15,9 +15,7 @@ pub struct EulerStep<'a> {
 impl<'a> EulerStep<'a> {
     /// Euler steps of `dt` of the model `inner`.
     pub fn new(inner: &'a dyn Dynamics, dt: f64) -> Self {
-        let linear = inner
-            .linear_part()
-            .map(|(a, b)| (DMatrix::identity(a.nrows(), a.ncols()) + a * dt, b * dt));
+        let linear = inner.linear_part().map(|(a, b)| (DMatrix::identity(a.nrows(), a.ncols()) + a * dt, b * dt));
         Self { inner, dt, linear }
     }
 }
@@ -91,7 +89,8 @@ mod tests {
             let fd = (out(&hi, &u) - out(&lo, &u)) / (2.0 * eps);
             assert!((x_bar[i] - 0.25 - fd).abs() < 1e-8, "x̄[{i}]: {} vs {fd}", x_bar[i] - 0.25);
         }
-        let fd = (out(&x, &(&u + DMatrix::from_element(1, 1, eps))) - out(&x, &(&u - DMatrix::from_element(1, 1, eps))))
+        let fd = (out(&x, &(&u + DMatrix::from_element(1, 1, eps)))
+            - out(&x, &(&u - DMatrix::from_element(1, 1, eps))))
             / (2.0 * eps);
         assert!((u_bar[0] + 0.5 - fd).abs() < 1e-8, "ū: {} vs {fd}", u_bar[0] + 0.5);
     }

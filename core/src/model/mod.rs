@@ -8,7 +8,7 @@ mod mlp;
 mod regression;
 
 pub use affine::{AffineModel, DampedDynamics, Dynamics};
-pub use euler::EulerStep;
 pub use buffer::{ReplayBuffer, Transition};
+pub use euler::EulerStep;
 pub use mlp::{MlpModel, MlpResidual, MlpResidualState};
 pub use regression::{FitMethod, LinearRegression, Prior, RegressionState};

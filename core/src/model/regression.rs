@@ -175,7 +175,12 @@ impl LinearRegression {
     }
 
     /// Ridge with the relative penalty `lambda`, or GCV's choice when `None`.
-    fn fit_ridge(&mut self, items: &[Transition], target: fn(&Transition) -> &[f64], lambda: Option<f64>) -> Result<()> {
+    fn fit_ridge(
+        &mut self,
+        items: &[Transition],
+        target: fn(&Transition) -> &[f64],
+        lambda: Option<f64>,
+    ) -> Result<()> {
         let d = self.n + self.m + 1;
         let mut z = DMatrix::zeros(d, items.len());
         let mut y = DMatrix::zeros(self.n, items.len());

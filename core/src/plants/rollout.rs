@@ -9,10 +9,10 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{infinite_horizon_gain, linearise, VectorField};
 use crate::error::Result;
-use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
-use crate::policy::{ControlLaw, LinearPolicy, Policy};
 use crate::latency_cost::{score_under_latency, HeldLoop, Pipeline};
 use crate::model::AffineModel;
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::policy::{ControlLaw, LinearPolicy, Policy};
 use crate::simulator::{Evaluate, Evaluation, LatencyScore, References};
 use crate::task::TaskSpec;
 
@@ -153,7 +153,12 @@ impl Evaluate for RolloutEvaluator {
         Ok(References { optimum: None, static_optimum: None, zero_cost: Some(zero), reference_cost: Some(reference) })
     }
 
-    fn under_latency(&self, law: &ControlLaw, pipeline: &Pipeline, model: Option<&AffineModel>) -> Option<LatencyScore> {
+    fn under_latency(
+        &self,
+        law: &ControlLaw,
+        pipeline: &Pipeline,
+        model: Option<&AffineModel>,
+    ) -> Option<LatencyScore> {
         let mut sys = HeldField { field: &*self.field, spec: &self.spec, u: vec![0.0; self.spec.m()] };
         score_under_latency(&mut sys, &self.spec, law, pipeline, model).ok()
     }
@@ -247,7 +252,10 @@ mod tests {
         // 100 Hz with no latency is close to acting continuously (the reference's cost, on
         // other x0: within the Monte Carlo error).
         let continuous = refs.reference_cost.unwrap();
-        assert!((fresh.cost - continuous).abs() < 4.0 * fresh.std_error + 0.05 * continuous, "{fresh:?} vs {continuous}");
+        assert!(
+            (fresh.cost - continuous).abs() < 4.0 * fresh.std_error + 0.05 * continuous,
+            "{fresh:?} vs {continuous}"
+        );
         assert!(late.cost > 1.05 * fresh.cost, "30 ms of latency costs: {late:?} vs {fresh:?}");
         // The same x0 and draws (paired). Most of the loss is the first 30 ms, before any frame
         // has arrived, when the pole falls uncontrolled (θ grows by e^{0.03·√(g/l)} ≈ 1.14):

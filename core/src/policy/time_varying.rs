@@ -23,7 +23,10 @@ impl TvLinearPolicy {
         crate::error::nonzero("m", m)?;
         crate::error::positive("horizon", horizon)?;
         if knots < 2 {
-            return Err(CoreError::InvalidDimension { field: "policy", reason: "tv-linear:K needs K >= 2 knots".into() });
+            return Err(CoreError::InvalidDimension {
+                field: "policy",
+                reason: "tv-linear:K needs K >= 2 knots".into(),
+            });
         }
         let times = (0..knots).map(|i| horizon * i as f64 / (knots - 1) as f64).collect();
         Ok(Self { n, m, knots: times, params: vec![0.0; knots * m * n] })

@@ -43,7 +43,12 @@ fn obs(episode: u64, attempt: u64, k: u64, x: Vec<f64>) -> ControllerIn {
 fn feed(c: &mut ControllerMachine, now: f64, input: ControllerIn) -> Vec<Command> {
     let mut out = Vec::new();
     c.handle(now, Event::Input(input), &mut out);
-    out.into_iter().filter_map(|o| match o { ControllerOut::Cmd(c) => Some(c), ControllerOut::Spec(..) => None }).collect()
+    out.into_iter()
+        .filter_map(|o| match o {
+            ControllerOut::Cmd(c) => Some(c),
+            ControllerOut::Spec(..) => None,
+        })
+        .collect()
 }
 
 #[test]

@@ -263,8 +263,7 @@ impl LearnerMachine {
         let method = self.learner.config().method;
         let obs: Vec<&Observation> = c.obs.values().collect();
         let transitions = transitions(&obs, &c.cmds, method);
-        let hs: Vec<f64> =
-            obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered).collect();
+        let hs: Vec<f64> = obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered).collect();
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
         let row = EpisodeRow {
             episode: self.episode,
