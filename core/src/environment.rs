@@ -81,6 +81,7 @@ pub struct Environment {
     sim: Box<dyn Simulator>,
     evaluator: Arc<dyn Evaluate>,
     pipeline: Option<Pipeline>,
+    obs_noise: f64,
 }
 
 impl std::fmt::Debug for Environment {
@@ -102,7 +103,7 @@ impl Environment {
             field: "simulator",
             reason: format!("`{}` has no evaluator", sim.name()),
         })?;
-        Ok(Self { sim, evaluator, pipeline: None })
+        Ok(Self { sim, evaluator, pipeline: None, obs_noise: 0.0 })
     }
 
     /// Collects through a perception pipeline (frames captured on its schedule, each command
@@ -110,6 +111,13 @@ impl Environment {
     /// perception does, instead of on the interval schedule.
     pub fn with_pipeline(mut self, pipeline: Pipeline) -> Self {
         self.pipeline = Some(pipeline);
+        self
+    }
+
+    /// Adds N(0, σ²) measurement noise to every observed state (the samples and what the
+    /// controller acts on; ẋ stays the plant's), as perception's `--obs-noise` does.
+    pub fn with_observation_noise(mut self, sigma: f64) -> Self {
+        self.obs_noise = sigma;
         self
     }
 
@@ -164,7 +172,8 @@ impl Environment {
         for d in &due {
             sim.advance(d.sample_at - t)?;
             t = d.sample_at;
-            let x = sim.state().to_vec();
+            let mut x = sim.state().to_vec();
+            seeds::add_observation_noise(&mut x, self.obs_noise, seeds.perception, episode, d.index);
             let mut u = vec![0.0; sim.m()];
             law.control_into(t, &x, &mut u, &mut scratch);
             seeds::add_exploration(&mut u, exploration_std, seeds.controller, episode, d.index);
@@ -214,10 +223,12 @@ impl Environment {
             sim.advance(at - t)?;
             t = t.max(at);
             if !delivery {
+                let mut x = sim.state().to_vec();
+                seeds::add_observation_noise(&mut x, self.obs_noise, seeds.perception, episode, due[k].index);
                 samples.push(Sample {
                     index: due[k].index,
                     t,
-                    x: sim.state().to_vec(),
+                    x,
                     u_applied: sim.control().to_vec(),
                     xdot: sim.derivative(),
                     command: None,

@@ -16,6 +16,8 @@ pub enum Stream {
     Schedule,
     /// The controller's exploration noise for one observation.
     Exploration,
+    /// Perception's measurement noise on one observed state.
+    ObservationNoise,
 }
 
 impl Stream {
@@ -24,6 +26,7 @@ impl Stream {
             Self::InitialState => 0x7830_5f73_7461_7465,
             Self::Schedule => 0x7363_6865_6475_6c65,
             Self::Exploration => 0x6578_706c_6f72_6521,
+            Self::ObservationNoise => 0x6f62_735f_6e6f_6973,
         }
     }
 }
@@ -53,6 +56,19 @@ pub fn add_exploration(u: &mut [f64], std: f64, seed: u64, episode: u64, index: 
     if std > 0.0 {
         let mut rng = rng(seed, Stream::Exploration, episode, index);
         for v in u {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            *v += std * z;
+        }
+    }
+}
+
+/// Adds N(0, std²) measurement noise to an observed state x, from the named stream
+/// (perception's seed, episode, observation index): the same in process and in perception.
+pub fn add_observation_noise(x: &mut [f64], std: f64, seed: u64, episode: u64, index: u64) {
+    use rand_distr::{Distribution, StandardNormal};
+    if std > 0.0 {
+        let mut rng = rng(seed, Stream::ObservationNoise, episode, index);
+        for v in x {
             let z: f64 = StandardNormal.sample(&mut rng);
             *v += std * z;
         }

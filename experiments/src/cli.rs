@@ -56,6 +56,10 @@ pub struct ExpArgs {
     /// First task seed S.
     #[arg(long, default_value_t = 0)]
     seed_base: u64,
+    /// Standard deviation σ of Gaussian measurement noise on every observed state (the learner's
+    /// samples and what the controller acts on; ẋ labels stay exact), as perception's --obs-noise.
+    #[arg(long, default_value_t = 0.0)]
+    obs_noise: f64,
     /// Episodes per run (default 30; 10 with --quick).
     #[arg(long)]
     episodes: Option<usize>,
@@ -120,7 +124,11 @@ impl ExpArgs {
         let mut probe =
             LearnerConfig::new(Method::Ct, timeless_core::intervals::IntervalDistribution::consistent(0.01)?);
         self.learner.apply(&mut probe)?;
+        if !(self.obs_noise.is_finite() && self.obs_noise >= 0.0) {
+            return Err(UsageError::new("obs-noise", format!("{} (must be >= 0)", self.obs_noise)).into());
+        }
         Ok(GridSpec {
+            obs_noise: self.obs_noise,
             experiment,
             seeds: (self.seed_base..self.seed_base + seeds as u64).collect(),
             episodes,

@@ -47,6 +47,8 @@ pub struct GridSpec {
     pub intervals: IntervalKind,
     /// Learner settings; method, intervals and seed are replaced per run.
     pub learner: LearnerConfig,
+    /// Measurement noise on every observed state.
+    pub obs_noise: f64,
 }
 
 /// One cell of the grid.
@@ -163,7 +165,7 @@ pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
         .par_iter()
         .map(|run| {
             let (task, refs) = &references[&(run.n, run.m, run.seed)];
-            run_one(run, &spec.learner, task, refs, spec.episodes, &episodes_bar)
+            run_one(run, &spec.learner, task, refs, (spec.episodes, spec.obs_noise), &episodes_bar)
         })
         .collect::<Result<Vec<_>>>()?;
     episodes_bar.finish();
@@ -175,12 +177,12 @@ fn run_one(
     template: &LearnerConfig,
     task: &LqrTask,
     refs: &TaskReferences,
-    episodes: usize,
+    (episodes, obs_noise): (usize, f64),
     bar: &Progress,
 ) -> Result<RunResult> {
     let config = LearnerConfig { method: run.method, intervals: run.intervals, seed: run.seed, ..template.clone() };
     let mut learner = Learner::new(config, task.task_spec(run.intervals.dt)?)?;
-    let mut env = Environment::new(task.clone());
+    let mut env = Environment::new(task.clone()).with_observation_noise(obs_noise);
     let mut out = Vec::with_capacity(episodes);
     // The final policy is also scored acting through a ZOH at the run's own intervals.
     let sampled = SampledIntervalsCost::new(task, &run.intervals, 64, 256, run.seed)?;
@@ -233,6 +235,7 @@ fn run_one(
         zero_cost: Some(refs.zero_cost),
         reference_cost: Some(refs.optimum),
         latency_dist: None,
+        obs_noise: (obs_noise > 0.0).then_some(obs_noise),
         compensate: None,
         episodes: out,
     })

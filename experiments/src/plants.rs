@@ -188,6 +188,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
         zero_cost: refs.zero_cost,
         reference_cost: refs.reference_cost,
         latency_dist: None,
+        obs_noise: None,
         compensate: None,
         episodes: out,
     })

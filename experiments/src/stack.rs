@@ -82,6 +82,7 @@ pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
             .set("learner", "method", run.method.name())
             .set("learner", "episodes", spec.episodes as i64)
             .set("learner", "seed", seed)
+            .set("perception", "obs_noise", spec.obs_noise)
             .write(&file)?;
         eprintln!("[{}/{}] {name}", i + 1, runs.len());
         let ns = format!("exp-{}-{name}", std::process::id()).replace('.', "_");

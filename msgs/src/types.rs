@@ -465,6 +465,9 @@ pub struct PerceptionSpec {
     /// The pipeline's delivery policy: `fifo` or `freshest`.
     #[serde(default)]
     pub delivery: Option<String>,
+    /// Standard deviation of the measurement noise on every delivered state, if any.
+    #[serde(default)]
+    pub obs_noise: Option<f64>,
 }
 message!(PerceptionSpec, |self| {
     finite("perception spec", &[self.dt, self.err, self.jitter, self.latency, self.drop])

@@ -73,3 +73,24 @@ fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data
         assert!(score.cost > score.no_latency, "{name}: up to 30 ms of latency costs: {score:?}");
     }
 }
+
+#[test]
+fn with_measurement_noise_the_stack_and_the_in_process_learner_still_agree_bit_for_bit() {
+    let (dir, ns) = scratch("inproc-noise");
+    let spec = small_stack("inproc-noise", Clock::Sim).set("perception", "obs_noise", 0.05);
+    let runs = dir.join("runs");
+    run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
+    let task = LqrTask::random(4, 2, 3).unwrap();
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
+    let mut config = LearnerConfig::new(Method::Ct, intervals);
+    config.seed = 3;
+    let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
+    let mut env = Environment::new(task).with_observation_noise(0.05);
+    let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
+    let noisy: Vec<f64> = (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect();
+    assert_eq!(curve(&runs), noisy, "the stack's noise is not the in-process noise");
+    assert_ne!(noisy, in_process(Method::Ct), "the noise changed nothing");
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
+    assert_eq!(results["runs"][0]["obs_noise"], 0.05);
+}

@@ -76,6 +76,7 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
             zero_cost: refs.and_then(|r| r.zero_cost),
             reference_cost: refs.and_then(|r| r.reference_cost),
             latency_dist: perception.latency_dist.clone(),
+            obs_noise: perception.obs_noise,
             compensate: Some(specs.controller.compensate.clone()),
             episodes: state
                 .rows

@@ -36,6 +36,9 @@ pub struct PerceptionConfig {
     /// frame still processing when a newer one is ready first (counted, logged at shutdown).
     #[arg(long, value_enum, default_value = "fifo")]
     pub delivery: DeliveryPolicy,
+    /// Standard deviation σ of Gaussian measurement noise added to every delivered state (0: none).
+    #[arg(long, default_value_t = 0.0)]
+    pub obs_noise: f64,
     /// Probability that a sample is dropped instead of delivered.
     #[arg(long, default_value_t = 0.0)]
     pub drop: f64,

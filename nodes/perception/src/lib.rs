@@ -33,6 +33,10 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         spec.horizon,
         (spec.n, spec.m),
     );
+    if !(config.obs_noise.is_finite() && config.obs_noise >= 0.0) {
+        return Err(timeless_node::UsageError::new("obs-noise", format!("{} (must be >= 0)", config.obs_noise)).into());
+    }
+    machine = machine.with_observation_noise(config.obs_noise);
     if let Some(latency) = pipeline {
         tracing::info!(latency = latency.name(), delivery = ?config.delivery, "perception pipeline");
         machine = machine.with_pipeline(latency, config.delivery);

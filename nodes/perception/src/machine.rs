@@ -75,6 +75,7 @@ pub struct PerceptionMachine {
     horizon: f64,
     dims: (usize, usize),
     pipeline: Option<(LatencyDistribution, DeliveryPolicy)>,
+    obs_noise: f64,
     /// Frames `freshest` dropped because a newer one was ready first, over the run.
     pub stale_dropped: u64,
     gate: EpisodeGate,
@@ -107,6 +108,7 @@ impl PerceptionMachine {
             horizon,
             dims,
             pipeline: None,
+            obs_noise: 0.0,
             stale_dropped: 0,
             gate: EpisodeGate::new(),
             run: None,
@@ -114,6 +116,13 @@ impl PerceptionMachine {
             rejections: Rejections::default(),
             shutdown: false,
         }
+    }
+
+    /// Adds N(0, σ²) measurement noise to every delivered state, from the seeded stream
+    /// (seed, episode, observation index): in sim time the same noise as in process.
+    pub fn with_observation_noise(mut self, sigma: f64) -> Self {
+        self.obs_noise = sigma;
+        self
     }
 
     /// Frames are captured on the interval schedule and each takes a draw of `latency` to
@@ -221,13 +230,15 @@ impl PerceptionMachine {
                 };
                 run.next += 1;
                 run.delivered += 1;
+                let mut x = state.x;
+                seeds::add_observation_noise(&mut x, self.obs_noise, self.seed, run.episode, k);
                 out.push(PerceptionOut::Obs(Observation {
                     header: Header::new(k, due.deliver_at),
                     episode: run.episode,
                     attempt: run.attempt,
                     t_capture: state.t,
                     t_delivered: due.deliver_at,
-                    x: state.x,
+                    x,
                     u_applied: state.u,
                     xdot: state.xdot,
                 }));
@@ -286,13 +297,15 @@ impl PerceptionMachine {
             Some((state, received)) => {
                 let dropped = drop > 0.0 && run.rng.random::<f64>() < drop;
                 if !dropped {
+                    let mut x = state.x.clone();
+                    seeds::add_observation_noise(&mut x, self.obs_noise, self.seed, run.episode, run.index);
                     let obs = Observation {
                         header: Header::new(run.index, state.t),
                         episode: run.episode,
                         attempt: run.attempt,
                         t_capture: state.t,
                         t_delivered: state.t + (now - received),
-                        x: state.x.clone(),
+                        x,
                         u_applied: state.u.clone(),
                         xdot: state.xdot.clone(),
                     };
@@ -336,6 +349,7 @@ impl PerceptionMachine {
             drop: self.drop,
             latency_dist: self.pipeline.as_ref().map(|(l, _)| l.name()),
             delivery: self.pipeline.as_ref().map(|(_, p)| format!("{p:?}").to_lowercase()),
+            obs_noise: (self.obs_noise > 0.0).then_some(self.obs_noise),
         }
     }
 }
