@@ -55,6 +55,27 @@ pub struct Sample {
     pub command: Option<Vec<f64>>,
 }
 
+/// [`transitions`] for a learner whose models of ẋ take their labels from `derivatives`. With
+/// finite differences a model of ẋ sees what DT sees, (x_k, the command for x_k, x_{k+1}, h_k),
+/// and its label is (x_{k+1} − x_k)/h_k; the last sample has no successor and is dropped.
+pub fn transitions_with(
+    samples: &[Sample],
+    method: Method,
+    derivatives: crate::learner::Derivatives,
+) -> Vec<Transition> {
+    if derivatives == crate::learner::Derivatives::Exact || !method.fits_derivative() {
+        return transitions(samples, method);
+    }
+    transitions(samples, Method::Dt)
+        .into_iter()
+        .filter(|tr| tr.h > 0.0)
+        .map(|mut tr| {
+            tr.xdot = tr.x_next.iter().zip(&tr.x).map(|(b, a)| (b - a) / tr.h).collect();
+            tr
+        })
+        .collect()
+}
+
 /// The samples as transitions; u is what the method regresses on. CT and CE fit ẋ(t) = f(x, u)
 /// at the sample instant, so every sample is one (u: the control in effect then; the last one of
 /// an episode has no successor and gets h = 0 and x_next = x, which they never read). DT fits
@@ -246,5 +267,32 @@ impl Environment {
         }
         sim.advance(horizon - t)?;
         Ok(samples)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learner::Derivatives;
+
+    #[test]
+    fn finite_difference_labels_pair_the_held_command_with_the_true_interval() {
+        let sample = |t: f64, x: f64, command: f64| Sample {
+            index: 0,
+            t,
+            x: vec![x],
+            u_applied: vec![9.0],
+            xdot: vec![99.0],
+            command: Some(vec![command]),
+        };
+        let samples = [sample(0.0, 1.0, 0.5), sample(0.02, 1.1, -0.5), sample(0.025, 1.0, 0.0)];
+        let exact = transitions_with(&samples, Method::Ct, Derivatives::Exact);
+        assert_eq!((exact.len(), exact[0].xdot[0], exact[0].u[0]), (3, 99.0, 9.0));
+        let fd = transitions_with(&samples, Method::Ct, Derivatives::Fd);
+        assert_eq!(fd.len(), 2, "the last sample has no successor");
+        assert!((fd[0].xdot[0] - 0.1 / 0.02).abs() < 1e-12 && fd[0].u[0] == 0.5);
+        assert!((fd[1].xdot[0] + 0.1 / 0.005).abs() < 1e-9 && fd[1].u[0] == -0.5);
+        // One-step DT has no ẋ labels to replace.
+        assert_eq!(transitions_with(&samples, Method::Dt, Derivatives::Fd), transitions(&samples, Method::Dt));
     }
 }

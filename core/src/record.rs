@@ -48,6 +48,9 @@ pub struct RunResult {
     /// Perception's latency distribution, when it ran a pipeline.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub latency_dist: Option<String>,
+    /// Where the ẋ labels came from, when not the plant's exact ẋ (`fd`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub derivatives: Option<String>,
     /// Standard deviation of the measurement noise on observed states, when there was some.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub obs_noise: Option<f64>,

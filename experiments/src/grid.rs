@@ -236,6 +236,8 @@ fn run_one(
         reference_cost: Some(refs.optimum),
         latency_dist: None,
         obs_noise: (obs_noise > 0.0).then_some(obs_noise),
+        derivatives: (template.derivatives != timeless_core::learner::Derivatives::Exact)
+            .then(|| format!("{:?}", template.derivatives).to_lowercase()),
         compensate: None,
         episodes: out,
     })

@@ -189,6 +189,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
         reference_cost: refs.reference_cost,
         latency_dist: None,
         obs_noise: None,
+        derivatives: None,
         compensate: None,
         episodes: out,
     })

@@ -81,6 +81,11 @@ pub struct LearnerArgs {
     /// mean interval of the buffer.
     #[arg(long, value_enum, default_value = "nominal")]
     pub dt_horizon: super::DtHorizon,
+    /// Models of ẋ (CT, DT-Euler, CE): `exact` labels from the plant, or `fd`, finite differences
+    /// (x_{k+1} − x_k)/h_k of timestamped states with the true interval, paired with the command
+    /// held over it. (`none`, exact ZOH trajectory matching, is not built yet.)
+    #[arg(long, value_enum, default_value = "exact")]
+    pub derivatives: super::Derivatives,
     /// CT solver relative tolerance.
     #[arg(long, default_value_t = 1e-6)]
     pub rtol: f64,
@@ -101,6 +106,7 @@ impl LearnerArgs {
         };
         config.gradient = self.gradient;
         config.dt_horizon = self.dt_horizon;
+        config.derivatives = self.derivatives;
         config.model = self.model;
         config.fit_steps = self.fit_steps;
         config.policy = self.policy;

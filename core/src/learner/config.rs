@@ -105,6 +105,19 @@ impl std::str::FromStr for Method {
     }
 }
 
+/// Where the ẋ labels of a model of ẋ come from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Derivatives {
+    /// The plant's ẋ at each sample (a simulator can report it).
+    #[default]
+    Exact,
+    /// Only timestamped states: ẋ ≈ (x_{k+1} − x_k)/h_k with the true interval, paired with the
+    /// command held over it (the naive baseline).
+    Fd,
+}
+
 /// The horizon H of a discrete-time policy step.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
@@ -223,6 +236,9 @@ pub struct LearnerConfig {
     /// DT and DT-Euler: plan with the nominal dt or the observed mean interval.
     #[serde(default)]
     pub dt_horizon: DtHorizon,
+    /// Models of ẋ: exact labels, or finite differences of timestamped states.
+    #[serde(default)]
+    pub derivatives: Derivatives,
 }
 
 impl LearnerConfig {
@@ -245,6 +261,7 @@ impl LearnerConfig {
             tolerances: Tolerances::default(),
             seed: 0,
             dt_horizon: DtHorizon::Nominal,
+            derivatives: Derivatives::Exact,
         }
     }
 

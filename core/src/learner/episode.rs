@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep, StepTally};
-use crate::environment::{transitions, Environment, EpisodeSeeds};
+use crate::environment::{transitions_with, Environment, EpisodeSeeds};
 use crate::error::Result;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
@@ -400,7 +400,7 @@ impl Learner {
         let hs: Vec<f64> = samples.windows(2).map(|w| w[1].t - w[0].t).collect();
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
         let mean = hs.iter().sum::<f64>() / hs.len().max(1) as f64;
-        self.observe(transitions(&samples, self.config.method))?;
+        self.observe(transitions_with(&samples, self.config.method, self.config.derivatives))?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
         let skipped_steps = self.step.as_ref().map_or(0, |s| s.skipped);

@@ -11,6 +11,6 @@ mod policy_step;
 
 #[cfg(feature = "cli")]
 pub use args::{FitArg, LearnerArgs, RidgePenalty};
-pub use config::{DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
+pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{EpisodeOutcome, Learner, LearnerSnapshot, RngState, CE_KNOTS};
 pub use policy_step::{PolicyStep, StepTally, RISE_FACTOR};

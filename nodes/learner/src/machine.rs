@@ -260,9 +260,9 @@ impl LearnerMachine {
             );
         }
         let samples = c.obs.len() as u64;
-        let method = self.learner.config().method;
+        let config = self.learner.config();
         let obs: Vec<&Observation> = c.obs.values().collect();
-        let transitions = transitions(&obs, &c.cmds, method);
+        let transitions = transitions(&obs, &c.cmds, config.method, config.derivatives);
         let hs: Vec<f64> = obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered).collect();
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
         let row = EpisodeRow {
@@ -340,7 +340,12 @@ impl LearnerMachine {
 
 /// Consecutive observations (and the commands that answered them) as transitions, by core's
 /// one construction.
-pub fn transitions(obs: &[&Observation], cmds: &HashMap<u64, Command>, method: Method) -> Vec<Transition> {
+pub fn transitions(
+    obs: &[&Observation],
+    cmds: &HashMap<u64, Command>,
+    method: Method,
+    derivatives: timeless_core::learner::Derivatives,
+) -> Vec<Transition> {
     let samples: Vec<Sample> = obs
         .iter()
         .map(|o| Sample {
@@ -352,7 +357,7 @@ pub fn transitions(obs: &[&Observation], cmds: &HashMap<u64, Command>, method: M
             command: cmds.get(&o.header.seq).map(|c| c.u.clone()),
         })
         .collect();
-    environment::transitions(&samples, method)
+    environment::transitions_with(&samples, method, derivatives)
 }
 
 impl Machine for LearnerMachine {

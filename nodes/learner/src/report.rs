@@ -77,6 +77,8 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
             reference_cost: refs.and_then(|r| r.reference_cost),
             latency_dist: perception.latency_dist.clone(),
             obs_noise: perception.obs_noise,
+            derivatives: (config.learner.derivatives != timeless_core::learner::Derivatives::Exact)
+                .then(|| format!("{:?}", config.learner.derivatives).to_lowercase()),
             compensate: Some(specs.controller.compensate.clone()),
             episodes: state
                 .rows
