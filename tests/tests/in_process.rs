@@ -94,3 +94,26 @@ fn with_measurement_noise_the_stack_and_the_in_process_learner_still_agree_bit_f
         serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
     assert_eq!(results["runs"][0]["obs_noise"], 0.05);
 }
+
+#[test]
+fn with_finite_difference_labels_the_stack_and_the_in_process_learner_agree_bit_for_bit() {
+    use timeless_core::learner::Derivatives;
+    let (dir, ns) = scratch("inproc-fd");
+    let spec = small_stack("inproc-fd", Clock::Sim).set("learner", "derivatives", "fd");
+    let runs = dir.join("runs");
+    run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
+    let task = LqrTask::random(4, 2, 3).unwrap();
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
+    let mut config = LearnerConfig::new(Method::Ct, intervals);
+    config.seed = 3;
+    config.derivatives = Derivatives::Fd;
+    let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
+    let mut env = Environment::new(task);
+    let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
+    let fd: Vec<f64> = (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect();
+    assert_eq!(curve(&runs), fd, "the learner node built other finite-difference transitions");
+    assert_ne!(fd, in_process(Method::Ct), "finite differences changed nothing");
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
+    assert_eq!(results["runs"][0]["derivatives"], "fd");
+}
