@@ -5,7 +5,7 @@ use rand::Rng;
 
 use crate::error::{CoreError, Result};
 use crate::gradient::{ClosedLoopCost, CostGradient};
-use crate::model::{DampedDynamics, Dynamics};
+use crate::model::{DampedDynamics, DiscountedStep, Dynamics};
 use crate::optim::Adam;
 use crate::policy::Policy;
 use crate::task::TaskSpec;
@@ -244,69 +244,6 @@ impl PolicyStep {
     }
 }
 
-/// y = factor · f(x, u): a one-step model discounted (factor = e^{−σ·dt} < 1), the discrete
-/// twin of [`DampedDynamics`].
-#[derive(Debug)]
-struct DiscountedStep<'a> {
-    inner: &'a dyn Dynamics,
-    factor: f64,
-}
-
-impl Dynamics for DiscountedStep<'_> {
-    fn n(&self) -> usize {
-        self.inner.n()
-    }
-    fn m(&self) -> usize {
-        self.inner.m()
-    }
-    fn scratch_len(&self, batch: usize) -> usize {
-        self.inner.scratch_len(batch)
-    }
-    fn forward(
-        &self,
-        x: nalgebra::DMatrixView<f64>,
-        u: nalgebra::DMatrixView<f64>,
-        mut y: nalgebra::DMatrixViewMut<f64>,
-        scratch: &mut [f64],
-    ) {
-        self.inner.forward(x, u, y.as_view_mut(), scratch);
-        if self.factor != 1.0 {
-            y *= self.factor;
-        }
-    }
-    fn vjp(
-        &self,
-        x: nalgebra::DMatrixView<f64>,
-        u: nalgebra::DMatrixView<f64>,
-        y_bar: nalgebra::DMatrixView<f64>,
-        mut x_bar: nalgebra::DMatrixViewMut<f64>,
-        mut u_bar: nalgebra::DMatrixViewMut<f64>,
-        scratch: &mut [f64],
-    ) {
-        if self.factor == 1.0 {
-            return self.inner.vjp(x, u, y_bar, x_bar, u_bar, scratch);
-        }
-        // vjp accumulates and is linear in ȳ: scale what is there by 1/factor, add, scale back.
-        x_bar /= self.factor;
-        u_bar /= self.factor;
-        self.inner.vjp(x, u, y_bar, x_bar.as_view_mut(), u_bar.as_view_mut(), scratch);
-        x_bar *= self.factor;
-        u_bar *= self.factor;
-    }
-}
-
-/// max |λ(M)|, with the same capped Schur as [`spectral_abscissa`] (the norm bound otherwise).
-fn spectral_radius(m: nalgebra::DMatrix<f64>) -> f64 {
-    if !m.iter().all(|v| v.is_finite()) {
-        return f64::INFINITY;
-    }
-    let bound = m.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
-    match nalgebra::Schur::try_new(m, f64::EPSILON, 10_000) {
-        Some(schur) => schur.complex_eigenvalues().iter().map(|l| l.norm()).fold(0.0, f64::max),
-        None => bound,
-    }
-}
-
 /// The spectral abscissa max Re λ(Â + B̂K) of the model's linear part under an affine policy
 /// (`None` when either is not affine).
 pub(crate) fn instability(model: &dyn Dynamics, policy: &dyn Policy) -> Option<f64> {
@@ -315,16 +252,26 @@ pub(crate) fn instability(model: &dyn Dynamics, policy: &dyn Policy) -> Option<f
     Some(spectral_abscissa(a + b * k))
 }
 
-/// max Re λ(M). nalgebra's default Schur iterates without bound, and on some matrices never
-/// converges (it hung a learner for half an hour): its QR iterations are capped here, and
-/// when they do not converge, the bound max Re λ ≤ ‖M‖ (any induced norm) stands in for it.
+/// max Re λ(M) (the spectral abscissa).
 pub(crate) fn spectral_abscissa(m: nalgebra::DMatrix<f64>) -> f64 {
+    eigenvalue_bound(m, |l| l.re, f64::NEG_INFINITY)
+}
+
+/// max |λ(M)| (the spectral radius).
+fn spectral_radius(m: nalgebra::DMatrix<f64>) -> f64 {
+    eigenvalue_bound(m, |l| l.norm(), 0.0)
+}
+
+/// max over M's eigenvalues of `of(λ)`. nalgebra's default Schur iterates without bound, and on
+/// some matrices never converges (it hung a learner for half an hour): its QR iterations are
+/// capped here, and when they do not converge, the bound |λ| ≤ ‖M‖∞ stands in for both uses.
+fn eigenvalue_bound(m: nalgebra::DMatrix<f64>, of: fn(&nalgebra::Complex<f64>) -> f64, empty: f64) -> f64 {
     if !m.iter().all(|v| v.is_finite()) {
         return f64::INFINITY;
     }
     let bound = m.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
     match nalgebra::Schur::try_new(m, f64::EPSILON, 10_000) {
-        Some(schur) => schur.complex_eigenvalues().iter().map(|l| l.re).fold(f64::NEG_INFINITY, f64::max),
+        Some(schur) => schur.complex_eigenvalues().iter().map(of).fold(empty, f64::max),
         None => bound,
     }
 }

@@ -79,6 +79,53 @@ impl Dynamics for DampedDynamics<'_> {
     }
 }
 
+/// y = factor · f(x, u): a one-step model discounted (factor = e^{−σ·dt} < 1), the discrete
+/// twin of [`DampedDynamics`].
+#[derive(Debug)]
+pub struct DiscountedStep<'a> {
+    /// The one-step model.
+    pub inner: &'a dyn Dynamics,
+    /// The discount factor e^{−σ·dt} ≤ 1.
+    pub factor: f64,
+}
+
+impl Dynamics for DiscountedStep<'_> {
+    fn n(&self) -> usize {
+        self.inner.n()
+    }
+    fn m(&self) -> usize {
+        self.inner.m()
+    }
+    fn scratch_len(&self, batch: usize) -> usize {
+        self.inner.scratch_len(batch)
+    }
+    fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>, scratch: &mut [f64]) {
+        self.inner.forward(x, u, y.as_view_mut(), scratch);
+        if self.factor != 1.0 {
+            y *= self.factor;
+        }
+    }
+    fn vjp(
+        &self,
+        x: DMatrixView<f64>,
+        u: DMatrixView<f64>,
+        y_bar: DMatrixView<f64>,
+        mut x_bar: DMatrixViewMut<f64>,
+        mut u_bar: DMatrixViewMut<f64>,
+        scratch: &mut [f64],
+    ) {
+        if self.factor == 1.0 {
+            return self.inner.vjp(x, u, y_bar, x_bar, u_bar, scratch);
+        }
+        // vjp accumulates and is linear in ȳ: scale what is there by 1/factor, add, scale back.
+        x_bar /= self.factor;
+        u_bar /= self.factor;
+        self.inner.vjp(x, u, y_bar, x_bar.as_view_mut(), u_bar.as_view_mut(), scratch);
+        x_bar *= self.factor;
+        u_bar *= self.factor;
+    }
+}
+
 /// y = Wx·x + Wu·u + w0.
 ///
 /// The transposes are kept alongside so the VJP (Wxᵀ·Ȳ, in every adjoint right-hand side)

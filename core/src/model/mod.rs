@@ -7,7 +7,7 @@ mod euler;
 mod mlp;
 mod regression;
 
-pub use affine::{AffineModel, DampedDynamics, Dynamics};
+pub use affine::{AffineModel, DampedDynamics, DiscountedStep, Dynamics};
 pub use buffer::{ReplayBuffer, Transition};
 pub use euler::EulerStep;
 pub use mlp::{MlpModel, MlpResidual, MlpResidualState};
