@@ -10,15 +10,30 @@ use timeless_e2e::*;
 const EPISODES: usize = 6;
 
 fn in_process(method: Method) -> Vec<f64> {
-    // small_stack's seeds: task and plant 3, perception 1, controller 2, learner 3.
+    in_process_with(method, |_| {}, |env| env)
+}
+
+/// small_stack's run in process (task and plant seed 3, perception 1, controller 2, learner 3),
+/// with the learner's configuration and the environment adjusted as the stack's flags do.
+fn in_process_with(
+    method: Method,
+    configure: impl FnOnce(&mut LearnerConfig),
+    environment: impl FnOnce(Environment) -> Environment,
+) -> Vec<f64> {
     let task = LqrTask::random(4, 2, 3).unwrap();
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
     let mut config = LearnerConfig::new(method, intervals);
     config.seed = 3;
+    configure(&mut config);
     let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = Environment::new(task);
+    let mut env = environment(Environment::new(task));
     let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
     (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect()
+}
+
+/// The run's results.json.
+fn results(runs: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap()
 }
 
 #[test]
@@ -62,8 +77,7 @@ fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data
         assert_eq!(curve(&runs), expected, "{name}: the stack collected other data through the pipeline");
 
         // The plant's score of the final policy under latency is the in-process one, bit for bit.
-        let results: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
+        let results = results(&runs);
         let last = &results["runs"][0]["episodes"][episodes - 1];
         let model = (method == Method::Ct).then(|| learner.model());
         let score = env.under_latency(&learner.control_law(), &pipeline, model.as_ref()).unwrap();
@@ -80,19 +94,10 @@ fn with_measurement_noise_the_stack_and_the_in_process_learner_still_agree_bit_f
     let spec = small_stack("inproc-noise", Clock::Sim).set("perception", "obs_noise", 0.05);
     let runs = dir.join("runs");
     run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
-    let task = LqrTask::random(4, 2, 3).unwrap();
-    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
-    let mut config = LearnerConfig::new(Method::Ct, intervals);
-    config.seed = 3;
-    let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = Environment::new(task).with_observation_noise(0.05);
-    let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
-    let noisy: Vec<f64> = (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect();
+    let noisy = in_process_with(Method::Ct, |_| {}, |env| env.with_observation_noise(0.05));
     assert_eq!(curve(&runs), noisy, "the stack's noise is not the in-process noise");
     assert_ne!(noisy, in_process(Method::Ct), "the noise changed nothing");
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
-    assert_eq!(results["runs"][0]["obs_noise"], 0.05);
+    assert_eq!(results(&runs)["runs"][0]["obs_noise"], 0.05);
 }
 
 #[test]
@@ -102,18 +107,8 @@ fn with_finite_difference_labels_the_stack_and_the_in_process_learner_agree_bit_
     let spec = small_stack("inproc-fd", Clock::Sim).set("learner", "derivatives", "fd");
     let runs = dir.join("runs");
     run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
-    let task = LqrTask::random(4, 2, 3).unwrap();
-    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
-    let mut config = LearnerConfig::new(Method::Ct, intervals);
-    config.seed = 3;
-    config.derivatives = Derivatives::Fd;
-    let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = Environment::new(task);
-    let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
-    let fd: Vec<f64> = (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect();
+    let fd = in_process_with(Method::Ct, |config| config.derivatives = Derivatives::Fd, |env| env);
     assert_eq!(curve(&runs), fd, "the learner node built other finite-difference transitions");
     assert_ne!(fd, in_process(Method::Ct), "finite differences changed nothing");
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap();
-    assert_eq!(results["runs"][0]["derivatives"], "fd");
+    assert_eq!(results(&runs)["runs"][0]["derivatives"], "fd");
 }
