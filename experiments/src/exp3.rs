@@ -212,9 +212,10 @@ fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp
         learner.run_episode(&mut env, EpisodeSeeds::all(*seed))?;
     }
     let law = learner.control_law();
-    // The controller compensates with the model a CT policy carries; DT's one-step model is
+    // The controller compensates with the model of ẋ a policy carries (what `wire::policy_msg`
+    // sends); DT's one-step model is
     // not a model of ẋ, so a DT policy is sent without one (as over the stack).
-    let model = (*method == Method::Ct).then(|| learner.model());
+    let model = method.fits_derivative().then(|| learner.model());
     let score = env.under_latency(&law, &stale, model.as_ref()).context("the LQR plant scores under latency")?;
     let exact = timeless_core::model::AffineModel::new(task.a.clone(), task.b.clone());
     let bound = env.under_latency(&law, &stale, Some(&exact)).and_then(|s| s.compensated);

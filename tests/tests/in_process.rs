@@ -79,7 +79,7 @@ fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data
         // The plant's score of the final policy under latency is the in-process one, bit for bit.
         let results = results(&runs);
         let last = &results["runs"][0]["episodes"][episodes - 1];
-        let model = (method == Method::Ct).then(|| learner.model());
+        let model = method.fits_derivative().then(|| learner.model());
         let score = env.under_latency(&learner.control_law(), &pipeline, model.as_ref()).unwrap();
         assert_eq!(last["eval_latency"].as_f64(), Some(score.cost), "{name}: {last}");
         assert_eq!(last["eval_no_latency"].as_f64(), Some(score.no_latency), "{name}: {last}");
