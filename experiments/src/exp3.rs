@@ -213,8 +213,7 @@ fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp
     }
     let law = learner.control_law();
     // The controller compensates with the model of ẋ a policy carries (what `wire::policy_msg`
-    // sends); DT's one-step model is
-    // not a model of ẋ, so a DT policy is sent without one (as over the stack).
+    // sends); DT's one-step model is not one, so a DT policy is sent without it.
     let model = method.fits_derivative().then(|| learner.model());
     let score = env.under_latency(&law, &stale, model.as_ref()).context("the LQR plant scores under latency")?;
     let exact = timeless_core::model::AffineModel::new(task.a.clone(), task.b.clone());
