@@ -55,9 +55,10 @@ pub struct Sample {
     pub command: Option<Vec<f64>>,
 }
 
-/// [`transitions`] for a learner whose models of ẋ take their labels from `derivatives`. With
-/// finite differences a model of ẋ sees what DT sees, (x_k, the command for x_k, x_{k+1}, h_k),
-/// and its label is (x_{k+1} − x_k)/h_k; the last sample has no successor and is dropped.
+/// [`transitions`] for a learner whose models of ẋ take their labels from `derivatives`. Without
+/// exact derivatives a model of ẋ sees what DT sees, (x_k, the command for x_k, x_{k+1}, h_k),
+/// and its label is (x_{k+1} − x_k)/h_k (the finite-difference fit, and the start of trajectory
+/// matching, which reads only x_next and h); the last sample has no successor and is dropped.
 pub fn transitions_with(
     samples: &[Sample],
     method: Method,

@@ -237,7 +237,7 @@ fn run_one(
         latency_dist: None,
         obs_noise: (obs_noise > 0.0).then_some(obs_noise),
         derivatives: (template.derivatives != timeless_core::learner::Derivatives::Exact)
-            .then(|| format!("{:?}", template.derivatives).to_lowercase()),
+            .then(|| template.derivatives.name().to_string()),
         compensate: None,
         episodes: out,
     })

@@ -112,3 +112,17 @@ fn with_finite_difference_labels_the_stack_and_the_in_process_learner_agree_bit_
     assert_ne!(fd, in_process(Method::Ct), "finite differences changed nothing");
     assert_eq!(results(&runs)["runs"][0]["derivatives"], "fd");
 }
+
+#[test]
+fn from_timestamped_states_alone_the_stack_and_the_in_process_learner_agree_bit_for_bit() {
+    use timeless_core::learner::Derivatives;
+    let (dir, ns) = scratch("inproc-none");
+    let spec = small_stack("inproc-none", Clock::Sim).set("learner", "derivatives", "none");
+    let runs = dir.join("runs");
+    run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
+    let none = in_process_with(Method::Ct, |config| config.derivatives = Derivatives::StatesOnly, |env| env);
+    assert_eq!(curve(&runs), none, "the learner node fitted another model from the states");
+    let fd = in_process_with(Method::Ct, |config| config.derivatives = Derivatives::Fd, |env| env);
+    assert_ne!(none, fd, "trajectory matching changed nothing over finite differences");
+    assert_eq!(results(&runs)["runs"][0]["derivatives"], "none");
+}

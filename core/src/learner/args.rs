@@ -83,7 +83,8 @@ pub struct LearnerArgs {
     pub dt_horizon: super::DtHorizon,
     /// Models of ẋ (CT, DT-Euler, CE): `exact` labels from the plant, or `fd`, finite differences
     /// (x_{k+1} − x_k)/h_k of timestamped states with the true interval, paired with the command
-    /// held over it. (`none`, exact ZOH trajectory matching, is not built yet.)
+    /// held over it, or `none`: timestamped states only, fitted by matching the model's exact
+    /// ZOH flow over each observed interval to the next state (the affine model only).
     #[arg(long, value_enum, default_value = "exact")]
     pub derivatives: super::Derivatives,
     /// CT solver relative tolerance.

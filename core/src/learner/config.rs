@@ -116,6 +116,22 @@ pub enum Derivatives {
     /// Only timestamped states: ẋ ≈ (x_{k+1} − x_k)/h_k with the true interval, paired with the
     /// command held over it (the naive baseline).
     Fd,
+    /// Only timestamped states, fitted by matching the model's exact flow over each observed
+    /// interval (command held, true h_k) to the next state; the finite-difference fit starts it.
+    #[serde(rename = "none")]
+    #[cfg_attr(feature = "cli", value(name = "none"))]
+    StatesOnly,
+}
+
+impl Derivatives {
+    /// The name on the command line and in results.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            Derivatives::Exact => "exact",
+            Derivatives::Fd => "fd",
+            Derivatives::StatesOnly => "none",
+        }
+    }
 }
 
 /// The horizon H of a discrete-time policy step.
@@ -286,6 +302,13 @@ impl LearnerConfig {
         }
         if let ModelKind::Mlp { hidden } = self.model {
             nonzero("model hidden", hidden)?;
+            if self.derivatives == Derivatives::StatesOnly {
+                return Err(CoreError::UnknownName {
+                    field: "derivatives",
+                    value: "none".into(),
+                    expected: "exact or fd with --model mlp:H (trajectory matching fits the affine model only)",
+                });
+            }
             if self.method != Method::Ct {
                 return Err(CoreError::UnknownName {
                     field: "model",

@@ -106,6 +106,8 @@ pub struct Learner {
     ce: Option<CertaintyEquivalentGain>,
     rng: ChaCha8Rng,
     episodes: usize,
+    /// What the last trajectory-matching fit did (`--derivatives none`).
+    flow_fit: Option<crate::model::FlowFitReport>,
 }
 
 impl Learner {
@@ -168,6 +170,7 @@ impl Learner {
             ce: None,
             rng,
             episodes: 0,
+            flow_fit: None,
         })
     }
 
@@ -314,7 +317,16 @@ impl Learner {
             Some(_) => self.buffer.items().iter().filter(|tr| self.task.in_region(&tr.x)).cloned().collect(),
         };
         let items = if inside.len() > self.task.n() + self.task.m() { &inside[..] } else { self.buffer.items() };
-        let model = self.regression.fit_items(items, target, &mut self.rng)?;
+        let matching =
+            self.config.derivatives == super::Derivatives::StatesOnly && self.config.method.fits_derivative();
+        // The last refined model (restored with a checkpoint, so a resumed run does the same).
+        let warm = matching.then(|| self.regression.state());
+        let mut model = self.regression.fit_items(items, target, &mut self.rng)?;
+        if let Some(warm) = warm {
+            let fit = crate::model::FlowFit::default();
+            self.flow_fit = Some(self.regression.refine_by_flow(items, &fit, &warm)?);
+            model = self.regression.model();
+        }
         if let Some(residual) = &mut self.residual {
             self.fitted = Some(residual.fit(model.clone(), items, &mut self.rng)?);
         }
@@ -374,6 +386,11 @@ impl Learner {
     /// The ridge penalty of the last model fit (relative to the features' scale).
     pub fn ridge_lambda(&self) -> Option<f64> {
         self.regression.chosen_lambda()
+    }
+
+    /// What the last trajectory-matching model fit did (`--derivatives none` only).
+    pub fn flow_fit(&self) -> Option<crate::model::FlowFitReport> {
+        self.flow_fit
     }
 
     /// What the last policy learning did (CT and DT; `None` for CE or before any).

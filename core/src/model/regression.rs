@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 
-use super::{AffineModel, ReplayBuffer, Transition};
+use super::{AffineModel, FlowFit, FlowFitReport, ReplayBuffer, Transition};
 use crate::error::{CoreError, Result};
 use crate::optim::Adam;
 
@@ -165,6 +165,42 @@ impl LinearRegression {
             self.weights.columns(n, m).into_owned(),
             if self.bias { self.weights.column(n + m).into_owned() } else { DVector::zeros(n) },
         )
+    }
+
+    /// Refines the current weights (a model of ẋ) by matching its exact flow over the observed
+    /// intervals to the next states ([`FlowFit`]), from the better of them and `warm` (the
+    /// weights before the last fit: the last refined model). The penalty starts at the last
+    /// ridge fit's; under GCV it is then chosen again on the fit's own linearisation (the
+    /// finite-difference labels' choice reflects their O(h) bias, not the data's noise) and the
+    /// fit refined once more if the choice moved.
+    pub fn refine_by_flow(
+        &mut self,
+        items: &[Transition],
+        fit: &FlowFit,
+        warm: &RegressionState,
+    ) -> Result<FlowFitReport> {
+        let mut relative = self.chosen.unwrap_or(1e-12);
+        let warm = DMatrix::from_column_slice(self.n, self.n + self.m + 1, &warm.weights);
+        let mut report = fit.refine(&mut self.weights, Some(&warm), items, self.bias, relative)?;
+        if self.method == FitMethod::RidgeGcv {
+            let (z, y) = fit.linearised_regression(&self.weights, items, self.bias);
+            let gram = &z * z.transpose();
+            let scale = (0..self.n + self.m).map(|i| gram[(i, i)]).sum::<f64>() / (self.n + self.m) as f64;
+            let chosen = self.gcv(&z, &y, &gram, scale.max(f64::MIN_POSITIVE))?;
+            if chosen != relative {
+                relative = chosen;
+                let again = fit.refine(&mut self.weights, None, items, self.bias, relative)?;
+                report = FlowFitReport {
+                    iterations: report.iterations + again.iterations,
+                    rejected: report.rejected + again.rejected,
+                    final_rss: again.final_rss,
+                    converged: again.converged,
+                    ..report
+                };
+            }
+            self.chosen = Some(relative);
+        }
+        Ok(report)
     }
 
     fn features_into(&self, tr: &Transition, z: &mut [f64]) {

@@ -78,7 +78,7 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
             latency_dist: perception.latency_dist.clone(),
             obs_noise: perception.obs_noise,
             derivatives: (config.learner.derivatives != timeless_core::learner::Derivatives::Exact)
-                .then(|| format!("{:?}", config.learner.derivatives).to_lowercase()),
+                .then(|| config.learner.derivatives.name().to_string()),
             compensate: Some(specs.controller.compensate.clone()),
             episodes: state
                 .rows
