@@ -395,3 +395,22 @@ fn adjoint_and_backprop_match_finite_differences_for_a_time_varying_gain() {
     let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut backprop, 1e-5);
     assert!(relative_error(&grad, &fd) < 1e-5, "backprop: {}", relative_error(&grad, &fd));
 }
+
+#[test]
+fn an_mlp_with_time_as_an_input_has_exact_vjps_and_adjoint() {
+    let (task, model, x0) = problem(3, 2, 3);
+    let mut policy = MlpPolicy::with_time(3, 2, 5, task.horizon, 4).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    for v in policy.params_mut() {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        *v = 0.4 * z;
+    }
+    check_policy_vjp(&policy, 3);
+    let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-12, 1e-14));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut adjoint, 1e-5);
+    assert!(relative_error(&grad, &fd) < 1e-5, "adjoint: {}", relative_error(&grad, &fd));
+    // The time weights are the last h parameters and they matter.
+    let n_params = policy.params().len();
+    assert_eq!(n_params, 5 * 3 + 5 + 2 * 5 + 2 + 5);
+    assert!(grad[n_params - 5..].iter().any(|g| g.abs() > 1e-6), "t/T changed nothing: {grad:?}");
+}

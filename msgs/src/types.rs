@@ -169,7 +169,8 @@ pub enum PolicyKind {
         /// Whether k0 follows K.
         bias: bool,
     },
-    /// u = W2 tanh(W1 x + b1) + b2: params W1, b1, W2, b2, each column-major.
+    /// u = W2 tanh(W1 x + b1) + b2: params W1, b1, W2, b2, each column-major; with a
+    /// `horizon` T, time is an input, u = W2 tanh(W1 x + w_t·t/T + b1) + b2, and w_t follows b2.
     Mlp {
         /// State dimension.
         n: usize,
@@ -177,6 +178,9 @@ pub enum PolicyKind {
         m: usize,
         /// Hidden width.
         hidden: usize,
+        /// T, when t/T is an input (absent otherwise).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        horizon: Option<f64>,
     },
     /// u = K(t)x, K linear between knots: params are the gains at each knot, concatenated.
     TimeVaryingLinear {
@@ -194,7 +198,9 @@ impl PolicyKind {
     pub fn n_params(&self) -> usize {
         match self {
             Self::Linear { n, m, bias } => m * n + if *bias { *m } else { 0 },
-            Self::Mlp { n, m, hidden } => hidden * n + hidden + m * hidden + m,
+            Self::Mlp { n, m, hidden, horizon } => {
+                hidden * n + hidden + m * hidden + m + if horizon.is_some() { *hidden } else { 0 }
+            }
             Self::TimeVaryingLinear { n, m, knots } => knots.len() * m * n,
         }
     }
@@ -249,6 +255,11 @@ message!(PolicyMsg, |self| {
         finite("model", &model.wx)?;
         finite("model", &model.wu)?;
         finite("model", &model.bias)?;
+    }
+    if let PolicyKind::Mlp { horizon: Some(horizon), .. } = self.kind {
+        if !(horizon > 0.0 && horizon.is_finite()) {
+            return Err(DecodeError::Malformed("mlp horizon must be finite and > 0".into()));
+        }
     }
     if self.params.len() != self.kind.n_params() {
         return Err(DecodeError::Malformed(format!(

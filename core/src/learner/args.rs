@@ -74,7 +74,8 @@ pub struct LearnerArgs {
     #[arg(long, value_enum, default_value = "adjoint")]
     pub gradient: GradientMethod,
     /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0), `mlp:H` (tanh network, H hidden
-    /// units) or `tv-linear:K` (u = K(t)x, K piecewise-linear on K knots over [0, T]).
+    /// units), `mlp-t:H` (the same with t/T as an input) or `tv-linear:K` (u = K(t)x, K
+    /// piecewise-linear on K knots over [0, T]).
     #[arg(long, default_value = "linear", value_parser = parse_policy)]
     pub policy: PolicyKind,
     /// DT and DT-Euler: plan H = round(T/dt) steps of the `nominal` dt, or of the `observed`

@@ -61,6 +61,7 @@ impl PolicyKind {
             Self::Linear { bias: false } => "linear".into(),
             Self::Linear { bias: true } => "affine".into(),
             Self::Mlp { hidden } => format!("mlp:{hidden}"),
+            Self::MlpTime { hidden } => format!("mlp-t:{hidden}"),
             Self::TvLinear { knots } => format!("tv-linear:{knots}"),
         }
     }
@@ -74,14 +75,16 @@ impl std::str::FromStr for PolicyKind {
             "affine" => Ok(Self::Linear { bias: true }),
             other => match (
                 other.strip_prefix("mlp:").map(str::parse::<usize>),
+                other.strip_prefix("mlp-t:").map(str::parse::<usize>),
                 other.strip_prefix("tv-linear:").map(str::parse::<usize>),
             ) {
-                (Some(Ok(hidden)), _) if hidden > 0 => Ok(Self::Mlp { hidden }),
-                (_, Some(Ok(knots))) if knots >= 2 => Ok(Self::TvLinear { knots }),
+                (Some(Ok(hidden)), _, _) if hidden > 0 => Ok(Self::Mlp { hidden }),
+                (_, Some(Ok(hidden)), _) if hidden > 0 => Ok(Self::MlpTime { hidden }),
+                (_, _, Some(Ok(knots))) if knots >= 2 => Ok(Self::TvLinear { knots }),
                 _ => Err(CoreError::UnknownName {
                     field: "policy",
                     value: other.into(),
-                    expected: "linear, affine, mlp:H with H >= 1, or tv-linear:K with K >= 2",
+                    expected: "linear, affine, mlp:H or mlp-t:H with H >= 1, or tv-linear:K with K >= 2",
                 }),
             },
         }
@@ -167,6 +170,11 @@ pub enum PolicyKind {
     },
     /// u = W2 tanh(W1 x + b1) + b2.
     Mlp {
+        /// Hidden width.
+        hidden: usize,
+    },
+    /// u = W2 tanh(W1 x + w_t·t/T + b1) + b2: the MLP with time as an input.
+    MlpTime {
         /// Hidden width.
         hidden: usize,
     },
@@ -297,7 +305,7 @@ impl LearnerConfig {
         positive("lr_decay_episodes", self.lr_decay_episodes)?;
         positive("rtol", self.tolerances.rtol)?;
         positive("atol", self.tolerances.atol)?;
-        if let PolicyKind::Mlp { hidden } = self.policy {
+        if let PolicyKind::Mlp { hidden } | PolicyKind::MlpTime { hidden } = self.policy {
             nonzero("hidden", hidden)?;
         }
         if let ModelKind::Mlp { hidden } = self.model {

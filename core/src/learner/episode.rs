@@ -126,6 +126,7 @@ impl Learner {
         let policy: Box<dyn Policy> = match config.policy {
             PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
             PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
+            PolicyKind::MlpTime { hidden } => Box::new(MlpPolicy::with_time(n, m, hidden, task.horizon, config.seed)?),
             PolicyKind::TvLinear { knots } => Box::new(TvLinearPolicy::zeros(n, m, knots, task.horizon)?),
         };
         // CE needs least squares; it takes the configured ridge penalty (GCV by default).

@@ -1,4 +1,5 @@
-//! A one-hidden-layer tanh network u = W2 tanh(W1 x + b1) + b2.
+//! A one-hidden-layer tanh network u = W2 tanh(W1 x + b1) + b2, optionally with time as an
+//! input: u = W2 tanh(W1 x + w_t·t/T + b1) + b2 (a finite-horizon optimum is time-varying).
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
 use rand::SeedableRng;
@@ -9,22 +10,41 @@ use super::{add_row_sums, Policy};
 use crate::error::{nonzero, Result};
 use crate::kernels;
 
-/// Parameters: W1 (h×n), b1 (h), W2 (m×h), b2 (m), each column-major, in that order.
+/// Parameters: W1 (h×n), b1 (h), W2 (m×h), b2 (m), each column-major, in that order, then
+/// w_t (h) when time is an input.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MlpPolicy {
     n: usize,
     m: usize,
     hidden: usize,
+    /// T, when t/T is an input.
+    horizon: Option<f64>,
     params: Vec<f64>,
 }
 
 impl MlpPolicy {
     /// W1 ~ N(0, 1/n), everything else zero, so the initial policy is u = 0 like K = 0.
     pub fn new(n: usize, m: usize, hidden: usize, seed: u64) -> Result<Self> {
+        Self::build(n, m, hidden, None, seed)
+    }
+
+    /// [`MlpPolicy::new`] with t/T as an input (w_t starts at zero: the initial policy is the
+    /// same as without it).
+    pub fn with_time(n: usize, m: usize, hidden: usize, horizon: f64, seed: u64) -> Result<Self> {
+        crate::error::positive("horizon", horizon)?;
+        Self::build(n, m, hidden, Some(horizon), seed)
+    }
+
+    /// T if time is an input.
+    pub fn horizon(&self) -> Option<f64> {
+        self.horizon
+    }
+
+    fn build(n: usize, m: usize, hidden: usize, horizon: Option<f64>, seed: u64) -> Result<Self> {
         nonzero("n", n)?;
         nonzero("m", m)?;
         nonzero("hidden", hidden)?;
-        let len = hidden * n + hidden + m * hidden + m;
+        let len = hidden * n + hidden + m * hidden + m + if horizon.is_some() { hidden } else { 0 };
         let mut params = vec![0.0; len];
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let std = 1.0 / (n as f64).sqrt();
@@ -32,7 +52,7 @@ impl MlpPolicy {
             let z: f64 = StandardNormal.sample(&mut rng);
             *w = std * z;
         }
-        Ok(Self { n, m, hidden, params })
+        Ok(Self { n, m, hidden, horizon, params })
     }
 
     fn offsets(&self) -> (usize, usize, usize) {
@@ -42,15 +62,23 @@ impl MlpPolicy {
         (w1, b1, w2)
     }
 
-    /// H = tanh(W1 X + b1) into `h` (hidden×B).
-    fn hidden_layer(&self, x: &DMatrixView<f64>, h: &mut DMatrixViewMut<f64>) {
+    /// w_t (empty without a time input) and t/T.
+    fn time_input(&self, t: f64) -> (&[f64], f64) {
+        let end = self.offsets().2 + self.m;
+        (&self.params[end..], self.horizon.map_or(0.0, |horizon| t / horizon))
+    }
+
+    /// H = tanh(W1 X + w_t·t/T + b1) into `h` (hidden×B).
+    fn hidden_layer(&self, t: f64, x: &DMatrixView<f64>, h: &mut DMatrixViewMut<f64>) {
         let (o1, o2, _) = self.offsets();
         let w1 = DMatrixView::from_slice(&self.params[..o1], self.hidden, self.n);
         let b1 = &self.params[o1..o2];
+        let (wt, tau) = self.time_input(t);
         kernels::gemm(1.0, &w1, x, 0.0, h);
         for mut col in h.column_iter_mut() {
-            for (z, b) in col.iter_mut().zip(b1) {
-                *z = (*z + b).tanh();
+            for (i, (z, b)) in col.iter_mut().zip(b1).enumerate() {
+                let time = wt.get(i).map_or(0.0, |w| w * tau);
+                *z = (*z + b + time).tanh();
             }
         }
     }
@@ -77,14 +105,14 @@ impl Policy for MlpPolicy {
         2 * self.hidden * batch
     }
 
-    fn forward(&self, _t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
+    fn forward(&self, t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
         let batch = x.ncols();
         let (_, o2, o3) = self.offsets();
         let mut h = DMatrixViewMut::from_slice(&mut scratch[..self.hidden * batch], self.hidden, batch);
-        self.hidden_layer(&x, &mut h);
+        self.hidden_layer(t, &x, &mut h);
         let w2 = DMatrixView::from_slice(&self.params[o2..o3], self.m, self.hidden);
         kernels::gemm(1.0, &w2, &h, 0.0, &mut u);
-        let b2 = &self.params[o3..];
+        let b2 = &self.params[o3..o3 + self.m];
         for mut col in u.column_iter_mut() {
             for (c, b) in col.iter_mut().zip(b2) {
                 *c += b;
@@ -94,7 +122,7 @@ impl Policy for MlpPolicy {
 
     fn vjp(
         &self,
-        _t: f64,
+        t: f64,
         x: DMatrixView<f64>,
         u_bar: DMatrixView<f64>,
         mut x_bar: DMatrixViewMut<f64>,
@@ -106,10 +134,11 @@ impl Policy for MlpPolicy {
         let (o1, o2, o3) = self.offsets();
         let (h_buf, z_buf) = scratch[..2 * hd * batch].split_at_mut(hd * batch);
         let mut h = DMatrixViewMut::from_slice(h_buf, hd, batch);
-        self.hidden_layer(&x, &mut h);
+        self.hidden_layer(t, &x, &mut h);
         let (w1_bar, rest) = p_bar.split_at_mut(o1);
         let (b1_bar, rest) = rest.split_at_mut(o2 - o1);
-        let (w2_bar, b2_bar) = rest.split_at_mut(o3 - o2);
+        let (w2_bar, rest) = rest.split_at_mut(o3 - o2);
+        let (b2_bar, wt_bar) = rest.split_at_mut(m);
         // Output layer: W̄2 += Ū Hᵀ, b̄2 += Σ Ū.
         let mut w2_bar = DMatrixViewMut::from_slice(w2_bar, m, hd);
         kernels::gemm_nt(1.0, &u_bar, &h, 1.0, &mut w2_bar);
@@ -124,6 +153,12 @@ impl Policy for MlpPolicy {
         let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, n);
         kernels::gemm_nt(1.0, &z_bar, &x, 1.0, &mut w1_bar);
         add_row_sums(&z_bar, b1_bar);
+        if !wt_bar.is_empty() {
+            let tau = self.time_input(t).1;
+            for (i, w) in wt_bar.iter_mut().enumerate() {
+                *w += tau * z_bar.row(i).sum();
+            }
+        }
         let w1 = DMatrixView::from_slice(&self.params[..o1], hd, n);
         kernels::gemm_tn(1.0, &w1, &z_bar, 1.0, &mut x_bar);
     }

@@ -27,9 +27,12 @@ pub fn law_from_msg(msg: &PolicyMsg, n: usize, m: usize) -> Result<ControlLaw, P
             p.params_mut().copy_from_slice(&msg.params);
             ControlLaw::Feedback(Box::new(p))
         }
-        PolicyKind::Mlp { n: pn, m: pm, hidden } => {
+        PolicyKind::Mlp { n: pn, m: pm, hidden, horizon } => {
             check(*pn, *pm)?;
-            let mut p = MlpPolicy::new(n, m, *hidden, 0)?;
+            let mut p = match horizon {
+                None => MlpPolicy::new(n, m, *hidden, 0)?,
+                Some(horizon) => MlpPolicy::with_time(n, m, *hidden, *horizon, 0)?,
+            };
             p.params_mut().copy_from_slice(&msg.params);
             ControlLaw::Feedback(Box::new(p))
         }
@@ -54,7 +57,10 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
             let kind = match (config.method, config.policy) {
                 (Method::Ce, _) => PolicyKind::Linear { n, m, bias: false },
                 (_, CorePolicyKind::Linear { bias }) => PolicyKind::Linear { n, m, bias },
-                (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden },
+                (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden, horizon: None },
+                (_, CorePolicyKind::MlpTime { hidden }) => {
+                    PolicyKind::Mlp { n, m, hidden, horizon: Some(learner.task().horizon) }
+                }
                 (_, CorePolicyKind::TvLinear { .. }) => unreachable!("a time-varying gain's law is TimeVarying"),
             };
             (kind, policy.params().to_vec())
@@ -101,6 +107,26 @@ mod tests {
         let law = law_from_msg(&decoded, 3, 2).unwrap();
         assert_eq!(law.control(0.0, &[1.0, 2.0, 3.0]), vec![0.0, 0.0]);
         assert!(matches!(law_from_msg(&decoded, 4, 2), Err(PolicyError::Shape(3, 2, 4, 2))));
+    }
+
+    #[test]
+    fn an_mlp_with_time_as_an_input_survives_the_wire_and_still_depends_on_t() {
+        let mut config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
+        config.policy = CorePolicyKind::MlpTime { hidden: 4 };
+        let task = timeless_core::lqr::LqrTask::random(3, 2, 0).unwrap().task_spec(0.01).unwrap();
+        let mut learner = Learner::new(config, task).unwrap();
+        let mut snapshot = learner.snapshot();
+        snapshot.params.iter_mut().enumerate().for_each(|(i, p)| *p = 0.1 * (i as f64).sin());
+        learner.resume(snapshot, Vec::new()).unwrap();
+        let msg = policy_msg(Header::new(0, 0.0), 1, &learner);
+        assert!(matches!(msg.kind, PolicyKind::Mlp { horizon: Some(_), .. }));
+        let decoded = timeless_msgs::decode::<PolicyMsg>(&timeless_msgs::encode(&msg)).unwrap();
+        let law = law_from_msg(&decoded, 3, 2).unwrap();
+        let x = [1.0, -0.5, 0.3];
+        for t in [0.0, 0.4] {
+            assert_eq!(law.control(t, &x), learner.control_law().control(t, &x));
+        }
+        assert_ne!(law.control(0.0, &x), law.control(0.4, &x), "time is not an input");
     }
 }
 

@@ -119,13 +119,20 @@ def policy(payload, n, m):
         law = lambda t, x: k @ x + k0  # noqa: E731
     elif name == "Mlp":
         h = shape.get("hidden")
-        if not isinstance(h, int) or h < 1 or len(p) != h * n + h + m * h + m:
+        horizon = shape.get("horizon")
+        if horizon is not None and (not isinstance(horizon, (int, float)) or not 0 < horizon < float("inf")):
+            raise Malformed("mlp horizon must be finite and > 0")
+        extra = h if horizon is not None and isinstance(h, int) else 0
+        if not isinstance(h, int) or h < 1 or len(p) != h * n + h + m * h + m + extra:
             raise Malformed("mlp parameters do not fit its shape")
         w1 = p[: h * n].reshape((n, h)).T
         b1 = p[h * n : h * n + h]
         w2 = p[h * n + h : h * n + h + m * h].reshape((h, m)).T
-        b2 = p[h * n + h + m * h :]
-        law = lambda t, x: w2 @ np.tanh(w1 @ x + b1) + b2  # noqa: E731
+        b2 = p[h * n + h + m * h : h * n + h + m * h + m]
+        # With a horizon T, time is an input: w_t follows b2.
+        wt = p[h * n + h + m * h + m :] if horizon is not None else np.zeros(h)
+        scale = 1.0 / horizon if horizon is not None else 0.0
+        law = lambda t, x: w2 @ np.tanh(w1 @ x + wt * (t * scale) + b1) + b2  # noqa: E731
     elif name == "TimeVaryingLinear":
         knots = _floats(shape.get("knots"), "knots")
         if not knots or any(b <= a for a, b in zip(knots, knots[1:])) or len(p) != len(knots) * m * n:
