@@ -17,6 +17,11 @@ use crate::file::{NodeSpec, Restart};
 pub enum Exit {
     /// The learner finished the experiment.
     Done,
+    /// A node other than the learner exited cleanly (it got the learner's Shutdown).
+    Finished {
+        /// Its name.
+        node: String,
+    },
     /// A node died for good.
     Failed {
         /// Its name.
@@ -120,9 +125,7 @@ impl Supervisor {
             let _ = self.pid_tx.send((name.clone(), None));
             let code = status.as_ref().ok().and_then(|s| s.code());
             if code == Some(0) {
-                if name == "learner" {
-                    let _ = self.exit_tx.send(Exit::Done);
-                }
+                let _ = self.exit_tx.send(if name == "learner" { Exit::Done } else { Exit::Finished { node: name.clone() } });
                 return;
             }
             match self.node.restart {

@@ -44,6 +44,12 @@ pub struct Cli {
     /// Folder that receives runs/<name>-<timestamp>/.
     #[arg(long, default_value = "runs")]
     pub runs_dir: PathBuf,
+    /// Start only these nodes of the launch file, comma separated (e.g. `plant,perception` on the
+    /// robot computer). The others run elsewhere against the same router (`--connect`), and the
+    /// launcher still waits for all of them; without the learner it ends when its own nodes
+    /// have exited cleanly after the learner's shutdown.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
     /// Folder of the node binaries (default: next to this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,

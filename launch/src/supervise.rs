@@ -14,7 +14,7 @@ use tokio::sync::mpsc;
 use zenoh::sample::SampleKind;
 
 use crate::child::{Exit, Supervisor};
-use crate::file::LaunchFile;
+use crate::file::{LaunchFile, NodeSpec};
 use crate::stuck::HeartbeatWatch;
 use crate::Cli;
 
@@ -113,6 +113,12 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             std::env::current_exe()?.parent().map(Path::to_path_buf).ok_or_else(|| anyhow!("no executable folder"))?
         }
     };
+    for name in &cli.only {
+        if !file.nodes.iter().any(|n| &n.name == name) {
+            let known: Vec<&str> = file.nodes.iter().map(|n| n.name.as_str()).collect();
+            return Err(UsageError::new("only", format!("no node `{name}` in the launch file (it has {})", known.join(", "))).into());
+        }
+    }
     ensure_binaries(&file, &bin_dir)?;
     let run_dir = cli.runs_dir.join(format!("{}-{}", file.name, timestamp()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
@@ -163,7 +169,11 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let stopping = Arc::new(AtomicBool::new(false));
     let (pid_tx, mut pid_rx) = mpsc::unbounded_channel::<(String, Option<u32>)>();
     let mut supervisors = Vec::new();
-    for node in file.nodes.clone() {
+    let local: Vec<NodeSpec> =
+        file.nodes.iter().filter(|n| cli.only.is_empty() || cli.only.contains(&n.name)).cloned().collect();
+    let learner_here = local.iter().any(|n| n.name == "learner");
+    let mut finished = HashSet::new();
+    for node in local.clone() {
         let mut common = vec![
             ("connect".to_string(), endpoint.clone()),
             ("ns".to_string(), file.ns.clone()),
@@ -240,6 +250,13 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
                 }
             }
             Some(exit) = exit_rx.recv() => match exit {
+                Exit::Finished { node } => {
+                    finished.insert(node);
+                    // Without a local learner the run is over once every local node is.
+                    if !learner_here && finished.len() == local.len() {
+                        break Ok(Exit::Done);
+                    }
+                }
                 // The recorder is an observer: the run goes on without it.
                 Exit::Failed { node, code } if node == "viz" => {
                     eprintln!("[launch] viz failed for good ({code:?}); the run goes on without a recording");
@@ -289,7 +306,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         let _ = std::fs::copy(run_dir.join("learner").join(file_name), run_dir.join(file_name));
     }
     match outcome {
-        Ok(Exit::Done) => {
+        Ok(Exit::Done | Exit::Finished { .. }) => {
             eprintln!("[launch] done: {}", run_dir.display());
             Ok(ExitCode::SUCCESS)
         }

@@ -26,7 +26,7 @@ pub struct FlowFit {
 
 impl Default for FlowFit {
     fn default() -> Self {
-        Self { max_iterations: 40, tolerance: 1e-9 }
+        Self { max_iterations: 40, tolerance: 1e-8 }
     }
 }
 
@@ -67,6 +67,30 @@ fn linearise(flow: &mut HeldFlow, theta: &DMatrix<f64>, intervals: &[&Transition
 }
 
 impl FlowFit {
+    /// Replaces `theta` by `other` if `other` matches the states better (Σ‖r‖², unpenalised).
+    pub fn choose_start(&self, theta: &mut DMatrix<f64>, other: &DMatrix<f64>, items: &[Transition], bias: bool) {
+        if other.shape() != theta.shape() {
+            return;
+        }
+        let intervals: Vec<&Transition> = items.iter().filter(|tr| tr.h > 0.0).collect();
+        let m = theta.ncols() - theta.nrows() - 1;
+        let mut flow = HeldFlow::new(theta, m);
+        let mut rss = |theta: &DMatrix<f64>| {
+            flow.set_theta(theta);
+            intervals
+                .iter()
+                .map(|tr| {
+                    flow.predict(&tr.x, &tr.u, bias, tr.h);
+                    flow.prediction.iter().zip(&tr.x_next).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
+                })
+                .sum::<f64>()
+        };
+        let (here, there) = (rss(theta), rss(other));
+        if there.is_finite() && !(here <= there) {
+            theta.copy_from(other);
+        }
+    }
+
     /// The fit's linearisation at θ as a regression: features wₖ = ∫z ds (columns) and
     /// pseudo-targets rₖ + θwₖ, whose least-squares fit is the Gauss–Newton step's. A penalty
     /// can be chosen on them exactly as for a ridge regression on ẋ labels.
@@ -134,7 +158,7 @@ impl FlowFit {
         let mut report =
             FlowFitReport { iterations: 0, rejected: 0, initial_rss: here.rss, final_rss: here.rss, converged: false };
         // Levenberg–Marquardt damping ν on top of the ridge μ, relative to the same scale.
-        let mut nu = 1e-3 * scale;
+        let mut nu = 1e-6 * scale;
         while report.iterations < self.max_iterations {
             report.iterations += 1;
             // δθ = (G − μθ)(N + (μ + ν)I)⁻¹
@@ -245,7 +269,8 @@ mod tests {
             items.push(Transition { t: 0.0, h, x, u, xdot: vec![0.0; n], x_next: next.as_slice().to_vec() });
         }
         let mut theta = DMatrix::zeros(n, n + m + 1);
-        let report = FlowFit::default().refine(&mut theta, None, &items, false, 1e-6).unwrap();
+        let tight = FlowFit { max_iterations: 200, tolerance: 1e-15 };
+        let report = tight.refine(&mut theta, None, &items, false, 1e-6).unwrap();
         assert!(report.converged, "{report:?}");
         assert_eq!(theta.column(n + m).norm(), 0.0);
         // Gradient of rss + μ‖θ‖² at the end, with μ from the same first linearisation.

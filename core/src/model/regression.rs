@@ -169,38 +169,39 @@ impl LinearRegression {
 
     /// Refines the current weights (a model of ẋ) by matching its exact flow over the observed
     /// intervals to the next states ([`FlowFit`]), from the better of them and `warm` (the
-    /// weights before the last fit: the last refined model). The penalty starts at the last
-    /// ridge fit's; under GCV it is then chosen again on the fit's own linearisation (the
-    /// finite-difference labels' choice reflects their O(h) bias, not the data's noise) and the
-    /// fit refined once more if the choice moved.
+    /// weights before the last fit: the last refined model). Under GCV the penalty is chosen
+    /// again, on the trajectory problem's own linearisation near its optimum (a coarse fit at
+    /// the finite-difference labels' penalty first): that choice reflects the labels' O(h)
+    /// bias, not the data, and reused it leaves the model regularised and wrong.
     pub fn refine_by_flow(
         &mut self,
         items: &[Transition],
         fit: &FlowFit,
         warm: &RegressionState,
     ) -> Result<FlowFitReport> {
-        let mut relative = self.chosen.unwrap_or(1e-12);
         let warm = DMatrix::from_column_slice(self.n, self.n + self.m + 1, &warm.weights);
-        let mut report = fit.refine(&mut self.weights, Some(&warm), items, self.bias, relative)?;
+        fit.choose_start(&mut self.weights, &warm, items, self.bias);
+        let mut relative = self.chosen.unwrap_or(1e-12);
+        let mut coarse = None;
         if self.method == FitMethod::RidgeGcv {
+            let rough = FlowFit { max_iterations: fit.max_iterations.min(10), tolerance: 1e-4 };
+            coarse = Some(rough.refine(&mut self.weights, None, items, self.bias, relative)?);
             let (z, y) = fit.linearised_regression(&self.weights, items, self.bias);
             let gram = &z * z.transpose();
             let scale = (0..self.n + self.m).map(|i| gram[(i, i)]).sum::<f64>() / (self.n + self.m) as f64;
-            let chosen = self.gcv(&z, &y, &gram, scale.max(f64::MIN_POSITIVE))?;
-            if chosen != relative {
-                relative = chosen;
-                let again = fit.refine(&mut self.weights, None, items, self.bias, relative)?;
-                report = FlowFitReport {
-                    iterations: report.iterations + again.iterations,
-                    rejected: report.rejected + again.rejected,
-                    final_rss: again.final_rss,
-                    converged: again.converged,
-                    ..report
-                };
-            }
+            relative = self.gcv(&z, &y, &gram, scale.max(f64::MIN_POSITIVE))?;
             self.chosen = Some(relative);
         }
-        Ok(report)
+        let report = fit.refine(&mut self.weights, None, items, self.bias, relative)?;
+        Ok(match coarse {
+            None => report,
+            Some(c) => FlowFitReport {
+                iterations: c.iterations + report.iterations,
+                rejected: c.rejected + report.rejected,
+                initial_rss: c.initial_rss,
+                ..report
+            },
+        })
     }
 
     fn features_into(&self, tr: &Transition, z: &mut [f64]) {
