@@ -125,7 +125,11 @@ impl Supervisor {
             let _ = self.pid_tx.send((name.clone(), None));
             let code = status.as_ref().ok().and_then(|s| s.code());
             if code == Some(0) {
-                let _ = self.exit_tx.send(if name == "learner" { Exit::Done } else { Exit::Finished { node: name.clone() } });
+                let _ = self.exit_tx.send(if name == "learner" {
+                    Exit::Done
+                } else {
+                    Exit::Finished { node: name.clone() }
+                });
                 return;
             }
             match self.node.restart {

@@ -116,7 +116,11 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     for name in &cli.only {
         if !file.nodes.iter().any(|n| &n.name == name) {
             let known: Vec<&str> = file.nodes.iter().map(|n| n.name.as_str()).collect();
-            return Err(UsageError::new("only", format!("no node `{name}` in the launch file (it has {})", known.join(", "))).into());
+            return Err(UsageError::new(
+                "only",
+                format!("no node `{name}` in the launch file (it has {})", known.join(", ")),
+            )
+            .into());
         }
     }
     ensure_binaries(&file, &bin_dir)?;

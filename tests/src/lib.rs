@@ -75,15 +75,31 @@ pub struct Launched {
 impl Launched {
     /// Starts `timeless-launch FILE --ns NS --runs-dir DIR [args]`.
     pub fn start(file: &Path, ns: &str, runs: &Path, args: &[&str]) -> Self {
-        let mut child = Command::new(bin_dir().join("timeless-launch"))
-            .arg(file)
-            .args(["--ns", ns, "--runs-dir"])
-            .arg(runs)
-            .args(args)
+        Self::start_in(None, file, ns, runs, args)
+    }
+
+    /// [`Launched::start`] inside the network namespace `netns` (`ip netns exec`), if given.
+    pub fn start_in(netns: Option<&str>, file: &Path, ns: &str, runs: &Path, args: &[&str]) -> Self {
+        let launcher = bin_dir().join("timeless-launch");
+        let mut command = match netns {
+            Some(netns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", netns]).arg(launcher);
+                c
+            }
+            None => Command::new(launcher),
+        };
+        command.arg(file).args(["--ns", ns, "--runs-dir"]).arg(runs).args(args);
+        Self::spawn(command)
+    }
+
+    /// Starts `command` (any process) with its output on the channel.
+    pub fn spawn(mut command: Command) -> Self {
+        let mut child = command
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .expect("starting timeless-launch");
+            .unwrap_or_else(|e| panic!("starting {command:?}: {e}"));
         let (tx, lines) = mpsc::channel();
         for stream in [
             Box::new(child.stdout.take().unwrap()) as Box<dyn std::io::Read + Send>,

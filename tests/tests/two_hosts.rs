@@ -1,0 +1,121 @@
+//! Two hosts: network namespaces made by the test, joined by a veth pair, with addresses that
+//! exist only inside them. zenohd, the plant and perception run on the "robot"; the controller
+//! and the learner on the "workstation". The run must learn the same curve as on loopback.
+//!
+//! Needs root (`ip netns`) and zenohd (on PATH or in $ZENOHD). Without them the test says so and
+//! skips; with TIMELESS_REQUIRE_NETNS=1 (set by .ci/run) it fails instead, so CI cannot pass it
+//! silently.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+use timeless_e2e::*;
+
+/// Two namespaces joined by a veth pair: 10.<a>.<b>.1 (robot) and .2 (workstation), /30.
+struct TwoHosts {
+    robot: String,
+    workstation: String,
+    robot_ip: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip").args(args).output().map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr).trim()))
+    }
+}
+
+impl TwoHosts {
+    fn make(tag: &str) -> Result<Self, String> {
+        let id = std::process::id();
+        let (robot, workstation) = (format!("tl-{tag}-r-{id}"), format!("tl-{tag}-w-{id}"));
+        // Interface names are at most 15 bytes.
+        let (veth_r, veth_w) = (format!("tlr{}", id % 1_000_000), format!("tlw{}", id % 1_000_000));
+        let (a, b) = (10 + (id / 64) % 200, (id % 64) * 4);
+        let hosts = Self { robot: robot.clone(), workstation: workstation.clone(), robot_ip: format!("10.{a}.{b}.1") };
+        ip(&["netns", "add", &robot])?;
+        ip(&["netns", "add", &workstation])?;
+        ip(&["link", "add", &veth_r, "netns", &robot, "type", "veth", "peer", "name", &veth_w, "netns", &workstation])?;
+        for (ns, dev, addr) in
+            [(&robot, &veth_r, format!("10.{a}.{b}.1/30")), (&workstation, &veth_w, format!("10.{a}.{b}.2/30"))]
+        {
+            ip(&["-n", ns, "addr", "add", &addr, "dev", dev])?;
+            ip(&["-n", ns, "link", "set", dev, "up"])?;
+            ip(&["-n", ns, "link", "set", "lo", "up"])?;
+        }
+        Ok(hosts)
+    }
+}
+
+impl Drop for TwoHosts {
+    fn drop(&mut self) {
+        // Deleting a namespace removes its end of the veth pair, and with it the other end.
+        let _ = ip(&["netns", "del", &self.robot]);
+        let _ = ip(&["netns", "del", &self.workstation]);
+    }
+}
+
+fn zenohd() -> Option<PathBuf> {
+    if let Some(path) = std::env::var_os("ZENOHD") {
+        return Some(PathBuf::from(path));
+    }
+    std::env::var_os("PATH")?.to_str()?.split(':').map(|d| PathBuf::from(d).join("zenohd")).find(|p| p.exists())
+}
+
+/// The namespaces and zenohd, or why not: a skip outside CI, a failure inside it.
+fn two_hosts_or_skip(tag: &str) -> Option<(TwoHosts, PathBuf)> {
+    let required = std::env::var_os("TIMELESS_REQUIRE_NETNS").is_some_and(|v| v == "1");
+    let hosts = TwoHosts::make(tag)
+        .and_then(|h| zenohd().map(|z| (h, z)).ok_or_else(|| "zenohd not found (PATH or $ZENOHD)".into()));
+    match hosts {
+        Ok(found) => Some(found),
+        Err(why) if required => panic!("two-host test required (TIMELESS_REQUIRE_NETNS=1) but: {why}"),
+        Err(why) => {
+            eprintln!("SKIPPED two-host test: {why} (needs root for ip netns, and zenohd)");
+            None
+        }
+    }
+}
+
+#[test]
+fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
+    let Some((hosts, zenohd)) = two_hosts_or_skip("2h") else { return };
+    let (dir, ns) = scratch("two-hosts");
+    let endpoint = format!("tcp/{}:7447", hosts.robot_ip);
+    // Every message through the router: peers would advertise loopback addresses of their own host.
+    let spec = small_stack("two-hosts", Clock::Sim).set("learner", "episodes", 6);
+    let file = write_launch(&dir, &spec);
+    let mut router = Command::new("ip");
+    router.args(["netns", "exec", &hosts.robot]).arg(&zenohd).args(["--no-multicast-scouting", "-l", &endpoint]);
+    let mut router = Launched::spawn(router);
+    router.wait_for("7447", Duration::from_secs(30));
+
+    let common = ["--connect", endpoint.as_str(), "--links", "router"];
+    let (robot_runs, workstation_runs) = (dir.join("robot"), dir.join("workstation"));
+    let robot_args: Vec<&str> = common.iter().copied().chain(["--only", "plant,perception"]).collect();
+    let workstation_args: Vec<&str> = common.iter().copied().chain(["--only", "controller,learner"]).collect();
+    let mut robot = Launched::start_in(Some(&hosts.robot), &file, &ns, &robot_runs, &robot_args);
+    let mut workstation =
+        Launched::start_in(Some(&hosts.workstation), &file, &ns, &workstation_runs, &workstation_args);
+    let ws = workstation.finish(Duration::from_secs(240));
+    let rb = robot.finish(Duration::from_secs(60));
+    let _ = router.child.kill();
+    let _ = router.child.wait();
+    assert!(ws.success(), "workstation:\n{}\nrobot:\n{}", workstation.output(), robot.output());
+    assert!(rb.success(), "robot:\n{}", robot.output());
+    let across = curve(&workstation_runs);
+    assert_eq!(across.len(), 6, "{}", workstation.output());
+    assert!(across[5] < across[0], "the run did not learn: {across:?}");
+
+    // The same stack on loopback, sim time: the same curve, bit for bit.
+    let loopback_runs = dir.join("loopback");
+    run_to_end(&file, &format!("{ns}-lo"), &loopback_runs, &[]);
+    assert_eq!(across, curve(&loopback_runs), "two hosts changed the curve");
+    // Each launcher ran its own half only.
+    let started = |runs: &std::path::Path, node: &str| runs.join("latest").join(format!("{node}.log")).exists();
+    assert!(started(&robot_runs, "plant") && !started(&robot_runs, "learner"), "{}", robot.output());
+    assert!(started(&workstation_runs, "learner") && !started(&workstation_runs, "plant"), "{}", workstation.output());
+}
