@@ -112,6 +112,10 @@ fn bad_values_exit_2_naming_the_field() {
     let mut run = Launched::start(&dir.join("missing.toml"), &ns, &dir.join("runs"), &[]);
     assert_eq!(run.finish(Duration::from_secs(30)).code(), Some(2));
     assert!(run.output().contains("launch file"), "{}", run.output());
+    let file = write_launch(&dir, &small_stack("bad-only", Clock::Sim));
+    let mut run = Launched::start(&file, &format!("{ns}-only"), &dir.join("runs"), &["--only", "plant,planner"]);
+    assert_eq!(run.finish(Duration::from_secs(30)).code(), Some(2));
+    assert!(run.output().contains("`only`") && run.output().contains("planner"), "{}", run.output());
     assert!(processes_with(&ns).is_empty());
 }
 
