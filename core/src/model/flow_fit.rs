@@ -174,7 +174,15 @@ impl FlowFit {
                 rhs.column_mut(p - 1).fill(0.0);
             }
             let chol = system.cholesky().ok_or(CoreError::Singular { what: "trajectory-matching normal matrix" })?;
-            let candidate = &*theta + chol.solve(&rhs.transpose()).transpose();
+            let step = chol.solve(&rhs.transpose()).transpose();
+            // The linearised model's decrease, ⟨rhs, δ⟩ + ν‖δ‖²: once it is below the tolerance
+            // no step can do better, and trying would only trade round-off for rejections.
+            let predicted = rhs.dot(&step) + nu * step.norm_squared();
+            if predicted < self.tolerance * loss {
+                report.converged = true;
+                break;
+            }
+            let candidate = &*theta + step;
             let there = linearise(&mut flow, &candidate, &intervals, bias);
             let candidate_loss = objective(&candidate, there.rss);
             if !(candidate_loss.is_finite() && candidate_loss <= loss) {
