@@ -100,29 +100,45 @@ fn with_measurement_noise_the_stack_and_the_in_process_learner_still_agree_bit_f
     assert_eq!(results(&runs)["runs"][0]["obs_noise"], 0.05);
 }
 
+/// Runs small_stack with the learner's `derivatives` and returns its curve, after checking that
+/// results.json records the choice; the in-process twin is [`in_process_derivatives`].
+fn stack_with_derivatives(tag: &str, derivatives: timeless_core::learner::Derivatives) -> Vec<f64> {
+    let (dir, ns) = scratch(tag);
+    let spec = small_stack(tag, Clock::Sim).set("learner", "derivatives", derivatives.name());
+    let runs = dir.join("runs");
+    run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
+    assert_eq!(results(&runs)["runs"][0]["derivatives"], derivatives.name());
+    curve(&runs)
+}
+
+fn in_process_derivatives(derivatives: timeless_core::learner::Derivatives) -> Vec<f64> {
+    in_process_with(Method::Ct, |config| config.derivatives = derivatives, |env| env)
+}
+
 #[test]
 fn with_finite_difference_labels_the_stack_and_the_in_process_learner_agree_bit_for_bit() {
     use timeless_core::learner::Derivatives;
-    let (dir, ns) = scratch("inproc-fd");
-    let spec = small_stack("inproc-fd", Clock::Sim).set("learner", "derivatives", "fd");
-    let runs = dir.join("runs");
-    run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
-    let fd = in_process_with(Method::Ct, |config| config.derivatives = Derivatives::Fd, |env| env);
-    assert_eq!(curve(&runs), fd, "the learner node built other finite-difference transitions");
+    let fd = in_process_derivatives(Derivatives::Fd);
+    assert_eq!(
+        stack_with_derivatives("inproc-fd", Derivatives::Fd),
+        fd,
+        "the learner node built other finite-difference transitions"
+    );
     assert_ne!(fd, in_process(Method::Ct), "finite differences changed nothing");
-    assert_eq!(results(&runs)["runs"][0]["derivatives"], "fd");
 }
 
 #[test]
 fn from_timestamped_states_alone_the_stack_and_the_in_process_learner_agree_bit_for_bit() {
     use timeless_core::learner::Derivatives;
-    let (dir, ns) = scratch("inproc-none");
-    let spec = small_stack("inproc-none", Clock::Sim).set("learner", "derivatives", "none");
-    let runs = dir.join("runs");
-    run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
-    let none = in_process_with(Method::Ct, |config| config.derivatives = Derivatives::StatesOnly, |env| env);
-    assert_eq!(curve(&runs), none, "the learner node fitted another model from the states");
-    let fd = in_process_with(Method::Ct, |config| config.derivatives = Derivatives::Fd, |env| env);
-    assert_ne!(none, fd, "trajectory matching changed nothing over finite differences");
-    assert_eq!(results(&runs)["runs"][0]["derivatives"], "none");
+    let none = in_process_derivatives(Derivatives::StatesOnly);
+    assert_eq!(
+        stack_with_derivatives("inproc-none", Derivatives::StatesOnly),
+        none,
+        "the learner node fitted another model from the states"
+    );
+    assert_ne!(
+        none,
+        in_process_derivatives(Derivatives::Fd),
+        "trajectory matching changed nothing over finite differences"
+    );
 }

@@ -37,7 +37,7 @@ pub struct FlowFitReport {
     pub iterations: usize,
     /// Trial steps rejected (the objective rose; the damping was raised).
     pub rejected: usize,
-    /// Σ‖r‖² at the start (the better of the two starting points).
+    /// Σ‖r‖² at the start .
     pub initial_rss: f64,
     /// Σ‖r‖² at the end.
     pub final_rss: f64,
@@ -117,14 +117,12 @@ impl FlowFit {
     }
 
     /// Refines θ = [A | B | c] (n × (n + m + 1)) in place on the intervals of `items` with
-    /// h > 0, starting from the better of `theta` and `alternative` (a previous fit, say).
-    /// `relative_penalty` is the ridge penalty relative to the integrated features' scale (as
+    /// h > 0 ([`FlowFit::choose_start`] picks the start). `relative_penalty` is the ridge penalty relative to the integrated features' scale (as
     /// the ridge regression's is to its features'), pulling θ to zero; without a `bias` the
     /// last column stays zero.
     pub fn refine(
         &self,
         theta: &mut DMatrix<f64>,
-        alternative: Option<&DMatrix<f64>>,
         items: &[Transition],
         bias: bool,
         relative_penalty: f64,
@@ -147,14 +145,6 @@ impl FlowFit {
         let mu = relative_penalty.max(1e-12) * scale;
         let objective = |theta: &DMatrix<f64>, rss: f64| rss + mu * theta.columns(0, parametric).norm_squared();
         let mut loss = objective(theta, here.rss);
-        if let Some(other) = alternative.filter(|o| o.shape() == theta.shape()) {
-            let there = linearise(&mut flow, other, &intervals, bias);
-            if there.rss.is_finite() && objective(other, there.rss) < loss {
-                theta.copy_from(other);
-                loss = objective(theta, there.rss);
-                here = there;
-            }
-        }
         let mut report =
             FlowFitReport { iterations: 0, rejected: 0, initial_rss: here.rss, final_rss: here.rss, converged: false };
         // Levenberg–Marquardt damping ν on top of the ridge μ, relative to the same scale.
@@ -251,7 +241,7 @@ mod tests {
                 + (theta.columns(n, m) - &task.b).norm() / task.b.norm()
         };
         let before = truth(&theta);
-        let report = FlowFit::default().refine(&mut theta, None, &items, true, 1e-12).unwrap();
+        let report = FlowFit::default().refine(&mut theta, &items, true, 1e-12).unwrap();
         let after = truth(&theta);
         assert!(before > 1e-3, "the finite-difference start is biased ({before:e})");
         assert!(after < 1e-7, "recovered to {after:e} (from {before:e}), {report:?}");
@@ -278,7 +268,7 @@ mod tests {
         }
         let mut theta = DMatrix::zeros(n, n + m + 1);
         let tight = FlowFit { max_iterations: 200, tolerance: 1e-15 };
-        let report = tight.refine(&mut theta, None, &items, false, 1e-6).unwrap();
+        let report = tight.refine(&mut theta, &items, false, 1e-6).unwrap();
         assert!(report.converged, "{report:?}");
         assert_eq!(theta.column(n + m).norm(), 0.0);
         // Gradient of rss + μ‖θ‖² at the end, with μ from the same first linearisation.

@@ -185,14 +185,14 @@ impl LinearRegression {
         let mut coarse = None;
         if self.method == FitMethod::RidgeGcv {
             let rough = FlowFit { max_iterations: fit.max_iterations.min(10), tolerance: 1e-4 };
-            coarse = Some(rough.refine(&mut self.weights, None, items, self.bias, relative)?);
+            coarse = Some(rough.refine(&mut self.weights, items, self.bias, relative)?);
             let (z, y) = fit.linearised_regression(&self.weights, items, self.bias);
             let gram = &z * z.transpose();
             let scale = (0..self.n + self.m).map(|i| gram[(i, i)]).sum::<f64>() / (self.n + self.m) as f64;
             relative = self.gcv(&z, &y, &gram, scale.max(f64::MIN_POSITIVE))?;
             self.chosen = Some(relative);
         }
-        let report = fit.refine(&mut self.weights, None, items, self.bias, relative)?;
+        let report = fit.refine(&mut self.weights, items, self.bias, relative)?;
         Ok(match coarse {
             None => report,
             Some(c) => FlowFitReport {
