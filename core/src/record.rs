@@ -104,6 +104,10 @@ pub struct EpisodeResult {
     /// Its standard error over the sequences.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval_sampled_se: Option<f64>,
+    /// What the trajectory-matching model fit did (`--derivatives none`): its steps, rejected
+    /// steps, the start's and the end's Σ‖r‖², and whether it converged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_fit: Option<crate::model::FlowFitReport>,
 }
 
 fn lqr() -> String {

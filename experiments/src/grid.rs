@@ -217,6 +217,7 @@ fn run_one(
             ridge_lambda: outcome.ridge_lambda,
             eval_sampled: eval_sampled.map(|e| e.mean),
             eval_sampled_se: eval_sampled.map(|e| e.std_error),
+            model_fit: outcome.model_fit,
         });
         bar.inc(1);
     }

@@ -170,6 +170,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
             ridge_lambda: outcome.ridge_lambda,
             eval_sampled: None,
             eval_sampled_se: None,
+            model_fit: outcome.model_fit,
         });
         bar.inc(1);
     }

@@ -41,6 +41,8 @@ pub struct EpisodeOutcome {
     pub policy_steps: Option<StepTally>,
     /// The ridge penalty of this episode's model fit (relative; `None` for Adam fits).
     pub ridge_lambda: Option<f64>,
+    /// What this episode's trajectory-matching model fit did (`--derivatives none` only).
+    pub model_fit: Option<crate::model::FlowFitReport>,
 }
 
 /// A ChaCha8 stream's exact position.
@@ -432,6 +434,7 @@ impl Learner {
             skipped_steps,
             policy_steps,
             ridge_lambda: self.regression.chosen_lambda(),
+            model_fit: self.flow_fit,
         };
         self.episodes += 1;
         Ok(outcome)

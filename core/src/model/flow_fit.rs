@@ -5,7 +5,8 @@
 //! The minimiser is found by Levenberg–Marquardt with the Jacobian's leading term: the residual
 //! moves by −δθ·wₖ to first order in h‖A‖, with wₖ = ∫ z ds the integrated features, so each
 //! step solves a damped ridge system in Σ wₖwₖᵀ against the *exact* gradient from
-//! [`HeldFlow`]'s adjoint, and is kept only if the exact objective falls. A fixed point is
+//! [`HeldFlow`]'s adjoint, and is kept only if the exact objective falls by at least a tenth
+//! of the linearised prediction (the gain ratio of a trust region). A fixed point is
 //! therefore a true stationary point; the approximation sets only the rate. The damping matters
 //! on poorly excited data (one short trajectory), where undamped steps run off along directions
 //! the data hardly see and the first-order Jacobian stops describing them.
@@ -14,6 +15,9 @@ use nalgebra::DMatrix;
 
 use super::{HeldFlow, Transition};
 use crate::error::{CoreError, Result};
+
+/// The least gain ratio (exact decrease over linearised decrease) of an accepted step.
+const MIN_GAIN: f64 = 0.1;
 
 /// The Levenberg–Marquardt iteration's budget.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -67,27 +71,27 @@ fn linearise(flow: &mut HeldFlow, theta: &DMatrix<f64>, intervals: &[&Transition
 }
 
 impl FlowFit {
-    /// Replaces `theta` by `other` if `other` matches the states better (Σ‖r‖², unpenalised).
-    pub fn choose_start(&self, theta: &mut DMatrix<f64>, other: &DMatrix<f64>, items: &[Transition], bias: bool) {
-        if other.shape() != theta.shape() {
+    /// Picks the start of the fit: `warm`, the previous fit's result, unless it is unfitted (all
+    /// zeros) or its flow diverges on `items`; else `theta`, the finite-difference fit, stays.
+    ///
+    /// This is continuation in the data: last episode's minimiser, on most of the same
+    /// intervals, is a better start for this non-convex problem than the finite-difference fit,
+    /// even where the latter matches the states better. On poorly excited data that fit can put
+    /// huge entries in directions the states hardly visit (measured on task seed 2, (64, 8),
+    /// e = 2: ‖Â‖₁ = 24,792 against the true 23.3). Its flow still matches the states, but from
+    /// there the fit never converged and the policy learned on that model did not recover.
+    pub fn choose_start(&self, theta: &mut DMatrix<f64>, warm: &DMatrix<f64>, items: &[Transition], bias: bool) {
+        if warm.shape() != theta.shape() || warm.iter().all(|v| *v == 0.0) {
             return;
         }
-        let intervals: Vec<&Transition> = items.iter().filter(|tr| tr.h > 0.0).collect();
         let m = theta.ncols() - theta.nrows() - 1;
-        let mut flow = HeldFlow::new(theta, m);
-        let mut rss = |theta: &DMatrix<f64>| {
-            flow.set_theta(theta);
-            intervals
-                .iter()
-                .map(|tr| {
-                    flow.predict(&tr.x, &tr.u, bias, tr.h);
-                    flow.prediction.iter().zip(&tr.x_next).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
-                })
-                .sum::<f64>()
-        };
-        let (here, there) = (rss(theta), rss(other));
-        if there.is_finite() && !(here <= there) {
-            theta.copy_from(other);
+        let mut flow = HeldFlow::new(warm, m);
+        let diverges = items.iter().filter(|tr| tr.h > 0.0).any(|tr| {
+            flow.predict(&tr.x, &tr.u, bias, tr.h);
+            !flow.prediction.iter().all(|v| v.is_finite())
+        });
+        if !diverges {
+            theta.copy_from(warm);
         }
     }
 
@@ -117,9 +121,9 @@ impl FlowFit {
     }
 
     /// Refines θ = [A | B | c] (n × (n + m + 1)) in place on the intervals of `items` with
-    /// h > 0 ([`FlowFit::choose_start`] picks the start). `relative_penalty` is the ridge penalty relative to the integrated features' scale (as
-    /// the ridge regression's is to its features'), pulling θ to zero; without a `bias` the
-    /// last column stays zero.
+    /// h > 0 from its current value ([`FlowFit::choose_start`] picks it). `relative_penalty` is
+    /// the ridge penalty relative to the integrated features' scale (as the ridge regression's
+    /// is to its features'), pulling θ to zero; without a `bias` the last column stays zero.
     pub fn refine(
         &self,
         theta: &mut DMatrix<f64>,
@@ -149,6 +153,7 @@ impl FlowFit {
             FlowFitReport { iterations: 0, rejected: 0, initial_rss: here.rss, final_rss: here.rss, converged: false };
         // Levenberg–Marquardt damping ν on top of the ridge μ, relative to the same scale.
         let mut nu = 1e-6 * scale;
+        let mut growth = 2.0;
         while report.iterations < self.max_iterations {
             report.iterations += 1;
             // δθ = (G − μθ)(N + (μ + ν)I)⁻¹
@@ -175,9 +180,16 @@ impl FlowFit {
             let candidate = &*theta + step;
             let there = linearise(&mut flow, &candidate, &intervals, bias);
             let candidate_loss = objective(&candidate, there.rss);
-            if !(candidate_loss.is_finite() && candidate_loss <= loss) {
+            // The gain ratio: how much of the linearised decrease the exact objective delivers.
+            // A step the leading-term Jacobian mispredicts (it runs along directions the data
+            // hardly excite, where the exact gradient and the approximate normal matrix
+            // disagree) is refused and the damping raised, as in a trust region, rather than
+            // accepted for any small decrease and followed by a larger one.
+            let gain = (loss - candidate_loss) / predicted;
+            if !(candidate_loss.is_finite() && gain > MIN_GAIN) {
                 report.rejected += 1;
-                nu *= 4.0;
+                nu *= growth;
+                growth *= 2.0;
                 if nu > 1e12 * scale {
                     break;
                 }
@@ -188,7 +200,9 @@ impl FlowFit {
             loss = candidate_loss;
             here = there;
             report.final_rss = here.rss;
-            nu = (nu / 3.0).max(1e-12 * scale);
+            // Nielsen's update: shrink the damping by up to 3× on a well-predicted step.
+            nu = (nu * (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0)).max(1e-12 * scale);
+            growth = 2.0;
             if decrease < self.tolerance {
                 report.converged = true;
                 break;
@@ -288,5 +302,35 @@ mod tests {
         let gradient = (-2.0 * integral + 2.0 * mu * &theta).columns(0, n + m).norm();
         let scale = 2.0 * mu * theta.norm() + 1e-3;
         assert!(gradient < 1e-8 * scale.max(1.0), "gradient {gradient:e}");
+    }
+
+    /// The previous fit starts the next one even where the finite-difference fit matches the
+    /// states better; an unfitted (zero) or diverging previous fit does not.
+    #[test]
+    fn continues_from_the_previous_fit_unless_it_is_unfitted_or_diverges() {
+        let (n, m) = (2, 1);
+        let items = vec![Transition {
+            t: 0.0,
+            h: 0.1,
+            x: vec![1.0, 0.0],
+            u: vec![0.0],
+            xdot: vec![0.0; n],
+            x_next: vec![1.0, 0.0],
+        }];
+        let fit = FlowFit::default();
+        let fd = DMatrix::zeros(n, n + m + 1);
+        let mut warm = DMatrix::zeros(n, n + m + 1);
+        warm[(0, 0)] = -1.0;
+        let mut theta = fd.clone();
+        fit.choose_start(&mut theta, &warm, &items, false);
+        assert_eq!(theta, warm, "the previous fit starts, though the zero model matches exactly");
+        let mut theta = warm.clone();
+        fit.choose_start(&mut theta, &DMatrix::zeros(n, n + m + 1), &items, false);
+        assert_eq!(theta, warm, "an unfitted previous model is not a start");
+        let mut wild = warm.clone();
+        wild[(0, 0)] = f64::NAN;
+        let mut theta = fd.clone();
+        fit.choose_start(&mut theta, &wild, &items, false);
+        assert_eq!(theta, fd, "a previous model whose flow diverges is not a start");
     }
 }

@@ -46,6 +46,9 @@ pub struct EpisodeRow {
     /// The ridge penalty of the model fit (relative).
     #[serde(default)]
     pub ridge_lambda: Option<f64>,
+    /// What the trajectory-matching model fit did (`derivatives = "none"`).
+    #[serde(default)]
+    pub model_fit: Option<timeless_core::model::FlowFitReport>,
     /// Observations delivered.
     pub samples: u64,
     /// Smallest control interval.

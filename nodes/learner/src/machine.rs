@@ -274,6 +274,7 @@ impl LearnerMachine {
             train_seconds: 0.0,
             policy_steps: None,
             ridge_lambda: None,
+            model_fit: None,
             samples,
             interval_min: if hs.is_empty() { 0.0 } else { lo },
             interval_mean: hs.iter().sum::<f64>() / hs.len().max(1) as f64,
@@ -323,6 +324,7 @@ impl LearnerMachine {
         row.train_seconds = self.train_seconds;
         row.policy_steps = self.learner.last_tally();
         row.ridge_lambda = self.learner.ridge_lambda();
+        row.model_fit = self.learner.flow_fit();
         let references = References {
             optimum: eval.optimum,
             static_optimum: eval.static_optimum,

@@ -97,6 +97,7 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
                     ridge_lambda: r.ridge_lambda,
                     eval_sampled: None,
                     eval_sampled_se: None,
+                    model_fit: r.model_fit,
                 })
                 .collect(),
         }],
