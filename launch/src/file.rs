@@ -90,6 +90,14 @@ pub struct LaunchSpec {
     /// `peer` (direct loopback links, the default) or `router` (every message through the router).
     #[serde(default)]
     pub links: Links,
+    /// Zenoh user/password authentication with per-run credentials (default on): the router
+    /// and every node admit only the stack's own sessions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auth: Option<bool>,
+    /// Every link over Zenoh's TLS transport, mutually authenticated with certificates of the
+    /// run's own authority (default off; needs `auth`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tls: Option<bool>,
     /// The plant's flags (+ `restart`, `max_restarts`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<toml::Table>,
@@ -134,6 +142,10 @@ pub struct LaunchFile {
     pub clock: Clock,
     /// How the nodes reach each other.
     pub links: Links,
+    /// Whether sessions authenticate (per-run credentials).
+    pub auth: bool,
+    /// Whether links run over TLS.
+    pub tls: bool,
     /// The nodes, in start order.
     pub nodes: Vec<NodeSpec>,
 }
@@ -285,7 +297,16 @@ impl LaunchSpec {
         debug_assert!(nodes.len() >= NODES.len());
         let ns = self.ns.unwrap_or_else(|| self.name.clone());
         timeless_msgs::Keys::new(&ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
-        Ok(LaunchFile { name: self.name, ns, port: self.port, clock: self.clock, links: self.links, nodes })
+        Ok(LaunchFile {
+            name: self.name,
+            ns,
+            port: self.port,
+            clock: self.clock,
+            links: self.links,
+            auth: self.auth.unwrap_or(true),
+            tls: self.tls.unwrap_or(false),
+            nodes,
+        })
     }
 }
 

@@ -2,8 +2,11 @@
 //! supervises it (restarts dead and stuck nodes), and stops it within 2 s. The launch-file
 //! schema ([`LaunchSpec`]) is public so tests and experiments write launch files through it.
 
+pub mod certs;
 mod child;
 pub mod file;
+mod refusals;
+pub mod secrets;
 mod stuck;
 mod supervise;
 
@@ -15,10 +18,14 @@ use clap::Parser;
 
 /// Starts a whole timeless stack from a launch file.
 #[derive(Debug, Parser)]
-#[command(name = "timeless-launch", version, about)]
+#[command(name = "timeless-launch", version, about, args_conflicts_with_subcommands = true)]
 pub struct Cli {
+    /// Instead of a run: make credentials to share (`secrets DIR`).
+    #[command(subcommand)]
+    pub command: Option<Command>,
     /// The launch file (TOML), e.g. launch/lqr.toml.
-    pub file: PathBuf,
+    #[arg(required = true)]
+    pub file: Option<PathBuf>,
     /// Use an external Zenoh router (e.g. tcp/10.0.0.2:7447) instead of the embedded one.
     #[arg(long)]
     pub connect: Option<String>,
@@ -53,11 +60,68 @@ pub struct Cli {
     /// Folder of the node binaries (default: next to this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Credentials made by `timeless-launch secrets DIR`, shared with the other machine and
+    /// the external router (needed with `auth = true` and `--connect`); without it the launcher
+    /// makes fresh ones for the run in runs/<run>/secrets/.
+    #[arg(long)]
+    pub secrets: Option<PathBuf>,
+    /// Turn Zenoh authentication off for this run (the launch file's `auth = false`).
+    #[arg(long)]
+    pub no_auth: bool,
+}
+
+/// Subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Makes a set of Zenoh credentials in DIR for a stack across machines: DIR/dictionary
+    /// (`user:password` for router, launch, plant, perception, controller, learner, viz and
+    /// probe; mode 0600), DIR/router.json5 for zenohd (`zenohd -c DIR/router.json5`) and
+    /// DIR/probe.json5 for a viewer or a tool (`ZENOH_CONFIG=DIR/probe.json5`). Copy DIR to the
+    /// same path on every machine and pass `--secrets DIR` to each launcher.
+    Secrets {
+        /// The folder to write (created with mode 0700).
+        dir: PathBuf,
+        /// The router's listen endpoints written into DIR/router.json5 (e.g.
+        /// tcp/10.0.0.1:7447, the robot's address on the link); else give zenohd `-l`.
+        #[arg(long, value_delimiter = ',')]
+        listen: Vec<String>,
+        /// Also make TLS certificates (DIR/ca.pem, DIR/stack.pem, DIR/stack-key.pem) for the
+        /// hosts of the `tls/` listen endpoints and loopback; implied by a `tls/` endpoint.
+        #[arg(long)]
+        tls: bool,
+        /// More host names or addresses the TLS certificate is valid for (comma separated).
+        #[arg(long, value_delimiter = ',')]
+        host: Vec<String>,
+    },
+}
+
+fn make_secrets(dir: &std::path::Path, listen: &[String], tls: bool, host: &[String]) -> anyhow::Result<()> {
+    let mut secrets = secrets::Secrets::generate(dir, &secrets::DEFAULT_USERS)?;
+    let mut hosts = certs::tls_hosts(listen);
+    hosts.extend(host.iter().cloned());
+    if tls || !hosts.is_empty() {
+        let made = certs::StackCertificates::generate(dir, &hosts)?;
+        eprintln!("[launch] wrote {}, {} and {}", made.ca.display(), made.certificate.display(), made.key.display());
+        secrets.tls = Some(made);
+    }
+    let router = secrets::Secrets::write_private(dir, "router.json5", &secrets.router_json5(listen)?)?;
+    let probe = secrets.write_session("probe", false, dir)?;
+    eprintln!(
+        "[launch] wrote {}, {} and {}",
+        dir.join(secrets::DICTIONARY).display(),
+        router.display(),
+        probe.display()
+    );
+    Ok(())
 }
 
 /// Runs the launcher; returns its exit code (2 for bad input, naming the field).
 pub async fn main(cli: Cli) -> std::process::ExitCode {
-    match supervise::run(cli).await {
+    let result = match &cli.command {
+        Some(Command::Secrets { dir, listen, tls, host }) => make_secrets(dir, listen, *tls, host).map(|()| std::process::ExitCode::SUCCESS),
+        None => supervise::run(cli).await,
+    };
+    match result {
         Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err:#}");

@@ -15,6 +15,8 @@ use zenoh::sample::SampleKind;
 
 use crate::child::{Exit, Supervisor};
 use crate::file::{LaunchFile, NodeSpec};
+use crate::certs::StackCertificates;
+use crate::secrets::Secrets;
 use crate::stuck::HeartbeatWatch;
 use crate::Cli;
 
@@ -86,9 +88,84 @@ fn kill(pid: u32, signal: i32) {
     unsafe { libc::kill(pid as i32, signal) };
 }
 
+/// The run's credentials and where its sessions' configurations go.
+struct StackAuth {
+    secrets: Secrets,
+    sessions: std::path::PathBuf,
+}
+
+impl StackAuth {
+    /// The configuration file of session `user` (written on first use).
+    fn session_file(&self, user: &str) -> Result<std::path::PathBuf> {
+        self.secrets.write_session(user, user != "probe", &self.sessions)
+    }
+}
+
+/// `None` without auth; else the shared set of `--secrets`, or fresh ones for this run.
+fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<StackAuth>> {
+    if !file.auth {
+        if file.tls {
+            return Err(UsageError::new("tls", "tls = true needs auth = true (the run's certificates live with its credentials)").into());
+        }
+        return Ok(None);
+    }
+    if let Some(node) = file.nodes.iter().find(|n| n.flags.iter().any(|(k, _)| k == "zenoh-config")) {
+        return Err(UsageError::new(
+            "auth",
+            format!("{}.zenoh_config and auth = true: the launcher writes each node's Zenoh config; set auth = false to use your own", node.name),
+        )
+        .into());
+    }
+    let sessions = run_dir.join("secrets");
+    let secrets = match (&cli.secrets, &cli.connect) {
+        (Some(dir), _) => Secrets::read(dir).map_err(|e| UsageError::new("secrets", format!("{e:#}")))?,
+        (None, Some(_)) => {
+            return Err(UsageError::new(
+                "auth",
+                "an external router (--connect) needs shared credentials: make them with `timeless-launch secrets DIR`, start the router with DIR/router.json5 and pass --secrets DIR (or --no-auth)",
+            )
+            .into())
+        }
+        (None, None) => {
+            let mut users: Vec<&str> = vec!["router", "launch", "probe"];
+            users.extend(file.nodes.iter().map(|n| n.name.as_str()));
+            Secrets::generate(&sessions, &users)?
+        }
+    };
+    for node in &file.nodes {
+        if !secrets.has(&node.name) {
+            return Err(UsageError::new("secrets", format!("no user `{}` in the credentials", node.name)).into());
+        }
+    }
+    let mut secrets = secrets;
+    let tls_wanted = file.tls || cli.connect.as_deref().is_some_and(|e| e.starts_with("tls/"));
+    if tls_wanted && secrets.tls.is_none() {
+        match &cli.secrets {
+            Some(dir) => {
+                return Err(UsageError::new(
+                    "tls",
+                    format!("no certificates in {} (make them with `timeless-launch secrets DIR --tls`)", dir.display()),
+                )
+                .into())
+            }
+            None => secrets.tls = Some(StackCertificates::generate(&sessions, &[])?),
+        }
+    }
+    let auth = StackAuth { secrets, sessions };
+    eprintln!(
+        "[launch] authentication on (only this run's sessions are admitted): a viewer or a probe joins with ZENOH_CONFIG={}",
+        auth.session_file("probe")?.display()
+    );
+    Ok(Some(auth))
+}
+
 /// Runs the stack; returns the exit code.
 pub async fn run(cli: Cli) -> Result<ExitCode> {
-    let mut file = LaunchFile::read(&cli.file)?;
+    let path = cli.file.clone().ok_or_else(|| UsageError::new("file", "a launch file is needed"))?;
+    let mut file = LaunchFile::read(&path)?;
+    if cli.no_auth {
+        file.auth = false;
+    }
     if let Some(ns) = &cli.ns {
         Keys::new(ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
         file.ns = ns.clone();
@@ -146,13 +223,20 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         learner.flags.push(("wait-for".into(), everyone.join(",")));
     }
 
+    let auth = stack_secrets(&cli, &file, &run_dir)?;
     // The embedded router, or the external one.
     let (endpoint, _router) = match &cli.connect {
         Some(ep) => (ep.clone(), None),
         None => {
             let port = if file.port == 0 { free_port()? } else { file.port };
-            let endpoint = format!("tcp/127.0.0.1:{port}");
-            let router = zenoh::open(SessionConfig::router(&endpoint).build()?)
+            let scheme = if file.tls { "tls" } else { "tcp" };
+            let endpoint = format!("{scheme}/127.0.0.1:{port}");
+            let mut config = SessionConfig::router(&endpoint);
+            if let Some(auth) = &auth {
+                config.file = Some(auth.session_file("router")?);
+                crate::refusals::RefusalLog::install();
+            }
+            let router = zenoh::open(config.build()?)
                 .await
                 .map_err(|e| anyhow!("{e}"))
                 .context("starting the embedded router")?;
@@ -160,7 +244,11 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             (endpoint, Some(router))
         }
     };
-    let session = zenoh::open(SessionConfig::client(&endpoint).build()?)
+    let mut own = SessionConfig::client(&endpoint);
+    if let Some(auth) = &auth {
+        own.file = Some(auth.session_file("launch")?);
+    }
+    let session = zenoh::open(own.build()?)
         .await
         .map_err(|e| anyhow!("{e}"))
         .context("connecting the launcher")?;
@@ -186,7 +274,11 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         if file.links == crate::file::Links::Peer && !node.flags.iter().any(|(k, _)| k == "mode") {
             // Direct links between the nodes, on ports of loopback only.
             common.push(("mode".into(), "peer".into()));
-            common.push(("listen".into(), "tcp/127.0.0.1:0".into()));
+            let scheme = if file.tls { "tls" } else { "tcp" };
+            common.push(("listen".into(), format!("{scheme}/127.0.0.1:0")));
+        }
+        if let Some(auth) = &auth {
+            common.push(("zenoh-config".into(), auth.session_file(&node.name)?.display().to_string()));
         }
         let ctx = Supervisor {
             node,

@@ -134,6 +134,17 @@ impl Launched {
         }
     }
 
+    /// Waits for the embedded router's line; returns it with the probe credentials printed before.
+    pub fn embedded_router(&mut self) -> Router {
+        let line = self.wait_for("embedded zenoh router on", Duration::from_secs(60));
+        let endpoint = line.rsplit(' ').next().expect("an endpoint").to_string();
+        let probe = self
+            .seen
+            .iter()
+            .find_map(|l| l.split_once("ZENOH_CONFIG=").map(|(_, p)| PathBuf::from(p.trim())));
+        Router { endpoint, probe }
+    }
+
     /// Waits for the launcher to exit (collecting the rest of its output), up to `timeout`.
     pub fn finish(&mut self, timeout: Duration) -> std::process::ExitStatus {
         let deadline = Instant::now() + timeout;
@@ -231,8 +242,32 @@ pub fn node_pid(ns: &str, node: &str) -> u32 {
         .0
 }
 
-/// A Zenoh client of the stack's router, as an outside tool would open one.
+/// A Zenoh client of the stack's router without credentials, as an outside tool would open
+/// one (refused where the stack authenticates).
 pub fn outside_client(endpoint: &str) -> zenoh::Session {
+    try_client(endpoint, None).expect("session")
+}
+
+/// A Zenoh client of `endpoint` with the Zenoh configuration file `config` (credentials).
+pub fn try_client(endpoint: &str, config: Option<&Path>) -> zenoh::Result<zenoh::Session> {
     use zenoh::Wait;
-    zenoh::open(timeless_node::SessionConfig::client(endpoint).build().expect("config")).wait().expect("session")
+    let mut session = timeless_node::SessionConfig::client(endpoint);
+    session.file = config.map(Path::to_path_buf);
+    zenoh::open(session.build().expect("config")).wait()
+}
+
+/// A launcher's embedded router, as its log announces it.
+#[derive(Debug, Clone)]
+pub struct Router {
+    /// Its endpoint (tcp/127.0.0.1:port).
+    pub endpoint: String,
+    /// The probe's credentials (a Zenoh config file), where the run authenticates.
+    pub probe: Option<PathBuf>,
+}
+
+impl Router {
+    /// A client admitted as the run's probe (a plain client without auth).
+    pub fn probe_client(&self) -> zenoh::Session {
+        try_client(&self.endpoint, self.probe.as_deref()).expect("the probe's session")
+    }
 }

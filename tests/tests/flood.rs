@@ -141,8 +141,9 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
 }
 
 /// Floods every key and queryable until each got `PER_KEY` payloads; returns the count per key.
-fn flood(endpoint: &str, keys: &Keys, stop: &AtomicBool) -> usize {
-    let session = outside_client(endpoint);
+fn flood(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
+    // Admitted as the run's probe: a buggy tool of the user's, not an intruder.
+    let session = router.probe_client();
     let topics = vec![
         keys.plant_state(),
         keys.obs(),
@@ -187,14 +188,13 @@ fn an_outside_client_flooding_every_key_and_queryable_changes_nothing() {
 
     let runs = dir.join("runs");
     let mut run = Launched::start(&file, &ns, &runs, &[]);
-    let line = run.wait_for("embedded zenoh router on", Duration::from_secs(60));
-    let endpoint = line.rsplit(' ').next().unwrap().to_string();
+    let router = run.embedded_router();
     run.wait_for("all 4 nodes alive", Duration::from_secs(120));
     let keys = Keys::new(&ns).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let flooder = {
-        let (endpoint, keys, stop) = (endpoint.clone(), keys.clone(), stop.clone());
-        std::thread::spawn(move || flood(&endpoint, &keys, &stop))
+        let (router, keys, stop) = (router.clone(), keys.clone(), stop.clone());
+        std::thread::spawn(move || flood(&router, &keys, &stop))
     };
     let status = run.finish(Duration::from_secs(600));
     stop.store(true, Ordering::Relaxed);

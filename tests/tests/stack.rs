@@ -116,6 +116,10 @@ fn bad_values_exit_2_naming_the_field() {
     let mut run = Launched::start(&file, &format!("{ns}-only"), &dir.join("runs"), &["--only", "plant,planner"]);
     assert_eq!(run.finish(Duration::from_secs(30)).code(), Some(2));
     assert!(run.output().contains("`only`") && run.output().contains("planner"), "{}", run.output());
+    // Authentication against an external router needs the credentials it was started with.
+    let mut run = Launched::start(&file, &format!("{ns}-auth"), &dir.join("runs"), &["--connect", "tcp/127.0.0.1:1"]);
+    assert_eq!(run.finish(Duration::from_secs(30)).code(), Some(2));
+    assert!(run.output().contains("`auth`") && run.output().contains("secrets"), "{}", run.output());
     assert!(processes_with(&ns).is_empty());
 }
 
@@ -143,7 +147,7 @@ fn connect_uses_an_external_router_instead_of_the_embedded_one() {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let _router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
     let file = write_launch(&dir, &small_stack("connect", Clock::Sim));
-    let out = run_to_end(&file, &ns, &dir.join("runs"), &["--episodes", "2", "--connect", &endpoint]);
+    let out = run_to_end(&file, &ns, &dir.join("runs"), &["--episodes", "2", "--connect", &endpoint, "--no-auth"]);
     assert!(!out.contains("embedded zenoh router"), "{out}");
     assert_eq!(eval_rows(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
 }
@@ -195,11 +199,10 @@ fn a_learner_busy_training_stops_within_two_seconds_of_sigterm() {
     );
     let file = write_launch(&dir, &spec);
     let mut run = Launched::start(&file, &ns, &dir.join("runs"), &[]);
-    let line = run.wait_for("embedded zenoh router on", Duration::from_secs(60));
-    let endpoint = line.rsplit(' ').next().unwrap().to_string();
+    let router = run.embedded_router();
     run.wait_for("all 4 nodes alive", Duration::from_secs(120));
     // Its heartbeat says when it is deep inside one event: training the first episode.
-    let session = outside_client(&endpoint);
+    let session = router.probe_client();
     let keys = timeless_msgs::Keys::new(&ns).unwrap();
     let beats = session.declare_subscriber(keys.heartbeat("learner")).wait().unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);

@@ -1,6 +1,8 @@
 //! Two hosts: network namespaces made by the test, joined by a veth pair, with addresses that
 //! exist only inside them. zenohd, the plant and perception run on the "robot"; the controller
 //! and the learner on the "workstation". The run must learn the same curve as on loopback.
+//! Everyone authenticates with one set made by `timeless-launch secrets`; a node without it is
+//! refused by the router.
 //!
 //! Needs root (`ip netns`) and zenohd (on PATH or in $ZENOHD). Without them the test says so and
 //! skips; with TIMELESS_REQUIRE_NETNS=1 (set by .ci/run) it fails instead, so CI cannot pass it
@@ -88,18 +90,33 @@ fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     // Every message through the router: peers would advertise loopback addresses of their own host.
     let spec = small_stack("two-hosts", Clock::Sim).set("learner", "episodes", 6);
     let file = write_launch(&dir, &spec);
+    // One set of credentials for the router and both machines.
+    let secrets = dir.join("secrets");
+    let made = Command::new(bin_dir().join("timeless-launch")).arg("secrets").arg(&secrets).status().unwrap();
+    assert!(made.success());
     let mut router = Command::new("ip");
-    router.args(["netns", "exec", &hosts.robot]).arg(&zenohd).args(["--no-multicast-scouting", "-l", &endpoint]);
+    router.args(["netns", "exec", &hosts.robot]).arg(&zenohd).arg("-c").arg(secrets.join("router.json5"));
+    router.args(["--no-multicast-scouting", "-l", &endpoint]);
     let mut router = Launched::spawn(router);
     router.wait_for("7447", Duration::from_secs(30));
 
-    let common = ["--connect", endpoint.as_str(), "--links", "router"];
+    let secrets_arg = secrets.display().to_string();
+    let common = ["--connect", endpoint.as_str(), "--links", "router", "--secrets", secrets_arg.as_str()];
     let (robot_runs, workstation_runs) = (dir.join("robot"), dir.join("workstation"));
     let robot_args: Vec<&str> = common.iter().copied().chain(["--only", "plant,perception"]).collect();
     let workstation_args: Vec<&str> = common.iter().copied().chain(["--only", "controller,learner"]).collect();
     let mut robot = Launched::start_in(Some(&hosts.robot), &file, &ns, &robot_runs, &robot_args);
     let mut workstation =
         Launched::start_in(Some(&hosts.workstation), &file, &ns, &workstation_runs, &workstation_args);
+    // A node without the credentials, on the workstation, is refused by the router.
+    let stranger = Command::new("ip")
+        .args(["netns", "exec", &hosts.workstation])
+        .arg(bin_dir().join("timeless-controller"))
+        .args(["--connect", &endpoint, "--ns", &format!("{ns}-stranger")])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&stranger.stderr);
+    assert!(!stranger.status.success() && said.contains("opening the zenoh session"), "{said}");
     let ws = workstation.finish(Duration::from_secs(240));
     let rb = robot.finish(Duration::from_secs(60));
     let _ = router.child.kill();

@@ -79,10 +79,9 @@ fn viz_killed_and_fed_garbage_changes_nothing_in_the_run() {
     let with = write_launch(&dir, &small_stack("vizkill", Clock::Sim).with_viz(true));
     let runs = dir.join("runs");
     let mut run = Launched::start(&with, &ns, &runs, &[]);
-    let line = run.wait_for("embedded zenoh router on", Duration::from_secs(60));
-    let endpoint = line.rsplit(' ').next().unwrap().to_string();
+    let router = run.embedded_router();
     run.wait_for("[learner]       2 ", Duration::from_secs(120));
-    let session = outside_client(&endpoint);
+    let session = router.probe_client();
     let keys = timeless_msgs::Keys::new(&ns).unwrap();
     for i in 0..2000u32 {
         let junk: Vec<u8> = (0..(i % 97)).map(|b| (b * 31 + i) as u8).collect();

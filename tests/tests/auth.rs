@@ -1,0 +1,70 @@
+//! The stack authenticates by default: the embedded router and every node admit only the run's
+//! own sessions, and the probe the launcher announces. A client without credentials, or with a
+//! wrong password, is refused and the launcher's log says so; an intruder publishing a
+//! destabilising policy with a far-ahead version for the whole run changes nothing.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use timeless_e2e::*;
+use timeless_msgs::*;
+use zenoh::Wait;
+
+fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool) -> usize {
+    // A peer opens even when every link is refused, and then publishes into nothing.
+    let config = timeless_node::SessionConfig::peer(&[], &[endpoint]);
+    let session = zenoh::open(config.build().expect("config")).wait().expect("a peer session opens");
+    let policy = PolicyMsg {
+        header: Header::new(0, 0.0),
+        version: 1_000_000,
+        kind: PolicyKind::Linear { n: 4, m: 2, bias: false },
+        params: vec![50.0; 8],
+        exploration_std: 0.0,
+        model: None,
+    };
+    let mut sent = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let _ = session.put(keys.policy().as_str(), encode(&policy)).wait();
+        sent += 1;
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = session.close().wait();
+    sent
+}
+
+#[test]
+fn only_the_runs_own_sessions_reach_the_stack() {
+    let (dir, ns) = scratch("auth");
+    let file = write_launch(&dir, &small_stack("auth", Clock::Sim).set("learner", "episodes", 6));
+    let base = dir.join("base");
+    let out = run_to_end(&file, &format!("{ns}-base"), &base, &["--no-auth"]);
+    assert!(!out.contains("authentication on"), "{out}");
+
+    let runs = dir.join("runs");
+    let mut run = Launched::start(&file, &ns, &runs, &[]);
+    let router = run.embedded_router();
+    let probe = router.probe.clone().expect("the launcher announces the probe's credentials");
+    let keys = Keys::new(&ns).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let publisher = {
+        let (endpoint, keys, stop) = (router.endpoint.clone(), keys.clone(), stop.clone());
+        std::thread::spawn(move || intruder(&endpoint, &keys, &stop))
+    };
+
+    assert!(try_client(&router.endpoint, None).is_err(), "a client without credentials was admitted");
+    run.wait_for("refused a Zenoh session from tcp/127.0.0.1:", Duration::from_secs(30));
+    let wrong = dir.join("wrong.json5");
+    std::fs::write(&wrong, r#"{ transport: { auth: { usrpwd: { user: "probe", password: "wrong" } } } }"#).unwrap();
+    assert!(try_client(&router.endpoint, Some(&wrong)).is_err(), "a wrong password was admitted");
+    run.wait_for("Invalid password", Duration::from_secs(30));
+    let admitted = try_client(&router.endpoint, Some(&probe)).expect("the probe is admitted");
+    let _ = admitted.close().wait();
+
+    let status = run.finish(Duration::from_secs(240));
+    stop.store(true, Ordering::Relaxed);
+    let sent = publisher.join().unwrap();
+    assert!(status.success(), "{}", run.output());
+    assert!(sent > 10, "the intruder published {sent} times");
+    assert_eq!(curve(&runs), curve(&base), "the intruder (or authentication) changed the run");
+}
