@@ -118,7 +118,9 @@ fn make_secrets(dir: &std::path::Path, listen: &[String], tls: bool, host: &[Str
 /// Runs the launcher; returns its exit code (2 for bad input, naming the field).
 pub async fn main(cli: Cli) -> std::process::ExitCode {
     let result = match &cli.command {
-        Some(Command::Secrets { dir, listen, tls, host }) => make_secrets(dir, listen, *tls, host).map(|()| std::process::ExitCode::SUCCESS),
+        Some(Command::Secrets { dir, listen, tls, host }) => {
+            make_secrets(dir, listen, *tls, host).map(|()| std::process::ExitCode::SUCCESS)
+        }
         None => supervise::run(cli).await,
     };
     match result {

@@ -1,5 +1,5 @@
 //! The launcher's log of refused sessions. Zenoh reports a failed handshake (a missing or wrong
-//! password) only as a debug event of the embedded router's transport; this
+//! password, a certificate of another authority) only as a debug event of the embedded router's transport; this
 //! layer turns it into a `[launch]` line with the remote address and Zenoh's reason.
 
 use std::collections::VecDeque;
@@ -39,6 +39,7 @@ impl RefusalLog {
         Targets::new()
             .with_target("zenoh_transport::unicast::manager", LevelFilter::TRACE)
             .with_target("zenoh_transport::unicast::establishment::accept", LevelFilter::DEBUG)
+            .with_target("zenoh_link_tls::unicast", LevelFilter::WARN)
     }
 
     /// Installs the layer as the process's subscriber (once; later calls do nothing).
@@ -61,6 +62,10 @@ impl RefusalLog {
         } else if message.starts_with("New transport link accepted") {
             pending.retain(|remote| !message.contains(remote.as_str()));
             None
+        } else if let Some(reason) = message.strip_suffix(". Hint: increase the system open file limit.") {
+            // The TLS listener's accept error: a failed handshake (rustls names the reason, not
+            // the address) or, rarely, the file limit the hint is about.
+            Some(format!("[launch] refused a TLS connection: {reason}"))
         } else if message.contains("Auth extension") || message.contains("UsrPwd extension") {
             // Handshakes of one router rarely overlap: the oldest unfinished link is the one.
             let who = pending.pop_front().unwrap_or_else(|| "an unknown address".into());
@@ -90,9 +95,16 @@ mod tests {
         let log = RefusalLog::default();
         assert_eq!(log.note("Accepting link... tcp/127.0.0.1:7447 => tcp/127.0.0.1:50001"), None);
         assert_eq!(log.note("Accepting link... tcp/127.0.0.1:7447 => tcp/127.0.0.1:50002"), None);
-        assert_eq!(log.note("New transport link accepted from a to b: Link { src: tcp/127.0.0.1:7447, dst: tcp/127.0.0.1:50001 }"), None);
+        assert_eq!(
+            log.note(
+                "New transport link accepted from a to b: Link { src: tcp/127.0.0.1:7447, dst: tcp/127.0.0.1:50001 }"
+            ),
+            None
+        );
         let line = log.note("Auth extension - Recv OpenSyn. Expected extension.").unwrap();
         assert!(line.contains("tcp/127.0.0.1:50002") && line.contains("Expected extension"), "{line}");
         assert_eq!(log.note("something else"), None);
+        let tls = log.note("invalid peer certificate: UnknownIssuer. Hint: increase the system open file limit.");
+        assert_eq!(tls.as_deref(), Some("[launch] refused a TLS connection: invalid peer certificate: UnknownIssuer"));
     }
 }

@@ -18,7 +18,8 @@ use crate::certs::StackCertificates;
 pub const DICTIONARY: &str = "dictionary";
 
 /// Users a shared set holds: the stack's nodes, the router, the launcher and a probe.
-pub const DEFAULT_USERS: [&str; 8] = ["router", "launch", "plant", "perception", "controller", "learner", "viz", "probe"];
+pub const DEFAULT_USERS: [&str; 8] =
+    ["router", "launch", "plant", "perception", "controller", "learner", "viz", "probe"];
 
 /// A set of users and passwords, stored in `dir/dictionary` (`user:password` lines, mode 0600).
 #[derive(Debug, Clone)]
@@ -149,7 +150,9 @@ mod tests {
         let dictionary = parsed.get_json("transport/auth/usrpwd/dictionary_file").unwrap();
         assert!(dictionary.ends_with(&format!("/{DICTIONARY}\"")), "{dictionary}");
         assert!(read.session_json5("nobody", true).is_err());
-        let router = Secrets::write_private(&dir, "router.json5", &read.router_json5(&["tcp/10.0.0.1:7447".into()]).unwrap()).unwrap();
+        let router =
+            Secrets::write_private(&dir, "router.json5", &read.router_json5(&["tcp/10.0.0.1:7447".into()]).unwrap())
+                .unwrap();
         let parsed = zenoh::Config::from_file(&router).unwrap();
         assert_eq!(parsed.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(parsed.get_json("listen/endpoints").unwrap(), "[\"tcp/10.0.0.1:7447\"]");

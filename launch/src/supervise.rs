@@ -13,9 +13,9 @@ use timeless_node::{SessionConfig, UsageError};
 use tokio::sync::mpsc;
 use zenoh::sample::SampleKind;
 
+use crate::certs::StackCertificates;
 use crate::child::{Exit, Supervisor};
 use crate::file::{LaunchFile, NodeSpec};
-use crate::certs::StackCertificates;
 use crate::secrets::Secrets;
 use crate::stuck::HeartbeatWatch;
 use crate::Cli;
@@ -105,7 +105,11 @@ impl StackAuth {
 fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<StackAuth>> {
     if !file.auth {
         if file.tls {
-            return Err(UsageError::new("tls", "tls = true needs auth = true (the run's certificates live with its credentials)").into());
+            return Err(UsageError::new(
+                "tls",
+                "tls = true needs auth = true (the run's certificates live with its credentials)",
+            )
+            .into());
         }
         return Ok(None);
     }
@@ -144,7 +148,10 @@ fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<
             Some(dir) => {
                 return Err(UsageError::new(
                     "tls",
-                    format!("no certificates in {} (make them with `timeless-launch secrets DIR --tls`)", dir.display()),
+                    format!(
+                        "no certificates in {} (make them with `timeless-launch secrets DIR --tls`)",
+                        dir.display()
+                    ),
                 )
                 .into())
             }
@@ -248,10 +255,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     if let Some(auth) = &auth {
         own.file = Some(auth.session_file("launch")?);
     }
-    let session = zenoh::open(own.build()?)
-        .await
-        .map_err(|e| anyhow!("{e}"))
-        .context("connecting the launcher")?;
+    let session = zenoh::open(own.build()?).await.map_err(|e| anyhow!("{e}")).context("connecting the launcher")?;
     let keys = Keys::new(&file.ns).map_err(|e| anyhow!("{e}"))?;
     let alive =
         session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(|e| anyhow!("{e}"))?;

@@ -138,10 +138,7 @@ impl Launched {
     pub fn embedded_router(&mut self) -> Router {
         let line = self.wait_for("embedded zenoh router on", Duration::from_secs(60));
         let endpoint = line.rsplit(' ').next().expect("an endpoint").to_string();
-        let probe = self
-            .seen
-            .iter()
-            .find_map(|l| l.split_once("ZENOH_CONFIG=").map(|(_, p)| PathBuf::from(p.trim())));
+        let probe = self.seen.iter().find_map(|l| l.split_once("ZENOH_CONFIG=").map(|(_, p)| PathBuf::from(p.trim())));
         Router { endpoint, probe }
     }
 

@@ -1,7 +1,8 @@
 //! The stack authenticates by default: the embedded router and every node admit only the run's
 //! own sessions, and the probe the launcher announces. A client without credentials, or with a
 //! wrong password, is refused and the launcher's log says so; an intruder publishing a
-//! destabilising policy with a far-ahead version for the whole run changes nothing.
+//! destabilising policy with a far-ahead version for the whole run changes nothing. Over TLS, a
+//! certificate of another authority is refused.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -67,4 +68,46 @@ fn only_the_runs_own_sessions_reach_the_stack() {
     assert!(status.success(), "{}", run.output());
     assert!(sent > 10, "the intruder published {sent} times");
     assert_eq!(curve(&runs), curve(&base), "the intruder (or authentication) changed the run");
+}
+
+#[test]
+fn over_tls_only_certificates_of_the_runs_authority_are_admitted() {
+    let (dir, ns) = scratch("tls");
+    let spec = small_stack("tls", Clock::Sim).set("learner", "episodes", 4);
+    let plain = write_launch(&dir, &spec);
+    let base = dir.join("base");
+    run_to_end(&plain, &format!("{ns}-base"), &base, &["--no-auth"]);
+    let mut spec = spec;
+    spec.name = "tls-on".into();
+    spec.tls = Some(true);
+    let file = write_launch(&dir, &spec);
+
+    // A stranger's authority: its certificate chains to nothing the run trusts.
+    let other = dir.join("other");
+    let mut made = std::process::Command::new(bin_dir().join("timeless-launch"));
+    assert!(made.arg("secrets").arg(&other).arg("--tls").status().unwrap().success());
+
+    let runs = dir.join("runs");
+    let mut run = Launched::start(&file, &ns, &runs, &[]);
+    let router = run.embedded_router();
+    assert!(router.endpoint.starts_with("tls/127.0.0.1:"), "{}", router.endpoint);
+    let probe = router.probe.clone().expect("the probe's credentials");
+    let text = std::fs::read_to_string(&probe).unwrap();
+    let secrets = probe.parent().unwrap();
+    // The probe's credentials with the stranger's certificate and key in place of the run's.
+    let mut forged = text.clone();
+    for file in ["stack-key.pem", "stack.pem"] {
+        forged = forged.replace(&secrets.join(file).display().to_string(), &other.join(file).display().to_string());
+    }
+    assert_ne!(forged, text);
+    let stranger = dir.join("stranger.json5");
+    std::fs::write(&stranger, forged).unwrap();
+    assert!(try_client(&router.endpoint, Some(&stranger)).is_err(), "a certificate of another authority was admitted");
+    run.wait_for("refused a TLS connection", Duration::from_secs(30));
+    let admitted = try_client(&router.endpoint, Some(&probe)).expect("the probe's certificate is admitted");
+    let _ = admitted.close().wait();
+
+    let status = run.finish(Duration::from_secs(240));
+    assert!(status.success(), "{}", run.output());
+    assert_eq!(curve(&runs), curve(&base), "TLS changed the run");
 }

@@ -1,8 +1,9 @@
 //! Two hosts: network namespaces made by the test, joined by a veth pair, with addresses that
 //! exist only inside them. zenohd, the plant and perception run on the "robot"; the controller
 //! and the learner on the "workstation". The run must learn the same curve as on loopback.
-//! Everyone authenticates with one set made by `timeless-launch secrets`; a node without it is
-//! refused by the router.
+//! The link runs over TLS, and everyone authenticates, with one set made by `timeless-launch
+//! secrets --listen tls/…`; a node without the password, or with a certificate of another
+//! authority, is refused by the router.
 //!
 //! Needs root (`ip netns`) and zenohd (on PATH or in $ZENOHD). Without them the test says so and
 //! skips; with TIMELESS_REQUIRE_NETNS=1 (set by .ci/run) it fails instead, so CI cannot pass it
@@ -86,17 +87,17 @@ fn two_hosts_or_skip(tag: &str) -> Option<(TwoHosts, PathBuf)> {
 fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     let Some((hosts, zenohd)) = two_hosts_or_skip("2h") else { return };
     let (dir, ns) = scratch("two-hosts");
-    let endpoint = format!("tcp/{}:7447", hosts.robot_ip);
+    let endpoint = format!("tls/{}:7447", hosts.robot_ip);
     // Every message through the router: peers would advertise loopback addresses of their own host.
     let spec = small_stack("two-hosts", Clock::Sim).set("learner", "episodes", 6);
     let file = write_launch(&dir, &spec);
-    // One set of credentials for the router and both machines.
+    // One set of credentials and TLS certificates for the router and both machines; the
+    // router's configuration listens on the robot's address on the link, over TLS.
     let secrets = dir.join("secrets");
-    let made = Command::new(bin_dir().join("timeless-launch")).arg("secrets").arg(&secrets).status().unwrap();
-    assert!(made.success());
+    let mut made = Command::new(bin_dir().join("timeless-launch"));
+    assert!(made.arg("secrets").arg(&secrets).args(["--listen", &endpoint]).status().unwrap().success());
     let mut router = Command::new("ip");
     router.args(["netns", "exec", &hosts.robot]).arg(&zenohd).arg("-c").arg(secrets.join("router.json5"));
-    router.args(["--no-multicast-scouting", "-l", &endpoint]);
     let mut router = Launched::spawn(router);
     router.wait_for("7447", Duration::from_secs(30));
 
@@ -108,15 +109,36 @@ fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     let mut robot = Launched::start_in(Some(&hosts.robot), &file, &ns, &robot_runs, &robot_args);
     let mut workstation =
         Launched::start_in(Some(&hosts.workstation), &file, &ns, &workstation_runs, &workstation_args);
-    // A node without the credentials, on the workstation, is refused by the router.
-    let stranger = Command::new("ip")
-        .args(["netns", "exec", &hosts.workstation])
-        .arg(bin_dir().join("timeless-controller"))
-        .args(["--connect", &endpoint, "--ns", &format!("{ns}-stranger")])
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&stranger.stderr);
-    assert!(!stranger.status.success() && said.contains("opening the zenoh session"), "{said}");
+    // Nodes on the workstation the router refuses: one with the stack's certificate but no
+    // password, one with the probe's password but a certificate of another authority.
+    let path = |dir: &std::path::Path, file: &str| dir.join(file).display().to_string();
+    let tls_only = format!(
+        "{{ transport: {{ link: {{ tls: {{ root_ca_certificate: {:?}, connect_certificate: {:?}, connect_private_key: {:?} }} }} }} }}",
+        path(&secrets, "ca.pem"),
+        path(&secrets, "stack.pem"),
+        path(&secrets, "stack-key.pem")
+    );
+    let other = dir.join("other");
+    let mut made = Command::new(bin_dir().join("timeless-launch"));
+    assert!(made.arg("secrets").arg(&other).arg("--tls").status().unwrap().success());
+    let mut forged = std::fs::read_to_string(secrets.join("probe.json5")).unwrap();
+    for file in ["stack-key.pem", "stack.pem"] {
+        forged = forged.replace(&path(&secrets, file), &path(&other, file));
+    }
+    for (name, config) in [("no-password", tls_only), ("forged-certificate", forged)] {
+        let file = dir.join(format!("{name}.json5"));
+        std::fs::write(&file, config).unwrap();
+        let stranger = Command::new("ip")
+            .args(["netns", "exec", &hosts.workstation])
+            .arg(bin_dir().join("timeless-controller"))
+            .args(["--connect", &endpoint, "--ns", &format!("{ns}-{name}")])
+            .arg("--zenoh-config")
+            .arg(&file)
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&stranger.stderr);
+        assert!(!stranger.status.success() && said.contains("opening the zenoh session"), "{name}: {said}");
+    }
     let ws = workstation.finish(Duration::from_secs(240));
     let rb = robot.finish(Duration::from_secs(60));
     let _ = router.child.kill();
