@@ -73,7 +73,9 @@ pub struct Cli {
 /// Subcommands.
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
-    /// Makes a set of Zenoh credentials in DIR for a stack across machines: DIR/dictionary
+    /// Makes credentials (and TLS certificates) to share between machines and their router.
+    ///
+    /// Writes DIR/dictionary
     /// (`user:password` for router, launch, plant, perception, controller, learner, viz and
     /// probe; mode 0600), DIR/router.json5 for zenohd (`zenohd -c DIR/router.json5`) and
     /// DIR/probe.json5 for a viewer or a tool (`ZENOH_CONFIG=DIR/probe.json5`). Copy DIR to the

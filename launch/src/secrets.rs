@@ -96,9 +96,23 @@ impl Secrets {
             false => String::new(),
         };
         let tls = self.tls.as_ref().map(|t| format!(", {}", t.json5())).unwrap_or_default();
+        let acl = if checks { format!(", {}", self.policy_acl()) } else { String::new() };
         Ok(format!(
-            "{{ transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dictionary} }} }}{tls} }} }}\n"
+            "{{ transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dictionary} }} }}{tls} }}{acl} }}\n"
         ))
+    }
+
+    /// Zenoh access control on every accepting session: a policy (`…/learner/policy`) is
+    /// taken only from the learner's user, or from the router, which applies the same rule to
+    /// what it forwards. Every other admitted session (the probe, a viewer, the other nodes) may
+    /// subscribe to policies but not publish one.
+    fn policy_acl(&self) -> String {
+        let others: Vec<String> =
+            self.users.keys().filter(|u| *u != "learner" && *u != "router").map(|u| format!("{u:?}")).collect();
+        format!(
+            "access_control: {{ enabled: true, default_permission: \"allow\", rules: [{{ id: \"policy-only-from-the-learner\", messages: [\"put\"], flows: [\"ingress\"], permission: \"deny\", key_exprs: [\"timeless/**/learner/policy\"] }}], subjects: [{{ id: \"not-the-learner\", usernames: [{}] }}], policies: [{{ rules: [\"policy-only-from-the-learner\"], subjects: [\"not-the-learner\"] }}] }}",
+            others.join(", ")
+        )
     }
 
     /// A whole zenohd configuration: router mode, multicast scouting off, `listen` (else

@@ -1,8 +1,10 @@
 //! The stack authenticates by default: the embedded router and every node admit only the run's
 //! own sessions, and the probe the launcher announces. A client without credentials, or with a
 //! wrong password, is refused and the launcher's log says so; an intruder publishing a
-//! destabilising policy with a far-ahead version for the whole run changes nothing. Over TLS, a
-//! certificate of another authority is refused.
+//! destabilising policy with a far-ahead version for the whole run changes nothing, and an
+//! admitted probe that forges every policy the learner publishes (same version) changes nothing
+//! either: policies are taken from the learner's user only. Over TLS, a certificate of another
+//! authority is refused.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -34,6 +36,28 @@ fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool) -> usize {
     sent
 }
 
+/// An admitted tool gone wrong: it answers every policy the learner publishes with a forged one
+/// of the same version (what the controller and the plant would take); returns how many.
+fn forger(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
+    let session = router.probe_client();
+    let policies = session.declare_subscriber(keys.policy()).wait().expect("the probe may subscribe");
+    let mut forged = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let Ok(Some(sample)) = policies.recv_timeout(Duration::from_millis(50)) else { continue };
+        let Ok(mut policy) = decode::<PolicyMsg>(&sample.payload().to_bytes()) else { continue };
+        if policy.params.iter().all(|p| *p == 50.0) {
+            continue; // its own
+        }
+        policy.params.iter_mut().for_each(|p| *p = 50.0);
+        for _ in 0..3 {
+            let _ = session.put(keys.policy().as_str(), encode(&policy)).wait();
+        }
+        forged += 1;
+    }
+    let _ = session.close().wait();
+    forged
+}
+
 #[test]
 fn only_the_runs_own_sessions_reach_the_stack() {
     let (dir, ns) = scratch("auth");
@@ -52,6 +76,10 @@ fn only_the_runs_own_sessions_reach_the_stack() {
         let (endpoint, keys, stop) = (router.endpoint.clone(), keys.clone(), stop.clone());
         std::thread::spawn(move || intruder(&endpoint, &keys, &stop))
     };
+    let forging = {
+        let (router, keys, stop) = (router.clone(), keys.clone(), stop.clone());
+        std::thread::spawn(move || forger(&router, &keys, &stop))
+    };
 
     assert!(try_client(&router.endpoint, None).is_err(), "a client without credentials was admitted");
     run.wait_for("refused a Zenoh session from tcp/127.0.0.1:", Duration::from_secs(30));
@@ -65,9 +93,11 @@ fn only_the_runs_own_sessions_reach_the_stack() {
     let status = run.finish(Duration::from_secs(240));
     stop.store(true, Ordering::Relaxed);
     let sent = publisher.join().unwrap();
+    let forged = forging.join().unwrap();
     assert!(status.success(), "{}", run.output());
     assert!(sent > 10, "the intruder published {sent} times");
-    assert_eq!(curve(&runs), curve(&base), "the intruder (or authentication) changed the run");
+    assert!(forged >= 6, "the probe forged {forged} policies");
+    assert_eq!(curve(&runs), curve(&base), "the intruder, the forger (or authentication) changed the run");
 }
 
 #[test]

@@ -103,7 +103,7 @@ fn the_mujoco_cart_pole_learns_in_sim_time() {
 const BROKEN_PLANT: &str = r#"
 import sys, time, zenoh
 args = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--") and "=" in a)
-conf = zenoh.Config()
+conf = zenoh.Config.from_file(args["zenoh-config"]) if "zenoh-config" in args else zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("scouting/multicast/enabled", "false")
 conf.insert_json5("connect/endpoints", '["%s"]' % args["connect"])

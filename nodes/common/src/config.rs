@@ -80,6 +80,13 @@ impl SessionConfig {
         set("scouting/multicast/enabled", "false".into())?;
         set("connect/endpoints", list(&self.connect))?;
         set("listen/endpoints", list(&self.listen))?;
+        // Of two peers that learn of each other, only one opens the link: when both did at
+        // once, under authentication both links could be closed (seen: a node that never came
+        // up), and otherwise one was refused with an error in the log.
+        set(
+            "scouting/gossip/autoconnect_strategy",
+            r#"{ peer: { to_router: "always", to_peer: "greater-zid" } }"#.into(),
+        )?;
         if !self.batching {
             set("transport/link/tx/batching/enabled", "false".into())?;
         }

@@ -55,6 +55,8 @@ def zenoh_config(a):
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", endpoints(a.connect))
     conf.insert_json5("listen/endpoints", endpoints(a.listen))
+    # as the Rust nodes: of two peers only the greater id opens the link (no simultaneous open)
+    conf.insert_json5("scouting/gossip/autoconnect_strategy", '{ peer: { to_router: "always", to_peer: "greater-zid" } }')
     return conf
 
 
