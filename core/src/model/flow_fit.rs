@@ -5,8 +5,7 @@
 //! The minimiser is found by Levenberg–Marquardt with the Jacobian's leading term: the residual
 //! moves by −δθ·wₖ to first order in h‖A‖, with wₖ = ∫ z ds the integrated features, so each
 //! step solves a damped ridge system in Σ wₖwₖᵀ against the *exact* gradient from
-//! [`HeldFlow`]'s adjoint, and is kept only if the exact objective falls by at least a tenth
-//! of the linearised prediction (the gain ratio of a trust region). A fixed point is
+//! [`HeldFlow`]'s adjoint, and is kept only if the exact objective falls. A fixed point is
 //! therefore a true stationary point; the approximation sets only the rate. The damping matters
 //! on poorly excited data (one short trajectory), where undamped steps run off along directions
 //! the data hardly see and the first-order Jacobian stops describing them.
@@ -16,8 +15,8 @@ use nalgebra::DMatrix;
 use super::{HeldFlow, Transition};
 use crate::error::{CoreError, Result};
 
-/// The least gain ratio (exact decrease over linearised decrease) of an accepted step.
-const MIN_GAIN: f64 = 0.1;
+/// A start whose ‖Â‖₁ exceeds the other start's by more than this factor is not taken.
+pub const NORM_RATIO: f64 = 8.0;
 
 /// The Levenberg–Marquardt iteration's budget.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -71,26 +70,47 @@ fn linearise(flow: &mut HeldFlow, theta: &DMatrix<f64>, intervals: &[&Transition
 }
 
 impl FlowFit {
-    /// Picks the start of the fit: `warm`, the previous fit's result, unless it is unfitted (all
-    /// zeros) or its flow diverges on `items`; else `theta`, the finite-difference fit, stays.
+    /// Picks the start of the fit: of `theta` (the finite-difference fit) and `warm` (the
+    /// previous fit; all zeros before the first), the one whose flow matches the states of
+    /// `items` better (Σ‖r‖², unpenalised), unless its ‖Â‖₁ is more than [`NORM_RATIO`] times
+    /// the other's.
     ///
-    /// This is continuation in the data: last episode's minimiser, on most of the same
-    /// intervals, is a better start for this non-convex problem than the finite-difference fit,
-    /// even where the latter matches the states better. On poorly excited data that fit can put
-    /// huge entries in directions the states hardly visit (measured on task seed 2, (64, 8),
-    /// e = 2: ‖Â‖₁ = 24,792 against the true 23.3). Its flow still matches the states, but from
-    /// there the fit never converged and the policy learned on that model did not recover.
+    /// Both rules alone fail on some seed (measured, (64, 8), e = 2). Continuation alone (always
+    /// `warm`): on task seed 0 at episode 1 the previous model, fitted on one trajectory, is far
+    /// off (Σ‖r‖² 58 against 0.04) and the fit from it never converges; the run ended at 3.3·J*.
+    /// The better match alone: on task seed 2 at episode 4 the finite-difference fit matches
+    /// better (0.12 against 0.86) with ‖Â‖₁ = 24,792 (the true 23.3: huge entries along
+    /// directions the poorly excited states hardly visit), the fit from it never converges,
+    /// and the run ended at 1.71·J*.
     pub fn choose_start(&self, theta: &mut DMatrix<f64>, warm: &DMatrix<f64>, items: &[Transition], bias: bool) {
         if warm.shape() != theta.shape() || warm.iter().all(|v| *v == 0.0) {
             return;
         }
-        let m = theta.ncols() - theta.nrows() - 1;
-        let mut flow = HeldFlow::new(warm, m);
-        let diverges = items.iter().filter(|tr| tr.h > 0.0).any(|tr| {
-            flow.predict(&tr.x, &tr.u, bias, tr.h);
-            !flow.prediction.iter().all(|v| v.is_finite())
-        });
-        if !diverges {
+        let intervals: Vec<&Transition> = items.iter().filter(|tr| tr.h > 0.0).collect();
+        let n = theta.nrows();
+        let m = theta.ncols() - n - 1;
+        let mut flow = HeldFlow::new(theta, m);
+        let mut rss = |theta: &DMatrix<f64>| {
+            flow.set_theta(theta);
+            intervals
+                .iter()
+                .map(|tr| {
+                    flow.predict(&tr.x, &tr.u, bias, tr.h);
+                    flow.prediction.iter().zip(&tr.x_next).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
+                })
+                .sum::<f64>()
+        };
+        let (here, there) = (rss(theta), rss(warm));
+        let norm = |t: &DMatrix<f64>| t.columns(0, n).column_iter().map(|c| c.lp_norm(1)).fold(0.0, f64::max);
+        let (norm_here, norm_there) = (norm(theta), norm(warm));
+        let warm_wins = match (here.is_finite(), there.is_finite()) {
+            (_, false) => false,
+            (false, true) => true,
+            (true, true) if norm_here > NORM_RATIO * norm_there => true,
+            (true, true) if norm_there > NORM_RATIO * norm_here => false,
+            (true, true) => there < here,
+        };
+        if warm_wins {
             theta.copy_from(warm);
         }
     }
@@ -153,7 +173,6 @@ impl FlowFit {
             FlowFitReport { iterations: 0, rejected: 0, initial_rss: here.rss, final_rss: here.rss, converged: false };
         // Levenberg–Marquardt damping ν on top of the ridge μ, relative to the same scale.
         let mut nu = 1e-6 * scale;
-        let mut growth = 2.0;
         while report.iterations < self.max_iterations {
             report.iterations += 1;
             // δθ = (G − μθ)(N + (μ + ν)I)⁻¹
@@ -180,16 +199,9 @@ impl FlowFit {
             let candidate = &*theta + step;
             let there = linearise(&mut flow, &candidate, &intervals, bias);
             let candidate_loss = objective(&candidate, there.rss);
-            // The gain ratio: how much of the linearised decrease the exact objective delivers.
-            // A step the leading-term Jacobian mispredicts (it runs along directions the data
-            // hardly excite, where the exact gradient and the approximate normal matrix
-            // disagree) is refused and the damping raised, as in a trust region, rather than
-            // accepted for any small decrease and followed by a larger one.
-            let gain = (loss - candidate_loss) / predicted;
-            if !(candidate_loss.is_finite() && gain > MIN_GAIN) {
+            if !(candidate_loss.is_finite() && candidate_loss <= loss) {
                 report.rejected += 1;
-                nu *= growth;
-                growth *= 2.0;
+                nu *= 4.0;
                 if nu > 1e12 * scale {
                     break;
                 }
@@ -200,9 +212,7 @@ impl FlowFit {
             loss = candidate_loss;
             here = there;
             report.final_rss = here.rss;
-            // Nielsen's update: shrink the damping by up to 3× on a well-predicted step.
-            nu = (nu * (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0)).max(1e-12 * scale);
-            growth = 2.0;
+            nu = (nu / 3.0).max(1e-12 * scale);
             if decrease < self.tolerance {
                 report.converged = true;
                 break;
@@ -304,10 +314,10 @@ mod tests {
         assert!(gradient < 1e-8 * scale.max(1.0), "gradient {gradient:e}");
     }
 
-    /// The previous fit starts the next one even where the finite-difference fit matches the
-    /// states better; an unfitted (zero) or diverging previous fit does not.
+    /// The start that matches the states better wins, unless its ‖Â‖₁ is far above the
+    /// other's; an unfitted (zero) or diverging previous fit never starts.
     #[test]
-    fn continues_from_the_previous_fit_unless_it_is_unfitted_or_diverges() {
+    fn the_better_matching_start_wins_unless_its_norm_is_far_off() {
         let (n, m) = (2, 1);
         let items = vec![Transition {
             t: 0.0,
@@ -318,19 +328,27 @@ mod tests {
             x_next: vec![1.0, 0.0],
         }];
         let fit = FlowFit::default();
-        let fd = DMatrix::zeros(n, n + m + 1);
-        let mut warm = DMatrix::zeros(n, n + m + 1);
-        warm[(0, 0)] = -1.0;
-        let mut theta = fd.clone();
-        fit.choose_start(&mut theta, &warm, &items, false);
-        assert_eq!(theta, warm, "the previous fit starts, though the zero model matches exactly");
-        let mut theta = warm.clone();
-        fit.choose_start(&mut theta, &DMatrix::zeros(n, n + m + 1), &items, false);
-        assert_eq!(theta, warm, "an unfitted previous model is not a start");
-        let mut wild = warm.clone();
-        wild[(0, 0)] = f64::NAN;
-        let mut theta = fd.clone();
-        fit.choose_start(&mut theta, &wild, &items, false);
-        assert_eq!(theta, fd, "a previous model whose flow diverges is not a start");
+        let model = |a00: f64, a11: f64| {
+            let mut t = DMatrix::zeros(n, n + m + 1);
+            t[(0, 0)] = a00;
+            t[(1, 1)] = a11;
+            t
+        };
+        let chosen = |fd: &DMatrix<f64>, warm: &DMatrix<f64>| {
+            let mut theta = fd.clone();
+            fit.choose_start(&mut theta, warm, &items, false);
+            theta
+        };
+        // x is a fixed point of the zero model: the closer to zero, the better the match.
+        let (close, far) = (model(-0.1, 0.0), model(-1.0, 0.0));
+        assert_eq!(chosen(&far, &close), close, "the previous fit matches better");
+        assert_eq!(chosen(&close, &far), close, "the finite-difference fit matches better");
+        // A better match with a huge norm where the states never go (x₂ = 0) is not taken.
+        let wild = model(-0.01, -100.0);
+        assert_eq!(chosen(&wild, &close), close, "a start with 100× the norm is refused");
+        assert_eq!(chosen(&close, &DMatrix::zeros(n, n + m + 1)), close, "an unfitted previous model never starts");
+        let mut nan = close.clone();
+        nan[(0, 0)] = f64::NAN;
+        assert_eq!(chosen(&far, &nan), far, "a previous model whose flow diverges never starts");
     }
 }
