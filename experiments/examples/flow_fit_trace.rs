@@ -1,8 +1,8 @@
 //! One exp2 cell learning from timestamped states alone (`--derivatives none`), with the
 //! trajectory-matching fit's report after every episode: what docs/design.md quotes.
 //!
-//! cargo run --release -p timeless-exp --example flow_fit_trace -- [SEED] [N] [E] [EPISODES] [ct|dt-euler|ce]
-//! (defaults: 2 64 2 10 ct; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E]).
+//! cargo run --release -p timeless-exp --example flow_fit_trace -- [SEED] [N] [E] [EPISODES] [ct|dt-euler|ce] [OBS_NOISE]
+//! (defaults: 2 64 2 10 ct 0; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E]).
 
 use anyhow::{Context, Result};
 use timeless_core::environment::{Environment, EpisodeSeeds};
@@ -33,7 +33,7 @@ fn main() -> Result<()> {
     config.seed = seed;
     config.derivatives = Derivatives::StatesOnly;
     let mut learner = Learner::new(config, task.task_spec(0.01)?)?;
-    let mut env = Environment::new(task.clone());
+    let mut env = Environment::new(task.clone()).with_observation_noise(arg(&args, 6, 0.0f64)?);
     let norm = |a: &nalgebra::DMatrix<f64>| a.column_iter().map(|c| c.lp_norm(1)).fold(0.0, f64::max);
     println!("true ‖A‖₁ {:.3}", norm(&task.a));
     for _ in 0..episodes {
