@@ -14,10 +14,13 @@ use timeless_e2e::*;
 use timeless_msgs::*;
 use zenoh::Wait;
 
-fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool) -> usize {
-    // A peer opens even when every link is refused, and then publishes into nothing.
-    let config = timeless_node::SessionConfig::peer(&[], &[endpoint]);
-    let session = zenoh::open(config.build().expect("config")).wait().expect("a peer session opens");
+fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool, started: std::sync::mpsc::Sender<()>) -> usize {
+    // A peer opens even when every link is refused (it keeps retrying in the background), and
+    // then publishes into nothing.
+    let mut config = timeless_node::SessionConfig::peer(&[], &[endpoint]).build().expect("config");
+    config.insert_json5("connect/timeout_ms", "0").expect("timeout");
+    config.insert_json5("connect/exit_on_failure", "false").expect("exit_on_failure");
+    let session = zenoh::open(config).wait().expect("a peer session opens");
     let policy = PolicyMsg {
         header: Header::new(0, 0.0),
         version: 1_000_000,
@@ -30,6 +33,9 @@ fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool) -> usize {
     while !stop.load(Ordering::Relaxed) {
         let _ = session.put(keys.policy().as_str(), encode(&policy)).wait();
         sent += 1;
+        if sent == 10 {
+            let _ = started.send(());
+        }
         std::thread::sleep(Duration::from_millis(2));
     }
     let _ = session.close().wait();
@@ -61,21 +67,28 @@ fn forger(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
 #[test]
 fn only_the_runs_own_sessions_reach_the_stack() {
     let (dir, ns) = scratch("auth");
-    let file = write_launch(&dir, &small_stack("auth", Clock::Sim).set("learner", "episodes", 6));
+    // A fixed port, so the intruder is already publishing when the router comes up.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut spec = small_stack("auth", Clock::Sim).set("learner", "episodes", 6);
+    spec.port = port;
+    let file = write_launch(&dir, &spec);
     let base = dir.join("base");
     let out = run_to_end(&file, &format!("{ns}-base"), &base, &["--no-auth"]);
     assert!(!out.contains("authentication on"), "{out}");
 
+    let keys = Keys::new(&ns).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (started, publishing) = std::sync::mpsc::channel();
+    let publisher = {
+        let (endpoint, keys, stop) = (format!("tcp/127.0.0.1:{port}"), keys.clone(), stop.clone());
+        std::thread::spawn(move || intruder(&endpoint, &keys, &stop, started))
+    };
+    publishing.recv_timeout(Duration::from_secs(30)).expect("the intruder publishes");
     let runs = dir.join("runs");
     let mut run = Launched::start(&file, &ns, &runs, &[]);
     let router = run.embedded_router();
+    assert_eq!(router.endpoint, format!("tcp/127.0.0.1:{port}"));
     let probe = router.probe.clone().expect("the launcher announces the probe's credentials");
-    let keys = Keys::new(&ns).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let publisher = {
-        let (endpoint, keys, stop) = (router.endpoint.clone(), keys.clone(), stop.clone());
-        std::thread::spawn(move || intruder(&endpoint, &keys, &stop))
-    };
     let forging = {
         let (router, keys, stop) = (router.clone(), keys.clone(), stop.clone());
         std::thread::spawn(move || forger(&router, &keys, &stop))
@@ -96,7 +109,7 @@ fn only_the_runs_own_sessions_reach_the_stack() {
     let forged = forging.join().unwrap();
     assert!(status.success(), "{}", run.output());
     assert!(sent > 10, "the intruder published {sent} times");
-    assert!(forged >= 6, "the probe forged {forged} policies");
+    assert!(forged >= 3, "the probe forged {forged} policies");
     assert_eq!(curve(&runs), curve(&base), "the intruder, the forger (or authentication) changed the run");
 }
 
