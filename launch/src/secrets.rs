@@ -36,7 +36,7 @@ fn random_password() -> Result<String> {
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
-fn write_private(path: &Path, text: &str) -> Result<()> {
+fn write_owner_only(path: &Path, text: &str) -> Result<()> {
     let mut file = std::fs::OpenOptions::new()
         .write(true)
         .create(true)
@@ -61,7 +61,7 @@ impl Secrets {
         }
         let text: String = map.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
         let dictionary = std::path::absolute(dir.join(DICTIONARY))?;
-        write_private(&dictionary, &text)?;
+        write_owner_only(&dictionary, &text)?;
         Ok(Self { dictionary, users: map, tls: None })
     }
 
@@ -88,6 +88,11 @@ impl Secrets {
     /// to check incoming sessions against unless `checks` is false (a probe only connects);
     /// with TLS files, the TLS transport's (mutual authentication).
     pub fn session_json5(&self, user: &str, checks: bool) -> Result<String> {
+        Ok(format!("{{ {} }}\n", self.session_members(user, checks)?))
+    }
+
+    /// The top-level members of [`Secrets::session_json5`] (`transport: …, access_control: …`).
+    fn session_members(&self, user: &str, checks: bool) -> Result<String> {
         let Some(password) = self.users.get(user) else {
             bail!("no user `{user}` in {}", self.dictionary.display());
         };
@@ -98,7 +103,7 @@ impl Secrets {
         let tls = self.tls.as_ref().map(|t| format!(", {}", t.json5())).unwrap_or_default();
         let acl = if checks { format!(", {}", self.policy_acl()) } else { String::new() };
         Ok(format!(
-            "{{ transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dictionary} }} }}{tls} }}{acl} }}\n"
+            "transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dictionary} }} }}{tls} }}{acl}"
         ))
     }
 
@@ -118,8 +123,7 @@ impl Secrets {
     /// A whole zenohd configuration: router mode, multicast scouting off, `listen` (else
     /// zenohd's `-l`), and the router's credentials with the dictionary.
     pub fn router_json5(&self, listen: &[String]) -> Result<String> {
-        let auth = self.session_json5("router", true)?;
-        let auth = auth.trim().trim_start_matches('{').trim_end_matches('}').trim();
+        let auth = self.session_members("router", true)?;
         let endpoints: Vec<String> = listen.iter().map(|e| format!("{e:?}")).collect();
         Ok(format!(
             "// zenohd -c this file: only sessions with a user of the dictionary are admitted.\n{{\n  mode: \"router\",\n  scouting: {{ multicast: {{ enabled: false }} }},\n  listen: {{ endpoints: [{}] }},\n  {auth}\n}}\n",
@@ -130,7 +134,7 @@ impl Secrets {
     /// Writes `text` to `dir/name` (mode 0600); returns its path.
     pub fn write_private(dir: &Path, name: &str, text: &str) -> Result<PathBuf> {
         let path = std::path::absolute(dir.join(name))?;
-        write_private(&path, text)?;
+        write_owner_only(&path, text)?;
         Ok(path)
     }
 
@@ -138,9 +142,7 @@ impl Secrets {
     pub fn write_session(&self, user: &str, checks: bool, dir: &Path) -> Result<PathBuf> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))?;
-        let path = std::path::absolute(dir.join(format!("{user}.json5")))?;
-        write_private(&path, &self.session_json5(user, checks)?)?;
-        Ok(path)
+        Self::write_private(dir, &format!("{user}.json5"), &self.session_json5(user, checks)?)
     }
 }
 

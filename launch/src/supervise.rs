@@ -95,7 +95,7 @@ struct StackAuth {
 }
 
 impl StackAuth {
-    /// The configuration file of session `user` (written on first use).
+    /// Writes the configuration file of session `user`; returns its path.
     fn session_file(&self, user: &str) -> Result<std::path::PathBuf> {
         self.secrets.write_session(user, user != "probe", &self.sessions)
     }
@@ -121,7 +121,7 @@ fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<
         .into());
     }
     let sessions = run_dir.join("secrets");
-    let secrets = match (&cli.secrets, &cli.connect) {
+    let mut secrets = match (&cli.secrets, &cli.connect) {
         (Some(dir), _) => Secrets::read(dir).map_err(|e| UsageError::new("secrets", format!("{e:#}")))?,
         (None, Some(_)) => {
             return Err(UsageError::new(
@@ -141,7 +141,6 @@ fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<
             return Err(UsageError::new("secrets", format!("no user `{}` in the credentials", node.name)).into());
         }
     }
-    let mut secrets = secrets;
     let tls_wanted = file.tls || cli.connect.as_deref().is_some_and(|e| e.starts_with("tls/"));
     if tls_wanted && secrets.tls.is_none() {
         match &cli.secrets {

@@ -239,6 +239,11 @@ pub fn node_pid(ns: &str, node: &str) -> u32 {
         .0
 }
 
+/// A loopback port nothing listens on right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("an address").port()
+}
+
 /// A Zenoh client of the stack's router without credentials, as an outside tool would open
 /// one (refused where the stack authenticates).
 pub fn outside_client(endpoint: &str) -> zenoh::Session {

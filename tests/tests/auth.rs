@@ -68,7 +68,7 @@ fn forger(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
 fn only_the_runs_own_sessions_reach_the_stack() {
     let (dir, ns) = scratch("auth");
     // A fixed port, so the intruder is already publishing when the router comes up.
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let mut spec = small_stack("auth", Clock::Sim).set("learner", "episodes", 6);
     spec.port = port;
     let file = write_launch(&dir, &spec);

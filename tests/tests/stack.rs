@@ -143,7 +143,7 @@ fn the_controller_watchdog_sends_the_safe_command_when_observations_stop() {
 fn connect_uses_an_external_router_instead_of_the_embedded_one() {
     use zenoh::Wait;
     let (dir, ns) = scratch("connect");
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let _router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
     let file = write_launch(&dir, &small_stack("connect", Clock::Sim));
@@ -156,7 +156,7 @@ fn connect_uses_an_external_router_instead_of_the_embedded_one() {
 fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
     let (_dir, ns) = scratch("stuck-term");
     use zenoh::Wait;
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
     // A plant/spec that never answers, so the node is stuck in its wait; it tells us when it asks.

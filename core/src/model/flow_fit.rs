@@ -40,7 +40,7 @@ pub struct FlowFitReport {
     pub iterations: usize,
     /// Trial steps rejected (the objective rose; the damping was raised).
     pub rejected: usize,
-    /// Σ‖r‖² at the start .
+    /// Σ‖r‖² at the start.
     pub initial_rss: f64,
     /// Σ‖r‖² at the end.
     pub final_rss: f64,

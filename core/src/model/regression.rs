@@ -168,8 +168,8 @@ impl LinearRegression {
     }
 
     /// Refines the current weights (a model of ẋ) by matching its exact flow over the observed
-    /// intervals to the next states ([`FlowFit`]), starting from `warm` (the weights before the
-    /// last fit: the last refined model) when [`FlowFit::choose_start`] accepts it. Under GCV the penalty is chosen
+    /// intervals to the next states ([`FlowFit`]), from the start [`FlowFit::choose_start`]
+    /// picks between them and `warm` (the last refined model). Under GCV the penalty is chosen
     /// again, on the trajectory problem's own linearisation near its optimum (a coarse fit at
     /// the finite-difference labels' penalty first): that choice reflects the labels' O(h)
     /// bias, not the data, and reused it leaves the model regularised and wrong.
