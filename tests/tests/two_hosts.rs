@@ -99,7 +99,8 @@ fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     let mut router = Command::new("ip");
     router.args(["netns", "exec", &hosts.robot]).arg(&zenohd).arg("-c").arg(secrets.join("router.json5"));
     let mut router = Launched::spawn(router);
-    router.wait_for("7447", Duration::from_secs(30));
+    // Listening, not just its configuration echoed (which names the port too).
+    router.wait_for("Zenoh can be reached at", Duration::from_secs(30));
 
     let secrets_arg = secrets.display().to_string();
     let common = ["--connect", endpoint.as_str(), "--links", "router", "--secrets", secrets_arg.as_str()];
