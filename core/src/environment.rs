@@ -35,6 +35,16 @@ impl EpisodeSeeds {
     pub fn all(seed: u64) -> Self {
         Self { plant: seed, perception: seed, controller: seed }
     }
+
+    /// Robot `robot`'s streams in a fleet (robot 0's are `self`'s).
+    pub fn robot(self, robot: u64) -> Self {
+        use crate::seeds::robot_seed;
+        Self {
+            plant: robot_seed(self.plant, robot),
+            perception: robot_seed(self.perception, robot),
+            controller: robot_seed(self.controller, robot),
+        }
+    }
 }
 
 /// One delivered observation and the command that answered it.

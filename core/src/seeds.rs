@@ -44,6 +44,17 @@ pub fn rng(seed: u64, stream: Stream, episode: u64, index: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(key)
 }
 
+/// The seed robot `robot` of a fleet draws its episodes from: robot 0 keeps `seed` (a fleet
+/// of one is the single robot, draw for draw), robot i > 0 gets an independent mix of both.
+pub fn robot_seed(seed: u64, robot: u64) -> u64 {
+    const ROBOT: u64 = 0x726f_626f_745f_6964;
+    if robot == 0 {
+        seed
+    } else {
+        mix(mix(seed ^ ROBOT).wrapping_add(robot))
+    }
+}
+
 /// x0 of an episode: a draw of the task's distribution from the initial-state stream of (seed, episode).
 pub fn initial_state(seed: u64, episode: u64, dist: &crate::task::InitialDistribution) -> Vec<f64> {
     dist.sample(&mut rng(seed, Stream::InitialState, episode, 0))
@@ -92,6 +103,9 @@ mod tests {
             draw(Stream::Exploration, 3, 1),
             rng(8, Stream::Schedule, 3, 0).random::<u64>(),
         ];
+        let robots: Vec<u64> = (0..64).map(|r| robot_seed(7, r)).collect();
+        assert_eq!(robots[0], 7, "robot 0 is the single robot");
+        assert!(robots.iter().enumerate().all(|(i, a)| robots[..i].iter().all(|b| a != b)));
         for i in 0..all.len() {
             for j in 0..i {
                 assert_ne!(all[i], all[j], "streams {i} and {j} coincide");

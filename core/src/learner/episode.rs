@@ -414,13 +414,31 @@ impl Learner {
     /// One full episode of Algorithm 1 on the simulated `env`, collected exactly as the stack
     /// collects it in sim time (see [`Environment::rollout`]).
     pub fn run_episode(&mut self, env: &mut Environment, seeds: EpisodeSeeds) -> Result<EpisodeOutcome> {
+        self.run_fleet_episode(env, seeds, 1)
+    }
+
+    /// One episode of a fleet of `robots` on the same task: every robot runs the current policy
+    /// with its own streams (`seeds.robot(i)`), and one update learns from all of their samples,
+    /// as the stack's fleet does. A fleet of one is [`Self::run_episode`].
+    pub fn run_fleet_episode(
+        &mut self,
+        env: &mut Environment,
+        seeds: EpisodeSeeds,
+        robots: u64,
+    ) -> Result<EpisodeOutcome> {
         let law = self.control_law();
-        let samples =
-            env.rollout(seeds, self.episodes as u64, &self.config.intervals, &law, self.config.exploration_std)?;
-        let hs: Vec<f64> = samples.windows(2).map(|w| w[1].t - w[0].t).collect();
+        let (mut hs, mut samples, mut transitions) = (Vec::new(), 0, Vec::new());
+        for robot in 0..robots {
+            let episode = self.episodes as u64;
+            let collected =
+                env.rollout(seeds.robot(robot), episode, &self.config.intervals, &law, self.config.exploration_std)?;
+            hs.extend(collected.windows(2).map(|w| w[1].t - w[0].t));
+            samples += collected.len();
+            transitions.extend(transitions_with(&collected, self.config.method, self.config.derivatives));
+        }
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
         let mean = hs.iter().sum::<f64>() / hs.len().max(1) as f64;
-        self.observe(transitions_with(&samples, self.config.method, self.config.derivatives))?;
+        self.observe(transitions)?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
         let skipped_steps = self.step.as_ref().map_or(0, |s| s.skipped);
@@ -429,7 +447,7 @@ impl Learner {
             episode: self.episodes,
             eval_cost,
             train_seconds,
-            samples: samples.len(),
+            samples,
             intervals: (lo, mean, hi),
             skipped_steps,
             policy_steps,

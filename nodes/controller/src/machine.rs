@@ -53,6 +53,9 @@ pub struct ControllerMachine {
     history: Vec<(f64, DVector<f64>)>,
     rejections: Rejections,
     shutdown: bool,
+    /// Sim time: an observation that arrived before its Start or its policy (they travel on
+    /// other links and can be overtaken); it is answered when they arrive, not lost to a retry.
+    early: Option<(f64, Observation)>,
 }
 
 /// Policies kept: the current episode's, the next one's, and one spare for a late swap.
@@ -80,6 +83,7 @@ impl ControllerMachine {
             history: Vec::new(),
             rejections: Rejections::default(),
             shutdown: false,
+            early: None,
         }
     }
 
@@ -155,6 +159,18 @@ impl ControllerMachine {
                 .rejections
                 .reject("observation", format_args!("{} state entries, n = {}", obs.x.len(), self.n));
         }
+        let current = self.gate.is_current(obs.episode, obs.attempt);
+        let ahead = match self.gate.current() {
+            None => true,
+            Some((episode, attempt)) => (obs.episode, obs.attempt) > (episode, attempt),
+        };
+        let missing_law = current && self.law().is_none();
+        if self.clock == ClockMode::SimTime && ((!current && ahead) || missing_law) {
+            if let Some((_, old)) = self.early.replace((now, obs)) {
+                self.rejections.reject("observation", format_args!("episode {} attempt {}", old.episode, old.attempt));
+            }
+            return;
+        }
         if !self.gate.is_current(obs.episode, obs.attempt) {
             return self
                 .rejections
@@ -179,11 +195,7 @@ impl ControllerMachine {
                 seeds::add_exploration(&mut u, std, self.seed, obs.episode, obs.header.seq);
                 version
             }
-            None if self.clock == ClockMode::SimTime => {
-                let v = self.gate.version();
-                return self.rejections.reject("observation", format_args!("policy {v:?} has not arrived"));
-            }
-            None => 0,
+            None => 0, // wall clock: no policy yet, so u = 0 (sim time held the observation above)
         };
         if !u.iter().all(|v| v.is_finite()) {
             tracing::warn!(version, "policy produced a non-finite control; sending the safe command");
@@ -208,6 +220,15 @@ impl ControllerMachine {
             policy_version: version,
         }));
     }
+
+    /// Answers the held early observation once its Start and policy are in.
+    fn answer_early(&mut self, out: &mut Vec<ControllerOut>) {
+        let ready = |o: &Observation| self.gate.is_current(o.episode, o.attempt) && self.law().is_some();
+        if self.early.as_ref().is_some_and(|(_, o)| ready(o)) {
+            let (at, obs) = self.early.take().expect("checked");
+            self.observe(at, obs, out);
+        }
+    }
 }
 
 impl Machine for ControllerMachine {
@@ -216,7 +237,10 @@ impl Machine for ControllerMachine {
 
     fn handle(&mut self, now: f64, event: Event<ControllerIn>, out: &mut Vec<ControllerOut>) {
         match event {
-            Event::Input(ControllerIn::Policy(p)) => self.policy(p),
+            Event::Input(ControllerIn::Policy(p)) => {
+                self.policy(p);
+                self.answer_early(out);
+            }
             Event::Input(ControllerIn::Episode(ev)) => match ev.kind {
                 EpisodeKind::Start => match self.gate.start(ev.episode, ev.attempt, ev.policy_version) {
                     StartVerdict::Follow => {
@@ -224,6 +248,7 @@ impl Machine for ControllerMachine {
                         self.running = true;
                         self.last_obs = now;
                         self.tripped = false;
+                        self.answer_early(out);
                     }
                     StartVerdict::Same => {}
                     StartVerdict::Foreign => {

@@ -67,13 +67,27 @@ fn the_episode_runs_with_the_version_its_start_names() {
 }
 
 #[test]
-fn sim_time_without_the_episodes_policy_sends_nothing() {
+fn sim_time_holds_an_observation_until_its_policy_arrives() {
     let mut c = ControllerMachine::new(ClockMode::SimTime, 2, 1, 0, 0.05);
     feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
-    assert!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0])).is_empty());
-    assert_eq!(c.rejected(), 1);
+    assert!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0])).is_empty(), "no policy: no command yet");
+    let cmds = feed(&mut c, 0.0, policy(0, 0.5, 2, 0.0));
+    assert_eq!(cmds.len(), 1, "the held observation is answered when its policy arrives");
+    assert_eq!((cmds[0].u.clone(), cmds[0].obs_seq), (vec![1.5], Some(0)));
+    assert_eq!(c.rejected(), 0);
+}
+
+#[test]
+fn sim_time_answers_an_observation_that_overtook_its_start() {
+    let mut c = ControllerMachine::new(ClockMode::SimTime, 2, 1, 0, 0.05);
     feed(&mut c, 0.0, policy(0, 0.5, 2, 0.0));
-    assert_eq!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0]))[0].u, vec![1.5]);
+    feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 1, 0));
+    assert!(feed(&mut c, 0.0, obs(0, 2, 0, vec![1.0, 2.0])).is_empty(), "the retry's Start is not in yet");
+    assert!(feed(&mut c, 0.0, obs(0, 0, 0, vec![1.0, 2.0])).is_empty(), "a stale attempt is not held");
+    assert_eq!(c.rejected(), 1);
+    let cmds = feed(&mut c, 0.0, event(EpisodeKind::Start, 0, 2, 0));
+    assert_eq!((cmds.len(), cmds[0].attempt, cmds[0].u.clone()), (1, 2, vec![1.5]));
+    assert_eq!(c.rejected(), 1);
 }
 
 #[test]
@@ -102,7 +116,9 @@ fn foreign_stale_and_wrong_dimension_inputs_are_rejected() {
     feed(&mut c, 0.0, policy(1_000, 1.0, 2, 0.0));
     feed(&mut c, 0.0, event(EpisodeKind::Start, 1_000, 1, 1_000));
     feed(&mut c, 0.0, event(EpisodeKind::Shutdown, 77, 0, 0));
-    assert_eq!(c.rejected(), 7);
+    // The foreign episode 9 is ahead of the gate: held (in case its Start is on the way), not
+    // rejected, and never answered.
+    assert_eq!(c.rejected(), 6);
     assert!(!c.finished());
     assert_eq!(feed(&mut c, 0.0, obs(0, 1, 0, vec![1.0, 2.0]))[0].u, vec![3.0], "still the run's policy");
     feed(&mut c, 0.0, event(EpisodeKind::Shutdown, 1, 0, 0));

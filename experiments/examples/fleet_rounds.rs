@@ -1,0 +1,54 @@
+//! A fleet of robots feeding one learner, in process: eval/J* after each update for a fleet
+//! of 1 and of N on one exp2 cell, with the seconds each update took.
+//!
+//! cargo run --release -p timeless-exp --example fleet_rounds -- [SEED] [N] [E] [EPISODES] [ROBOTS]
+//! (defaults: 0 8 2 30 4; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E], CT).
+
+use anyhow::{Context, Result};
+use timeless_core::environment::{Environment, EpisodeSeeds};
+use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::learner::{Learner, LearnerConfig, Method};
+use timeless_core::lqr::LqrTask;
+
+fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> Result<T> {
+    match args.get(i) {
+        None => Ok(default),
+        Some(s) => s.parse().ok().with_context(|| format!("argument {i} ({s:?}) does not parse")),
+    }
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let (seed, n, e, episodes, robots) = (
+        arg(&args, 1, 0u64)?,
+        arg(&args, 2, 8usize)?,
+        arg(&args, 3, 2.0f64)?,
+        arg(&args, 4, 30usize)?,
+        arg(&args, 5, 4u64)?,
+    );
+    let task = LqrTask::random(n, 8, seed)?;
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, e)?;
+    let mut env = Environment::new(task.clone());
+    let optimum = env.references()?.optimum.context("LQR has J*")?;
+    let variant = args.get(6).map_or("per-update", String::as_str).to_string();
+    for fleet in [1, robots] {
+        let mut config = LearnerConfig::new(Method::Ct, intervals);
+        config.seed = seed;
+        if variant != "per-update" {
+            config.policy_steps *= fleet as usize;
+        }
+        if variant == "per-episode-decay" {
+            config.lr_decay_episodes /= fleet as f64;
+        }
+        let mut learner = Learner::new(config, task.task_spec(0.01)?)?;
+        let mut line = format!("robots {fleet}:");
+        let mut seconds = 0.0;
+        for _ in 0..episodes {
+            let out = learner.run_fleet_episode(&mut env, EpisodeSeeds::all(seed), fleet)?;
+            seconds += out.train_seconds;
+            line += &format!(" {:.5}", out.eval_cost / optimum);
+        }
+        println!("{line}\n  train seconds {seconds:.2} over {episodes} updates");
+    }
+    Ok(())
+}
