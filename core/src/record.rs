@@ -57,6 +57,9 @@ pub struct RunResult {
     /// The controller's latency compensation (`none` or `model`), when the stack recorded it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compensate: Option<String>,
+    /// A fleet's size: this many robots fed the one learner (absent: one robot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robots: Option<u64>,
     /// Per-episode evaluation.
     pub episodes: Vec<EpisodeResult>,
 }
@@ -108,6 +111,12 @@ pub struct EpisodeResult {
     /// steps, the start's and the end's Σ‖r‖², and whether it converged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model_fit: Option<crate::model::FlowFitReport>,
+    /// Observations this update learned from (a fleet's: every robot's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<u64>,
+    /// Stack runs: wall seconds from the first episode's Start to this evaluation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_seconds: Option<f64>,
 }
 
 fn lqr() -> String {

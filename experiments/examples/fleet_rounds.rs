@@ -1,5 +1,6 @@
 //! A fleet of robots feeding one learner, in process: eval/J* after each update for a fleet
-//! of 1 and of N on one exp2 cell, with the seconds each update took.
+//! of 1 and of N on one exp2 cell (the learner of `LearnerConfig::for_fleet`, as the stack's
+//! fleet runs it), with the seconds the updates took.
 //!
 //! cargo run --release -p timeless-exp --example fleet_rounds -- [SEED] [N] [E] [EPISODES] [ROBOTS]
 //! (defaults: 0 8 2 30 4; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E], CT).
@@ -30,16 +31,9 @@ fn main() -> Result<()> {
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, e)?;
     let mut env = Environment::new(task.clone());
     let optimum = env.references()?.optimum.context("LQR has J*")?;
-    let variant = args.get(6).map_or("per-update", String::as_str).to_string();
     for fleet in [1, robots] {
-        let mut config = LearnerConfig::new(Method::Ct, intervals);
+        let mut config = LearnerConfig::new(Method::Ct, intervals).for_fleet(fleet);
         config.seed = seed;
-        if variant != "per-update" {
-            config.policy_steps *= fleet as usize;
-        }
-        if variant == "per-episode-decay" {
-            config.lr_decay_episodes /= fleet as f64;
-        }
         let mut learner = Learner::new(config, task.task_spec(0.01)?)?;
         let mut line = format!("robots {fleet}:");
         let mut seconds = 0.0;

@@ -218,6 +218,8 @@ fn run_one(
             eval_sampled: eval_sampled.map(|e| e.mean),
             eval_sampled_se: eval_sampled.map(|e| e.std_error),
             model_fit: outcome.model_fit,
+            samples: Some(outcome.samples as u64),
+            wall_seconds: None,
         });
         bar.inc(1);
     }
@@ -240,6 +242,7 @@ fn run_one(
         derivatives: (template.derivatives != timeless_core::learner::Derivatives::Exact)
             .then(|| template.derivatives.name().to_string()),
         compensate: None,
+        robots: None,
         episodes: out,
     })
 }

@@ -171,6 +171,8 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
             eval_sampled: None,
             eval_sampled_se: None,
             model_fit: outcome.model_fit,
+            samples: Some(outcome.samples as u64),
+            wall_seconds: None,
         });
         bar.inc(1);
     }
@@ -192,6 +194,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
         obs_noise: None,
         derivatives: None,
         compensate: None,
+        robots: None,
         episodes: out,
     })
 }

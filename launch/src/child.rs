@@ -58,11 +58,11 @@ impl Supervisor {
                 cmd.args(&words[1..]);
                 cmd
             }
-            None => Command::new(self.bin_dir.join(format!("timeless-{name}"))),
+            None => Command::new(self.bin_dir.join(format!("timeless-{}", self.node.kind))),
         };
         let mut args: Vec<(String, String)> = self.common.clone();
         args.extend(self.node.flags.iter().cloned());
-        if name == "learner" {
+        if self.node.kind == "learner" {
             args.push(("out".into(), self.run_dir.join("learner").display().to_string()));
             if restarted {
                 args.push(("resume".into(), String::new()));
@@ -81,14 +81,15 @@ impl Supervisor {
                 Ok(())
             });
         }
-        let program = self.node.command.as_ref().map_or(format!("timeless-{name}"), |w| w[0].clone());
+        let program = self.node.command.as_ref().map_or(format!("timeless-{}", self.node.kind), |w| w[0].clone());
         cmd.spawn().with_context(|| format!("starting {program} (the {name} node)"))
     }
 
     /// Runs the node until it finishes or fails for good.
     pub async fn supervise(self) {
         let name = self.node.name.clone();
-        let log_path = self.run_dir.join(format!("{name}.log"));
+        // A fleet's `robot/<i>/plant` logs to robot-<i>-plant.log, next to the others.
+        let log_path = self.run_dir.join(format!("{}.log", name.replace('/', "-")));
         let mut restarts = 0u32;
         loop {
             let mut child = match self.spawn(restarts > 0) {

@@ -110,6 +110,14 @@ pub struct LaunchSpec {
     /// The learner's flags.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learner: Option<toml::Table>,
+    /// A fleet of this many robots (each a plant, perception and controller under
+    /// `timeless/<ns>/robot/<i>/`) feeding the one learner; absent: one robot, no fleet keys.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<u64>,
+    /// A fleet's tasks: `same` (every plant has the plant table's seed, the default) or
+    /// `offset` (robot i's plant has seed + i).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet_tasks: Option<String>,
     /// The Rerun recorder: `viz = false` leaves it out; a `[viz]` table holds its flags.
     #[serde(default)]
     pub viz: VizSetting,
@@ -118,8 +126,11 @@ pub struct LaunchSpec {
 /// One node to start.
 #[derive(Debug, Clone)]
 pub struct NodeSpec {
-    /// `plant`, `perception`, `controller` or `learner`.
+    /// `plant`, `perception`, `controller`, `learner` or `viz`; a fleet's robot nodes are
+    /// `robot/<i>/plant` and so on.
     pub name: String,
+    /// Which node program it is (`plant` for `robot/2/plant`): the binary is `timeless-<kind>`.
+    pub kind: String,
     /// Flags (`key = v` becomes `--key=v`).
     pub flags: Vec<(String, String)>,
     /// `command = "…"` or `["…", "arg", …]`: the program to run instead of `timeless-<name>`
@@ -127,6 +138,13 @@ pub struct NodeSpec {
     pub command: Option<Vec<String>>,
     /// Restart policy.
     pub restart: Restart,
+}
+
+impl NodeSpec {
+    /// Its Zenoh user (and session file) name: the name with `/` as `-` (`robot-2-plant`).
+    pub fn user(&self) -> String {
+        self.name.replace('/', "-")
+    }
 }
 
 /// A checked launch file.
@@ -292,9 +310,15 @@ impl LaunchSpec {
                 }
             }
             let restart = if on_failure { Restart::OnFailure(max_restarts) } else { Restart::Never };
-            nodes.push(NodeSpec { name: name.to_string(), flags: flags.into_iter().collect(), command, restart });
+            let (name, kind) = (name.to_string(), name.to_string());
+            nodes.push(NodeSpec { name, kind, flags: flags.into_iter().collect(), command, restart });
         }
         debug_assert!(nodes.len() >= NODES.len());
+        if let Some(robots) = self.fleet {
+            nodes = fleet_nodes(nodes, robots, self.fleet_tasks.as_deref().unwrap_or("same"))?;
+        } else if self.fleet_tasks.is_some() {
+            return Err(UsageError::new("fleet_tasks", "needs `fleet = N`").into());
+        }
         let ns = self.ns.unwrap_or_else(|| self.name.clone());
         timeless_msgs::Keys::new(&ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
         Ok(LaunchFile {
@@ -308,6 +332,51 @@ impl LaunchSpec {
             nodes,
         })
     }
+}
+
+/// The nodes of a fleet of `robots`: every robot node (plant, perception, controller) once per
+/// robot, named `robot/<i>/<node>` and given `--robot i`; only robot 0's plant evaluates the
+/// shared policy (one evaluation per update, whatever the fleet's size); the learner and viz
+/// learn how many robots there are.
+fn fleet_nodes(nodes: Vec<NodeSpec>, robots: u64, tasks: &str) -> Result<Vec<NodeSpec>, UsageError> {
+    if !(1..=64).contains(&robots) {
+        return Err(UsageError::new("fleet", format!("{robots} (a fleet has 1 to 64 robots)")));
+    }
+    let offset = match tasks {
+        "same" => false,
+        "offset" => true,
+        other => return Err(UsageError::new("fleet_tasks", format!("{other:?}: expected \"same\" or \"offset\""))),
+    };
+    let (robot_nodes, others): (Vec<NodeSpec>, Vec<NodeSpec>) =
+        nodes.into_iter().partition(|n| ["plant", "perception", "controller"].contains(&n.kind.as_str()));
+    let mut out = Vec::new();
+    for i in 0..robots {
+        for node in &robot_nodes {
+            let mut node = node.clone();
+            node.name = timeless_msgs::Keys::robot_node(Some(i), &node.kind);
+            node.flags.push(("robot".into(), i.to_string()));
+            if node.kind == "plant" {
+                if offset {
+                    let seed = match node.flags.iter().find(|(k, _)| k == "seed") {
+                        None => 0,
+                        Some((_, v)) => v.parse::<u64>().map_err(|_| UsageError::new("plant.seed", "an integer"))?,
+                    };
+                    node.flags.retain(|(k, _)| k != "seed");
+                    node.flags.push(("seed".into(), (seed + i).to_string()));
+                }
+                if i > 0 {
+                    node.flags.push(("skip-eval".into(), String::new()));
+                }
+            }
+            out.push(node);
+        }
+    }
+    for mut node in others {
+        node.flags.retain(|(k, _)| k != "robots");
+        node.flags.push(("robots".into(), robots.to_string()));
+        out.push(node);
+    }
+    Ok(out)
 }
 
 impl LaunchFile {

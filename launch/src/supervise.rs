@@ -42,7 +42,7 @@ fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
         .nodes
         .iter()
         .filter(|n| n.command.is_none())
-        .map(|n| format!("timeless-{}", n.name))
+        .map(|n| format!("timeless-{}", n.kind))
         .filter(|b| !bin_dir.join(b).exists())
         .collect();
     if missing.is_empty() {
@@ -131,14 +131,14 @@ fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<
             .into())
         }
         (None, None) => {
-            let mut users: Vec<&str> = vec!["router", "launch", "probe"];
-            users.extend(file.nodes.iter().map(|n| n.name.as_str()));
-            Secrets::generate(&sessions, &users)?
+            let mut users: Vec<String> = ["router", "launch", "probe"].map(String::from).to_vec();
+            users.extend(file.nodes.iter().map(|n| n.user()));
+            Secrets::generate(&sessions, &users.iter().map(String::as_str).collect::<Vec<_>>())?
         }
     };
     for node in &file.nodes {
-        if !secrets.has(&node.name) {
-            return Err(UsageError::new("secrets", format!("no user `{}` in the credentials", node.name)).into());
+        if !secrets.has(&node.user()) {
+            return Err(UsageError::new("secrets", format!("no user `{}` in the credentials", node.user())).into());
         }
     }
     let tls_wanted = file.tls || cli.connect.as_deref().is_some_and(|e| e.starts_with("tls/"));
@@ -257,8 +257,8 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let session = zenoh::open(own.build()?).await.map_err(|e| anyhow!("{e}")).context("connecting the launcher")?;
     let keys = Keys::new(&file.ns).map_err(|e| anyhow!("{e}"))?;
     let alive =
-        session.liveliness().declare_subscriber(keys.alive_all()).history(true).await.map_err(|e| anyhow!("{e}"))?;
-    let beats = session.declare_subscriber(keys.heartbeat_all()).await.map_err(|e| anyhow!("{e}"))?;
+        session.liveliness().declare_subscriber(keys.alive_fleet()).history(true).await.map_err(|e| anyhow!("{e}"))?;
+    let beats = session.declare_subscriber(keys.heartbeat_fleet()).await.map_err(|e| anyhow!("{e}"))?;
 
     let (exit_tx, mut exit_rx) = mpsc::unbounded_channel::<Exit>();
     let stopping = Arc::new(AtomicBool::new(false));
@@ -281,7 +281,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             common.push(("listen".into(), format!("{scheme}/127.0.0.1:0")));
         }
         if let Some(auth) = &auth {
-            common.push(("zenoh-config".into(), auth.session_file(&node.name)?.display().to_string()));
+            common.push(("zenoh-config".into(), auth.session_file(&node.user())?.display().to_string()));
         }
         let ctx = Supervisor {
             node,
@@ -309,17 +309,17 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         tokio::select! {
             sample = alive.recv_async() => {
                 let Ok(sample) = sample else { break Err("the launcher's session closed") };
-                if let Some(node) = keys.node_of(sample.key_expr().as_str()) {
+                if let Some(node) = keys.fleet_node_of(sample.key_expr().as_str()) {
                     match sample.kind() {
                         SampleKind::Put => {
-                            if up.insert(node.to_string()) && up.len() == file.nodes.len() {
+                            if up.insert(node.clone()) && up.len() == file.nodes.len() {
                                 eprintln!("[launch] all {} nodes alive", up.len());
                                 all_up_once = true;
                             }
                         }
                         SampleKind::Delete => {
                             eprintln!("[launch] {node} lost its liveliness token");
-                            up.remove(node);
+                            up.remove(&node);
                         }
                     }
                 }
@@ -327,8 +327,11 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
             sample = beats.recv_async() => {
                 let Ok(sample) = sample else { break Err("the launcher's session closed") };
                 // Heartbeats are the launcher's own input: anything else on the key is ignored.
-                if let Ok(beat) = decode::<Heartbeat>(&sample.payload().to_bytes()) {
-                    if keys.node_of_heartbeat(sample.key_expr().as_str()) == Some(beat.node.as_str()) {
+                if let Ok(mut beat) = decode::<Heartbeat>(&sample.payload().to_bytes()) {
+                    // A fleet robot's node says `plant`; the launcher knows it as `robot/<i>/plant`.
+                    let named = keys.fleet_node_of_heartbeat(sample.key_expr().as_str());
+                    if let Some(name) = named.filter(|n| n.rsplit('/').next() == Some(beat.node.as_str())) {
+                        beat.node = name;
                         let pid = pids.get(&beat.node).copied();
                         watch.beat(origin.elapsed().as_secs_f64(), &beat, pid);
                     }

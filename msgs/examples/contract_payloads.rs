@@ -36,6 +36,7 @@ fn main() {
             control_names: vec!["force".into()],
             u_max: Some(vec![30.0]),
             region: Some(vec![2.4, 0.5, 5.0, 5.0]),
+            robot: None,
         },
     );
     show(

@@ -37,6 +37,21 @@ impl Keys {
         Ok(Self { root: format!("timeless/{ns}") })
     }
 
+    /// The keys of robot `robot` of this namespace's fleet, `timeless/<ns>/robot/<robot>/…`:
+    /// its plant, perception and controller live there; the learner stays at the namespace.
+    pub fn robot(&self, robot: u64) -> Self {
+        Self { root: format!("{}/robot/{robot}", self.root) }
+    }
+
+    /// The launcher's and the learner's name of a node of robot `robot` (`robot/<i>/<node>`),
+    /// or the plain name for the single robot of a stack without a fleet.
+    pub fn robot_node(robot: Option<u64>, node: &str) -> String {
+        match robot {
+            Some(i) => format!("robot/{i}/{node}"),
+            None => node.to_string(),
+        }
+    }
+
     fn key(&self, suffix: &str) -> String {
         format!("{}/{suffix}", self.root)
     }
@@ -101,9 +116,18 @@ impl Keys {
     pub fn heartbeat_all(&self) -> String {
         self.key("heartbeat/*")
     }
+    /// Every heartbeat of the namespace and of its fleet's robots.
+    pub fn heartbeat_fleet(&self) -> String {
+        self.key("**/heartbeat/*")
+    }
     /// The node name of a heartbeat key of this namespace.
     pub fn node_of_heartbeat<'a>(&self, key: &'a str) -> Option<&'a str> {
         key.strip_prefix(&self.root)?.strip_prefix("/heartbeat/")
+    }
+    /// The node name of a heartbeat key of this namespace or of one of its robots
+    /// (`robot/<i>/<node>`, as [`Self::robot_node`] names it).
+    pub fn fleet_node_of_heartbeat(&self, key: &str) -> Option<String> {
+        self.fleet_node(key, "heartbeat")
     }
     /// A node's liveliness token.
     pub fn alive(&self, node: &str) -> String {
@@ -112,6 +136,26 @@ impl Keys {
     /// Every liveliness token of the namespace.
     pub fn alive_all(&self) -> String {
         self.key("alive/*")
+    }
+    /// Every liveliness token of the namespace and of its fleet's robots.
+    pub fn alive_fleet(&self) -> String {
+        self.key("**/alive/*")
+    }
+    /// The node name of a liveliness key of this namespace or of one of its robots.
+    pub fn fleet_node_of(&self, alive_key: &str) -> Option<String> {
+        self.fleet_node(alive_key, "alive")
+    }
+    fn fleet_node(&self, key: &str, kind: &str) -> Option<String> {
+        let rest = key.strip_prefix(&self.root)?.strip_prefix('/')?;
+        let (robot, rest) = match rest.strip_prefix("robot/") {
+            Some(r) => {
+                let (i, rest) = r.split_once('/')?;
+                (Some(i.parse::<u64>().ok()?), rest)
+            }
+            None => (None, rest),
+        };
+        let node = rest.strip_prefix(kind)?.strip_prefix('/')?;
+        (!node.is_empty() && !node.contains('/')).then(|| Self::robot_node(robot, node))
     }
     /// Everything in the namespace.
     pub fn all(&self) -> String {

@@ -410,6 +410,10 @@ pub struct PlantSpec {
     /// The operating region |x_i − x*_i| ≤ region_i (n) where the task lives; a state outside
     /// it has failed (the pole fell). Learners fit local models inside it. `None`: everywhere.
     pub region: Option<Vec<f64>>,
+    /// The robot of a fleet this plant is (its keys live under timeless/<ns>/robot/<i>/);
+    /// `None` for a stack's one robot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<u64>,
 }
 message!(PlantSpec, |self| {
     let (n, m) = (self.n, self.m);

@@ -137,6 +137,14 @@ fn key_expressions_live_under_one_namespace() {
     assert_eq!(keys.node_of(&keys.alive("learner")), Some("learner"));
     assert_eq!(keys.node_of("timeless/other/alive/learner"), None);
     assert_eq!(keys.node_of_heartbeat(&keys.heartbeat("plant")), Some("plant"));
+    let robot = keys.robot(3);
+    assert_eq!(robot.obs(), "timeless/lab/run1/robot/3/perception/obs");
+    assert_eq!(keys.fleet_node_of(&robot.alive("plant")).as_deref(), Some("robot/3/plant"));
+    assert_eq!(keys.fleet_node_of(&keys.alive("learner")).as_deref(), Some("learner"));
+    assert_eq!(keys.fleet_node_of_heartbeat(&robot.heartbeat("controller")).as_deref(), Some("robot/3/controller"));
+    for bad in ["timeless/lab/run1/robot/x/alive/plant", "timeless/lab/run1/robot/3/alive/a/b", "timeless/other/alive/p"] {
+        assert_eq!(keys.fleet_node_of(bad), None, "{bad}");
+    }
     for bad in ["", "/a", "a/", "a//b", "a*", "a b", "$x"] {
         assert!(Keys::new(bad).is_err(), "{bad:?} accepted");
     }

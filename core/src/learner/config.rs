@@ -289,6 +289,17 @@ impl LearnerConfig {
         }
     }
 
+    /// The learner of a fleet of `robots`: each update learns from `robots` episodes, so it
+    /// does the policy-learning work of that many single-robot episodes (`policy_steps` per
+    /// robot episode) and its learning rate decays with robot episodes, not with updates.
+    /// A fleet of one is the single robot's learner.
+    pub fn for_fleet(mut self, robots: u64) -> Self {
+        let robots = robots.max(1);
+        self.policy_steps *= robots as usize;
+        self.lr_decay_episodes /= robots as f64;
+        self
+    }
+
     /// Checks every field, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
         IntervalDistribution::new(self.intervals.kind, self.intervals.dt, self.intervals.err)?;

@@ -115,6 +115,7 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
                 mode,
                 zenoh_config: None,
                 ns: NS.into(),
+                robot: None,
                 clock: ClockArg::Wall,
                 nice: None,
                 rt_priority: None,

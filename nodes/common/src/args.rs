@@ -43,6 +43,11 @@ pub struct CommonArgs {
     /// Namespace: every key lives under timeless/<ns>/.
     #[arg(long, default_value = "default")]
     pub ns: String,
+    /// This node belongs to robot <ROBOT> of the namespace's fleet: its keys live under
+    /// timeless/<ns>/robot/<ROBOT>/ (the learner's policy stays at timeless/<ns>/), and its random
+    /// streams (x0, intervals, exploration) are that robot's. Unset: the stack's one robot.
+    #[arg(long)]
+    pub robot: Option<u64>,
     /// Clock: `wall` (real time) or `sim` (the plant is the clock, lockstep).
     #[arg(long, value_enum, default_value = "wall")]
     pub clock: ClockArg,

@@ -72,6 +72,8 @@ pub struct Shell<I: Send + 'static> {
     pub name: String,
     /// Key expressions of the namespace.
     pub keys: Keys,
+    /// The namespace's keys (the learner's, where a robot's node finds the shared policy).
+    pub stack_keys: Keys,
     /// The stack's clock.
     pub clock: ClockMode,
     session: Session,
@@ -144,7 +146,11 @@ fn decode_or_count<T: DeserializeOwned + Message>(what: &str, bytes: &[u8], malf
 impl<I: Send + 'static> Shell<I> {
     /// Opens the node's session. Declare subscriptions, queryables and publishers, then `run`.
     pub fn open(name: &str, args: &CommonArgs) -> Result<Self> {
-        let keys = Keys::new(&args.ns).map_err(|e| crate::UsageError::new("ns", e.to_string()))?;
+        let stack_keys = Keys::new(&args.ns).map_err(|e| crate::UsageError::new("ns", e.to_string()))?;
+        let keys = match args.robot {
+            Some(robot) => stack_keys.robot(robot),
+            None => stack_keys.clone(),
+        };
         if let Some(nice) = args.nice {
             set_niceness(nice);
         }
@@ -156,6 +162,7 @@ impl<I: Send + 'static> Shell<I> {
         Ok(Self {
             name: name.to_string(),
             keys,
+            stack_keys,
             clock: args.clock.into(),
             session,
             tx,
@@ -190,7 +197,7 @@ impl<I: Send + 'static> Shell<I> {
     }
 
     /// Delivers every decodable message on `key` to the machine as `wrap(msg)`; counts the rest.
-    pub fn subscribe<T>(&mut self, key: &str, wrap: fn(T) -> I) -> Result<()>
+    pub fn subscribe<T>(&mut self, key: &str, wrap: impl Fn(T) -> I + Send + Sync + 'static) -> Result<()>
     where
         T: DeserializeOwned + Message + Send + 'static,
     {
@@ -261,10 +268,16 @@ impl<I: Send + 'static> Shell<I> {
     /// Declares a publisher once.
     pub fn publisher(&mut self, key: &str, lane: Lane) -> Result<PubId> {
         let builder = self.session.declare_publisher(key.to_string());
+        // Wall clock: a message that cannot go out now is dropped, as a robot's would be, so a
+        // slow reader never stalls the control loop. Sim time: every message is part of the
+        // deterministic record, and lockstep already waits, so the sender waits too (a fleet's
+        // twelve processes on two cores lost observations to the learner otherwise).
+        let congestion = match self.clock {
+            ClockMode::WallClock => CongestionControl::Drop,
+            ClockMode::SimTime => CongestionControl::Block,
+        };
         let builder = match lane {
-            Lane::Control => {
-                builder.express(true).priority(Priority::DataHigh).congestion_control(CongestionControl::Drop)
-            }
+            Lane::Control => builder.express(true).priority(Priority::DataHigh).congestion_control(congestion),
             Lane::Bulk => builder,
         };
         let publisher = builder.wait().map_err(|e| anyhow!("{e}")).with_context(|| format!("declaring {key}"))?;
@@ -278,12 +291,12 @@ impl<I: Send + 'static> Shell<I> {
         let sub = self
             .session
             .liveliness()
-            .declare_subscriber(self.keys.alive_all())
+            .declare_subscriber(self.keys.alive_fleet())
             .history(true)
             .callback(move |sample| {
-                if let Some(node) = keys.node_of(sample.key_expr().as_str()) {
+                if let Some(node) = keys.fleet_node_of(sample.key_expr().as_str()) {
                     if node != me {
-                        let _ = tx.send(Queued::Peer(node.to_string(), sample.kind() == SampleKind::Put));
+                        let _ = tx.send(Queued::Peer(node, sample.kind() == SampleKind::Put));
                     }
                 }
             })
@@ -335,20 +348,25 @@ impl<I: Send + 'static> Shell<I> {
 
     /// Asks the plant for its specification (waiting for it to start, up to 2.5 minutes).
     pub fn plant_spec(&self) -> Result<timeless_msgs::PlantSpec> {
-        let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
-        self.query(&self.keys.spec(), &req, Duration::from_secs(150))
+        self.plant_spec_at(&self.keys)
     }
 
-    /// Asks perception for its specification (its interval distribution).
-    pub fn perception_spec(&self) -> Result<timeless_msgs::PerceptionSpec> {
+    /// Asks the plant under `keys` (a fleet robot's) for its specification.
+    pub fn plant_spec_at(&self, keys: &Keys) -> Result<timeless_msgs::PlantSpec> {
         let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
-        self.query(&self.keys.perception_spec(), &req, Duration::from_secs(150))
+        self.query(&keys.spec(), &req, Duration::from_secs(150))
     }
 
-    /// Asks the controller for its specification.
-    pub fn controller_spec(&self) -> Result<timeless_msgs::ControllerSpec> {
+    /// Asks perception under `keys` for its specification (its interval distribution).
+    pub fn perception_spec_at(&self, keys: &Keys) -> Result<timeless_msgs::PerceptionSpec> {
         let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
-        self.query(&self.keys.controller_spec(), &req, Duration::from_secs(150))
+        self.query(&keys.perception_spec(), &req, Duration::from_secs(150))
+    }
+
+    /// Asks the controller under `keys` for its specification.
+    pub fn controller_spec_at(&self, keys: &Keys) -> Result<timeless_msgs::ControllerSpec> {
+        let req = timeless_msgs::EpisodeRequest { header: Header::new(0, 0.0), episode: 0 };
+        self.query(&keys.controller_spec(), &req, Duration::from_secs(150))
     }
 
     /// Runs `machine` until it finishes, SIGINT or SIGTERM; `route` turns its outputs into I/O

@@ -194,6 +194,7 @@ pub fn spec_from_task(
         control_names: task.control_names.clone(),
         u_max: task.u_max.clone(),
         region: task.region.clone(),
+        robot: None,
     }
 }
 

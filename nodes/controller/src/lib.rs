@@ -49,11 +49,13 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     }
     let mut shell = Shell::open("controller", &config.common)?;
     let spec = shell.plant_spec()?;
-    let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, config.seed, config.watchdog * spec.dt)
+    let seed = timeless_core::seeds::robot_seed(config.seed, config.common.robot.unwrap_or(0));
+    let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, seed, config.watchdog * spec.dt)
         .with_safe_command(&spec.u_star)
         .with_compensation(config.compensate == Compensate::Model);
     let keys = shell.keys.clone();
-    shell.subscribe::<PolicyMsg>(&keys.policy(), ControllerIn::Policy)?;
+    // A fleet's robots all follow the one learner's policy, at the namespace.
+    shell.subscribe::<PolicyMsg>(&shell.stack_keys.policy(), ControllerIn::Policy)?;
     shell.subscribe::<EpisodeEvent>(&keys.episode(), ControllerIn::Episode)?;
     shell.subscribe::<Observation>(&keys.obs(), ControllerIn::Obs)?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.controller_spec(), |_, q| ControllerIn::Spec(q))?;

@@ -61,6 +61,9 @@ pub struct EpisodeRow {
     pub collect_seconds: f64,
     /// Attempts this episode needed (1 unless it was retried).
     pub attempts: u64,
+    /// Wall seconds from the first episode's Start to this episode's evaluation.
+    #[serde(default)]
+    pub wall_seconds: Option<f64>,
 }
 
 /// Everything but the buffer: enough, with the buffer, to continue bit for bit.

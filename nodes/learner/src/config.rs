@@ -30,6 +30,12 @@ pub struct LearnerNodeConfig {
     /// Nodes to wait for before the first episode (the control path is always waited for).
     #[arg(long, value_delimiter = ',', default_value = "plant,perception,controller")]
     pub wait_for: Vec<String>,
+    /// Learn from a fleet of this many robots (their nodes under timeless/<ns>/robot/<i>/, started
+    /// with --robot i): every episode runs on all of them, one update learns from all their
+    /// samples, with the policy-learning work of that many single-robot episodes (core's
+    /// `LearnerConfig::for_fleet`). Unset: the stack's one robot.
+    #[arg(long)]
+    pub robots: Option<u64>,
     /// Retry the episode in flight after this many seconds without progress.
     #[arg(long, default_value_t = 3.0)]
     pub retry_after: f64,
@@ -43,6 +49,9 @@ impl LearnerNodeConfig {
     pub fn validate(&self) -> Result<(), UsageError> {
         if self.episodes == 0 {
             return Err(UsageError::new("episodes", "must be at least 1"));
+        }
+        if self.robots.is_some_and(|r| !(1..=64).contains(&r)) {
+            return Err(UsageError::new("robots", format!("{} (a fleet has 1 to 64 robots)", self.robots.unwrap_or(0))));
         }
         if !(self.retry_after.is_finite() && self.retry_after > 0.0) {
             return Err(UsageError::new("retry-after", format!("{} (must be > 0)", self.retry_after)));

@@ -17,7 +17,7 @@ pub use checkpoint::{Checkpoint, EpisodeRow, State};
 pub use config::LearnerNodeConfig;
 pub use machine::{transitions, Completed, LearnerIn, LearnerMachine, LearnerOut, MAX_ATTEMPTS, NEEDED};
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerConfig};
 use timeless_msgs::{Command, EpisodeEvent, Eval, Observation};
@@ -36,11 +36,28 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     // Training an episode legitimately takes long: the launcher judges the learner by its
     // heartbeat, not by how long one event takes.
     shell.max_busy(None);
-    let spec = shell.plant_spec()?;
+    // A fleet's robots: robot 0 declares the task (and evaluates); every robot must agree on
+    // its shape and say which robot it is.
+    let robot_keys: Vec<timeless_msgs::Keys> = match config.robots {
+        None => vec![shell.keys.clone()],
+        Some(robots) => (0..robots).map(|i| shell.keys.robot(i)).collect(),
+    };
+    let spec = shell.plant_spec_at(&robot_keys[0])?;
+    if let Some(robots) = config.robots {
+        for (i, keys) in robot_keys.iter().enumerate() {
+            let other = if i == 0 { spec.clone() } else { shell.plant_spec_at(keys)? };
+            if other.robot != Some(i as u64) || (other.n, other.m) != (spec.n, spec.m) {
+                bail!(
+                    "fleet of {robots}: the plant at {} declares robot {:?} with (n, m) = ({}, {}); expected robot {i} with ({}, {}) (start it with --robot {i})",
+                    keys.spec(), other.robot, other.n, other.m, spec.n, spec.m
+                );
+            }
+        }
+    }
     let task = wire::task_from_spec(&spec).context("the plant's spec")?;
     // Recorded in results.json; the learner itself only plans with the nominal dt.
-    let perception = shell.perception_spec()?;
-    let controller = shell.controller_spec()?;
+    let perception = shell.perception_spec_at(&robot_keys[0])?;
+    let controller = shell.controller_spec_at(&robot_keys[0])?;
     tracing::info!(
         simulator = spec.simulator,
         n = spec.n,
@@ -54,6 +71,8 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     let mut core_config = LearnerConfig::new(config.method, IntervalDistribution::consistent(spec.dt)?);
     core_config.seed = config.seed;
     config.learner.apply(&mut core_config)?;
+    // After the flags: they set the single-robot budget the fleet multiplies.
+    let core_config = core_config.for_fleet(config.robots.unwrap_or(1));
     let mut learner = Learner::new(core_config, task)?;
     let checkpoint = Checkpoint::new(&config.out);
     let mut state = State {
@@ -78,24 +97,46 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     std::fs::create_dir_all(&config.out).with_context(|| format!("creating {}", config.out.display()))?;
     let mut machine =
         LearnerMachine::new(learner, shell.clock, config.episodes, state.version, config.retry_after, attempt_base());
+    if let Some(robots) = config.robots {
+        machine = machine.with_fleet(robots);
+    }
     machine.also_wait_for(&config.wait_for);
     let keys = shell.keys.clone();
-    shell.subscribe::<Observation>(&keys.obs(), LearnerIn::Obs)?;
-    shell.subscribe::<Command>(&keys.cmd(), LearnerIn::Cmd)?;
-    shell.subscribe::<EpisodeEvent>(&keys.episode(), LearnerIn::Episode)?;
-    shell.subscribe::<Eval>(&keys.eval(), LearnerIn::Eval)?;
+    match config.robots {
+        None => {
+            shell.subscribe::<Observation>(&keys.obs(), LearnerIn::Obs)?;
+            shell.subscribe::<Command>(&keys.cmd(), LearnerIn::Cmd)?;
+            shell.subscribe::<EpisodeEvent>(&keys.episode(), LearnerIn::Episode)?;
+        }
+        Some(_) => {
+            for (i, robot) in robot_keys.iter().enumerate() {
+                let i = i as u64;
+                shell.subscribe::<Observation>(&robot.obs(), move |o| LearnerIn::Robot(i, Box::new(LearnerIn::Obs(o))))?;
+                shell.subscribe::<Command>(&robot.cmd(), move |c| LearnerIn::Robot(i, Box::new(LearnerIn::Cmd(c))))?;
+                shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| {
+                    LearnerIn::Robot(i, Box::new(LearnerIn::Episode(e)))
+                })?;
+            }
+        }
+    }
+    shell.subscribe::<Eval>(&robot_keys[0].eval(), LearnerIn::Eval)?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.position(), |_, q| LearnerIn::Position(q))?;
     shell.watch_peers()?;
     // The same lane as the Start that names it: one priority queue, so the policy is never
     // overtaken by its Start (a controller would reject the episode's observations).
     let policy = shell.publisher(&keys.policy(), Lane::Control)?;
-    let episode = shell.publisher(&keys.episode(), Lane::Control)?;
+    let episodes =
+        robot_keys.iter().map(|k| shell.publisher(&k.episode(), Lane::Control)).collect::<Result<Vec<_>>>()?;
     let report = shell.publisher(&keys.report(), Lane::Bulk)?;
     println!("{}", report::HEADER);
     shell.run(&mut machine, |out, io| {
         match out {
             LearnerOut::Policy(p) => io.publish(policy, &p),
-            LearnerOut::Episode(e) => io.publish(episode, &e),
+            LearnerOut::Episode(e) => {
+                for &episode in &episodes {
+                    io.publish(episode, &e);
+                }
+            }
             LearnerOut::Position(q, pos) => io.reply(q, &pos),
             LearnerOut::Report(r) => io.publish(report, &r),
             LearnerOut::Completed(done) => {

@@ -31,6 +31,9 @@ pub enum LearnerIn {
     Eval(Eval),
     /// A `learner/position` query.
     Position(QueryId),
+    /// An observation, command or episode event of fleet robot `i` (the plain variants are
+    /// robot 0's, the only robot of a stack without a fleet).
+    Robot(u64, Box<LearnerIn>),
 }
 
 /// An episode done: what the checkpoint, eval.csv and results.json need.
@@ -53,7 +56,7 @@ pub struct Completed {
 pub enum LearnerOut {
     /// `learner/policy`.
     Policy(PolicyMsg),
-    /// `episode` Start or Shutdown.
+    /// `episode` Start or Shutdown, to every robot.
     Episode(EpisodeEvent),
     /// The reply to a position query.
     Position(QueryId, RunPosition),
@@ -73,6 +76,15 @@ struct Collection {
     last_progress: f64,
     /// Wall clock: after End, commands still in flight get this long.
     grace_until: Option<f64>,
+    /// Wall clock: the grace has passed; train on what arrived.
+    graced: bool,
+}
+
+impl Collection {
+    /// Perception's End and every sample it counted (with its command) are in.
+    fn all_in(&self) -> bool {
+        self.samples.is_some_and(|s| (self.obs.len() as u64) >= s && self.obs.keys().all(|k| self.cmds.contains_key(k)))
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,7 +95,7 @@ enum Phase {
     Done,
 }
 
-/// The nodes an episode needs.
+/// The nodes an episode needs, of each robot.
 pub const NEEDED: [&str; 3] = ["plant", "perception", "controller"];
 /// Wall clock: how long after End commands may still arrive.
 const COMMAND_GRACE: f64 = 0.2;
@@ -106,7 +118,14 @@ pub struct LearnerMachine {
     phase: Phase,
     up: BTreeSet<String>,
     interrupted: bool,
-    collection: Collection,
+    /// The fleet's size (`None`: one robot, nodes named without `robot/<i>/`).
+    robots: Option<u64>,
+    /// Every robot's needed nodes, as their liveliness names them.
+    needed: Vec<String>,
+    /// One collection per robot, merged in robot order.
+    collections: Vec<Collection>,
+    /// When the first episode started (for each row's wall_seconds).
+    first_start: Option<f64>,
     train_seconds: f64,
     pending: Option<(EpisodeRow, Vec<Transition>)>,
     first_wait: Vec<String>,
@@ -140,7 +159,10 @@ impl LearnerMachine {
             phase: Phase::WaitingForNodes,
             up: BTreeSet::new(),
             interrupted: false,
-            collection: Collection::default(),
+            robots: None,
+            needed: NEEDED.iter().map(|n| n.to_string()).collect(),
+            collections: vec![Collection::default()],
+            first_start: None,
             train_seconds: 0.0,
             pending: None,
             first_wait: Vec::new(),
@@ -148,6 +170,22 @@ impl LearnerMachine {
             rejections: Rejections::default(),
             failure: None,
         }
+    }
+
+    /// Learns from a fleet of `robots`: it waits for each robot's nodes, starts every episode on
+    /// all of them, and trains once on all of their samples.
+    pub fn with_fleet(mut self, robots: u64) -> Self {
+        self.robots = Some(robots);
+        self.needed = (0..robots)
+            .flat_map(|i| NEEDED.iter().map(move |n| timeless_msgs::Keys::robot_node(Some(i), n)))
+            .collect();
+        self.collections = (0..robots).map(|_| Collection::default()).collect();
+        self
+    }
+
+    /// The name of robot 0's plant (the one that evaluates).
+    fn evaluating_plant(&self) -> String {
+        timeless_msgs::Keys::robot_node(self.robots.map(|_| 0), "plant")
     }
 
     /// The learner inside (for the checkpoint).
@@ -171,12 +209,12 @@ impl LearnerMachine {
     }
 
     fn all_up(&self) -> bool {
-        NEEDED.iter().all(|n| self.up.contains(*n))
+        self.needed.iter().all(|n| self.up.contains(n))
     }
 
     /// Waits, before the first episode, also for these nodes (e.g. viz, so it records everything).
     pub fn also_wait_for(&mut self, nodes: &[String]) {
-        self.first_wait = nodes.iter().filter(|n| !NEEDED.contains(&n.as_str())).cloned().collect();
+        self.first_wait = nodes.iter().filter(|n| !self.needed.contains(n)).cloned().collect();
     }
 
     fn ready_to_start(&self) -> bool {
@@ -210,12 +248,23 @@ impl LearnerMachine {
             policy_version: self.version,
             samples: 0,
         }));
-        self.collection = Collection { started_at: now, last_progress: now, ..Default::default() };
+        self.first_start.get_or_insert(now);
+        let fresh = || Collection { started_at: now, last_progress: now, ..Default::default() };
+        self.collections = self.collections.iter().map(|_| fresh()).collect();
         self.interrupted = false;
         self.phase = Phase::Collecting;
     }
 
     fn retry(&mut self, now: f64, why: &str, out: &mut Vec<LearnerOut>) {
+        if self.phase == Phase::Collecting {
+            // Where each robot's collection stood: which robot, or which of its nodes, stalled.
+            let stood: Vec<String> = self
+                .collections
+                .iter()
+                .map(|c| format!("{} obs, {} cmds, End {:?}", c.obs.len(), c.cmds.len(), c.samples))
+                .collect();
+            tracing::warn!(episode = self.episode, "collected so far, per robot: {}", stood.join("; "));
+        }
         tracing::warn!(episode = self.episode, attempt = self.attempts, "{why}: retrying the episode");
         self.begin(now, out);
     }
@@ -237,34 +286,39 @@ impl LearnerMachine {
         self.phase == Phase::Collecting && episode == self.episode && attempt == self.attempt
     }
 
-    /// Trains on the attempt once perception's End and every sample it counted are in. On the
-    /// wall clock, once the grace after End has passed, it takes what arrived (a message lost
-    /// in transport is a sample lost, as on a robot); in sim time it waits, and a loss ends in
-    /// a retry.
-    fn complete_if_ready(&mut self, now: f64, waited: bool, out: &mut Vec<LearnerOut>) {
-        let c = &self.collection;
-        let Some(samples) = c.samples else { return };
-        let all_in = (c.obs.len() as u64) >= samples && c.obs.keys().all(|k| c.cmds.contains_key(k));
-        if !(all_in || (waited && self.clock == ClockMode::WallClock)) {
+    /// Trains on the attempt once every robot's End and every sample it counted are in. On
+    /// the wall clock, once the grace after a robot's End has passed, it takes what arrived (a
+    /// message lost in transport is a sample lost, as on a robot); in sim time it waits, and a
+    /// loss ends in a retry.
+    fn complete_if_ready(&mut self, now: f64, out: &mut Vec<LearnerOut>) {
+        let wall = self.clock == ClockMode::WallClock;
+        if !self.collections.iter().all(|c| c.samples.is_some() && (c.all_in() || (c.graced && wall))) {
             return;
         }
-        if c.obs.len() < 2 {
+        if self.collections.iter().any(|c| c.obs.len() < 2) {
             return self.retry(now, "fewer than two observations arrived", out);
         }
-        if !all_in {
-            let missing = c.obs.keys().filter(|k| !c.cmds.contains_key(k)).count();
-            tracing::warn!(
-                episode = self.episode,
-                "{} of {samples} observations and {missing} of their commands never arrived; training on the rest",
-                samples.saturating_sub(c.obs.len() as u64)
-            );
-        }
-        let samples = c.obs.len() as u64;
         let config = self.learner.config();
-        let obs: Vec<&Observation> = c.obs.values().collect();
-        let transitions = transitions(&obs, &c.cmds, config.method, config.derivatives);
-        let hs: Vec<f64> = obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered).collect();
+        let (mut transitions, mut hs, mut samples) = (Vec::new(), Vec::new(), 0u64);
+        for (robot, c) in self.collections.iter().enumerate() {
+            if !c.all_in() {
+                let missing = c.obs.keys().filter(|k| !c.cmds.contains_key(k)).count();
+                tracing::warn!(
+                    episode = self.episode,
+                    robot,
+                    "{} of {} observations and {missing} of their commands never arrived; training on the rest",
+                    c.samples.unwrap_or(0).saturating_sub(c.obs.len() as u64),
+                    c.samples.unwrap_or(0),
+                );
+            }
+            samples += c.obs.len() as u64;
+            let obs: Vec<&Observation> = c.obs.values().collect();
+            transitions.extend(machine_transitions(&obs, &c.cmds, config.method, config.derivatives));
+            hs.extend(obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered));
+        }
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
+        let started_at = self.collections[0].started_at;
+        let ended_at = self.collections.iter().map(|c| c.ended_at).fold(started_at, f64::max);
         let row = EpisodeRow {
             episode: self.episode,
             eval_cost: f64::NAN,
@@ -279,8 +333,9 @@ impl LearnerMachine {
             interval_min: if hs.is_empty() { 0.0 } else { lo },
             interval_mean: hs.iter().sum::<f64>() / hs.len().max(1) as f64,
             interval_max: hi,
-            collect_seconds: c.ended_at - c.started_at,
+            collect_seconds: ended_at - started_at,
             attempts: self.attempts,
+            wall_seconds: None,
         };
         let model_error = self.learner.prediction_error(&transitions);
         let trained = self.learner.observe(transitions.clone()).and_then(|()| self.learner.train());
@@ -307,11 +362,80 @@ impl LearnerMachine {
         self.phase = Phase::WaitingEval { last_publish: now };
     }
 
+    /// The latest progress of any robot's collection.
+    fn last_progress(&self) -> f64 {
+        self.collections.iter().map(|c| c.last_progress).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// An input of robot `robot` (0 for a stack's one robot).
+    fn input(&mut self, now: f64, robot: usize, input: LearnerIn, out: &mut Vec<LearnerOut>) {
+        let wall = self.clock == ClockMode::WallClock;
+        let known = robot < self.collections.len();
+        match input {
+            LearnerIn::Robot(i, inner) if robot == 0 && !matches!(*inner, LearnerIn::Robot(..)) => {
+                self.input(now, i as usize, *inner, out)
+            }
+            LearnerIn::Robot(i, _) => self.rejections.reject("input", format_args!("robot {i} nested")),
+            LearnerIn::Obs(_) | LearnerIn::Cmd(_) | LearnerIn::Episode(_) if !known => {
+                self.rejections.reject("input", format_args!("robot {robot} is not in the fleet"))
+            }
+            LearnerIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => self
+                .rejections
+                .reject("observation", format_args!("dimensions ({}, {})", o.x.len(), o.u_applied.len())),
+            LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.u.len() != self.dims().1 => {
+                self.rejections.reject("command", format_args!("{} entries", c.u.len()))
+            }
+            LearnerIn::Obs(o) if self.current(o.episode, o.attempt) => {
+                let c = &mut self.collections[robot];
+                c.obs.entry(o.header.seq).or_insert(o);
+                c.last_progress = now;
+                self.complete_if_ready(now, out);
+            }
+            LearnerIn::Cmd(cmd) if self.current(cmd.episode, cmd.attempt) && cmd.obs_seq.is_some() => {
+                let c = &mut self.collections[robot];
+                c.cmds.entry(cmd.obs_seq.expect("checked")).or_insert(cmd);
+                c.last_progress = now;
+                self.complete_if_ready(now, out);
+            }
+            LearnerIn::Episode(e) if e.kind == EpisodeKind::End && self.current(e.episode, e.attempt) => {
+                let c = &mut self.collections[robot];
+                if c.samples.is_none() {
+                    c.samples = Some(e.samples);
+                    c.ended_at = now;
+                    c.last_progress = now;
+                    if wall {
+                        c.grace_until = Some(now + COMMAND_GRACE);
+                    }
+                }
+                self.complete_if_ready(now, out);
+            }
+            LearnerIn::Episode(e) if e.kind == EpisodeKind::End => {
+                self.rejections.reject("End", format_args!("episode {} attempt {}", e.episode, e.attempt))
+            }
+            LearnerIn::Episode(_) => {} // our own Start and Shutdown come back
+            LearnerIn::Eval(e) => self.evaluated(now, e, out),
+            LearnerIn::Position(q) => {
+                let header = self.header(0.0);
+                let pos =
+                    RunPosition { header, episode: self.episode, attempt: self.attempt, policy_version: self.version };
+                out.push(LearnerOut::Position(q, pos));
+            }
+            LearnerIn::Obs(o) => {
+                self.rejections.reject("observation", format_args!("episode {} attempt {}", o.episode, o.attempt))
+            }
+            LearnerIn::Cmd(c) if c.obs_seq.is_none() => {} // the watchdog's safe command: no sample
+            LearnerIn::Cmd(c) => {
+                self.rejections.reject("command", format_args!("episode {} attempt {}", c.episode, c.attempt))
+            }
+        }
+    }
+
     fn evaluated(&mut self, now: f64, eval: Eval, out: &mut Vec<LearnerOut>) {
         if !matches!(self.phase, Phase::WaitingEval { .. }) || eval.policy_version != self.version {
             return; // an evaluation another learner incarnation asked for, or a re-send
         }
         let Some((mut row, transitions)) = self.pending.take() else { return };
+        row.wall_seconds = self.first_start.map(|t| now - t);
         row.eval_cost = eval.eval_cost;
         row.reference = eval.reference_cost.unwrap_or(f64::NAN);
         row.max_deviation = eval.max_deviation;
@@ -339,6 +463,8 @@ impl LearnerMachine {
         self.begin(now, out);
     }
 }
+
+use transitions as machine_transitions;
 
 /// Consecutive observations (and the commands that answered them) as transitions, by core's
 /// one construction.
@@ -374,7 +500,7 @@ impl Machine for LearnerMachine {
                 }
             }
             Event::Peer { node, up } => {
-                if !NEEDED.contains(&node.as_str()) {
+                if !self.needed.contains(&node) {
                     if self.first_wait.contains(&node) {
                         if up {
                             self.up.insert(node);
@@ -398,7 +524,7 @@ impl Machine for LearnerMachine {
                         self.retry(now, &format!("{node} is back"), out)
                     }
                     // A plant that restarted lost the evaluation it was working on: ask again.
-                    Phase::WaitingEval { .. } if up && node == "plant" => {
+                    Phase::WaitingEval { .. } if up && node == self.evaluating_plant() => {
                         self.publish_policy(out);
                         self.phase = Phase::WaitingEval { last_publish: now };
                     }
@@ -406,13 +532,16 @@ impl Machine for LearnerMachine {
                 }
             }
             Event::Tick => match self.phase {
-                Phase::Collecting if self.collection.grace_until.is_some_and(|g| now >= g) => {
+                Phase::Collecting if self.collections.iter().any(|c| c.grace_until.is_some_and(|g| now >= g)) => {
                     // Past the grace: train now on whatever arrived (never wait on it again).
-                    self.collection.grace_until = None;
-                    self.complete_if_ready(now, true, out);
+                    for c in self.collections.iter_mut().filter(|c| c.grace_until.is_some_and(|g| now >= g)) {
+                        c.grace_until = None;
+                        c.graced = true;
+                    }
+                    self.complete_if_ready(now, out);
                 }
-                Phase::Collecting if !self.interrupted && now >= self.collection.last_progress + self.retry_after => {
-                    let why = format!("no progress for {:.1} s", now - self.collection.last_progress);
+                Phase::Collecting if !self.interrupted && now >= self.last_progress() + self.retry_after => {
+                    let why = format!("no progress for {:.1} s", now - self.last_progress());
                     self.retry(now, &why, out)
                 }
                 Phase::WaitingEval { last_publish } if now >= last_publish + EVAL_RESEND => {
@@ -421,57 +550,7 @@ impl Machine for LearnerMachine {
                 }
                 _ => {}
             },
-            Event::Input(input) => match input {
-                LearnerIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => self
-                    .rejections
-                    .reject("observation", format_args!("dimensions ({}, {})", o.x.len(), o.u_applied.len())),
-                LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.u.len() != self.dims().1 => {
-                    self.rejections.reject("command", format_args!("{} entries", c.u.len()))
-                }
-                LearnerIn::Obs(o) if self.current(o.episode, o.attempt) => {
-                    self.collection.obs.entry(o.header.seq).or_insert(o);
-                    self.collection.last_progress = now;
-                    self.complete_if_ready(now, false, out);
-                }
-                LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.obs_seq.is_some() => {
-                    self.collection.cmds.entry(c.obs_seq.expect("checked")).or_insert(c);
-                    self.collection.last_progress = now;
-                    self.complete_if_ready(now, false, out);
-                }
-                LearnerIn::Episode(e) if e.kind == EpisodeKind::End && self.current(e.episode, e.attempt) => {
-                    if self.collection.samples.is_none() {
-                        self.collection.samples = Some(e.samples);
-                        self.collection.ended_at = now;
-                        self.collection.last_progress = now;
-                        if self.clock == ClockMode::WallClock {
-                            self.collection.grace_until = Some(now + COMMAND_GRACE);
-                        }
-                    }
-                    self.complete_if_ready(now, false, out);
-                }
-                LearnerIn::Episode(e) if e.kind == EpisodeKind::End => {
-                    self.rejections.reject("End", format_args!("episode {} attempt {}", e.episode, e.attempt))
-                }
-                LearnerIn::Episode(_) => {} // our own Start and Shutdown come back
-                LearnerIn::Eval(e) => self.evaluated(now, e, out),
-                LearnerIn::Position(q) => {
-                    let header = self.header(0.0);
-                    let pos = RunPosition {
-                        header,
-                        episode: self.episode,
-                        attempt: self.attempt,
-                        policy_version: self.version,
-                    };
-                    out.push(LearnerOut::Position(q, pos));
-                }
-                LearnerIn::Obs(o) => {
-                    self.rejections.reject("observation", format_args!("episode {} attempt {}", o.episode, o.attempt))
-                }
-                LearnerIn::Cmd(c) if c.obs_seq.is_none() => {} // the watchdog's safe command: no sample
-                LearnerIn::Cmd(c) => {
-                    self.rejections.reject("command", format_args!("episode {} attempt {}", c.episode, c.attempt))
-                }
-            },
+            Event::Input(input) => self.input(now, 0, input, out),
         }
     }
 
@@ -479,8 +558,9 @@ impl Machine for LearnerMachine {
         match self.phase {
             Phase::Collecting => {
                 // While a needed node is away, only its return (a Peer event) moves things on.
-                let stall = (!self.interrupted).then_some(self.collection.last_progress + self.retry_after);
-                match (self.collection.grace_until, stall) {
+                let stall = (!self.interrupted).then_some(self.last_progress() + self.retry_after);
+                let grace = self.collections.iter().filter_map(|c| c.grace_until).reduce(f64::min);
+                match (grace, stall) {
                     (Some(g), Some(s)) => Some(g.min(s)),
                     (g, s) => g.or(s),
                 }

@@ -39,11 +39,11 @@ pub struct Specs<'a> {
 pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result<()> {
     let (spec, perception) = (specs.plant, specs.perception);
     let mut csv = String::from(
-        "episode,eval_cost,reference,ratio,train_seconds,samples,interval_min,interval_mean,interval_max,collect_seconds,attempts\n",
+        "episode,eval_cost,reference,ratio,train_seconds,samples,interval_min,interval_mean,interval_max,collect_seconds,attempts,wall_seconds\n",
     );
     for r in &state.rows {
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.episode,
             r.eval_cost,
             r.reference,
@@ -54,7 +54,8 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
             r.interval_mean,
             r.interval_max,
             r.collect_seconds,
-            r.attempts
+            r.attempts,
+            r.wall_seconds.unwrap_or(f64::NAN)
         ));
     }
     write_atomic(&config.out.join("eval.csv"), csv.as_bytes())?;
@@ -80,6 +81,7 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
             derivatives: (config.learner.derivatives != timeless_core::learner::Derivatives::Exact)
                 .then(|| config.learner.derivatives.name().to_string()),
             compensate: Some(specs.controller.compensate.clone()),
+            robots: config.robots,
             episodes: state
                 .rows
                 .iter()
@@ -98,6 +100,8 @@ pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result
                     eval_sampled: None,
                     eval_sampled_se: None,
                     model_fit: r.model_fit,
+                    samples: Some(r.samples),
+                    wall_seconds: r.wall_seconds,
                 })
                 .collect(),
         }],

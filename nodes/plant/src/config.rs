@@ -36,6 +36,10 @@ pub struct PlantConfig {
     /// LQR, 20 ms for the cart-pole). Perception delivers around it.
     #[arg(long)]
     pub dt: Option<f64>,
+    /// Do not evaluate the learner's policies (a fleet's robots other than robot 0: one
+    /// evaluation per update is enough, and each costs a core).
+    #[arg(long)]
+    pub skip_eval: bool,
     /// Wall clock: rate of plant/state publications (Hz).
     #[arg(long, default_value_t = 1000.0)]
     pub state_rate: f64,

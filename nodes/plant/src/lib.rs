@@ -42,12 +42,17 @@ pub fn run(config: PlantConfig) -> Result<()> {
     config.validate()?;
     let mut shell = Shell::open("plant", &config.common)?;
     let clock = shell.clock;
-    let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, config.seed, config.state_rate);
+    // A fleet's robot draws its own initial states from the same task.
+    let x0_seed = timeless_core::seeds::robot_seed(config.seed, config.common.robot.unwrap_or(0));
+    let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, x0_seed, config.state_rate)
+        .with_robot(config.common.robot);
     let keys = shell.keys.clone();
     shell.subscribe::<EpisodeEvent>(&keys.episode(), PlantIn::Episode)?;
     shell.subscribe::<Schedule>(&keys.schedule(), PlantIn::Schedule)?;
     shell.subscribe::<Command>(&keys.cmd(), PlantIn::Cmd)?;
-    shell.subscribe::<PolicyMsg>(&keys.policy(), PlantIn::Policy)?;
+    if !config.skip_eval {
+        shell.subscribe::<PolicyMsg>(&shell.stack_keys.policy(), PlantIn::Policy)?;
+    }
     shell.subscribe::<timeless_msgs::PerceptionSpec>(&keys.perception_info(), PlantIn::Perception)?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.spec(), |_, q| PlantIn::Spec(q))?;
     let state = shell.publisher(&keys.plant_state(), Lane::Control)?;

@@ -364,6 +364,12 @@ impl PlantMachine {
         }));
     }
 
+    /// Declares, in its spec, the fleet robot this plant is.
+    pub fn with_robot(mut self, robot: Option<u64>) -> Self {
+        self.spec.robot = robot;
+        self
+    }
+
     /// The spec this plant answers with.
     pub fn spec(&self) -> &PlantSpec {
         &self.spec

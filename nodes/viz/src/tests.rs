@@ -155,6 +155,7 @@ fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
         control_names: vec!["force".into()],
         u_max: None,
         region: None,
+        robot: None,
     };
     let mut v = VizMachine::for_plant(&spec);
     let s = PlantState {
