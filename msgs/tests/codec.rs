@@ -142,7 +142,9 @@ fn key_expressions_live_under_one_namespace() {
     assert_eq!(keys.fleet_node_of(&robot.alive("plant")).as_deref(), Some("robot/3/plant"));
     assert_eq!(keys.fleet_node_of(&keys.alive("learner")).as_deref(), Some("learner"));
     assert_eq!(keys.fleet_node_of_heartbeat(&robot.heartbeat("controller")).as_deref(), Some("robot/3/controller"));
-    for bad in ["timeless/lab/run1/robot/x/alive/plant", "timeless/lab/run1/robot/3/alive/a/b", "timeless/other/alive/p"] {
+    for bad in
+        ["timeless/lab/run1/robot/x/alive/plant", "timeless/lab/run1/robot/3/alive/a/b", "timeless/other/alive/p"]
+    {
         assert_eq!(keys.fleet_node_of(bad), None, "{bad}");
     }
     for bad in ["", "/a", "a/", "a//b", "a*", "a b", "$x"] {

@@ -111,7 +111,9 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
         Some(_) => {
             for (i, robot) in robot_keys.iter().enumerate() {
                 let i = i as u64;
-                shell.subscribe::<Observation>(&robot.obs(), move |o| LearnerIn::Robot(i, Box::new(LearnerIn::Obs(o))))?;
+                shell.subscribe::<Observation>(&robot.obs(), move |o| {
+                    LearnerIn::Robot(i, Box::new(LearnerIn::Obs(o)))
+                })?;
                 shell.subscribe::<Command>(&robot.cmd(), move |c| LearnerIn::Robot(i, Box::new(LearnerIn::Cmd(c))))?;
                 shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| {
                     LearnerIn::Robot(i, Box::new(LearnerIn::Episode(e)))

@@ -176,9 +176,8 @@ impl LearnerMachine {
     /// all of them, and trains once on all of their samples.
     pub fn with_fleet(mut self, robots: u64) -> Self {
         self.robots = Some(robots);
-        self.needed = (0..robots)
-            .flat_map(|i| NEEDED.iter().map(move |n| timeless_msgs::Keys::robot_node(Some(i), n)))
-            .collect();
+        self.needed =
+            (0..robots).flat_map(|i| NEEDED.iter().map(move |n| timeless_msgs::Keys::robot_node(Some(i), n))).collect();
         self.collections = (0..robots).map(|_| Collection::default()).collect();
         self
     }
@@ -379,9 +378,9 @@ impl LearnerMachine {
             LearnerIn::Obs(_) | LearnerIn::Cmd(_) | LearnerIn::Episode(_) if !known => {
                 self.rejections.reject("input", format_args!("robot {robot} is not in the fleet"))
             }
-            LearnerIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => self
-                .rejections
-                .reject("observation", format_args!("dimensions ({}, {})", o.x.len(), o.u_applied.len())),
+            LearnerIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => {
+                self.rejections.reject("observation", format_args!("dimensions ({}, {})", o.x.len(), o.u_applied.len()))
+            }
             LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.u.len() != self.dims().1 => {
                 self.rejections.reject("command", format_args!("{} entries", c.u.len()))
             }

@@ -27,6 +27,10 @@ pub struct VizConfig {
     /// (a running viewer), `spawn` (start `rerun` from PATH).
     #[arg(long, default_value = "save=run.rrd")]
     pub rerun: Vec<Target>,
+    /// Record a fleet of this many robots, each under its own entity tree `robot/<i>/` (the
+    /// launcher passes it with `fleet = N`). Unset: the stack's one robot.
+    #[arg(long)]
+    pub robots: Option<u64>,
     /// The recording's id (the launcher passes the run's name).
     #[arg(long, default_value = "timeless")]
     pub recording: String,
@@ -34,7 +38,7 @@ pub struct VizConfig {
 
 /// Writes the cost curves of an experiment's results.json to the `--rerun` targets.
 pub fn record_results(results: &std::path::Path, targets: &[Target], recording: &str) -> Result<()> {
-    let rec = sink::open(recording, targets)?;
+    let rec = sink::open(recording, targets, None)?;
     for record in results::records(&results::read(results)?) {
         sink::log(&rec, &record)?;
     }
@@ -43,21 +47,37 @@ pub fn record_results(results: &std::path::Path, targets: &[Target], recording: 
 
 /// Runs the viz node until Shutdown, SIGINT or SIGTERM.
 pub fn run(config: VizConfig) -> Result<()> {
-    let rec = sink::open(&config.recording, &config.rerun)?;
+    let rec = sink::open(&config.recording, &config.rerun, config.robots)?;
     let mut shell = Shell::open("viz", &config.common)?;
     shell.drop_oldest_when_full();
     let keys = shell.keys.clone();
-    shell.subscribe::<PlantState>(&keys.plant_state(), VizIn::State)?;
-    shell.subscribe::<Observation>(&keys.obs(), VizIn::Obs)?;
-    shell.subscribe::<Command>(&keys.cmd(), VizIn::Cmd)?;
-    shell.subscribe::<EpisodeEvent>(&keys.episode(), VizIn::Episode)?;
-    shell.subscribe::<Eval>(&keys.eval(), VizIn::Eval)?;
+    match config.robots {
+        None => {
+            shell.subscribe::<PlantState>(&keys.plant_state(), VizIn::State)?;
+            shell.subscribe::<Observation>(&keys.obs(), VizIn::Obs)?;
+            shell.subscribe::<Command>(&keys.cmd(), VizIn::Cmd)?;
+            shell.subscribe::<EpisodeEvent>(&keys.episode(), VizIn::Episode)?;
+            shell.subscribe::<Eval>(&keys.eval(), VizIn::Eval)?;
+        }
+        Some(robots) => {
+            for i in 0..robots {
+                let robot = keys.robot(i);
+                let wrap = move |input| VizIn::Robot(i, Box::new(input));
+                shell.subscribe::<PlantState>(&robot.plant_state(), move |s| wrap(VizIn::State(s)))?;
+                shell.subscribe::<Observation>(&robot.obs(), move |o| wrap(VizIn::Obs(o)))?;
+                shell.subscribe::<Command>(&robot.cmd(), move |c| wrap(VizIn::Cmd(c)))?;
+                shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| wrap(VizIn::Episode(e)))?;
+            }
+            // Robot 0's plant evaluates the shared policy: one cost curve.
+            shell.subscribe::<Eval>(&keys.robot(0).eval(), VizIn::Eval)?;
+        }
+    }
     shell.subscribe::<PolicyMsg>(&keys.policy(), VizIn::Policy)?;
     shell.subscribe::<LearnerReport>(&keys.report(), VizIn::Report)?;
     shell.watch_peers()?;
     // Series are labelled with the plant's names; a cart-pole is drawn (a plant that never
     // answers leaves the generic labels).
-    let mut machine = match shell.plant_spec() {
+    let mut machine = match shell.plant_spec_at(&config.robots.map_or(keys.clone(), |_| keys.robot(0))) {
         Ok(spec) => VizMachine::for_plant(&spec),
         Err(e) => {
             tracing::warn!("no plant spec, generic labels: {e:#}");

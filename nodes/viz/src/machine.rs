@@ -23,6 +23,9 @@ pub enum VizIn {
     Policy(PolicyMsg),
     /// The learner's report of an episode.
     Report(LearnerReport),
+    /// A state, observation, command or episode event of fleet robot `i`: logged under
+    /// `robot/<i>/` (the cost curve, policies and reports stay shared at the top).
+    Robot(u64, Box<VizIn>),
 }
 
 /// When a record happened.
@@ -98,6 +101,22 @@ pub enum Record {
     },
 }
 
+impl Record {
+    /// The same record under `prefix/` (a fleet robot's entity tree).
+    pub fn under(mut self, prefix: &str) -> Self {
+        let path = match &mut self {
+            Self::Scalar { path, .. }
+            | Self::Strip { path, .. }
+            | Self::Bars { path, .. }
+            | Self::CartPole { path, .. }
+            | Self::Text { path, .. }
+            | Self::Style { path, .. } => path,
+        };
+        *path = format!("{prefix}/{path}");
+        self
+    }
+}
+
 /// Bins of the interval histogram, over [0, 3·dt_mean].
 pub const BINS: usize = 30;
 
@@ -117,6 +136,8 @@ pub struct VizMachine {
     styled: BTreeMap<String, ()>,
     traces: BTreeMap<u64, EpisodeTrace>,
     rejected: u64,
+    /// A fleet's robots, each with its own traces and styles.
+    robots: BTreeMap<u64, VizMachine>,
 }
 
 /// Colours for series, cycled.
@@ -253,7 +274,7 @@ impl Machine for VizMachine {
     type In = VizIn;
     type Out = Record;
 
-    fn handle(&mut self, _now: f64, event: Event<VizIn>, out: &mut Vec<Record>) {
+    fn handle(&mut self, now: f64, event: Event<VizIn>, out: &mut Vec<Record>) {
         match event {
             Event::Input(VizIn::State(s)) => self.state(s, out),
             Event::Input(VizIn::Obs(o)) => self.obs(o, out),
@@ -271,6 +292,26 @@ impl Machine for VizMachine {
                 EpisodeKind::Shutdown => {}
             },
             Event::Input(VizIn::Eval(e)) => self.eval(e, out),
+            Event::Input(VizIn::Robot(i, inner)) => {
+                if matches!(*inner, VizIn::Robot(..)) {
+                    self.rejected += 1;
+                    return;
+                }
+                if !self.robots.contains_key(&i) {
+                    let labelled = Self {
+                        state_names: self.state_names.clone(),
+                        control_names: self.control_names.clone(),
+                        cart_pole: self.cart_pole,
+                        ..Self::default()
+                    };
+                    self.robots.insert(i, labelled);
+                }
+                let robot = self.robots.get_mut(&i).expect("inserted");
+                let mut records = Vec::new();
+                robot.handle(now, Event::Input(*inner), &mut records);
+                let prefix = format!("robot/{i}");
+                out.extend(records.into_iter().map(|r| r.under(&prefix)));
+            }
             Event::Input(VizIn::Report(r)) => {
                 if let Some(value) = r.model_error {
                     let path = "model/prediction_error";
@@ -294,6 +335,6 @@ impl Machine for VizMachine {
     }
 
     fn rejected(&self) -> u64 {
-        self.rejected
+        self.rejected + self.robots.values().map(|r| r.rejected).sum::<u64>()
     }
 }

@@ -37,7 +37,7 @@ impl std::str::FromStr for Target {
 }
 
 /// The recording of run `run`, streaming to every target, with the blueprint sent first.
-pub fn open(run: &str, targets: &[Target]) -> Result<RecordingStream> {
+pub fn open(run: &str, targets: &[Target], robots: Option<u64>) -> Result<RecordingStream> {
     if targets.is_empty() {
         bail!("no --rerun target");
     }
@@ -74,10 +74,38 @@ pub fn open(run: &str, targets: &[Target]) -> Result<RecordingStream> {
         }
     }
     rec.set_sinks(sinks);
-    blueprint()
+    robots
+        .map_or_else(blueprint, fleet_blueprint)
         .send(&rec, BlueprintActivation { make_active: true, make_default: true })
         .map_err(|e| anyhow!("{e}"))?;
     Ok(rec)
+}
+
+/// A fleet's layout: one row per robot (its state, control, and intervals, from its own entity
+/// tree `robot/<i>/`), the shared cost curve along the bottom.
+pub fn fleet_blueprint(robots: u64) -> Blueprint {
+    let rows: Vec<_> = (0..robots)
+        .map(|i| {
+            Horizontal::new([
+                TimeSeriesView::new(format!("robot {i}: state x(t)")).with_origin(format!("/robot/{i}/state")).into(),
+                TimeSeriesView::new(format!("robot {i}: control u(t)"))
+                    .with_origin(format!("/robot/{i}/control"))
+                    .into(),
+                TimeSeriesView::new(format!("robot {i}: latency and interval"))
+                    .with_origin(format!("/robot/{i}/timing"))
+                    .into(),
+            ])
+            .into()
+        })
+        .collect();
+    let bottom = Horizontal::new([
+        TimeSeriesView::new("eval cost and its references (shared policy)").with_origin("/cost").into(),
+        TimeSeriesView::new("model prediction error").with_origin("/model").into(),
+        TextLogView::new("events").with_origin("/").into(),
+    ])
+    .with_column_shares([3.0, 1.5, 1.5]);
+    Blueprint::new(Vertical::new([Vertical::new(rows).into(), bottom.into()]).with_row_shares([3.0, 1.0]))
+        .with_time_panel(TimePanel::new().with_timeline("wall_time"))
 }
 
 /// State and control series on the left, phase portrait and interval histogram on the right,

@@ -178,3 +178,20 @@ fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
     let mut lqr = VizMachine::for_plant(&PlantSpec { simulator: "lqr".into(), ..spec });
     assert!(!feed(&mut lqr, VizIn::State(s)).iter().any(|r| matches!(r, Record::CartPole { .. })));
 }
+
+#[test]
+fn a_fleet_robot_gets_its_own_entity_tree_styled_per_robot() {
+    let mut v = VizMachine::new();
+    let robot = |i, input| VizIn::Robot(i, Box::new(input));
+    let scalars = |out: &[Record]| -> Vec<String> {
+        out.iter().filter_map(|r| if let Record::Scalar { path, .. } = r { Some(path.clone()) } else { None }).collect()
+    };
+    let first = feed(&mut v, robot(0, state(2, 0.0)));
+    assert_eq!(scalars(&first)[0], "robot/0/state/ep002/x0");
+    assert!(first.iter().any(|r| matches!(r, Record::Style { path, .. } if path == "robot/0/state/ep002/x0")));
+    let other = feed(&mut v, robot(3, state(2, 0.0)));
+    assert_eq!(scalars(&other)[0], "robot/3/state/ep002/x0");
+    assert_eq!(other.iter().filter(|r| matches!(r, Record::Style { .. })).count(), 4, "robot 3 styles its own series");
+    assert!(feed(&mut v, robot(1, robot(2, state(0, 0.0)))).is_empty());
+    assert_eq!(v.rejected(), 1, "a nested robot is rejected");
+}
