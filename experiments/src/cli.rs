@@ -33,6 +33,8 @@ enum Command {
     Exp3(crate::exp3::Exp3Args),
     /// The learners on the nonlinear cart-pole against the LQR gain of its linearisation.
     Plants(crate::plants::PlantsArgs),
+    /// The fleet's throughput over the real stack: one robot, then a fleet on the same task; when the fleet reaches the single robot's final eval/J*, in wall seconds.
+    Fleet(crate::fleet::FleetArgs),
     /// Redraw the figures and print the summary table of an existing results.json.
     Plot(PlotArgs),
 }
@@ -147,6 +149,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => crate::bench::run(&args),
         Command::Plants(args) => crate::plants::run(&args),
         Command::Exp3(args) => crate::exp3::run(&args),
+        Command::Fleet(args) => crate::fleet::run(&args),
         Command::Tasks(args) => crate::references::print_tasks(args.n, args.m, args.seeds),
         Command::Plot(args) => {
             let results = crate::results::read(&args.results)?;

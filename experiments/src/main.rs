@@ -4,6 +4,7 @@ mod bench;
 mod cli;
 mod exp3;
 mod figures;
+mod fleet;
 mod grid;
 mod peak_alloc;
 mod plants;

@@ -52,9 +52,10 @@ pub struct Cli {
     #[arg(long, default_value = "runs")]
     pub runs_dir: PathBuf,
     /// Start only these nodes of the launch file, comma separated (e.g. `plant,perception` on the
-    /// robot computer). The others run elsewhere against the same router (`--connect`), and the
-    /// launcher still waits for all of them; without the learner it ends when its own nodes
-    /// have exited cleanly after the learner's shutdown.
+    /// robot computer; in a fleet `robot/1/plant`, `robot/1` for robot 1's three nodes, or
+    /// `robots` for every robot's). The others run elsewhere against the same router
+    /// (`--connect`), and the launcher still waits for all of them; without the learner it ends
+    /// when its own nodes have exited cleanly after the learner's shutdown.
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
     /// Folder of the node binaries (default: next to this executable).
@@ -94,11 +95,25 @@ pub enum Command {
         /// More host names or addresses the TLS certificate is valid for (comma separated).
         #[arg(long, value_delimiter = ',')]
         host: Vec<String>,
+        /// Also make users for a fleet of this many robots (robot-<i>-plant, -perception,
+        /// -controller), for a launch file with `fleet = N`.
+        #[arg(long)]
+        fleet: Option<u64>,
     },
 }
 
-fn make_secrets(dir: &std::path::Path, listen: &[String], tls: bool, host: &[String]) -> anyhow::Result<()> {
-    let mut secrets = secrets::Secrets::generate(dir, &secrets::DEFAULT_USERS)?;
+fn make_secrets(
+    dir: &std::path::Path,
+    listen: &[String],
+    tls: bool,
+    host: &[String],
+    fleet: Option<u64>,
+) -> anyhow::Result<()> {
+    let mut users: Vec<String> = secrets::DEFAULT_USERS.map(String::from).to_vec();
+    for i in 0..fleet.unwrap_or(0) {
+        users.extend(["plant", "perception", "controller"].map(|n| format!("robot-{i}-{n}")));
+    }
+    let mut secrets = secrets::Secrets::generate(dir, &users.iter().map(String::as_str).collect::<Vec<_>>())?;
     let mut hosts = certs::tls_hosts(listen);
     hosts.extend(host.iter().cloned());
     if tls || !hosts.is_empty() {
@@ -120,8 +135,8 @@ fn make_secrets(dir: &std::path::Path, listen: &[String], tls: bool, host: &[Str
 /// Runs the launcher; returns its exit code (2 for bad input, naming the field).
 pub async fn main(cli: Cli) -> std::process::ExitCode {
     let result = match &cli.command {
-        Some(Command::Secrets { dir, listen, tls, host }) => {
-            make_secrets(dir, listen, *tls, host).map(|()| std::process::ExitCode::SUCCESS)
+        Some(Command::Secrets { dir, listen, tls, host, fleet }) => {
+            make_secrets(dir, listen, *tls, host, *fleet).map(|()| std::process::ExitCode::SUCCESS)
         }
         None => supervise::run(cli).await,
     };

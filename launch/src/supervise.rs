@@ -165,6 +165,14 @@ fn stack_secrets(cli: &Cli, file: &LaunchFile, run_dir: &Path) -> Result<Option<
     Ok(Some(auth))
 }
 
+/// Whether `--only` entry `only` selects node `name`: its name, `robot/<i>` for that fleet
+/// robot's nodes, or `robots` for every robot's.
+fn selected(only: &str, name: &str) -> bool {
+    only == name
+        || (only == "robots" && name.starts_with("robot/"))
+        || name.strip_prefix(only).is_some_and(|rest| only.starts_with("robot/") && rest.starts_with('/'))
+}
+
 /// Runs the stack; returns the exit code.
 pub async fn run(cli: Cli) -> Result<ExitCode> {
     let path = cli.file.clone().ok_or_else(|| UsageError::new("file", "a launch file is needed"))?;
@@ -197,7 +205,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
         }
     };
     for name in &cli.only {
-        if !file.nodes.iter().any(|n| &n.name == name) {
+        if !file.nodes.iter().any(|n| selected(name, &n.name)) {
             let known: Vec<&str> = file.nodes.iter().map(|n| n.name.as_str()).collect();
             return Err(UsageError::new(
                 "only",
@@ -264,8 +272,12 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     let stopping = Arc::new(AtomicBool::new(false));
     let (pid_tx, mut pid_rx) = mpsc::unbounded_channel::<(String, Option<u32>)>();
     let mut supervisors = Vec::new();
-    let local: Vec<NodeSpec> =
-        file.nodes.iter().filter(|n| cli.only.is_empty() || cli.only.contains(&n.name)).cloned().collect();
+    let local: Vec<NodeSpec> = file
+        .nodes
+        .iter()
+        .filter(|n| cli.only.is_empty() || cli.only.iter().any(|o| selected(o, &n.name)))
+        .cloned()
+        .collect();
     let learner_here = local.iter().any(|n| n.name == "learner");
     let mut finished = HashSet::new();
     for node in local.clone() {
@@ -447,5 +459,20 @@ async fn stop_all(pids: &HashMap<String, u32>) {
             return;
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::selected;
+
+    #[test]
+    fn only_selects_a_node_a_robot_or_every_robot() {
+        assert!(selected("plant", "plant"));
+        assert!(selected("robot/1/plant", "robot/1/plant"));
+        assert!(selected("robot/1", "robot/1/plant") && selected("robot/1", "robot/1/controller"));
+        assert!(!selected("robot/1", "robot/10/plant"), "robot 1 is not robot 10");
+        assert!(selected("robots", "robot/3/perception") && !selected("robots", "learner"));
+        assert!(!selected("plant", "robot/0/plant") && !selected("learn", "learner"));
     }
 }

@@ -21,9 +21,10 @@ class Attempt:
 class PlantMachine:
     """Events in (`handle_*`), messages out (`self.out`: (topic, message) pairs)."""
 
-    def __init__(self, clock, seed, dt, state_rate, model=None):
+    def __init__(self, clock, seed, dt, state_rate, model=None, robot=None):
         self.clock = clock  # "SimTime" or "WallClock"
         self.seed = seed
+        self.robot = robot  # a fleet's robot id, declared in the spec; None: the one robot
         self.sim = sim.CartPole(model)
         self.model = self.sim.model
         self.dt = dt
@@ -67,6 +68,7 @@ class PlantMachine:
             "control_names": sim.CONTROL_NAMES,
             "u_max": [sim.U_MAX],
             "region": list(sim.REGION),
+            **({} if self.robot is None else {"robot": self.robot}),
         }
 
     def state_msg(self, index):
@@ -99,7 +101,9 @@ class PlantMachine:
             return self.reject(f"Start of foreign episode {episode}")
         self.current, self.version = (episode, attempt), version
         # x0 of (seed, episode): a retried attempt starts from the same state.
-        x0 = np.random.default_rng([self.seed, episode]).uniform(sim.X0_LOW, sim.X0_HIGH)
+        # a fleet robot i > 0 draws its own: (seed, episode, i)
+        key = [self.seed, episode] if not self.robot else [self.seed, episode, self.robot]
+        x0 = np.random.default_rng(key).uniform(sim.X0_LOW, sim.X0_HIGH)
         self.sim.reset(x0)
         self.run = Attempt(episode, attempt, now)
         early, self.early_schedule = self.early_schedule, None

@@ -34,6 +34,9 @@ def parse_args(argv):
     p.add_argument("--state-rate", type=float, default=1000.0, help="wall clock: plant/state rate (Hz)")
     p.add_argument("--nice", type=int, default=None, help="niceness of the process (-20..19)")
     p.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority (1..99) where permitted")
+    p.add_argument("--robot", type=int, default=None,
+                   help="robot i of a fleet: keys under timeless/<ns>/robot/<i>/, x0 from (seed, episode, i)")
+    p.add_argument("--skip-eval", action="store_true", help="do not evaluate policies (a fleet's robots other than 0)")
     a = p.parse_args(argv)
     if not (a.dt > 0 and a.dt < float("inf")):
         p.error(f"argument --dt: {a.dt} (must be > 0)")
@@ -41,6 +44,8 @@ def parse_args(argv):
         p.error(f"argument --state-rate: {a.state_rate} (must be > 0)")
     if a.seed < 0:
         p.error("argument --seed: must be >= 0")
+    if a.robot is not None and a.robot < 0:
+        p.error("argument --robot: must be >= 0")
     if a.nice is not None and not -20 <= a.nice <= 19:
         p.error("argument --nice: must be in -20..19")
     if a.rt_priority is not None and not 1 <= a.rt_priority <= 99:
@@ -74,8 +79,10 @@ def main(argv=None):
         except (PermissionError, OSError) as e:
             log(f"warning: SCHED_FIFO {a.rt_priority} not permitted ({e})")
     clock = "SimTime" if a.clock == "sim" else "WallClock"
-    machine = PlantMachine(clock, a.seed, a.dt, a.state_rate)
-    root = f"timeless/{a.ns}"
+    machine = PlantMachine(clock, a.seed, a.dt, a.state_rate, robot=a.robot)
+    # a fleet's robot lives under robot/<i>/; the learner's policy stays at the namespace
+    stack = f"timeless/{a.ns}"
+    root = stack if a.robot is None else f"{stack}/robot/{a.robot}"
     events = queue.Queue(maxsize=10000)
     spawn = multiprocessing.get_context("spawn")
     jobs, results = spawn.Queue(), spawn.Queue()
@@ -110,8 +117,10 @@ def main(argv=None):
         session.declare_subscriber(f"{root}/episode", inbox("episode", wire.episode_event)),
         session.declare_subscriber(f"{root}/perception/schedule", inbox("schedule", wire.schedule)),
         session.declare_subscriber(f"{root}/controller/cmd", inbox("command", wire.command)),
-        session.declare_subscriber(f"{root}/learner/policy", inbox("policy", lambda b: (wire.policy(b, 4, 1)[0], b))),
     ]
+    if not a.skip_eval:
+        subs.append(session.declare_subscriber(
+            f"{stack}/learner/policy", inbox("policy", lambda b: (wire.policy(b, 4, 1)[0], b))))
 
     def on_spec(query):
         payload = query.payload

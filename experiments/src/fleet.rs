@@ -1,0 +1,199 @@
+//! `timeless-exp fleet`: the fleet's throughput goal over the real stack (sim time). For each
+//! task, one robot learns for `--single-episodes`; then a fleet of `--robots` learns on the same
+//! task (same seeds, robot 0's streams are the single robot's). The table says when the fleet's
+//! eval/J* first reaches the single robot's final one, in wall seconds from the first Start, and
+//! what each learner did per second.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use timeless_launch::{Clock, LaunchSpec};
+
+use crate::results::{ExperimentResults, RunResult};
+use crate::stack::{launch_one, launcher};
+
+/// Flags of `timeless-exp fleet`.
+#[derive(Debug, Args)]
+pub struct FleetArgs {
+    /// State dimensions of the tasks (m = 8, e = 2, uniform intervals, dt = 0.01, CT).
+    #[arg(long, default_value = "8,64", value_delimiter = ',')]
+    n: Vec<usize>,
+    /// Robots of the fleet.
+    #[arg(long, default_value_t = 4)]
+    robots: u64,
+    /// Episodes of the single robot (its final eval/J* is the target).
+    #[arg(long, default_value_t = 30)]
+    single_episodes: u64,
+    /// Updates of the fleet (each learns from `robots` episodes).
+    #[arg(long, default_value_t = 12)]
+    fleet_episodes: u64,
+    /// Task seed (also every node's and the learner's seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder: results.json (every run), the launch files, logs and run folders.
+    #[arg(long, default_value = "out/fleet")]
+    out: PathBuf,
+}
+
+impl FleetArgs {
+    fn validate(&self) -> Result<()> {
+        if self.n.is_empty() || self.n.contains(&0) {
+            bail!(crate::cli::UsageError::new("n", "at least one dimension, each ≥ 1"));
+        }
+        if !(1..=64).contains(&self.robots) {
+            bail!(crate::cli::UsageError::new("robots", "1 to 64"));
+        }
+        if self.single_episodes == 0 || self.fleet_episodes == 0 {
+            bail!(crate::cli::UsageError::new("single-episodes / fleet-episodes", "at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// What one run did, read from its results.json.
+struct Measured {
+    ratios: Vec<f64>,
+    walls: Vec<f64>,
+    samples: Vec<u64>,
+    train_seconds: f64,
+    policy_steps: usize,
+    process_seconds: f64,
+}
+
+impl Measured {
+    fn of(run: &RunResult, process_seconds: f64) -> Result<Self> {
+        let reference = run.reference();
+        let walls = run
+            .episodes
+            .iter()
+            .map(|e| e.wall_seconds.context("a stack run records wall_seconds"))
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            ratios: run.episodes.iter().map(|e| e.eval_cost / reference).collect(),
+            walls,
+            samples: run.episodes.iter().map(|e| e.samples.unwrap_or(0)).collect(),
+            train_seconds: run.episodes.iter().map(|e| e.train_seconds).sum(),
+            policy_steps: run.episodes.iter().filter_map(|e| e.policy_steps.map(|s| s.steps)).sum(),
+            process_seconds,
+        })
+    }
+}
+
+fn launch(args: &FleetArgs, n: usize, robots: Option<u64>, episodes: u64) -> Result<(RunResult, f64)> {
+    let seed = args.seed as i64;
+    let name = match robots {
+        None => format!("single-n{n}"),
+        Some(r) => format!("fleet{r}-n{n}"),
+    };
+    let dir = args.out.join(&name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut spec = LaunchSpec::new(&name, Clock::Sim)
+        .with_viz(false)
+        .dt(0.01)
+        .set("plant", "n", n as i64)
+        .set("plant", "m", 8)
+        .set("plant", "seed", seed)
+        .set("perception", "intervals", "uniform")
+        .set("perception", "err", 2.0)
+        .set("perception", "seed", seed)
+        .set("controller", "seed", seed)
+        .set("learner", "method", "ct")
+        .set("learner", "episodes", episodes as i64)
+        .set("learner", "seed", seed)
+        .set("learner", "nice", 10);
+    spec.fleet = robots;
+    let file = dir.join(format!("{name}.toml"));
+    spec.write(&file)?;
+    eprintln!("[fleet] {name}: {episodes} episodes");
+    let started = Instant::now();
+    let ns = format!("exp-{}-{name}", std::process::id());
+    let run = launch_one(&launcher()?, &file, &ns, &dir, &name)?;
+    Ok((run, started.elapsed().as_secs_f64()))
+}
+
+/// Runs the single robot and the fleet on each task and prints the table.
+pub fn run(args: &FleetArgs) -> Result<()> {
+    args.validate()?;
+    let mut all = Vec::new();
+    let mut lines = vec![format!(
+        "{:>3} {:>9} {:>9} {:>8} {:>8} | {:>6} {:>9} {:>8} {:>7} {:>8} {:>7} {:>9} {:>7} | {:>10} {:>10} | {:>10} {:>10}",
+        "n",
+        "single",
+        "wall s",
+        "after 0",
+        "samples",
+        "update",
+        "fleet",
+        "wall s",
+        "ratio",
+        "after 0",
+        "ratio",
+        "samples",
+        "updates",
+        "1: smp/s",
+        "F: smp/s",
+        "1: step/s",
+        "F: step/s"
+    )];
+    for &n in &args.n {
+        let (single_run, single_process) = launch(args, n, None, args.single_episodes)?;
+        let (fleet_run, fleet_process) = launch(args, n, Some(args.robots), args.fleet_episodes)?;
+        let single = Measured::of(&single_run, single_process)?;
+        let fleet = Measured::of(&fleet_run, fleet_process)?;
+        let target = *single.ratios.last().context("the single robot ran no episode")?;
+        let single_wall = *single.walls.last().expect("as many walls as ratios");
+        let reached = fleet.ratios.iter().position(|r| *r <= target);
+        let per_second = |m: &Measured| {
+            let samples: u64 = m.samples.iter().sum();
+            let wall = *m.walls.last().expect("episodes");
+            (samples as f64 / wall, m.policy_steps as f64 / m.train_seconds)
+        };
+        let (single_sps, single_steps) = per_second(&single);
+        let (fleet_sps, fleet_steps) = per_second(&fleet);
+        let single_samples: u64 = single.samples.iter().sum();
+        // From the first evaluation on: without the plant's one-off references (J*, the best
+        // static gain), which it computes before it can score the first policy.
+        let single_after = single_wall - single.walls[0];
+        let (update, ratio, wall, speed, after, speed_after, samples) = match reached {
+            Some(k) => (
+                k.to_string(),
+                format!("{:.5}", fleet.ratios[k]),
+                format!("{:.2}", fleet.walls[k]),
+                format!("{:.2}", fleet.walls[k] / single_wall),
+                format!("{:.2}", fleet.walls[k] - fleet.walls[0]),
+                format!("{:.2}", (fleet.walls[k] - fleet.walls[0]) / single_after),
+                fleet.samples[..=k].iter().sum::<u64>().to_string(),
+            ),
+            None => {
+                let best = fleet.ratios.iter().copied().fold(f64::INFINITY, f64::min);
+                let none = || "-".to_string();
+                ("never".into(), format!("{best:.5}"), none(), none(), none(), none(), none())
+            }
+        };
+        lines.push(format!(
+            "{n:>3} {target:>9.5} {single_wall:>9.2} {single_after:>8.2} {single_samples:>8} | {update:>6} {ratio:>9} {wall:>8} {speed:>7} {after:>8} {speed_after:>7} {samples:>9} {:>7} | {single_sps:>10.0} {fleet_sps:>10.0} | {single_steps:>10.0} {fleet_steps:>10.0}",
+            fleet.ratios.len()
+        ));
+        eprintln!(
+            "[fleet] n = {n}: processes ran {:.1} s (single) and {:.1} s (fleet); single curve {:?}; fleet curve {:?}; fleet walls {:?}",
+            single.process_seconds,
+            fleet.process_seconds,
+            single.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>(),
+            fleet.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>(),
+            fleet.walls.iter().map(|w| format!("{w:.2}")).collect::<Vec<_>>(),
+        );
+        all.push(single_run);
+        all.push(fleet_run);
+    }
+    let results = ExperimentResults { experiment: "fleet".into(), runs: all };
+    std::fs::write(args.out.join("results.json"), serde_json::to_vec_pretty(&results)?)?;
+    let table = lines.join("\n");
+    std::fs::write(args.out.join("table.txt"), format!("{table}\n"))?;
+    println!("{table}");
+    println!(
+        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); fleet: the first update whose eval/J* is at or below it, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; smp/s: samples per wall second; step/s: policy gradient steps per training second."
+    );
+    Ok(())
+}
