@@ -83,6 +83,26 @@ fn two_hosts_or_skip(tag: &str) -> Option<(TwoHosts, PathBuf)> {
     }
 }
 
+/// One set of credentials and TLS certificates for the router and both machines (`secrets DIR
+/// --listen tls/ROBOT:7447` plus `extra`), and zenohd started with it in the robot's namespace,
+/// listening (not just its configuration echoed, which names the port too).
+fn secrets_and_router(
+    hosts: &TwoHosts,
+    zenohd: &std::path::Path,
+    dir: &std::path::Path,
+    endpoint: &str,
+    extra: &[&str],
+) -> (PathBuf, Launched) {
+    let secrets = dir.join("secrets");
+    let mut made = Command::new(bin_dir().join("timeless-launch"));
+    assert!(made.arg("secrets").arg(&secrets).args(["--listen", endpoint]).args(extra).status().unwrap().success());
+    let mut router = Command::new("ip");
+    router.args(["netns", "exec", &hosts.robot]).arg(zenohd).arg("-c").arg(secrets.join("router.json5"));
+    let mut router = Launched::spawn(router);
+    router.wait_for("Zenoh can be reached at", Duration::from_secs(30));
+    (secrets, router)
+}
+
 #[test]
 fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     let Some((hosts, zenohd)) = two_hosts_or_skip("2h") else { return };
@@ -91,16 +111,8 @@ fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     // Every message through the router: peers would advertise loopback addresses of their own host.
     let spec = small_stack("two-hosts", Clock::Sim).set("learner", "episodes", 6);
     let file = write_launch(&dir, &spec);
-    // One set of credentials and TLS certificates for the router and both machines; the
-    // router's configuration listens on the robot's address on the link, over TLS.
-    let secrets = dir.join("secrets");
-    let mut made = Command::new(bin_dir().join("timeless-launch"));
-    assert!(made.arg("secrets").arg(&secrets).args(["--listen", &endpoint]).status().unwrap().success());
-    let mut router = Command::new("ip");
-    router.args(["netns", "exec", &hosts.robot]).arg(&zenohd).arg("-c").arg(secrets.join("router.json5"));
-    let mut router = Launched::spawn(router);
-    // Listening, not just its configuration echoed (which names the port too).
-    router.wait_for("Zenoh can be reached at", Duration::from_secs(30));
+    // The router's configuration listens on the robot's address on the link, over TLS.
+    let (secrets, mut router) = secrets_and_router(&hosts, &zenohd, &dir, &endpoint, &[]);
 
     let secrets_arg = secrets.display().to_string();
     let common = ["--connect", endpoint.as_str(), "--links", "router", "--secrets", secrets_arg.as_str()];
@@ -158,4 +170,42 @@ fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
     let started = |runs: &std::path::Path, node: &str| runs.join("latest").join(format!("{node}.log")).exists();
     assert!(started(&robot_runs, "plant") && !started(&robot_runs, "learner"), "{}", robot.output());
     assert!(started(&workstation_runs, "learner") && !started(&workstation_runs, "plant"), "{}", workstation.output());
+}
+
+#[test]
+fn a_fleet_in_one_namespace_feeds_a_learner_in_the_other_with_the_loopback_curve() {
+    let Some((hosts, zenohd)) = two_hosts_or_skip("2f") else { return };
+    let (dir, ns) = scratch("two-hosts-fleet");
+    let endpoint = format!("tls/{}:7447", hosts.robot_ip);
+    let mut spec = small_stack("two-hosts-fleet", Clock::Sim).set("learner", "episodes", 4);
+    spec.fleet = Some(2);
+    let file = write_launch(&dir, &spec);
+    let (secrets, mut router) = secrets_and_router(&hosts, &zenohd, &dir, &endpoint, &["--fleet", "2"]);
+
+    let secrets_arg = secrets.display().to_string();
+    let common = ["--connect", endpoint.as_str(), "--links", "router", "--secrets", secrets_arg.as_str()];
+    let (robot_runs, workstation_runs) = (dir.join("robots"), dir.join("workstation"));
+    let robot_args: Vec<&str> = common.iter().copied().chain(["--only", "robots"]).collect();
+    let workstation_args: Vec<&str> = common.iter().copied().chain(["--only", "learner"]).collect();
+    let mut robots = Launched::start_in(Some(&hosts.robot), &file, &ns, &robot_runs, &robot_args);
+    let mut workstation =
+        Launched::start_in(Some(&hosts.workstation), &file, &ns, &workstation_runs, &workstation_args);
+    let ws = workstation.finish(Duration::from_secs(240));
+    let rb = robots.finish(Duration::from_secs(60));
+    let _ = router.child.kill();
+    let _ = router.child.wait();
+    assert!(ws.success(), "workstation:\n{}\nrobots:\n{}", workstation.output(), robots.output());
+    assert!(rb.success(), "robots:\n{}", robots.output());
+    let across = curve(&workstation_runs);
+    assert_eq!(across.len(), 4, "{}", workstation.output());
+
+    let loopback_runs = dir.join("loopback");
+    run_to_end(&file, &format!("{ns}-lo"), &loopback_runs, &[]);
+    assert_eq!(across, curve(&loopback_runs), "two hosts changed the fleet's curve");
+    let started = |runs: &std::path::Path, node: &str| runs.join("latest").join(format!("{node}.log")).exists();
+    for i in 0..2 {
+        assert!(started(&robot_runs, &format!("robot-{i}-controller")), "{}", robots.output());
+        assert!(!started(&workstation_runs, &format!("robot-{i}-plant")), "{}", workstation.output());
+    }
+    assert!(started(&workstation_runs, "learner") && !started(&robot_runs, "learner"));
 }
