@@ -298,7 +298,7 @@ impl LearnerMachine {
             return self.retry(now, "fewer than two observations arrived", out);
         }
         let config = self.learner.config();
-        let (mut transitions, mut hs, mut samples) = (Vec::new(), Vec::new(), 0u64);
+        let (mut merged, mut hs, mut samples) = (Vec::new(), Vec::new(), 0u64);
         for (robot, c) in self.collections.iter().enumerate() {
             if !c.all_in() {
                 let missing = c.obs.keys().filter(|k| !c.cmds.contains_key(k)).count();
@@ -312,7 +312,7 @@ impl LearnerMachine {
             }
             samples += c.obs.len() as u64;
             let obs: Vec<&Observation> = c.obs.values().collect();
-            transitions.extend(machine_transitions(&obs, &c.cmds, config.method, config.derivatives));
+            merged.extend(transitions(&obs, &c.cmds, config.method, config.derivatives));
             hs.extend(obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered));
         }
         let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
@@ -336,6 +336,7 @@ impl LearnerMachine {
             attempts: self.attempts,
             wall_seconds: None,
         };
+        let transitions = merged;
         let model_error = self.learner.prediction_error(&transitions);
         let trained = self.learner.observe(transitions.clone()).and_then(|()| self.learner.train());
         match trained {
@@ -462,8 +463,6 @@ impl LearnerMachine {
         self.begin(now, out);
     }
 }
-
-use transitions as machine_transitions;
 
 /// Consecutive observations (and the commands that answered them) as transitions, by core's
 /// one construction.
