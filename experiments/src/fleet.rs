@@ -42,8 +42,8 @@ impl FleetArgs {
         if self.n.is_empty() || self.n.contains(&0) {
             bail!(crate::cli::UsageError::new("n", "at least one dimension, each ≥ 1"));
         }
-        if !(1..=64).contains(&self.robots) {
-            bail!(crate::cli::UsageError::new("robots", "1 to 64"));
+        if !(1..=timeless_msgs::MAX_ROBOTS).contains(&self.robots) {
+            bail!(crate::cli::UsageError::new("robots", format!("1 to {}", timeless_msgs::MAX_ROBOTS)));
         }
         if self.single_episodes == 0 || self.fleet_episodes == 0 {
             bail!(crate::cli::UsageError::new("single-episodes / fleet-episodes", "at least 1"));

@@ -339,8 +339,11 @@ impl LaunchSpec {
 /// shared policy (one evaluation per update, whatever the fleet's size); the learner and viz
 /// learn how many robots there are.
 fn fleet_nodes(nodes: Vec<NodeSpec>, robots: u64, tasks: &str) -> Result<Vec<NodeSpec>, UsageError> {
-    if !(1..=64).contains(&robots) {
-        return Err(UsageError::new("fleet", format!("{robots} (a fleet has 1 to 64 robots)")));
+    if !(1..=timeless_msgs::MAX_ROBOTS).contains(&robots) {
+        return Err(UsageError::new(
+            "fleet",
+            format!("{robots} (a fleet has 1 to {} robots)", timeless_msgs::MAX_ROBOTS),
+        ));
     }
     let offset = match tasks {
         "same" => false,
@@ -408,6 +411,38 @@ mod tests {
         assert_eq!(file.nodes[3].restart, Restart::Never);
         assert!(file.nodes[2].flags.is_empty());
         assert!(file.nodes.iter().all(|n| n.command.is_none()));
+    }
+
+    #[test]
+    fn a_fleet_gives_each_robot_its_nodes_and_only_robot_0_evaluates() {
+        let flag = |n: &NodeSpec, k: &str| n.flags.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
+        for (tasks, seeds) in [("same", ["5", "5"]), ("offset", ["5", "6"])] {
+            let text = format!("name = \"x\"\nfleet = 2\nfleet_tasks = \"{tasks}\"\nviz = false\n[plant]\nseed = 5\n");
+            let file = LaunchSpec::parse(&text).unwrap();
+            let names: Vec<&str> = file.nodes.iter().map(|n| n.name.as_str()).collect();
+            assert_eq!(
+                names,
+                [
+                    "robot/0/plant",
+                    "robot/0/perception",
+                    "robot/0/controller",
+                    "robot/1/plant",
+                    "robot/1/perception",
+                    "robot/1/controller",
+                    "learner"
+                ]
+            );
+            let plants: Vec<&NodeSpec> = file.nodes.iter().filter(|n| n.kind == "plant").collect();
+            assert_eq!(plants.iter().map(|p| flag(p, "seed").unwrap()).collect::<Vec<_>>(), seeds, "{tasks}");
+            assert_eq!((flag(plants[0], "skip-eval"), flag(plants[1], "skip-eval")), (None, Some(String::new())));
+            assert!(file.nodes[..6]
+                .iter()
+                .zip([0, 0, 0, 1, 1, 1])
+                .all(|(n, i)| flag(n, "robot") == Some(i.to_string())));
+            assert_eq!(flag(&file.nodes[6], "robots").as_deref(), Some("2"));
+            assert_eq!(file.nodes[6].user(), "learner");
+            assert_eq!(file.nodes[3].user(), "robot-1-plant");
+        }
     }
 
     #[test]

@@ -5,6 +5,9 @@ use thiserror::Error;
 /// The nodes of a stack, in start order.
 pub const NODES: [&str; 4] = ["plant", "perception", "controller", "learner"];
 
+/// The largest fleet a launch file, the learner or viz accept.
+pub const MAX_ROBOTS: u64 = 64;
+
 /// An invalid namespace.
 #[derive(Debug, Error, PartialEq, Eq)]
 #[error("invalid namespace `{ns}`: {reason}")]
@@ -41,6 +44,14 @@ impl Keys {
     /// its plant, perception and controller live there; the learner stays at the namespace.
     pub fn robot(&self, robot: u64) -> Self {
         Self { root: format!("{}/robot/{robot}", self.root) }
+    }
+
+    /// The keys of every robot of a fleet of `robots` (`None`: the stack's one robot, these keys).
+    pub fn fleet(&self, robots: Option<u64>) -> Vec<Self> {
+        match robots {
+            None => vec![self.clone()],
+            Some(robots) => (0..robots).map(|i| self.robot(i)).collect(),
+        }
     }
 
     /// The launcher's and the learner's name of a node of robot `robot` (`robot/<i>/<node>`),

@@ -10,5 +10,5 @@ mod keys;
 mod types;
 
 pub use codec::{decode, encode, DecodeError};
-pub use keys::{KeyError, Keys, NODES};
+pub use keys::{KeyError, Keys, MAX_ROBOTS, NODES};
 pub use types::*;

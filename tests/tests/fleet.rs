@@ -61,7 +61,8 @@ fn a_sim_time_fleet_learns_what_the_in_process_fleet_learns_bit_for_bit() {
         run["episodes"].as_array().unwrap().iter().map(|e| e["wall_seconds"].as_f64().unwrap()).collect();
     assert!(walls.windows(2).all(|w| w[1] > w[0]), "wall_seconds grows: {walls:?}");
 
-    // Each robot's nodes logged on their own, and only robot 0's plant evaluated.
+    // Each robot's nodes logged on their own (that only robot 0's plant evaluates is launch's
+    // unit test: the others get --skip-eval).
     for i in 0..ROBOTS {
         for node in ["plant", "perception", "controller"] {
             let log = std::fs::read_to_string(runs.join(format!("latest/robot-{i}-{node}.log"))).unwrap();

@@ -61,6 +61,37 @@ fn a_sim_time_run_with_viz_writes_an_rrd_that_rerun_verifies() {
     }
 }
 
+#[test]
+fn a_fleets_recording_has_one_entity_tree_per_robot_and_one_cost_curve() {
+    let (dir, ns) = scratch("viz-fleet");
+    let mut spec = small_stack("vizfleet", Clock::Sim).with_viz(true);
+    spec.fleet = Some(2);
+    let file = write_launch(&dir, &spec);
+    let runs = dir.join("runs");
+    run_to_end(&file, &ns, &runs, &["--episodes", "2"]);
+    let text = print(&runs.join("latest/run.rrd"));
+    let samples: Vec<u64> = results_samples(&runs);
+    for robot in 0..2 {
+        for path in ["state/ep000/x0", "control/ep001/u1", "timing/ep000/interval", "phase/ep001"] {
+            let path = format!("/robot/{robot}/{path}");
+            assert!(text.contains(&path), "{path} missing from the recording");
+        }
+    }
+    assert!(!text.contains(" - /state/ep000/x0 - "), "a fleet robot's series is not at the top");
+    // Every published state of both robots is in its own tree: their sum is the update's samples
+    // plus one final state per robot.
+    let rows = scalar_rows(&text, "/robot/0/state/ep000/x0") + scalar_rows(&text, "/robot/1/state/ep000/x0");
+    assert_eq!(rows, samples[0] + 2, "robot 0's and robot 1's states of episode 0");
+    assert!(text.contains("/cost/eval"), "the shared cost curve");
+}
+
+/// Per-episode `samples` of the newest run's results.json.
+fn results_samples(runs: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(runs.join("latest/results.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    json["runs"][0]["episodes"].as_array().unwrap().iter().map(|e| e["samples"].as_u64().unwrap()).collect()
+}
+
 /// Rows of the scalar column of `path`, summed over its chunks in `rerun rrd print --verbose`.
 fn scalar_rows(text: &str, path: &str) -> u64 {
     text.lines()

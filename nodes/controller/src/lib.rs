@@ -49,7 +49,7 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     }
     let mut shell = Shell::open("controller", &config.common)?;
     let spec = shell.plant_spec()?;
-    let seed = timeless_core::seeds::robot_seed(config.seed, config.common.robot.unwrap_or(0));
+    let seed = config.common.robot_seed(config.seed);
     let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, seed, config.watchdog * spec.dt)
         .with_safe_command(&spec.u_star)
         .with_compensation(config.compensate == Compensate::Model);

@@ -171,7 +171,7 @@ impl ControllerMachine {
             }
             return;
         }
-        if !self.gate.is_current(obs.episode, obs.attempt) {
+        if !current {
             return self
                 .rejections
                 .reject("observation", format_args!("episode {} attempt {}", obs.episode, obs.attempt));

@@ -50,11 +50,9 @@ impl LearnerNodeConfig {
         if self.episodes == 0 {
             return Err(UsageError::new("episodes", "must be at least 1"));
         }
-        if self.robots.is_some_and(|r| !(1..=64).contains(&r)) {
-            return Err(UsageError::new(
-                "robots",
-                format!("{} (a fleet has 1 to 64 robots)", self.robots.unwrap_or(0)),
-            ));
+        if let Some(robots) = self.robots.filter(|r| !(1..=timeless_msgs::MAX_ROBOTS).contains(r)) {
+            let why = format!("{robots} (a fleet has 1 to {} robots)", timeless_msgs::MAX_ROBOTS);
+            return Err(UsageError::new("robots", why));
         }
         if !(self.retry_after.is_finite() && self.retry_after > 0.0) {
             return Err(UsageError::new("retry-after", format!("{} (must be > 0)", self.retry_after)));

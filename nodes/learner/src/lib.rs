@@ -38,10 +38,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     shell.max_busy(None);
     // A fleet's robots: robot 0 declares the task (and evaluates); every robot must agree on
     // its shape and say which robot it is.
-    let robot_keys: Vec<timeless_msgs::Keys> = match config.robots {
-        None => vec![shell.keys.clone()],
-        Some(robots) => (0..robots).map(|i| shell.keys.robot(i)).collect(),
-    };
+    let robot_keys = shell.keys.fleet(config.robots);
     let spec = shell.plant_spec_at(&robot_keys[0])?;
     if let Some(robots) = config.robots {
         for (i, keys) in robot_keys.iter().enumerate() {
@@ -102,24 +99,10 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     }
     machine.also_wait_for(&config.wait_for);
     let keys = shell.keys.clone();
-    match config.robots {
-        None => {
-            shell.subscribe::<Observation>(&keys.obs(), LearnerIn::Obs)?;
-            shell.subscribe::<Command>(&keys.cmd(), LearnerIn::Cmd)?;
-            shell.subscribe::<EpisodeEvent>(&keys.episode(), LearnerIn::Episode)?;
-        }
-        Some(_) => {
-            for (i, robot) in robot_keys.iter().enumerate() {
-                let i = i as u64;
-                shell.subscribe::<Observation>(&robot.obs(), move |o| {
-                    LearnerIn::Robot(i, Box::new(LearnerIn::Obs(o)))
-                })?;
-                shell.subscribe::<Command>(&robot.cmd(), move |c| LearnerIn::Robot(i, Box::new(LearnerIn::Cmd(c))))?;
-                shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| {
-                    LearnerIn::Robot(i, Box::new(LearnerIn::Episode(e)))
-                })?;
-            }
-        }
+    for (i, robot) in (0u64..).zip(&robot_keys) {
+        shell.subscribe::<Observation>(&robot.obs(), move |o| LearnerIn::of_robot(i, LearnerIn::Obs(o)))?;
+        shell.subscribe::<Command>(&robot.cmd(), move |c| LearnerIn::of_robot(i, LearnerIn::Cmd(c)))?;
+        shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| LearnerIn::of_robot(i, LearnerIn::Episode(e)))?;
     }
     shell.subscribe::<Eval>(&robot_keys[0].eval(), LearnerIn::Eval)?;
     shell.serve::<timeless_msgs::EpisodeRequest>(&keys.position(), |_, q| LearnerIn::Position(q))?;

@@ -36,6 +36,16 @@ pub enum LearnerIn {
     Robot(u64, Box<LearnerIn>),
 }
 
+impl LearnerIn {
+    /// `input` as fleet robot `robot`'s (robot 0's is the plain input).
+    pub fn of_robot(robot: u64, input: LearnerIn) -> LearnerIn {
+        match robot {
+            0 => input,
+            i => LearnerIn::Robot(i, Box::new(input)),
+        }
+    }
+}
+
 /// An episode done: what the checkpoint, eval.csv and results.json need.
 #[derive(Debug)]
 pub struct Completed {

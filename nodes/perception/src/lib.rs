@@ -29,7 +29,7 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         intervals,
         config.latency,
         config.drop,
-        timeless_core::seeds::robot_seed(config.seed, config.common.robot.unwrap_or(0)),
+        config.common.robot_seed(config.seed),
         spec.horizon,
         (spec.n, spec.m),
     );

@@ -43,7 +43,7 @@ pub fn run(config: PlantConfig) -> Result<()> {
     let mut shell = Shell::open("plant", &config.common)?;
     let clock = shell.clock;
     // A fleet's robot draws its own initial states from the same task.
-    let x0_seed = timeless_core::seeds::robot_seed(config.seed, config.common.robot.unwrap_or(0));
+    let x0_seed = config.common.robot_seed(config.seed);
     let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, x0_seed, config.state_rate)
         .with_robot(config.common.robot);
     let keys = shell.keys.clone();

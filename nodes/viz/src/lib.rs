@@ -51,33 +51,23 @@ pub fn run(config: VizConfig) -> Result<()> {
     let mut shell = Shell::open("viz", &config.common)?;
     shell.drop_oldest_when_full();
     let keys = shell.keys.clone();
-    match config.robots {
-        None => {
-            shell.subscribe::<PlantState>(&keys.plant_state(), VizIn::State)?;
-            shell.subscribe::<Observation>(&keys.obs(), VizIn::Obs)?;
-            shell.subscribe::<Command>(&keys.cmd(), VizIn::Cmd)?;
-            shell.subscribe::<EpisodeEvent>(&keys.episode(), VizIn::Episode)?;
-            shell.subscribe::<Eval>(&keys.eval(), VizIn::Eval)?;
-        }
-        Some(robots) => {
-            for i in 0..robots {
-                let robot = keys.robot(i);
-                let wrap = move |input| VizIn::Robot(i, Box::new(input));
-                shell.subscribe::<PlantState>(&robot.plant_state(), move |s| wrap(VizIn::State(s)))?;
-                shell.subscribe::<Observation>(&robot.obs(), move |o| wrap(VizIn::Obs(o)))?;
-                shell.subscribe::<Command>(&robot.cmd(), move |c| wrap(VizIn::Cmd(c)))?;
-                shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| wrap(VizIn::Episode(e)))?;
-            }
-            // Robot 0's plant evaluates the shared policy: one cost curve.
-            shell.subscribe::<Eval>(&keys.robot(0).eval(), VizIn::Eval)?;
-        }
+    let robot_keys = keys.fleet(config.robots);
+    for (i, robot) in (0u64..).zip(&robot_keys) {
+        // A fleet's robots each get their own entity tree (robot 0's too).
+        let of = move |input| VizIn::of_robot(config.robots.map(|_| i), input);
+        shell.subscribe::<PlantState>(&robot.plant_state(), move |s| of(VizIn::State(s)))?;
+        shell.subscribe::<Observation>(&robot.obs(), move |o| of(VizIn::Obs(o)))?;
+        shell.subscribe::<Command>(&robot.cmd(), move |c| of(VizIn::Cmd(c)))?;
+        shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| of(VizIn::Episode(e)))?;
     }
+    // Robot 0's plant evaluates the shared policy: one cost curve.
+    shell.subscribe::<Eval>(&robot_keys[0].eval(), VizIn::Eval)?;
     shell.subscribe::<PolicyMsg>(&keys.policy(), VizIn::Policy)?;
     shell.subscribe::<LearnerReport>(&keys.report(), VizIn::Report)?;
     shell.watch_peers()?;
     // Series are labelled with the plant's names; a cart-pole is drawn (a plant that never
     // answers leaves the generic labels).
-    let mut machine = match shell.plant_spec_at(&config.robots.map_or(keys.clone(), |_| keys.robot(0))) {
+    let mut machine = match shell.plant_spec_at(&robot_keys[0]) {
         Ok(spec) => VizMachine::for_plant(&spec),
         Err(e) => {
             tracing::warn!("no plant spec, generic labels: {e:#}");

@@ -28,6 +28,16 @@ pub enum VizIn {
     Robot(u64, Box<VizIn>),
 }
 
+impl VizIn {
+    /// `input` as fleet robot `robot`'s, or the plain input for a stack without a fleet.
+    pub fn of_robot(robot: Option<u64>, input: VizIn) -> VizIn {
+        match robot {
+            None => input,
+            Some(i) => VizIn::Robot(i, Box::new(input)),
+        }
+    }
+}
+
 /// When a record happened.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stamp {
