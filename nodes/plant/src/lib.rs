@@ -46,6 +46,11 @@ pub fn run(config: PlantConfig) -> Result<()> {
     let x0_seed = config.common.robot_seed(config.seed);
     let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, x0_seed, config.state_rate)
         .with_robot(config.common.robot);
+    if config.skip_eval {
+        // Four plants each computing the (64, 8) references on two cores doubled the wait for
+        // robot 0's first evaluation (40 s against 20 s).
+        machine = machine.without_evaluation();
+    }
     let keys = shell.keys.clone();
     shell.subscribe::<EpisodeEvent>(&keys.episode(), PlantIn::Episode)?;
     shell.subscribe::<Schedule>(&keys.schedule(), PlantIn::Schedule)?;

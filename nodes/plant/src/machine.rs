@@ -364,6 +364,13 @@ impl PlantMachine {
         }));
     }
 
+    /// A plant that never evaluates (a fleet's robots other than 0): no references are
+    /// computed and policies are ignored, so it spends no core on scoring.
+    pub fn without_evaluation(mut self) -> Self {
+        self.evaluator = None;
+        self
+    }
+
     /// Declares, in its spec, the fleet robot this plant is.
     pub fn with_robot(mut self, robot: Option<u64>) -> Self {
         self.spec.robot = robot;

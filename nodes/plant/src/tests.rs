@@ -143,6 +143,23 @@ fn foreign_starts_and_shutdowns_are_rejected_and_a_real_shutdown_finishes() {
 }
 
 #[test]
+fn a_plant_without_evaluation_computes_no_references_and_scores_nothing() {
+    let mut p = sim_plant().without_evaluation();
+    let mut out = Vec::new();
+    p.handle(0.0, Event::Start, &mut out);
+    assert!(out.is_empty(), "no references job: {out:?}");
+    let policy = PlantIn::Policy(PolicyMsg {
+        header: Header::new(0, 0.0),
+        version: 0,
+        kind: PolicyKind::Linear { n: 2, m: 1, bias: false },
+        params: vec![-0.5; 2],
+        exploration_std: 0.0,
+        model: None,
+    });
+    assert!(feed(&mut p, 0.0, policy).is_empty(), "no evaluation job");
+}
+
+#[test]
 fn policies_are_evaluated_off_the_loop_cached_and_checked() {
     let mut p = sim_plant();
     let mut out = Vec::new();

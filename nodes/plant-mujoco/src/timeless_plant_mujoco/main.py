@@ -173,7 +173,8 @@ def main(argv=None):
         t.start()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    jobs.put(machine.references_job())
+    if not a.skip_eval:  # a fleet's robots > 0 score nothing: no references to compute
+        jobs.put(machine.references_job())
     log(f"up: mujoco cart-pole, clock {a.clock}, namespace {a.ns}")
 
     def flush():
