@@ -7,7 +7,6 @@ use crate::error::{positive, CoreError, Result};
 
 /// The family an interval is drawn from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum IntervalKind {
     /// U[dt/e, dt·e] (the paper's Experiment 2; e = 1 is consistent).
@@ -18,31 +17,7 @@ pub enum IntervalKind {
     Normal,
 }
 
-impl std::str::FromStr for IntervalKind {
-    type Err = CoreError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "uniform" => Ok(Self::Uniform),
-            "exponential" => Ok(Self::Exponential),
-            "normal" => Ok(Self::Normal),
-            _ => Err(CoreError::UnknownName {
-                field: "intervals",
-                value: s.into(),
-                expected: "uniform, exponential or normal",
-            }),
-        }
-    }
-}
-
-impl std::fmt::Display for IntervalKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Self::Uniform => "uniform",
-            Self::Exponential => "exponential",
-            Self::Normal => "normal",
-        })
-    }
-}
+crate::named_enum!(IntervalKind, "intervals" { Uniform => "uniform", Exponential => "exponential", Normal => "normal" });
 
 /// Control intervals around a nominal dt.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -106,7 +106,6 @@ impl LatencyDistribution {
 
 /// Which processed frames are delivered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum DeliveryPolicy {
     /// Every frame, in capture order (a fast frame waits for the slower one before it).
@@ -114,6 +113,8 @@ pub enum DeliveryPolicy {
     /// A frame still processing is dropped when a newer one is ready first.
     Freshest,
 }
+
+crate::named_enum!(DeliveryPolicy, "delivery" { Fifo => "fifo", Freshest => "freshest" });
 
 /// A captured episode: the delivered frames (index = capture index) in delivery order, and how
 /// many `freshest` dropped.

@@ -217,7 +217,12 @@ pub fn score_under_latency<S: HeldLoop>(
         None => None,
     };
     let no_latency = scoring(&fresh, None).estimate(sys, spec, law)?.mean;
-    Ok(crate::simulator::LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated, no_latency })
+    Ok(crate::simulator::LatencyScore {
+        cost: stale.mean,
+        std_error: stale.std_error,
+        compensated,
+        no_latency: Some(no_latency),
+    })
 }
 
 /// E[J] of `law` on `task` when it acts through `pipeline`, by `rollouts` seeded rollouts (see

@@ -15,14 +15,15 @@ pub mod latency_cost;
 pub mod learner;
 pub mod lqr;
 pub mod model;
+pub mod names;
 pub mod ode;
 pub mod optim;
 pub mod plants;
 pub mod policy;
-pub mod record;
 pub mod schedule;
 pub mod seeds;
 pub mod simulator;
+pub mod stats;
 pub mod task;
 
 pub use error::{CoreError, Result};

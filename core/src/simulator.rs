@@ -12,26 +12,7 @@ use crate::lqr::{LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
 use crate::policy::ControlLaw;
 use crate::task::TaskSpec;
 
-/// The costs an evaluation is normalised by; each is absent where the plant knows none.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct References {
-    /// J* (the optimum over all policies), where a closed form exists.
-    pub optimum: Option<f64>,
-    /// The best static linear gain's cost.
-    pub static_optimum: Option<f64>,
-    /// J(u = 0).
-    pub zero_cost: Option<f64>,
-    /// What eval is reported against: J* for LQR; for a nonlinear plant the cost of the LQR gain
-    /// of its linearisation at the set point, evaluated on the plant itself.
-    pub reference_cost: Option<f64>,
-}
-
-impl References {
-    /// `cost` / the reference cost (NaN when there is none).
-    pub fn ratio(&self, cost: f64) -> f64 {
-        self.reference_cost.map_or(f64::NAN, |r| cost / r)
-    }
-}
+pub use timeless_record::{LatencyScore, References};
 
 /// The true cost of a control law, and how far the state strayed from the set point.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,20 +39,6 @@ pub trait Evaluate: Send + Sync {
     ) -> Option<LatencyScore> {
         None
     }
-}
-
-/// A law's cost through a perception pipeline.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LatencyScore {
-    /// Acting on the stale observed state.
-    pub cost: f64,
-    /// Its standard error.
-    pub std_error: f64,
-    /// Acting on the model's prediction at delivery.
-    pub compensated: Option<f64>,
-    /// Through the same capture schedule with zero latency: what the latency costs is measured
-    /// against this (paired: the same x0 and capture draws).
-    pub no_latency: f64,
 }
 
 impl Evaluate for LqrTask {

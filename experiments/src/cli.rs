@@ -70,11 +70,11 @@ pub struct ExpArgs {
     quick: bool,
     /// Methods to run, comma separated: ct (continuous time), dt (discrete-time baseline, one-step
     /// model; also dt-onestep), dt-euler (CT's model, discrete policy step), ce (certainty equivalence).
-    #[arg(long, value_enum, default_value = "ct,dt,dt-euler,ce", value_delimiter = ',')]
+    #[arg(long, default_value = "ct,dt,dt-euler,ce", value_delimiter = ',', value_parser = timeless_node::named::<Method>())]
     methods: Vec<Method>,
     /// Interval distribution for the inconsistent runs: uniform U[dt/e, dt·e], exponential (mean dt)
     /// or normal (N(dt, (0.25·dt)²)).
-    #[arg(long, value_enum, default_value = "uniform")]
+    #[arg(long, default_value = "uniform", value_parser = timeless_node::named::<IntervalKind>())]
     intervals: IntervalKind,
     /// Output folder for results.json, results.csv and the figures.
     #[arg(long, default_value = "out")]
@@ -90,7 +90,7 @@ pub struct ExpArgs {
     #[arg(long)]
     threads: Option<usize>,
     #[command(flatten)]
-    learner: timeless_core::learner::LearnerArgs,
+    learner: timeless_node::LearnerArgs,
 }
 
 /// Flags of `tasks`.

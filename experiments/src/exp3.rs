@@ -10,8 +10,9 @@ use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
 use timeless_core::latency_cost::Pipeline;
-use timeless_core::learner::{Learner, LearnerArgs, LearnerConfig, Method};
+use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+use timeless_node::LearnerArgs;
 
 use timeless_launch::{Clock, LaunchSpec};
 
@@ -226,7 +227,7 @@ fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp
         seed: *seed,
         optimum,
         eval_cost: learner.evaluate(&env)?,
-        no_latency: score.no_latency,
+        no_latency: score.no_latency.context("the LQR plant scores with zero latency")?,
         eval_latency: score.cost,
         eval_latency_se: score.std_error,
         compensated: score.compensated,
@@ -260,19 +261,19 @@ fn run_stack(cell: &Cell, episodes: usize, launcher: &Path, dir: &Path) -> Resul
     let ns = format!("exp3-{}-{name}", std::process::id());
     let run = crate::stack::launch_one(launcher, &file, &ns, dir, &name)?;
     let last = run.episodes.last().ok_or_else(|| anyhow!("{name}: no episodes"))?;
-    let missing = || anyhow!("{name}: the plant published no score under latency");
+    let score = last.latency.ok_or_else(|| anyhow!("{name}: the plant published no score under latency"))?;
     Ok(Exp3Cell {
         method: method.name().into(),
         n: *n,
         m: *m,
         latency_dist: latency.name(),
         seed: *seed,
-        optimum: run.optimum.ok_or_else(|| anyhow!("{name}: no J*"))?,
+        optimum: run.references.optimum.ok_or_else(|| anyhow!("{name}: no J*"))?,
         eval_cost: last.eval_cost,
-        no_latency: last.eval_no_latency.ok_or_else(missing)?,
-        eval_latency: last.eval_latency.ok_or_else(missing)?,
-        eval_latency_se: last.eval_latency_se.ok_or_else(missing)?,
-        compensated: last.eval_latency_compensated,
+        no_latency: score.no_latency.ok_or_else(|| anyhow!("{name}: the plant published no zero-latency score"))?,
+        eval_latency: score.cost,
+        eval_latency_se: score.std_error,
+        compensated: score.compensated,
         compensated_true: None,
         stack: true,
     })

@@ -71,7 +71,7 @@ fn learning_panel(
     metric: Metric,
 ) -> Result<()> {
     // An LQR run is judged against J*; any other plant against its reference cost.
-    let lqr = runs.iter().all(|r| r.optimum.is_some());
+    let lqr = runs.iter().all(|r| r.references.optimum.is_some());
     let episodes = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(1);
     let observed = runs
         .iter()
@@ -95,7 +95,7 @@ fn learning_panel(
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
     let clip = |v: f64| if v.is_finite() { v.clamp(Y_MIN, y_max) } else { y_max };
-    let static_ratio = median(runs.iter().map(|r| r.static_optimum.unwrap_or(f64::NAN) / r.reference()));
+    let static_ratio = median(runs.iter().map(|r| r.references.static_optimum.unwrap_or(f64::NAN) / r.reference()));
     chart
         .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
         .map_err(|e| anyhow!("{e}"))?

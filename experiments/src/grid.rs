@@ -9,9 +9,8 @@ use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::{sampled_data_cost, LqrTask, SampledIntervalsCost};
-
-use crate::references::TaskReferences;
-use crate::results::{EpisodeResult, ExperimentResults, RunResult};
+use timeless_core::simulator::Evaluate;
+use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
 
 /// Which of the paper's experiments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -150,11 +149,11 @@ pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
     tasks.sort();
     tasks.dedup();
     let refs_bar = bar(tasks.len() as u64, "references");
-    let references: HashMap<(usize, usize, u64), (LqrTask, TaskReferences)> = tasks
+    let references: HashMap<(usize, usize, u64), (LqrTask, References)> = tasks
         .par_iter()
         .map(|&(n, m, seed)| {
             let task = LqrTask::random(n, m, seed)?;
-            let refs = TaskReferences::compute(&task).with_context(|| format!("task ({n}, {m}) seed {seed}"))?;
+            let refs = task.references().with_context(|| format!("task ({n}, {m}) seed {seed}"))?;
             refs_bar.inc(1);
             Ok(((n, m, seed), (task, refs)))
         })
@@ -176,18 +175,32 @@ fn run_one(
     run: &RunSpec,
     template: &LearnerConfig,
     task: &LqrTask,
-    refs: &TaskReferences,
+    refs: &References,
     (episodes, obs_noise): (usize, f64),
     bar: &Progress,
 ) -> Result<RunResult> {
     let config = LearnerConfig { method: run.method, intervals: run.intervals, seed: run.seed, ..template.clone() };
     let mut learner = Learner::new(config, task.task_spec(run.intervals.dt)?)?;
     let mut env = Environment::new(task.clone()).with_observation_noise(obs_noise);
-    let mut out = Vec::with_capacity(episodes);
+    let setup = RunSetup {
+        method: run.method.name().into(),
+        simulator: "lqr".into(),
+        model: template.model.name(),
+        n: run.n,
+        m: run.m,
+        dt: run.intervals.dt,
+        err: run.intervals.err,
+        intervals: run.intervals.kind.to_string(),
+        seed: run.seed,
+    };
+    let mut result = RunResult::new(setup, *refs);
+    result.obs_noise = (obs_noise > 0.0).then_some(obs_noise);
+    result.derivatives = (template.derivatives != timeless_core::learner::Derivatives::Exact)
+        .then(|| template.derivatives.name().to_string());
     // The final policy is also scored acting through a ZOH at the run's own intervals.
     let sampled = SampledIntervalsCost::new(task, &run.intervals, 64, 256, run.seed)?;
     for episode in 0..episodes {
-        let outcome = learner
+        let mut row = learner
             .run_episode(&mut env, EpisodeSeeds::all(run.seed))
             .with_context(|| format!("{} on ({}, {}) seed {}", run.method.name(), run.n, run.m, run.seed))?;
         let consistent = run.intervals.kind == IntervalKind::Uniform && run.intervals.err == 1.0;
@@ -203,46 +216,11 @@ fn run_one(
             }
             _ => None,
         };
-        out.push(EpisodeResult {
-            episode: outcome.episode,
-            eval_cost: outcome.eval_cost,
-            train_seconds: outcome.train_seconds,
-            zoh_eval_cost,
-            max_deviation: None,
-            eval_latency: None,
-            eval_latency_se: None,
-            eval_latency_compensated: None,
-            eval_no_latency: None,
-            policy_steps: outcome.policy_steps,
-            ridge_lambda: outcome.ridge_lambda,
-            eval_sampled: eval_sampled.map(|e| e.mean),
-            eval_sampled_se: eval_sampled.map(|e| e.std_error),
-            model_fit: outcome.model_fit,
-            samples: Some(outcome.samples as u64),
-            wall_seconds: None,
-        });
+        row.zoh_eval_cost = zoh_eval_cost;
+        row.eval_sampled = eval_sampled.map(|e| e.mean);
+        row.eval_sampled_se = eval_sampled.map(|e| e.std_error);
+        result.episodes.push(row);
         bar.inc(1);
     }
-    Ok(RunResult {
-        method: run.method.name().into(),
-        n: run.n,
-        m: run.m,
-        dt: run.intervals.dt,
-        err: run.intervals.err,
-        intervals: run.intervals.kind.to_string(),
-        seed: run.seed,
-        simulator: "lqr".into(),
-        model: template.model.name(),
-        optimum: Some(refs.optimum),
-        static_optimum: Some(refs.static_optimum),
-        zero_cost: Some(refs.zero_cost),
-        reference_cost: Some(refs.optimum),
-        latency_dist: None,
-        obs_noise: (obs_noise > 0.0).then_some(obs_noise),
-        derivatives: (template.derivatives != timeless_core::learner::Derivatives::Exact)
-            .then(|| template.derivatives.name().to_string()),
-        compensate: None,
-        robots: None,
-        episodes: out,
-    })
+    Ok(result)
 }

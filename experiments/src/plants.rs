@@ -8,10 +8,11 @@ use clap::Args;
 use rayon::prelude::*;
 use timeless_core::environment::{Environment, EpisodeSeeds};
 use timeless_core::intervals::IntervalDistribution;
-use timeless_core::learner::{Learner, LearnerArgs, LearnerConfig, Method, ModelKind};
+use timeless_core::learner::{Learner, LearnerConfig, Method, ModelKind};
 use timeless_core::plants::{CartPole, CartPoleSimulator};
-use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
 use timeless_core::simulator::Simulator;
+use timeless_node::LearnerArgs;
+use timeless_record::{ExperimentResults, RunResult, RunSetup};
 
 use timeless_launch::{Clock, LaunchSpec};
 
@@ -30,7 +31,7 @@ pub struct PlantsArgs {
     #[arg(long, default_value_t = 2.0)]
     err: f64,
     /// Methods.
-    #[arg(long, value_enum, default_value = "ct,dt,ce", value_delimiter = ',')]
+    #[arg(long, default_value = "ct,dt,ce", value_delimiter = ',', value_parser = timeless_node::named::<Method>())]
     methods: Vec<Method>,
     /// CT's dynamics models to compare (`affine`, `mlp:H`); DT and CE always fit affine models.
     #[arg(long, default_value = "affine,mlp:32", value_delimiter = ',')]
@@ -152,51 +153,27 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
     let refs = env.references()?;
     let (method, model, intervals) = (config.method, config.model, config.intervals);
     let mut learner = Learner::new(config, task)?;
-    let mut out = Vec::with_capacity(episodes);
-    for _ in 0..episodes {
-        let outcome = learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
-        let evaluation = env.evaluate(&learner.control_law());
-        out.push(EpisodeResult {
-            episode: outcome.episode,
-            eval_cost: evaluation.cost,
-            train_seconds: outcome.train_seconds,
-            zoh_eval_cost: None,
-            max_deviation: evaluation.max_deviation,
-            eval_latency: None,
-            eval_latency_se: None,
-            eval_latency_compensated: None,
-            eval_no_latency: None,
-            policy_steps: outcome.policy_steps,
-            ridge_lambda: outcome.ridge_lambda,
-            eval_sampled: None,
-            eval_sampled_se: None,
-            model_fit: outcome.model_fit,
-            samples: Some(outcome.samples as u64),
-            wall_seconds: None,
-        });
-        bar.inc(1);
-    }
-    Ok(RunResult {
+    let setup = RunSetup {
         method: method.name().into(),
+        simulator: "cartpole".into(),
+        model: model.name(),
         n: 4,
         m: 1,
         dt: intervals.dt,
         err: intervals.err,
         intervals: intervals.kind.to_string(),
         seed,
-        simulator: "cartpole".into(),
-        model: model.name(),
-        optimum: refs.optimum,
-        static_optimum: refs.static_optimum,
-        zero_cost: refs.zero_cost,
-        reference_cost: refs.reference_cost,
-        latency_dist: None,
-        obs_noise: None,
-        derivatives: None,
-        compensate: None,
-        robots: None,
-        episodes: out,
-    })
+    };
+    let mut result = RunResult::new(setup, refs);
+    for _ in 0..episodes {
+        let mut row = learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
+        let evaluation = env.evaluate(&learner.control_law());
+        row.eval_cost = evaluation.cost;
+        row.max_deviation = evaluation.max_deviation;
+        result.episodes.push(row);
+        bar.inc(1);
+    }
+    Ok(result)
 }
 
 /// Per (method, model): the median over seeds of the final eval / reference, and whether the

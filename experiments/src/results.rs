@@ -4,27 +4,14 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-pub use timeless_core::record::{EpisodeResult, ExperimentResults, RunResult};
+pub use timeless_record::{EpisodeResult, ExperimentResults, RunResult};
 
-/// The median of finite values (NaN if none); +∞ entries count as the largest.
-pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = values.into_iter().filter(|x| !x.is_nan()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let mid = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[mid]
-    } else {
-        0.5 * (v[mid - 1] + v[mid])
-    }
-}
+pub use timeless_core::stats::median;
 
 /// Writes `results.json` and `results.csv` into `out`.
 pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
-    let json = serde_json::to_string_pretty(results).context("serialising results")?;
-    std::fs::write(out.join("results.json"), json).context("writing results.json")?;
+    std::fs::write(out.join("results.json"), timeless_record::files::results_json(results)?)
+        .context("writing results.json")?;
     let mut csv = csv::Writer::from_path(out.join("results.csv")).context("creating results.csv")?;
     csv.write_record([
         "experiment",
@@ -58,9 +45,9 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
                 ep.episode.to_string(),
                 ep.eval_cost.to_string(),
                 ep.train_seconds.to_string(),
-                run.optimum.map(|c| c.to_string()).unwrap_or_default(),
-                run.static_optimum.map(|c| c.to_string()).unwrap_or_default(),
-                run.zero_cost.map(|c| c.to_string()).unwrap_or_default(),
+                run.references.optimum.map(|c| c.to_string()).unwrap_or_default(),
+                run.references.static_optimum.map(|c| c.to_string()).unwrap_or_default(),
+                run.references.zero_cost.map(|c| c.to_string()).unwrap_or_default(),
                 (ep.eval_cost / run.reference()).to_string(),
                 ep.zoh_eval_cost.map(|c| c.to_string()).unwrap_or_default(),
             ])?;
@@ -72,8 +59,7 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
 
 /// Reads a results.json written by `write_all` (or by the stack's launcher).
 pub fn read(path: &Path) -> Result<ExperimentResults> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    Ok(timeless_record::files::read_results(path)?)
 }
 
 /// Prints the medians over seeds of the final eval/optimum, regret and training time.
@@ -97,13 +83,12 @@ pub fn print_summary(results: &ExperimentResults) {
             .collect();
         let setting = if intervals == "exponential" { "exponential".to_string() } else { format!("e = {err}") };
         let ratio = median(runs.iter().map(|r| r.final_ratio()));
-        let vs_static = median(
-            runs.iter()
-                .map(|r| r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.static_optimum.unwrap_or(f64::NAN))),
-        );
+        let vs_static = median(runs.iter().map(|r| {
+            r.episodes.last().map_or(f64::NAN, |e| e.eval_cost / r.references.static_optimum.unwrap_or(f64::NAN))
+        }));
         let regret = median(runs.iter().map(|r| r.final_regret()));
-        let ceiling = median(runs.iter().map(|r| r.static_optimum.unwrap_or(f64::NAN) / r.reference()));
-        let difficulty = median(runs.iter().map(|r| r.zero_cost.unwrap_or(f64::NAN) / r.reference()));
+        let ceiling = median(runs.iter().map(|r| r.references.static_optimum.unwrap_or(f64::NAN) / r.reference()));
+        let difficulty = median(runs.iter().map(|r| r.references.zero_cost.unwrap_or(f64::NAN) / r.reference()));
         let train = median(runs.iter().map(|r| r.mean_train_seconds()));
         let zoh = median(
             runs.iter()

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use rcgen::{BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose};
 
-use crate::secrets::Secrets;
+use crate::private::write_private;
 
 /// The authority's certificate, inside a secrets folder.
 pub const CA: &str = "ca.pem";
@@ -51,9 +51,9 @@ impl StackCertificates {
         params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
         let certificate = params.signed_by(&key, &ca, &ca_key).context("signing the stack's certificate")?;
         Ok(Self {
-            ca: Secrets::write_private(dir, CA, &ca.pem())?,
-            certificate: Secrets::write_private(dir, CERTIFICATE, &certificate.pem())?,
-            key: Secrets::write_private(dir, KEY, &key.serialize_pem())?,
+            ca: write_private(dir, CA, &ca.pem())?,
+            certificate: write_private(dir, CERTIFICATE, &certificate.pem())?,
+            key: write_private(dir, KEY, &key.serialize_pem())?,
         })
     }
 
@@ -64,18 +64,18 @@ impl StackCertificates {
         Ok([&found.ca, &found.certificate, &found.key].iter().all(|p| p.exists()).then_some(found))
     }
 
-    /// The JSON5 members of `transport/link/tls`: trust the authority, present the certificate
-    /// when listening and when connecting, and require the other side's (mutual TLS).
-    pub fn json5(&self) -> String {
-        let q = |p: &PathBuf| format!("{:?}", p.display().to_string());
-        format!(
-            "link: {{ tls: {{ root_ca_certificate: {}, listen_certificate: {}, listen_private_key: {}, connect_certificate: {}, connect_private_key: {}, enable_mtls: true }} }}",
-            q(&self.ca),
-            q(&self.certificate),
-            q(&self.key),
-            q(&self.certificate),
-            q(&self.key)
-        )
+    /// `transport/link` of a session: trust the authority, present the certificate when
+    /// listening and when connecting, and require the other side's (mutual TLS).
+    pub fn link_config(&self) -> serde_json::Value {
+        let path = |p: &PathBuf| p.display().to_string();
+        serde_json::json!({ "tls": {
+            "root_ca_certificate": path(&self.ca),
+            "listen_certificate": path(&self.certificate),
+            "listen_private_key": path(&self.key),
+            "connect_certificate": path(&self.certificate),
+            "connect_private_key": path(&self.key),
+            "enable_mtls": true,
+        }})
     }
 }
 

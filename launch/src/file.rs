@@ -8,28 +8,9 @@ use anyhow::{Context, Result};
 use clap::ValueEnum;
 use serde::{Deserialize, Serialize};
 use timeless_msgs::NODES;
-use timeless_node::UsageError;
+use timeless_node::{Clock, UsageError};
 
-/// The stack's clock.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Clock {
-    /// Real time.
-    #[default]
-    Wall,
-    /// The plant is the clock: lockstep, deterministic.
-    Sim,
-}
-
-impl Clock {
-    /// The flag spelling.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Wall => "wall",
-            Self::Sim => "sim",
-        }
-    }
-}
+use crate::node::{NodeSpec, Restart};
 
 /// How the nodes reach each other.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
@@ -41,15 +22,6 @@ pub enum Links {
     /// (the router still introduces them and serves outside clients).
     #[default]
     Peer,
-}
-
-/// When a node that died (or got stuck) is started again.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Restart {
-    /// Never: the launcher stops everything and exits non-zero.
-    Never,
-    /// After a failure, up to a count.
-    OnFailure(u32),
 }
 
 /// The viz node: on (with its defaults), off, or on with its own flags.
@@ -121,30 +93,6 @@ pub struct LaunchSpec {
     /// The Rerun recorder: `viz = false` leaves it out; a `[viz]` table holds its flags.
     #[serde(default)]
     pub viz: VizSetting,
-}
-
-/// One node to start.
-#[derive(Debug, Clone)]
-pub struct NodeSpec {
-    /// `plant`, `perception`, `controller`, `learner` or `viz`; a fleet's robot nodes are
-    /// `robot/<i>/plant` and so on.
-    pub name: String,
-    /// Which node program it is (`plant` for `robot/2/plant`): the binary is `timeless-<kind>`.
-    pub kind: String,
-    /// Flags (`key = v` becomes `--key=v`).
-    pub flags: Vec<(String, String)>,
-    /// `command = "…"` or `["…", "arg", …]`: the program to run instead of `timeless-<name>`
-    /// (any language, as long as it keeps the node's contract); the flags follow its arguments.
-    pub command: Option<Vec<String>>,
-    /// Restart policy.
-    pub restart: Restart,
-}
-
-impl NodeSpec {
-    /// Its Zenoh user (and session file) name: the name with `/` as `-` (`robot-2-plant`).
-    pub fn user(&self) -> String {
-        self.name.replace('/', "-")
-    }
 }
 
 /// A checked launch file.
@@ -382,7 +330,82 @@ fn fleet_nodes(nodes: Vec<NodeSpec>, robots: u64, tasks: &str) -> Result<Vec<Nod
     Ok(out)
 }
 
+/// What the command line changes in a launch file (`timeless-launch FILE --ns … --episodes …`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Overrides {
+    /// Override the namespace of the launch file.
+    #[arg(long)]
+    pub ns: Option<String>,
+    /// Override the clock of the launch file.
+    #[arg(long, value_enum)]
+    pub clock: Option<Clock>,
+    /// Override how the nodes reach each other: `peer` (direct loopback links) or `router`.
+    #[arg(long, value_enum)]
+    pub links: Option<Links>,
+    /// Leave the viz node (the Rerun recording) out.
+    #[arg(long)]
+    pub no_viz: bool,
+    /// Override the learner's episode count.
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// Turn Zenoh authentication off for this run (the launch file's `auth = false`).
+    #[arg(long)]
+    pub no_auth: bool,
+    /// Start only these nodes of the launch file, comma separated (e.g. `plant,perception` on the
+    /// robot computer; in a fleet `robot/1/plant`, `robot/1` for robot 1's three nodes, or
+    /// `robots` for every robot's). The others run elsewhere against the same router
+    /// (`--connect`), and the launcher still waits for all of them; without the learner it ends
+    /// when its own nodes have exited cleanly after the learner's shutdown.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+}
+
+/// Whether `--only` entry `only` selects node `name`: its name, `robot/<i>` for that fleet
+/// robot's nodes, or `robots` for every robot's.
+pub fn selected(only: &str, name: &str) -> bool {
+    only == name
+        || (only == "robots" && name.starts_with("robot/"))
+        || name.strip_prefix(only).is_some_and(|rest| only.starts_with("robot/") && rest.starts_with('/'))
+}
+
 impl LaunchFile {
+    /// Applies the command line's overrides, naming the first bad one.
+    pub fn apply(&mut self, overrides: &Overrides) -> Result<(), UsageError> {
+        if overrides.no_auth {
+            self.auth = false;
+        }
+        if let Some(ns) = &overrides.ns {
+            timeless_msgs::Keys::new(ns).map_err(|e| UsageError::new("ns", e.to_string()))?;
+            self.ns = ns.clone();
+        }
+        if let Some(clock) = overrides.clock {
+            self.clock = clock;
+        }
+        if let Some(links) = overrides.links {
+            self.links = links;
+        }
+        if overrides.no_viz {
+            self.nodes.retain(|n| n.name != "viz");
+        }
+        if let Some(episodes) = overrides.episodes {
+            let learner = self.nodes.iter_mut().find(|n| n.name == "learner").expect("every launch file has one");
+            learner.set_flag("episodes", episodes.to_string());
+        }
+        for name in &overrides.only {
+            if !self.nodes.iter().any(|n| selected(name, &n.name)) {
+                let known: Vec<&str> = self.nodes.iter().map(|n| n.name.as_str()).collect();
+                let why = format!("no node `{name}` in the launch file (it has {})", known.join(", "));
+                return Err(UsageError::new("only", why));
+            }
+        }
+        Ok(())
+    }
+
+    /// The nodes this launcher starts: those `only` selects (all when it is empty).
+    pub fn local_nodes(&self, only: &[String]) -> Vec<NodeSpec> {
+        self.nodes.iter().filter(|n| only.is_empty() || only.iter().any(|o| selected(o, &n.name))).cloned().collect()
+    }
+
     /// Reads and checks a launch file.
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
@@ -454,6 +477,44 @@ mod tests {
         assert_eq!(file.nodes[2].command, Some(vec!["./ctl".into()]));
         let err = format!("{:#}", LaunchSpec::parse("name = \"x\"\n[plant]\ncommand = []").unwrap_err());
         assert!(err.contains("`plant.command`"), "{err}");
+    }
+
+    #[test]
+    fn only_selects_a_node_a_robot_or_every_robot() {
+        assert!(selected("plant", "plant"));
+        assert!(selected("robot/1/plant", "robot/1/plant"));
+        assert!(selected("robot/1", "robot/1/plant") && selected("robot/1", "robot/1/controller"));
+        assert!(!selected("robot/1", "robot/10/plant"), "robot 1 is not robot 10");
+        assert!(selected("robots", "robot/3/perception") && !selected("robots", "learner"));
+        assert!(!selected("plant", "robot/0/plant") && !selected("learn", "learner"));
+    }
+
+    #[test]
+    fn the_command_line_overrides_the_file_and_bad_overrides_name_their_flag() {
+        let mut file = LaunchSpec::parse("name = \"x\"\n[learner]\nepisodes = 30").unwrap();
+        let overrides = Overrides {
+            ns: Some("other".into()),
+            clock: Some(Clock::Sim),
+            links: Some(Links::Router),
+            no_viz: true,
+            episodes: Some(3),
+            no_auth: true,
+            only: vec!["plant".into(), "learner".into()],
+        };
+        file.apply(&overrides).unwrap();
+        assert_eq!((file.ns.as_str(), file.clock, file.links, file.auth), ("other", Clock::Sim, Links::Router, false));
+        assert!(file.nodes.iter().all(|n| n.name != "viz"));
+        let learner = file.nodes.iter().find(|n| n.name == "learner").unwrap();
+        assert_eq!(learner.flags, vec![("episodes".to_string(), "3".to_string())]);
+        let local: Vec<String> = file.local_nodes(&overrides.only).into_iter().map(|n| n.name).collect();
+        assert_eq!(local, ["plant", "learner"]);
+        for (bad, field) in [
+            (Overrides { ns: Some("a b".into()), ..Default::default() }, "`ns`"),
+            (Overrides { only: vec!["viz".into()], ..Default::default() }, "`only`"),
+        ] {
+            let err = file.apply(&bad).unwrap_err().to_string();
+            assert!(err.contains(field), "{err}");
+        }
     }
 
     #[test]

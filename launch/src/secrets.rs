@@ -6,13 +6,14 @@
 //! secrets DIR` makes a set to share between machines and an external router (zenohd).
 
 use std::collections::BTreeMap;
-use std::io::{Read, Write};
-use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use serde_json::{json, Value};
 
-use crate::certs::StackCertificates;
+use crate::certs::{tls_hosts, StackCertificates};
+use crate::private::{private_dir, write_private};
 
 /// The dictionary's file name inside a secrets folder.
 pub const DICTIONARY: &str = "dictionary";
@@ -36,32 +37,16 @@ fn random_password() -> Result<String> {
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
-fn write_owner_only(path: &Path, text: &str) -> Result<()> {
-    let mut file = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(path)
-        .with_context(|| format!("writing {}", path.display()))?;
-    file.write_all(text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
-    // An existing file keeps its mode on open: make sure nobody else can read a password.
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))?;
-    Ok(())
-}
-
 impl Secrets {
     /// Fresh random passwords for `users`, written to `dir` (made with mode 0700).
     pub fn generate(dir: &Path, users: &[&str]) -> Result<Self> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))?;
+        private_dir(dir)?;
         let mut map = BTreeMap::new();
         for user in users {
             map.insert(user.to_string(), random_password()?);
         }
         let text: String = map.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
-        let dictionary = std::path::absolute(dir.join(DICTIONARY))?;
-        write_owner_only(&dictionary, &text)?;
+        let dictionary = write_private(dir, DICTIONARY, &text)?;
         Ok(Self { dictionary, users: map, tls: None })
     }
 
@@ -84,71 +69,96 @@ impl Secrets {
         self.users.contains_key(user)
     }
 
-    /// The Zenoh configuration of session `user` (JSON5): its credentials, and the dictionary
-    /// to check incoming sessions against unless `checks` is false (a probe only connects);
-    /// with TLS files, the TLS transport's (mutual authentication).
+    /// The Zenoh configuration of session `user` (JSON, which Zenoh reads as JSON5): its
+    /// credentials, and the dictionary to check incoming sessions against unless `checks` is
+    /// false (a probe only connects); with TLS files, the TLS transport's (mutual authentication).
     pub fn session_json5(&self, user: &str, checks: bool) -> Result<String> {
-        Ok(format!("{{ {} }}\n", self.session_members(user, checks)?))
+        Ok(format!("{:#}\n", self.session_config(user, checks)?))
     }
 
-    /// The top-level members of [`Secrets::session_json5`] (`transport: …, access_control: …`).
-    fn session_members(&self, user: &str, checks: bool) -> Result<String> {
+    /// [`Secrets::session_json5`] as a JSON object (`transport`, `access_control`).
+    fn session_config(&self, user: &str, checks: bool) -> Result<Value> {
         let Some(password) = self.users.get(user) else {
             bail!("no user `{user}` in {}", self.dictionary.display());
         };
-        let dictionary = match checks {
-            true => format!(", dictionary_file: {:?}", self.dictionary.display().to_string()),
-            false => String::new(),
-        };
-        let tls = self.tls.as_ref().map(|t| format!(", {}", t.json5())).unwrap_or_default();
-        let acl = if checks { format!(", {}", self.policy_acl()) } else { String::new() };
-        Ok(format!(
-            "transport: {{ auth: {{ usrpwd: {{ user: {user:?}, password: {password:?}{dictionary} }} }}{tls} }}{acl}"
-        ))
+        let mut usrpwd = json!({ "user": user, "password": password });
+        let mut config = json!({ "transport": { "auth": {} } });
+        if checks {
+            usrpwd["dictionary_file"] = json!(self.dictionary.display().to_string());
+            config["access_control"] = self.policy_acl();
+        }
+        config["transport"]["auth"]["usrpwd"] = usrpwd;
+        if let Some(tls) = &self.tls {
+            config["transport"]["link"] = tls.link_config();
+        }
+        Ok(config)
     }
 
     /// Zenoh access control on every accepting session: a policy (`…/learner/policy`) is
     /// taken only from the learner's user, or from the router, which applies the same rule to
     /// what it forwards. Every other admitted session (the probe, a viewer, the other nodes) may
     /// subscribe to policies but not publish one.
-    fn policy_acl(&self) -> String {
-        let others: Vec<String> =
-            self.users.keys().filter(|u| *u != "learner" && *u != "router").map(|u| format!("{u:?}")).collect();
-        format!(
-            "access_control: {{ enabled: true, default_permission: \"allow\", rules: [{{ id: \"policy-only-from-the-learner\", messages: [\"put\"], flows: [\"ingress\"], permission: \"deny\", key_exprs: [\"timeless/**/learner/policy\"] }}], subjects: [{{ id: \"not-the-learner\", usernames: [{}] }}], policies: [{{ rules: [\"policy-only-from-the-learner\"], subjects: [\"not-the-learner\"] }}] }}",
-            others.join(", ")
-        )
+    fn policy_acl(&self) -> Value {
+        let others: Vec<&String> = self.users.keys().filter(|u| *u != "learner" && *u != "router").collect();
+        json!({
+            "enabled": true,
+            "default_permission": "allow",
+            "rules": [{
+                "id": "policy-only-from-the-learner",
+                "messages": ["put"],
+                "flows": ["ingress"],
+                "permission": "deny",
+                "key_exprs": ["timeless/**/learner/policy"],
+            }],
+            "subjects": [{ "id": "not-the-learner", "usernames": others }],
+            "policies": [{ "rules": ["policy-only-from-the-learner"], "subjects": ["not-the-learner"] }],
+        })
     }
 
     /// A whole zenohd configuration: router mode, multicast scouting off, `listen` (else
     /// zenohd's `-l`), and the router's credentials with the dictionary.
     pub fn router_json5(&self, listen: &[String]) -> Result<String> {
-        let auth = self.session_members("router", true)?;
-        let endpoints: Vec<String> = listen.iter().map(|e| format!("{e:?}")).collect();
-        Ok(format!(
-            "// zenohd -c this file: only sessions with a user of the dictionary are admitted.\n{{\n  mode: \"router\",\n  scouting: {{ multicast: {{ enabled: false }} }},\n  listen: {{ endpoints: [{}] }},\n  {auth}\n}}\n",
-            endpoints.join(", ")
-        ))
-    }
-
-    /// Writes `text` to `dir/name` (mode 0600); returns its path.
-    pub fn write_private(dir: &Path, name: &str, text: &str) -> Result<PathBuf> {
-        let path = std::path::absolute(dir.join(name))?;
-        write_owner_only(&path, text)?;
-        Ok(path)
+        let mut config = self.session_config("router", true)?;
+        config["mode"] = json!("router");
+        config["scouting"] = json!({ "multicast": { "enabled": false } });
+        config["listen"] = json!({ "endpoints": listen });
+        Ok(format!("// zenohd -c this file: only sessions with a user of the dictionary are admitted.\n{config:#}\n"))
     }
 
     /// Writes [`Secrets::session_json5`] to `dir/<user>.json5` (mode 0600); returns its path.
     pub fn write_session(&self, user: &str, checks: bool, dir: &Path) -> Result<PathBuf> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))?;
-        Self::write_private(dir, &format!("{user}.json5"), &self.session_json5(user, checks)?)
+        private_dir(dir)?;
+        write_private(dir, &format!("{user}.json5"), &self.session_json5(user, checks)?)
     }
+}
+
+/// `timeless-launch secrets DIR`: a set to share between machines and their router: the
+/// dictionary (the default users, and a fleet's robots' users), `router.json5` for zenohd,
+/// `probe.json5` for a tool, and TLS certificates for `tls/` endpoints, `hosts` and loopback
+/// when `tls` or a `tls/` endpoint asks for them.
+pub fn make_shared(dir: &Path, listen: &[String], tls: bool, hosts: &[String], fleet: Option<u64>) -> Result<()> {
+    let mut users: Vec<String> = DEFAULT_USERS.map(String::from).to_vec();
+    for i in 0..fleet.unwrap_or(0) {
+        users.extend(["plant", "perception", "controller"].map(|n| format!("robot-{i}-{n}")));
+    }
+    let mut secrets = Secrets::generate(dir, &users.iter().map(String::as_str).collect::<Vec<_>>())?;
+    let mut names = tls_hosts(listen);
+    names.extend(hosts.iter().cloned());
+    if tls || !names.is_empty() {
+        let made = StackCertificates::generate(dir, &names)?;
+        eprintln!("[launch] wrote {}, {} and {}", made.ca.display(), made.certificate.display(), made.key.display());
+        secrets.tls = Some(made);
+    }
+    let router = write_private(dir, "router.json5", &secrets.router_json5(listen)?)?;
+    let probe = secrets.write_session("probe", false, dir)?;
+    eprintln!("[launch] wrote {}, {} and {}", dir.join(DICTIONARY).display(), router.display(), probe.display());
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::unix::fs::PermissionsExt;
 
     #[test]
     fn generated_secrets_read_back_private_and_distinct() {
@@ -167,8 +177,7 @@ mod tests {
         assert!(dictionary.ends_with(&format!("/{DICTIONARY}\"")), "{dictionary}");
         assert!(read.session_json5("nobody", true).is_err());
         let router =
-            Secrets::write_private(&dir, "router.json5", &read.router_json5(&["tcp/10.0.0.1:7447".into()]).unwrap())
-                .unwrap();
+            write_private(&dir, "router.json5", &read.router_json5(&["tcp/10.0.0.1:7447".into()]).unwrap()).unwrap();
         let parsed = zenoh::Config::from_file(&router).unwrap();
         assert_eq!(parsed.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(parsed.get_json("listen/endpoints").unwrap(), "[\"tcp/10.0.0.1:7447\"]");

@@ -2,28 +2,9 @@
 
 use serde::de::DeserializeOwned;
 use serde::Serialize;
-use thiserror::Error;
 
+use crate::error::DecodeError;
 use crate::types::{Message, SCHEMA_VERSION};
-
-/// Why bytes could not be turned into a message.
-#[derive(Debug, Error)]
-pub enum DecodeError {
-    /// Not CBOR, truncated, or not the expected message shape.
-    #[error("malformed message: {0}")]
-    Malformed(String),
-    /// A message from another schema version.
-    #[error("schema version {found}, expected {expected}")]
-    Schema {
-        /// Version in the message.
-        found: u16,
-        /// Version this build speaks.
-        expected: u16,
-    },
-    /// A numeric field that must be finite was not.
-    #[error("non-finite value in `{0}`")]
-    NonFinite(&'static str),
-}
 
 /// Encodes a message as CBOR.
 pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {

@@ -1,6 +1,12 @@
-//! Key expressions: every topic, queryable and liveliness token of a namespace.
+//! Key expressions: every topic, queryable and liveliness token of a namespace, each paired
+//! with its message type once, in the key table below ([`KEY_TABLE`], which the Python plant
+//! reads from the `keys.json` [`key_table_json`] writes).
+
+use std::marker::PhantomData;
 
 use thiserror::Error;
+
+use crate::types::*;
 
 /// The nodes of a stack, in start order.
 pub const NODES: [&str; 4] = ["plant", "perception", "controller", "learner"];
@@ -18,10 +24,155 @@ pub struct KeyError {
     pub reason: &'static str,
 }
 
-/// The key expressions of one namespace, `timeless/<ns>/…`.
+/// A key on which messages of type `M` are published.
+#[derive(Debug, PartialEq, Eq)]
+pub struct Topic<M> {
+    key: String,
+    message: PhantomData<fn() -> M>,
+}
+
+impl<M> Topic<M> {
+    fn new(key: String) -> Self {
+        Self { key, message: PhantomData }
+    }
+
+    /// The key expression.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+impl<M> Clone for Topic<M> {
+    fn clone(&self) -> Self {
+        Self::new(self.key.clone())
+    }
+}
+
+/// A queryable: requests of type `Q`, replies of type `R`.
+#[derive(Debug, PartialEq, Eq)]
+pub struct Service<Q, R> {
+    key: String,
+    exchange: PhantomData<fn(Q) -> R>,
+}
+
+impl<Q, R> Service<Q, R> {
+    fn new(key: String) -> Self {
+        Self { key, exchange: PhantomData }
+    }
+
+    /// The key expression.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+impl<Q, R> Clone for Service<Q, R> {
+    fn clone(&self) -> Self {
+        Self::new(self.key.clone())
+    }
+}
+
+/// One fixed key of a namespace: what travels on it and who writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeyEntry {
+    /// The method of [`Keys`] that builds it.
+    pub name: &'static str,
+    /// The key below `timeless/<ns>/` (or a robot's `timeless/<ns>/robot/<i>/`).
+    pub suffix: &'static str,
+    /// `topic` (published) or `service` (a queryable).
+    pub kind: &'static str,
+    /// The message type (a service's request, then its reply).
+    pub messages: &'static [&'static str],
+    /// The nodes that publish on it (a service: the node that answers).
+    pub writers: &'static [&'static str],
+    /// Whether it lives under a fleet robot's keys (`false`: always at the namespace).
+    pub per_robot: bool,
+}
+
+macro_rules! key_table {
+    ($($(#[$doc:meta])* $name:ident: $kind:ident<$($msg:ident),+> = $suffix:literal by [$($writer:literal),+] $(, $scope:ident)?;)+) => {
+        impl Keys {
+            $($(#[$doc])* pub fn $name(&self) -> $kind<$($msg),+> {
+                $kind::new(self.key($suffix))
+            })+
+        }
+
+        /// Every fixed key of a namespace, once: the Rust side's methods of [`Keys`] and the
+        /// Python side's `keys.json` are both made from it.
+        pub const KEY_TABLE: &[KeyEntry] = &[$(KeyEntry {
+            name: stringify!($name),
+            suffix: $suffix,
+            kind: key_table!(@kind $kind),
+            messages: &[$(stringify!($msg)),+],
+            writers: &[$($writer),+],
+            per_robot: key_table!(@robot $($scope)?),
+        }),+];
+    };
+    (@kind Topic) => { "topic" };
+    (@kind Service) => { "service" };
+    (@robot) => { true };
+    (@robot stack) => { false };
+}
+
+key_table! {
+    /// The plant's state (wall clock: periodic; sim time: each due sample).
+    plant_state: Topic<PlantState> = "plant/state" by ["plant"];
+    /// The delayed observation.
+    obs: Topic<Observation> = "perception/obs" by ["perception"];
+    /// The controller's command.
+    cmd: Topic<Command> = "controller/cmd" by ["controller"];
+    /// The learner's latest policy (a fleet's robots all follow the namespace's one).
+    policy: Topic<PolicyMsg> = "learner/policy" by ["learner"], stack;
+    /// Episode events: the learner's Start and Shutdown, perception's End.
+    episode: Topic<EpisodeEvent> = "episode" by ["learner", "perception"];
+    /// Evaluation results (robot 0's plant evaluates a fleet's policy).
+    eval: Topic<Eval> = "eval" by ["plant"];
+    /// Sim time: perception's schedule of due samples for the plant.
+    schedule: Topic<Schedule> = "perception/schedule" by ["perception"];
+    /// Queryable: the plant's specification.
+    spec: Service<EpisodeRequest, PlantSpec> = "plant/spec" by ["plant"];
+    /// Queryable: perception's specification (its interval distribution).
+    perception_spec: Service<EpisodeRequest, PerceptionSpec> = "perception/spec" by ["perception"];
+    /// Queryable: the controller's specification (its latency compensation).
+    controller_spec: Service<EpisodeRequest, ControllerSpec> = "controller/spec" by ["controller"];
+    /// Perception's specification, published at every Start (the plant scores policies under it).
+    perception_info: Topic<PerceptionSpec> = "perception/info" by ["perception"];
+    /// The learner's report of each episode (model error, training time).
+    report: Topic<LearnerReport> = "learner/report" by ["learner"], stack;
+    /// Queryable: the learner's position in the run (episode, attempt).
+    position: Service<EpisodeRequest, RunPosition> = "learner/position" by ["learner"], stack;
+}
+
+/// The key table as JSON, for the Python side (`nodes/plant-mujoco/…/keys.json`): the schema
+/// version, the roots and every fixed key, then the per-node keys.
+pub fn key_table_json() -> String {
+    let list = |items: &[&str]| items.iter().map(|i| format!("\"{i}\"")).collect::<Vec<_>>().join(", ");
+    let entries: Vec<String> = KEY_TABLE
+        .iter()
+        .map(|e| {
+            format!(
+                "    \"{}\": {{\"suffix\": \"{}\", \"kind\": \"{}\", \"messages\": [{}], \"writers\": [{}], \"per_robot\": {}}}",
+                e.name,
+                e.suffix,
+                e.kind,
+                list(e.messages),
+                list(e.writers),
+                e.per_robot
+            )
+        })
+        .collect();
+    format!(
+        "{{\n  \"schema\": {SCHEMA_VERSION},\n  \"stack_root\": \"timeless/{{ns}}\",\n  \"robot_root\": \"timeless/{{ns}}/robot/{{robot}}\",\n  \"keys\": {{\n{}\n  }},\n  \"per_node\": {{\"heartbeat\": \"heartbeat/{{node}}\", \"alive\": \"alive/{{node}}\"}}\n}}\n",
+        entries.join(",\n")
+    )
+}
+
+/// The key expressions of one namespace, `timeless/<ns>/…` (or of one robot of its fleet).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Keys {
     root: String,
+    /// The namespace's root, where the learner's keys live also for a robot's keys.
+    stack: String,
 }
 
 impl Keys {
@@ -37,13 +188,14 @@ impl Keys {
         if ns.chars().any(|c| matches!(c, '*' | '$' | '?' | '#' | ' ')) {
             return bad("no `*`, `$`, `?`, `#` or spaces");
         }
-        Ok(Self { root: format!("timeless/{ns}") })
+        let root = format!("timeless/{ns}");
+        Ok(Self { stack: root.clone(), root })
     }
 
     /// The keys of robot `robot` of this namespace's fleet, `timeless/<ns>/robot/<robot>/…`:
-    /// its plant, perception and controller live there; the learner stays at the namespace.
+    /// its plant, perception and controller live there; the learner's keys stay at the namespace.
     pub fn robot(&self, robot: u64) -> Self {
-        Self { root: format!("{}/robot/{robot}", self.root) }
+        Self { root: format!("{}/robot/{robot}", self.stack), stack: self.stack.clone() }
     }
 
     /// The keys of every robot of a fleet of `robots` (`None`: the stack's one robot, these keys).
@@ -63,77 +215,25 @@ impl Keys {
         }
     }
 
+    /// The key of table entry `suffix`: at the namespace for the learner's keys, else here.
     fn key(&self, suffix: &str) -> String {
-        format!("{}/{suffix}", self.root)
+        let per_robot = KEY_TABLE.iter().find(|e| e.suffix == suffix).is_none_or(|e| e.per_robot);
+        format!("{}/{suffix}", if per_robot { &self.root } else { &self.stack })
     }
 
-    /// The plant's state (wall clock: periodic; sim time: each due sample).
-    pub fn plant_state(&self) -> String {
-        self.key("plant/state")
+    /// The key of a table entry (what its method of [`Keys`] builds, untyped: for tools and
+    /// checks that walk [`KEY_TABLE`]).
+    pub fn of(&self, entry: &KeyEntry) -> String {
+        self.key(entry.suffix)
     }
-    /// The delayed observation.
-    pub fn obs(&self) -> String {
-        self.key("perception/obs")
-    }
-    /// The controller's command.
-    pub fn cmd(&self) -> String {
-        self.key("controller/cmd")
-    }
-    /// The learner's latest policy.
-    pub fn policy(&self) -> String {
-        self.key("learner/policy")
-    }
-    /// Episode events.
-    pub fn episode(&self) -> String {
-        self.key("episode")
-    }
-    /// Evaluation results.
-    pub fn eval(&self) -> String {
-        self.key("eval")
-    }
-    /// Sim time: perception's schedule of due samples for the plant.
-    pub fn schedule(&self) -> String {
-        self.key("perception/schedule")
-    }
-    /// Queryable: the plant's specification.
-    pub fn spec(&self) -> String {
-        self.key("plant/spec")
-    }
-    /// Queryable: perception's specification (its interval distribution).
-    pub fn perception_spec(&self) -> String {
-        self.key("perception/spec")
-    }
-    /// Queryable: the controller's specification (its latency compensation).
-    pub fn controller_spec(&self) -> String {
-        self.key("controller/spec")
-    }
-    /// Perception's specification, published at every Start (the plant scores policies under it).
-    pub fn perception_info(&self) -> String {
-        self.key("perception/info")
-    }
-    /// The learner's report of each episode (model error, training time).
-    pub fn report(&self) -> String {
-        self.key("learner/report")
-    }
-    /// Queryable: the learner's position in the run (episode, attempt).
-    pub fn position(&self) -> String {
-        self.key("learner/position")
-    }
+
     /// A node's heartbeat.
-    pub fn heartbeat(&self, node: &str) -> String {
-        self.key(&format!("heartbeat/{node}"))
-    }
-    /// Every heartbeat of the namespace.
-    pub fn heartbeat_all(&self) -> String {
-        self.key("heartbeat/*")
+    pub fn heartbeat(&self, node: &str) -> Topic<Heartbeat> {
+        Topic::new(format!("{}/heartbeat/{node}", self.root))
     }
     /// Every heartbeat of the namespace and of its fleet's robots.
-    pub fn heartbeat_fleet(&self) -> String {
-        self.key("**/heartbeat/*")
-    }
-    /// The node name of a heartbeat key of this namespace.
-    pub fn node_of_heartbeat<'a>(&self, key: &'a str) -> Option<&'a str> {
-        key.strip_prefix(&self.root)?.strip_prefix("/heartbeat/")
+    pub fn heartbeat_fleet(&self) -> Topic<Heartbeat> {
+        Topic::new(format!("{}/**/heartbeat/*", self.stack))
     }
     /// The node name of a heartbeat key of this namespace or of one of its robots
     /// (`robot/<i>/<node>`, as [`Self::robot_node`] names it).
@@ -142,22 +242,18 @@ impl Keys {
     }
     /// A node's liveliness token.
     pub fn alive(&self, node: &str) -> String {
-        self.key(&format!("alive/{node}"))
-    }
-    /// Every liveliness token of the namespace.
-    pub fn alive_all(&self) -> String {
-        self.key("alive/*")
+        format!("{}/alive/{node}", self.root)
     }
     /// Every liveliness token of the namespace and of its fleet's robots.
     pub fn alive_fleet(&self) -> String {
-        self.key("**/alive/*")
+        format!("{}/**/alive/*", self.stack)
     }
     /// The node name of a liveliness key of this namespace or of one of its robots.
     pub fn fleet_node_of(&self, alive_key: &str) -> Option<String> {
         self.fleet_node(alive_key, "alive")
     }
     fn fleet_node(&self, key: &str, kind: &str) -> Option<String> {
-        let rest = key.strip_prefix(&self.root)?.strip_prefix('/')?;
+        let rest = key.strip_prefix(&self.stack)?.strip_prefix('/')?;
         let (robot, rest) = match rest.strip_prefix("robot/") {
             Some(r) => {
                 let (i, rest) = r.split_once('/')?;
@@ -170,10 +266,6 @@ impl Keys {
     }
     /// Everything in the namespace.
     pub fn all(&self) -> String {
-        self.key("**")
-    }
-    /// The node name of a liveliness key of this namespace.
-    pub fn node_of<'a>(&self, alive_key: &'a str) -> Option<&'a str> {
-        alive_key.strip_prefix(&self.root)?.strip_prefix("/alive/")
+        format!("{}/**", self.stack)
     }
 }

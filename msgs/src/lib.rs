@@ -6,9 +6,11 @@
 //! [`Keys`]. Decoding never panics: malformed bytes are a [`DecodeError`].
 
 mod codec;
+mod error;
 mod keys;
 mod types;
 
-pub use codec::{decode, encode, DecodeError};
-pub use keys::{KeyError, Keys, MAX_ROBOTS, NODES};
+pub use codec::{decode, encode};
+pub use error::DecodeError;
+pub use keys::{key_table_json, KeyEntry, KeyError, Keys, Service, Topic, KEY_TABLE, MAX_ROBOTS, NODES};
 pub use types::*;

@@ -4,7 +4,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::DecodeError;
+use crate::error::DecodeError;
 
 /// The wire schema version this build speaks.
 pub const SCHEMA_VERSION: u16 = 3;

@@ -132,16 +132,22 @@ fn schema_mismatch_and_non_finite_values_are_rejected() {
 #[test]
 fn key_expressions_live_under_one_namespace() {
     let keys = Keys::new("lab/run1").unwrap();
-    assert_eq!(keys.obs(), "timeless/lab/run1/perception/obs");
+    assert_eq!(keys.obs().key(), "timeless/lab/run1/perception/obs");
     assert_eq!(keys.alive("plant"), "timeless/lab/run1/alive/plant");
-    assert_eq!(keys.node_of(&keys.alive("learner")), Some("learner"));
-    assert_eq!(keys.node_of("timeless/other/alive/learner"), None);
-    assert_eq!(keys.node_of_heartbeat(&keys.heartbeat("plant")), Some("plant"));
+    assert_eq!(keys.fleet_node_of(&keys.alive("learner")).as_deref(), Some("learner"));
+    assert_eq!(keys.fleet_node_of("timeless/other/alive/learner"), None);
+    assert_eq!(keys.fleet_node_of_heartbeat(keys.heartbeat("plant").key()).as_deref(), Some("plant"));
     let robot = keys.robot(3);
-    assert_eq!(robot.obs(), "timeless/lab/run1/robot/3/perception/obs");
+    assert_eq!(robot.obs().key(), "timeless/lab/run1/robot/3/perception/obs");
+    // The learner's keys stay at the namespace: every robot follows the one policy.
+    assert_eq!(robot.policy(), keys.policy());
+    assert_eq!(robot.report().key(), "timeless/lab/run1/learner/report");
     assert_eq!(keys.fleet_node_of(&robot.alive("plant")).as_deref(), Some("robot/3/plant"));
     assert_eq!(keys.fleet_node_of(&keys.alive("learner")).as_deref(), Some("learner"));
-    assert_eq!(keys.fleet_node_of_heartbeat(&robot.heartbeat("controller")).as_deref(), Some("robot/3/controller"));
+    assert_eq!(
+        keys.fleet_node_of_heartbeat(robot.heartbeat("controller").key()).as_deref(),
+        Some("robot/3/controller")
+    );
     for bad in
         ["timeless/lab/run1/robot/x/alive/plant", "timeless/lab/run1/robot/3/alive/a/b", "timeless/other/alive/p"]
     {
@@ -187,4 +193,18 @@ fn the_contract_documents_payloads_that_decode() {
         }
     }
     assert_eq!(checked, 9, "every message of the contract has an example");
+}
+
+/// The Python plant reads the key table from the keys.json msgs writes: the committed file is
+/// today's (regenerate it with `cargo run -p timeless-msgs --example key_table`).
+#[test]
+fn the_python_key_table_is_this_builds() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../nodes/plant-mujoco/src/timeless_plant_mujoco/keys.json");
+    let committed = std::fs::read_to_string(path).expect("keys.json");
+    assert_eq!(committed, key_table_json(), "keys.json is stale: cargo run -p timeless-msgs --example key_table");
+    let keys = Keys::new("ns").unwrap();
+    for entry in KEY_TABLE {
+        assert!(committed.contains(&format!("\"{}\": {{\"suffix\": \"{}\"", entry.name, entry.suffix)));
+    }
+    assert_eq!(KEY_TABLE.iter().find(|e| e.name == "cmd").unwrap().suffix, &keys.cmd().key()["timeless/ns/".len()..]);
 }

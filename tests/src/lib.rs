@@ -7,6 +7,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 pub use timeless_launch::{Clock, LaunchSpec};
+pub use timeless_record::RunResult;
 
 /// The folder holding the workspace's binaries (the test executable lives in its `deps/`).
 pub fn bin_dir() -> PathBuf {
@@ -134,9 +135,33 @@ impl Launched {
         }
     }
 
+    /// Waits until the learner has reported episode `k` on `learner/report` of namespace `ns`,
+    /// as a tool on the run's router would see it (the run's probe credentials), up to `timeout`.
+    pub fn wait_for_episode(&mut self, ns: &str, k: u64, timeout: Duration) {
+        use zenoh::Wait;
+        let session = self.embedded_router().probe_client();
+        let keys = timeless_msgs::Keys::new(ns).expect("a valid namespace");
+        let reports = session.declare_subscriber(keys.report().key()).wait().expect("the probe may subscribe");
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Ok(Some(sample)) = reports.recv_timeout(left) else {
+                panic!("no report of episode {k} within {timeout:?}; output:\n{}", self.output());
+            };
+            let report = timeless_msgs::decode::<timeless_msgs::LearnerReport>(&sample.payload().to_bytes());
+            if report.is_ok_and(|r| r.episode >= k) {
+                return;
+            }
+        }
+    }
+
     /// Waits for the embedded router's line; returns it with the probe credentials printed before.
     pub fn embedded_router(&mut self) -> Router {
-        let line = self.wait_for("embedded zenoh router on", Duration::from_secs(60));
+        const ANNOUNCED: &str = "embedded zenoh router on";
+        let line = match self.seen.iter().find(|l| l.contains(ANNOUNCED)) {
+            Some(line) => line.clone(),
+            None => self.wait_for(ANNOUNCED, Duration::from_secs(60)),
+        };
         let endpoint = line.rsplit(' ').next().expect("an endpoint").to_string();
         let probe = self.seen.iter().find_map(|l| l.split_once("ZENOH_CONFIG=").map(|(_, p)| PathBuf::from(p.trim())));
         Router { endpoint, probe }
@@ -186,16 +211,11 @@ pub fn processes_with(needle: &str) -> Vec<(u32, String)> {
     found
 }
 
-/// The eval.csv of the newest run in `runs`: (eval_cost, ratio, interval_min, interval_max) per episode.
-pub fn eval_rows(runs: &Path) -> Vec<(f64, f64, f64, f64)> {
-    let text = std::fs::read_to_string(runs.join("latest").join("eval.csv")).expect("eval.csv");
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
-            (f[1], f[3], f[6], f[8])
-        })
-        .collect()
+/// The record of the newest run in `runs`: its results.json, typed.
+pub fn run_record(runs: &Path) -> RunResult {
+    let path = runs.join("latest").join("results.json");
+    let results = timeless_record::files::read_results(&path).unwrap_or_else(|e| panic!("{e}"));
+    results.runs.into_iter().next().expect("results.json has the run")
 }
 
 /// Sends a signal to a process.
@@ -206,13 +226,18 @@ pub fn signal(pid: u32, sig: i32) {
 
 /// The eval curve of the newest run in `runs`: eval_cost per episode, bit for bit.
 pub fn curve(runs: &Path) -> Vec<f64> {
-    eval_rows(runs).iter().map(|r| r.0).collect()
+    run_record(runs).episodes.iter().map(|e| e.eval_cost).collect()
 }
 
 /// Attempts each episode of the newest run in `runs` needed.
 pub fn attempts(runs: &Path) -> Vec<u64> {
-    let text = std::fs::read_to_string(runs.join("latest").join("eval.csv")).expect("eval.csv");
-    text.lines().skip(1).map(|l| l.split(',').nth(10).expect("attempts column").parse().unwrap()).collect()
+    run_record(runs).episodes.iter().map(|e| e.attempts.expect("a stack run counts attempts")).collect()
+}
+
+/// The smallest and the largest control interval over every episode of `run`.
+pub fn interval_range(run: &RunResult) -> (f64, f64) {
+    let all = run.episodes.iter().filter_map(|e| e.intervals);
+    all.fold((f64::INFINITY, 0.0f64), |(lo, hi), i| (lo.min(i.min), hi.max(i.max)))
 }
 
 /// The learner's checkpoint state of the newest run in `runs`.
@@ -241,7 +266,7 @@ pub fn node_pid(ns: &str, node: &str) -> u32 {
 
 /// A loopback port nothing listens on right now.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("an address").port()
+    timeless_node::free_port().expect("a free port")
 }
 
 /// A Zenoh client of the stack's router without credentials, as an outside tool would open

@@ -31,7 +31,7 @@ fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool, started: std::sync::
     };
     let mut sent = 0;
     while !stop.load(Ordering::Relaxed) {
-        let _ = session.put(keys.policy().as_str(), encode(&policy)).wait();
+        let _ = session.put(keys.policy().key(), encode(&policy)).wait();
         sent += 1;
         if sent == 10 {
             let _ = started.send(());
@@ -46,7 +46,7 @@ fn intruder(endpoint: &str, keys: &Keys, stop: &AtomicBool, started: std::sync::
 /// of the same version (what the controller and the plant would take); returns how many.
 fn forger(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
     let session = router.probe_client();
-    let policies = session.declare_subscriber(keys.policy()).wait().expect("the probe may subscribe");
+    let policies = session.declare_subscriber(keys.policy().key()).wait().expect("the probe may subscribe");
     let mut forged = 0;
     while !stop.load(Ordering::Relaxed) {
         let Ok(Some(sample)) = policies.recv_timeout(Duration::from_millis(50)) else { continue };
@@ -56,7 +56,7 @@ fn forger(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
         }
         policy.params.iter_mut().for_each(|p| *p = 50.0);
         for _ in 0..3 {
-            let _ = session.put(keys.policy().as_str(), encode(&policy)).wait();
+            let _ = session.put(keys.policy().key(), encode(&policy)).wait();
         }
         forged += 1;
     }

@@ -26,13 +26,9 @@ fn in_process_fleet(robots: u64) -> Vec<(f64, u64)> {
     (0..EPISODES)
         .map(|_| {
             let out = learner.run_fleet_episode(&mut env, seeds, robots).unwrap();
-            (out.eval_cost, out.samples as u64)
+            (out.eval_cost, out.samples.expect("counted"))
         })
         .collect()
-}
-
-fn results(runs: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap()
 }
 
 #[test]
@@ -50,15 +46,12 @@ fn a_sim_time_fleet_learns_what_the_in_process_fleet_learns_bit_for_bit() {
     assert_ne!(expected[0].0, single[0].0, "the fleet's first update differs from a single robot's");
     assert_eq!(curve(&runs), expected.iter().map(|e| e.0).collect::<Vec<_>>(), "stack fleet vs in-process fleet");
 
-    let results = results(&runs);
-    let run = &results["runs"][0];
-    assert_eq!(run["robots"], ROBOTS);
-    let samples: Vec<u64> =
-        run["episodes"].as_array().unwrap().iter().map(|e| e["samples"].as_u64().unwrap()).collect();
+    let run = run_record(&runs);
+    assert_eq!(run.robots, Some(ROBOTS));
+    let samples: Vec<u64> = run.episodes.iter().map(|e| e.samples.expect("counted")).collect();
     assert_eq!(samples, expected.iter().map(|e| e.1).collect::<Vec<_>>(), "every robot's samples, merged");
     assert!(samples.iter().zip(&single).all(|(s, one)| *s > 2 * one.1), "{samples:?}: about {ROBOTS}× one robot's");
-    let walls: Vec<f64> =
-        run["episodes"].as_array().unwrap().iter().map(|e| e["wall_seconds"].as_f64().unwrap()).collect();
+    let walls: Vec<f64> = run.episodes.iter().map(|e| e.wall_seconds.expect("a stack run's")).collect();
     assert!(walls.windows(2).all(|w| w[1] > w[0]), "wall_seconds grows: {walls:?}");
 
     // Each robot's nodes logged on their own (that only robot 0's plant evaluates is launch's

@@ -145,15 +145,15 @@ fn flood(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
     // Admitted as the run's probe: a buggy tool of the user's, not an intruder.
     let session = router.probe_client();
     let topics = vec![
-        keys.plant_state(),
-        keys.obs(),
-        keys.cmd(),
-        keys.policy(),
-        keys.episode(),
-        keys.eval(),
-        keys.schedule(),
-        keys.heartbeat("plant"),
-        keys.heartbeat("controller"),
+        keys.plant_state().key().to_string(),
+        keys.obs().key().to_string(),
+        keys.cmd().key().to_string(),
+        keys.policy().key().to_string(),
+        keys.episode().key().to_string(),
+        keys.eval().key().to_string(),
+        keys.schedule().key().to_string(),
+        keys.heartbeat("plant").key().to_string(),
+        keys.heartbeat("controller").key().to_string(),
     ];
     let mut noise = Noise(0x9e37_79b9_7f4a_7c15);
     let mut sent = 0;
@@ -168,7 +168,7 @@ fn flood(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
             };
             let _ = session.put(topic.as_str(), payload).wait();
         }
-        for queryable in [keys.spec(), keys.position()] {
+        for queryable in [keys.spec().key().to_string(), keys.position().key().to_string()] {
             let payload = if sent % 2 == 0 { noise.bytes() } else { vec![0xff, 0x00, 0x13] };
             let _ = session.get(queryable.as_str()).payload(payload).timeout(Duration::from_millis(50)).wait();
         }

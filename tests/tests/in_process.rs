@@ -31,11 +31,6 @@ fn in_process_with(
     (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect()
 }
 
-/// The run's results.json.
-fn results(runs: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(runs.join("latest/results.json")).unwrap()).unwrap()
-}
-
 #[test]
 fn a_sim_time_stack_and_the_in_process_learner_give_the_same_curve_bit_for_bit() {
     let (dir, ns) = scratch("inproc");
@@ -77,14 +72,12 @@ fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data
         assert_eq!(curve(&runs), expected, "{name}: the stack collected other data through the pipeline");
 
         // The plant's score of the final policy under latency is the in-process one, bit for bit.
-        let results = results(&runs);
-        let last = &results["runs"][0]["episodes"][episodes - 1];
+        let run = run_record(&runs);
+        let last = &run.episodes[episodes - 1];
         let model = method.fits_derivative().then(|| learner.model());
         let score = env.under_latency(&learner.control_law(), &pipeline, model.as_ref()).unwrap();
-        assert_eq!(last["eval_latency"].as_f64(), Some(score.cost), "{name}: {last}");
-        assert_eq!(last["eval_no_latency"].as_f64(), Some(score.no_latency), "{name}: {last}");
-        assert_eq!(last["eval_latency_compensated"].as_f64(), score.compensated, "{name}: {last}");
-        assert!(score.cost > score.no_latency, "{name}: up to 30 ms of latency costs: {score:?}");
+        assert_eq!(last.latency, Some(score), "{name}: the plant's score is not the in-process one");
+        assert!(score.cost > score.no_latency.unwrap(), "{name}: up to 30 ms of latency costs: {score:?}");
     }
 }
 
@@ -97,7 +90,7 @@ fn with_measurement_noise_the_stack_and_the_in_process_learner_still_agree_bit_f
     let noisy = in_process_with(Method::Ct, |_| {}, |env| env.with_observation_noise(0.05));
     assert_eq!(curve(&runs), noisy, "the stack's noise is not the in-process noise");
     assert_ne!(noisy, in_process(Method::Ct), "the noise changed nothing");
-    assert_eq!(results(&runs)["runs"][0]["obs_noise"], 0.05);
+    assert_eq!(run_record(&runs).obs_noise, Some(0.05));
 }
 
 /// Runs small_stack with the learner's `derivatives` and returns its curve, after checking that
@@ -107,7 +100,7 @@ fn stack_with_derivatives(tag: &str, derivatives: timeless_core::learner::Deriva
     let spec = small_stack(tag, Clock::Sim).set("learner", "derivatives", derivatives.name());
     let runs = dir.join("runs");
     run_to_end(&write_launch(&dir, &spec), &ns, &runs, &["--episodes", &EPISODES.to_string()]);
-    assert_eq!(results(&runs)["runs"][0]["derivatives"], derivatives.name());
+    assert_eq!(run_record(&runs).derivatives.as_deref(), Some(derivatives.name()));
     curve(&runs)
 }
 

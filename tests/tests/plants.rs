@@ -16,21 +16,19 @@ fn the_cart_pole_learns_in_sim_time_against_its_linearisation_reference() {
         .set("learner", "seed", 1);
     let file = write_launch(&dir, &spec);
     run_to_end(&file, &ns, &dir.join("runs"), &[]);
-    let rows = eval_rows(&dir.join("runs"));
-    assert_eq!(rows.len(), 10);
-    let (first, last) = (rows[0].0, rows[9].0);
+    let run = run_record(&dir.join("runs"));
+    assert_eq!(run.episodes.len(), 10);
+    let (first, last) = (run.episodes[0].eval_cost, run.episodes[9].eval_cost);
     assert!(last < first, "eval_cost did not improve: {first} -> {last}");
-    let ratios: Vec<f64> = rows.iter().map(|r| r.1).collect();
+    let ratios = run.ratios();
     assert!(ratios[9] <= 1.2, "eval / reference per episode: {ratios:?}");
     // dt = 20 ms is the plant's: perception delivered around it, in U[10, 40] ms.
-    assert!(rows.iter().all(|r| r.2 >= 0.01 - 1e-9 && r.3 <= 0.04 + 1e-9));
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap()).unwrap();
-    let run = &results["runs"][0];
-    assert_eq!(run["simulator"], "cartpole");
-    assert!(run["optimum"].is_null(), "no closed form for the cart-pole");
-    assert!(run["reference_cost"].as_f64().is_some_and(|r| r > 0.0));
-    let angle = run["episodes"][9]["max_deviation"][1].as_f64().unwrap();
+    let (lo, hi) = interval_range(&run);
+    assert!(lo >= 0.01 - 1e-9 && hi <= 0.04 + 1e-9, "{lo} {hi}");
+    assert_eq!(run.simulator, "cartpole");
+    assert!(run.references.optimum.is_none(), "no closed form for the cart-pole");
+    assert!(run.references.reference_cost.is_some_and(|r| r > 0.0));
+    let angle = run.episodes[9].max_deviation.as_ref().expect("the plant's rollouts")[1];
     assert!(angle < 0.2, "the pole left ±0.2 rad: {angle}");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
@@ -91,11 +89,11 @@ fn the_mujoco_cart_pole_learns_in_sim_time() {
         .set("learner", "episodes", 5);
     let file = write_launch(&dir, &spec);
     run_to_end(&file, &ns, &dir.join("runs"), &[]);
-    let rows = eval_rows(&dir.join("runs"));
-    assert_eq!(rows.len(), 5);
-    assert!(rows[4].0 < rows[0].0, "eval_cost did not improve: {rows:?}");
-    let results = std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap();
-    assert!(results.contains("\"simulator\": \"mujoco-cartpole\""), "{results}");
+    let run = run_record(&dir.join("runs"));
+    let curve: Vec<f64> = run.episodes.iter().map(|e| e.eval_cost).collect();
+    assert_eq!(curve.len(), 5);
+    assert!(curve[4] < curve[0], "eval_cost did not improve: {curve:?}");
+    assert_eq!(run.simulator, "mujoco-cartpole");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
 
@@ -132,4 +130,29 @@ fn a_plant_with_a_malformed_spec_is_reported_by_name() {
     assert!(!status.success(), "{out}");
     assert!(out.contains("plant/spec answered with a malformed reply"), "{out}");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}
+
+/// The Python plant reads its keys from the table msgs writes (keys.json): every key it would
+/// use equals the Rust side's, for the stack's one robot and for a fleet robot.
+#[test]
+fn the_python_plant_spells_every_key_as_msgs_does() {
+    let python = mujoco_plant().with_file_name("python");
+    for robot in [None, Some(3u64)] {
+        let arg = robot.map_or("None".to_string(), |r| r.to_string());
+        let script = format!(
+            "import json; from timeless_plant_mujoco.keys import Keys, TABLE; k = Keys('lab/run1', {arg}); \
+             print(json.dumps(dict([(n, getattr(k, n)) for n in TABLE['keys']] + [('heartbeat', k.heartbeat('plant')), ('alive', k.alive('plant'))])))"
+        );
+        let out = std::process::Command::new(&python).args(["-c", &script]).output().expect("running python");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let python_keys: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        let stack = timeless_msgs::Keys::new("lab/run1").unwrap();
+        let keys = robot.map_or(stack.clone(), |r| stack.robot(r));
+        assert_eq!(python_keys.as_object().unwrap().len(), timeless_msgs::KEY_TABLE.len() + 2);
+        for entry in timeless_msgs::KEY_TABLE {
+            assert_eq!(python_keys[entry.name], keys.of(entry), "{} of robot {robot:?}", entry.name);
+        }
+        assert_eq!(python_keys["heartbeat"], keys.heartbeat("plant").key());
+        assert_eq!(python_keys["alive"], keys.alive("plant"));
+    }
 }

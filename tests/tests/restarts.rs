@@ -11,17 +11,17 @@ fn spec(name: &str) -> LaunchSpec {
     small_stack(name, Clock::Sim).set("learner", "episodes", EPISODES)
 }
 
-/// An episode in 2..=9 that differs between nodes and runs, so kills land at various points.
-fn random_episode(node: &str) -> u64 {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos() as u64;
-    let salt = node.bytes().fold(std::process::id() as u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
-    2 + (nanos ^ salt) % 8
+/// The episode in 2..=9 after which `node` is killed, from the test's seed: each node's kill
+/// lands at another point, the same in every run (set TIMELESS_KILL_SEED to try others).
+fn kill_episode(node: &str) -> u64 {
+    let seed: u64 = std::env::var("TIMELESS_KILL_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let hash = node.bytes().fold(seed, |h, b| h.wrapping_mul(31).wrapping_add(b as u64));
+    2 + hash % 8
 }
 
 /// Transitions the buffer must hold: a CT learner keeps every observation of every episode.
 fn expected_buffer(runs: &std::path::Path) -> u64 {
-    let text = std::fs::read_to_string(runs.join("latest").join("eval.csv")).unwrap();
-    text.lines().skip(1).map(|l| l.split(',').nth(5).unwrap().parse::<u64>().unwrap()).sum()
+    run_record(runs).episodes.iter().map(|e| e.samples.expect("counted")).sum()
 }
 
 fn kill_9_mid_run_changes_nothing(node: &str) {
@@ -31,8 +31,9 @@ fn kill_9_mid_run_changes_nothing(node: &str) {
     run_to_end(&file, &format!("{ns}-base"), &base, &[]);
     let runs = dir.join("runs");
     let mut run = Launched::start(&file, &ns, &runs, &[]);
-    let k = random_episode(node);
-    run.wait_for(&format!("[learner] {k:>7} "), Duration::from_secs(120));
+    let k = kill_episode(node);
+    eprintln!("killing {node} after episode {k}");
+    run.wait_for_episode(&ns, k, Duration::from_secs(120));
     signal(node_pid(&ns, node), libc::SIGKILL);
     let status = run.finish(Duration::from_secs(240));
     let out = run.output();
@@ -80,7 +81,7 @@ fn a_node_that_is_alive_but_stuck_is_restarted_and_the_run_is_unchanged() {
     run_to_end(&file, &format!("{ns}-base"), &base, &[]);
     let runs = dir.join("runs");
     let mut run = Launched::start(&file, &ns, &runs, &[]);
-    run.wait_for("[learner]       3 ", Duration::from_secs(120));
+    run.wait_for_episode(&ns, 3, Duration::from_secs(120));
     // Frozen, not dead: its liveliness token stays up, only its heartbeat stops.
     let pid = node_pid(&ns, "controller");
     signal(pid, libc::SIGSTOP);

@@ -3,18 +3,19 @@
 use std::time::{Duration, Instant};
 
 use timeless_e2e::*;
+use timeless_msgs::Keys;
+use zenoh::Wait;
 
 #[test]
 fn sim_time_ct_learns_and_sees_the_configured_intervals() {
     let (dir, ns) = scratch("learn");
     let file = write_launch(&dir, &small_stack("learn", Clock::Sim));
     run_to_end(&file, &ns, &dir.join("runs"), &[]);
-    let rows = eval_rows(&dir.join("runs"));
-    assert_eq!(rows.len(), 15);
-    let best = rows.iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
-    assert!(best <= 1.2, "eval/optimum per episode: {:?}", rows.iter().map(|r| r.1).collect::<Vec<_>>());
-    let lo = rows.iter().map(|r| r.2).fold(f64::INFINITY, f64::min);
-    let hi = rows.iter().map(|r| r.3).fold(0.0, f64::max);
+    let run = run_record(&dir.join("runs"));
+    assert_eq!(run.episodes.len(), 15);
+    let best = run.ratios().into_iter().fold(f64::INFINITY, f64::min);
+    assert!(best <= 1.2, "eval/optimum per episode: {:?}", run.ratios());
+    let (lo, hi) = interval_range(&run);
     // U[dt/2, 2dt]: max/min → e² = 4.
     assert!(lo >= 0.005 - 1e-9 && hi <= 0.02 + 1e-9, "{lo} {hi}");
     assert!(hi / lo > 3.5, "intervals span only {lo}..{hi}");
@@ -42,10 +43,11 @@ fn a_wall_clock_run_completes_and_learns() {
     let (dir, ns) = scratch("wall");
     let file = write_launch(&dir, &small_stack("wall", Clock::Wall));
     run_to_end(&file, &ns, &dir.join("runs"), &["--episodes", "4"]);
-    let rows = eval_rows(&dir.join("runs"));
-    assert_eq!(rows.len(), 4);
-    assert!(rows[3].1 < 1.5, "{rows:?}");
-    assert!(rows[3].0 < rows[0].0 || rows[0].1 < 1.05, "no learning: {rows:?}");
+    let run = run_record(&dir.join("runs"));
+    let ratios = run.ratios();
+    assert_eq!(ratios.len(), 4);
+    assert!(ratios[3] < 1.5, "{ratios:?}");
+    assert!(ratios[3] < ratios[0] || ratios[0] < 1.05, "no learning: {ratios:?}");
 }
 
 fn stops_within_two_seconds(signal_number: i32, test: &str) {
@@ -128,12 +130,25 @@ fn the_controller_watchdog_sends_the_safe_command_when_observations_stop() {
     let (dir, ns) = scratch("watchdog");
     let file = write_launch(&dir, &small_stack("watchdog", Clock::Wall));
     let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--episodes", "100"]);
-    run.wait_for("[learner]       0 ", Duration::from_secs(120));
+    run.wait_for_episode(&ns, 0, Duration::from_secs(120));
+    let session = run.embedded_router().probe_client();
+    let commands = session.declare_subscriber(Keys::new(&ns).unwrap().cmd().key()).wait().unwrap();
     // Freeze perception: observations stop, but no process dies (the launcher restarts it soon).
     let pid = node_pid(&ns, "perception");
     signal(pid, libc::SIGSTOP);
-    run.wait_for("safe command", Duration::from_secs(10));
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let safe = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let Ok(Some(sample)) = commands.recv_timeout(left) else { break None };
+        // The watchdog's command answers no observation.
+        match timeless_msgs::decode::<timeless_msgs::Command>(&sample.payload().to_bytes()) {
+            Ok(cmd) if cmd.obs_seq.is_none() => break Some(cmd),
+            _ => {}
+        }
+    };
     signal(pid, libc::SIGCONT);
+    let safe = safe.unwrap_or_else(|| panic!("no watchdog command within 10 s:\n{}", run.output()));
+    assert!(safe.u.iter().all(|u| *u == 0.0), "the safe command is the plant's u* = 0: {safe:?}");
     signal(run.child.id(), libc::SIGINT);
     run.finish(Duration::from_secs(10));
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
@@ -141,7 +156,6 @@ fn the_controller_watchdog_sends_the_safe_command_when_observations_stop() {
 
 #[test]
 fn connect_uses_an_external_router_instead_of_the_embedded_one() {
-    use zenoh::Wait;
     let (dir, ns) = scratch("connect");
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -149,13 +163,12 @@ fn connect_uses_an_external_router_instead_of_the_embedded_one() {
     let file = write_launch(&dir, &small_stack("connect", Clock::Sim));
     let out = run_to_end(&file, &ns, &dir.join("runs"), &["--episodes", "2", "--connect", &endpoint, "--no-auth"]);
     assert!(!out.contains("embedded zenoh router"), "{out}");
-    assert_eq!(eval_rows(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
+    assert_eq!(curve(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
 }
 
 #[test]
 fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
     let (_dir, ns) = scratch("stuck-term");
-    use zenoh::Wait;
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
@@ -163,7 +176,7 @@ fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
     let (asked_tx, asked) = std::sync::mpsc::channel();
     let keys = timeless_msgs::Keys::new(&ns).unwrap();
     let _silent_plant = router
-        .declare_queryable(keys.spec())
+        .declare_queryable(keys.spec().key())
         .callback(move |_query| {
             let _ = asked_tx.send(());
         })
@@ -190,7 +203,6 @@ fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
 
 #[test]
 fn a_learner_busy_training_stops_within_two_seconds_of_sigterm() {
-    use zenoh::Wait;
     let (dir, ns) = scratch("busy-term");
     let spec = small_stack("busyterm", Clock::Sim).set("plant", "n", 64).set("plant", "m", 8).set(
         "learner",
@@ -204,7 +216,7 @@ fn a_learner_busy_training_stops_within_two_seconds_of_sigterm() {
     // Its heartbeat says when it is deep inside one event: training the first episode.
     let session = router.probe_client();
     let keys = timeless_msgs::Keys::new(&ns).unwrap();
-    let beats = session.declare_subscriber(keys.heartbeat("learner")).wait().unwrap();
+    let beats = session.declare_subscriber(keys.heartbeat("learner").key()).wait().unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let sample = beats.recv_timeout(Duration::from_secs(5)).unwrap().expect("a heartbeat");
@@ -253,15 +265,14 @@ fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_i
     let log = std::fs::read_to_string(dir.join("runs/latest/perception.log")).unwrap();
     assert!(log.contains("freshest delivery dropped frames"), "{log}");
     // The plant scores each policy through the pipeline too; results.json records it.
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap()).unwrap();
-    let run = &results["runs"][0];
-    assert_eq!(run["latency_dist"], "uniform:0,0.04");
-    assert_eq!(run["compensate"], "none", "the controller's spec is recorded");
-    let last = &run["episodes"][5];
-    let (stale, continuous) = (last["eval_latency"].as_f64().unwrap(), last["eval_cost"].as_f64().unwrap());
-    assert!(stale > 0.0 && last["eval_latency_se"].as_f64().unwrap() > 0.0, "{last}");
-    assert!(last["eval_latency_compensated"].as_f64().is_some(), "CT's policy carries its model: {last}");
+    let run = run_record(&dir.join("runs"));
+    assert_eq!(run.latency_dist.as_deref(), Some("uniform:0,0.04"));
+    assert_eq!(run.compensate.as_deref(), Some("none"), "the controller's spec is recorded");
+    let last = &run.episodes[5];
+    let score = last.latency.expect("the plant scored the policy through the pipeline");
+    let (stale, continuous) = (score.cost, last.eval_cost);
+    assert!(stale > 0.0 && score.std_error > 0.0, "{last:?}");
+    assert!(score.compensated.is_some(), "CT's policy carries its model: {last:?}");
     assert!((stale / continuous - 1.0).abs() < 1.0, "{stale} vs {continuous}");
     // The controller compensating with the learner's model acts on other states: other data.
     let compensated = write_launch(&dir, &spec.clone().set("controller", "compensate", "model"));
@@ -270,7 +281,5 @@ fn a_perception_pipeline_slower_than_the_control_period_runs_deterministically_i
     assert_eq!(with_model.len(), 6);
     assert_ne!(with_model[1..], curves[0][1..], "compensation changed nothing");
     assert!(with_model[5] < with_model[0], "{with_model:?}");
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("runs/latest/results.json")).unwrap()).unwrap();
-    assert_eq!(results["runs"][0]["compensate"], "model");
+    assert_eq!(run_record(&dir.join("runs")).compensate.as_deref(), Some("model"));
 }

@@ -46,12 +46,7 @@ fn a_sim_time_run_with_viz_writes_an_rrd_that_rerun_verifies() {
         assert!(text.contains(path), "{path} missing from the recording:\n{}", &text[..text.len().min(4000)]);
     }
     // Sim time: the plant publishes one state per delivered sample and a final one at T.
-    let samples: Vec<u64> = std::fs::read_to_string(runs.join("latest/eval.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
-        .collect();
+    let samples: Vec<u64> = run_record(&runs).episodes.iter().map(|e| e.samples.expect("counted")).collect();
     assert_eq!(samples.len(), 3);
     for (episode, n) in samples.iter().enumerate() {
         for component in ["state/ep{e}/x0", "state/ep{e}/x3", "control/ep{e}/u1"] {
@@ -111,13 +106,13 @@ fn viz_killed_and_fed_garbage_changes_nothing_in_the_run() {
     let runs = dir.join("runs");
     let mut run = Launched::start(&with, &ns, &runs, &[]);
     let router = run.embedded_router();
-    run.wait_for("[learner]       2 ", Duration::from_secs(120));
+    run.wait_for_episode(&ns, 2, Duration::from_secs(120));
     let session = router.probe_client();
     let keys = timeless_msgs::Keys::new(&ns).unwrap();
     for i in 0..2000u32 {
         let junk: Vec<u8> = (0..(i % 97)).map(|b| (b * 31 + i) as u8).collect();
-        let _ = session.put(keys.plant_state().as_str(), junk.clone()).wait();
-        let _ = session.put(keys.obs().as_str(), junk).wait();
+        let _ = session.put(keys.plant_state().key(), junk.clone()).wait();
+        let _ = session.put(keys.obs().key(), junk).wait();
     }
     signal(node_pid(&ns, "viz"), libc::SIGKILL);
     let status = run.finish(Duration::from_secs(240));

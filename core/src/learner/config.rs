@@ -15,14 +15,12 @@ fn affine() -> ModelKind {
 
 /// Which agent learns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// Continuous time: fit ẋ = f_θ(x, u), gradient through an ODE solve (Algorithm 3).
     Ct,
     /// Discrete-time baseline (`dt-onestep` too): fit x_{k+1} = F x_k + G u_k, BPTT through
     /// H = round(T/dt) steps.
-    #[cfg_attr(feature = "cli", value(alias = "dt-onestep"))]
     Dt,
     /// Discrete-time policy step on CT's model: fit ẋ exactly as CT, then BPTT through H Euler
     /// steps x_{k+1} = x_k + dt·f̂(x_k, u_k) with the sum cost (6). Differs from CT only there.
@@ -32,17 +30,9 @@ pub enum Method {
     Ce,
 }
 
-impl Method {
-    /// The short name used in results (`ct`, `dt`, `ce`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Ct => "ct",
-            Self::Dt => "dt",
-            Self::DtEuler => "dt-euler",
-            Self::Ce => "ce",
-        }
-    }
+crate::named_enum!(Method, "method" { Ct => "ct", Dt => "dt" | "dt-onestep", DtEuler => "dt-euler", Ce => "ce" });
 
+impl Method {
     /// Whether the model is one of ẋ (CT, DT-Euler, CE), not a one-step map.
     pub fn fits_derivative(self) -> bool {
         self != Self::Dt
@@ -91,26 +81,8 @@ impl std::str::FromStr for PolicyKind {
     }
 }
 
-impl std::str::FromStr for Method {
-    type Err = CoreError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "ct" => Ok(Self::Ct),
-            "dt" | "dt-onestep" => Ok(Self::Dt),
-            "dt-euler" => Ok(Self::DtEuler),
-            "ce" => Ok(Self::Ce),
-            _ => Err(CoreError::UnknownName {
-                field: "method",
-                value: s.into(),
-                expected: "ct, dt (dt-onestep), dt-euler or ce",
-            }),
-        }
-    }
-}
-
 /// Where the ẋ labels of a model of ẋ come from.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Derivatives {
     /// The plant's ẋ at each sample (a simulator can report it).
@@ -122,24 +94,13 @@ pub enum Derivatives {
     /// Only timestamped states, fitted by matching the model's exact flow over each observed
     /// interval (command held, true h_k) to the next state; the finite-difference fit starts it.
     #[serde(rename = "none")]
-    #[cfg_attr(feature = "cli", value(name = "none"))]
     StatesOnly,
 }
 
-impl Derivatives {
-    /// The name on the command line and in results.json.
-    pub fn name(self) -> &'static str {
-        match self {
-            Derivatives::Exact => "exact",
-            Derivatives::Fd => "fd",
-            Derivatives::StatesOnly => "none",
-        }
-    }
-}
+crate::named_enum!(Derivatives, "derivatives" { Exact => "exact", Fd => "fd", StatesOnly => "none" });
 
 /// The horizon H of a discrete-time policy step.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum DtHorizon {
     /// H = round(T/dt) with the nominal dt.
@@ -149,9 +110,10 @@ pub enum DtHorizon {
     Observed,
 }
 
+crate::named_enum!(DtHorizon, "dt-horizon" { Nominal => "nominal", Observed => "observed" });
+
 /// How the continuous-time learner differentiates through the solve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum GradientMethod {
     /// The continuous adjoint over checkpointed dense output.
@@ -159,6 +121,8 @@ pub enum GradientMethod {
     /// Backpropagation through the accepted solver steps.
     Backprop,
 }
+
+crate::named_enum!(GradientMethod, "gradient" { Adjoint => "adjoint", Backprop => "backprop" });
 
 /// The policy class.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

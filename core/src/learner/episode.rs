@@ -18,32 +18,10 @@ use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
 use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy, TvLinearPolicy};
 use crate::task::TaskSpec;
+use timeless_record::{EpisodeResult, IntervalStats};
 
 /// Knots of certainty equivalence's published time-varying gain, over [0, T].
 pub const CE_KNOTS: usize = 101;
-
-/// What one episode produced.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct EpisodeOutcome {
-    /// Episode index, from 0.
-    pub episode: usize,
-    /// True expected cost of the policy after this episode's update.
-    pub eval_cost: f64,
-    /// Seconds spent fitting the model and learning the policy.
-    pub train_seconds: f64,
-    /// Observations delivered this episode.
-    pub samples: usize,
-    /// Smallest, mean and largest control interval seen this episode.
-    pub intervals: (f64, f64, f64),
-    /// Policy gradient steps skipped so far because the model rollout diverged.
-    pub skipped_steps: usize,
-    /// What this episode's policy learning did (CT and DT).
-    pub policy_steps: Option<StepTally>,
-    /// The ridge penalty of this episode's model fit (relative; `None` for Adam fits).
-    pub ridge_lambda: Option<f64>,
-    /// What this episode's trajectory-matching model fit did (`--derivatives none` only).
-    pub model_fit: Option<crate::model::FlowFitReport>,
-}
 
 /// A ChaCha8 stream's exact position.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -413,7 +391,7 @@ impl Learner {
 
     /// One full episode of Algorithm 1 on the simulated `env`, collected exactly as the stack
     /// collects it in sim time (see [`Environment::rollout`]).
-    pub fn run_episode(&mut self, env: &mut Environment, seeds: EpisodeSeeds) -> Result<EpisodeOutcome> {
+    pub fn run_episode(&mut self, env: &mut Environment, seeds: EpisodeSeeds) -> Result<EpisodeResult> {
         self.run_fleet_episode(env, seeds, 1)
     }
 
@@ -425,7 +403,7 @@ impl Learner {
         env: &mut Environment,
         seeds: EpisodeSeeds,
         robots: u64,
-    ) -> Result<EpisodeOutcome> {
+    ) -> Result<EpisodeResult> {
         let law = self.control_law();
         let (mut hs, mut samples, mut transitions) = (Vec::new(), 0, Vec::new());
         for robot in 0..robots {
@@ -436,23 +414,18 @@ impl Learner {
             samples += collected.len();
             transitions.extend(transitions_with(&collected, self.config.method, self.config.derivatives));
         }
-        let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
-        let mean = hs.iter().sum::<f64>() / hs.len().max(1) as f64;
         self.observe(transitions)?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(env)?;
-        let skipped_steps = self.step.as_ref().map_or(0, |s| s.skipped);
-        let policy_steps = self.last_tally();
-        let outcome = EpisodeOutcome {
-            episode: self.episodes,
+        let outcome = EpisodeResult {
             eval_cost,
             train_seconds,
-            samples,
-            intervals: (lo, mean, hi),
-            skipped_steps,
-            policy_steps,
+            samples: Some(samples as u64),
+            intervals: Some(IntervalStats::of(&hs)),
+            policy_steps: self.last_tally(),
             ridge_lambda: self.regression.chosen_lambda(),
             model_fit: self.flow_fit,
+            ..EpisodeResult::new(self.episodes as u64)
         };
         self.episodes += 1;
         Ok(outcome)

@@ -3,14 +3,10 @@
 //! All three share data collection, the replay buffer, model fitting and the optimiser; only
 //! the policy-learning step differs (Section 4.1.2).
 
-#[cfg(feature = "cli")]
-mod args;
 mod config;
 mod episode;
 mod policy_step;
 
-#[cfg(feature = "cli")]
-pub use args::{FitArg, LearnerArgs, RidgePenalty};
 pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
-pub use episode::{EpisodeOutcome, Learner, LearnerSnapshot, RngState, CE_KNOTS};
+pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
 pub use policy_step::{PolicyStep, StepTally, RISE_FACTOR};

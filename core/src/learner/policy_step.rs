@@ -10,40 +10,7 @@ use crate::optim::Adam;
 use crate::policy::Policy;
 use crate::task::TaskSpec;
 
-/// What one call of [`PolicyStep::improve`] did: results.json records it per episode, so a
-/// method that stopped updating is visible instead of frozen silently.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct StepTally {
-    /// Gradient steps attempted.
-    pub steps: usize,
-    /// Steps whose model rollout diverged or whose cost or gradient was not finite: the policy
-    /// was moved back towards the last parameters that gave a finite cost (backtracking).
-    pub skipped: usize,
-    /// Steps whose cost rose above [`RISE_FACTOR`] times the accepted steps' running mean:
-    /// backtracked like a divergence.
-    pub rises: usize,
-    /// Gradients whose norm was clipped.
-    pub clipped: usize,
-    /// Steps taken with the model damped (its rollout grew more than tenfold, or diverged).
-    pub damped: usize,
-    /// Solver steps accepted (forward and backward; DT counts its H steps).
-    pub solver_accepted: usize,
-    /// Solver steps rejected.
-    pub solver_rejected: usize,
-}
-
-impl StepTally {
-    /// Adds `other` into `self`.
-    pub fn add(&mut self, other: &StepTally) {
-        self.steps += other.steps;
-        self.skipped += other.skipped;
-        self.rises += other.rises;
-        self.clipped += other.clipped;
-        self.damped += other.damped;
-        self.solver_accepted += other.solver_accepted;
-        self.solver_rejected += other.solver_rejected;
-    }
-}
+pub use timeless_record::StepTally;
 
 /// Runs Algorithm 3's loop (or the DT baseline's) with some [`CostGradient`], with one safeguard
 /// for every method: gradient-norm clipping, backtracking when the model rollout diverges, a

@@ -33,20 +33,7 @@ impl Default for FlowFit {
     }
 }
 
-/// What one fit did.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct FlowFitReport {
-    /// Trial steps taken.
-    pub iterations: usize,
-    /// Trial steps rejected (the objective rose; the damping was raised).
-    pub rejected: usize,
-    /// Σ‖r‖² at the start.
-    pub initial_rss: f64,
-    /// Σ‖r‖² at the end.
-    pub final_rss: f64,
-    /// Whether the relative decrease fell below the tolerance.
-    pub converged: bool,
-}
+pub use timeless_record::FlowFitReport;
 
 /// The objective's pieces at one θ: Σ‖r‖², G = ∫λzᵀ summed (= −½∂rss/∂θ), N = Σ wwᵀ.
 struct Linearisation {

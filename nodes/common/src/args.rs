@@ -3,26 +3,50 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
+use serde::{Deserialize, Serialize};
+use timeless_core::names::Named;
 use timeless_msgs::ClockMode;
 
 use crate::config::{Mode, SessionConfig};
 
-/// Which clock the stack runs on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ClockArg {
+/// Which clock the stack runs on, as flags and launch files spell it (`wall`, `sim`); the wire
+/// has its own spelling ([`ClockMode`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
     /// Real time: latency and intervals come from the processes.
+    #[default]
     Wall,
     /// The plant is the clock; lockstep, deterministic for a seed.
     Sim,
 }
 
-impl From<ClockArg> for ClockMode {
-    fn from(c: ClockArg) -> Self {
-        match c {
-            ClockArg::Wall => ClockMode::WallClock,
-            ClockArg::Sim => ClockMode::SimTime,
+impl Clock {
+    /// The flag spelling (clap's, which serde's matches).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wall => "wall",
+            Self::Sim => "sim",
         }
     }
+}
+
+impl From<Clock> for ClockMode {
+    fn from(c: Clock) -> Self {
+        match c {
+            Clock::Wall => ClockMode::WallClock,
+            Clock::Sim => ClockMode::SimTime,
+        }
+    }
+}
+
+/// A clap parser for an enum of core's named values ([`Named`]): `--help` and errors list
+/// every name, and an alias is accepted.
+pub fn named<T: Named + Send + Sync>() -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::TypedValueParser;
+    let values =
+        T::ALL.iter().map(|v| clap::builder::PossibleValue::new(v.name()).aliases(v.aliases().iter().copied()));
+    clap::builder::PossibleValuesParser::new(values).map(|s| T::from_name(&s).expect("a possible value"))
 }
 
 /// Connection, namespace and clock flags shared by every node.
@@ -50,7 +74,7 @@ pub struct CommonArgs {
     pub robot: Option<u64>,
     /// Clock: `wall` (real time) or `sim` (the plant is the clock, lockstep).
     #[arg(long, value_enum, default_value = "wall")]
-    pub clock: ClockArg,
+    pub clock: Clock,
     /// Scheduling niceness of every thread of the node (-20 … 19; below 0 needs root or
     /// CAP_SYS_NICE, and is skipped with a warning otherwise).
     #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(i32).range(-20..=19))]

@@ -9,16 +9,25 @@ mod args;
 mod config;
 mod error;
 mod gate;
+mod learner_args;
 mod machine;
 mod shell;
 pub mod wire;
 
-pub use args::{ClockArg, CommonArgs};
+pub use args::{named, Clock, CommonArgs};
 pub use config::{Mode, SessionConfig};
 pub use error::{exit_code, is_usage, UsageError};
 pub use gate::{EpisodeGate, StartVerdict};
+pub use learner_args::{FitArg, LearnerArgs, RidgePenalty};
 pub use machine::{Event, Machine, Rejections};
 pub use shell::{Io, Lane, PubId, QueryId, Shell};
+
+/// A loopback TCP port nothing listens on right now (for a router or a test's endpoint).
+pub fn free_port() -> anyhow::Result<u16> {
+    use anyhow::Context;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(listener.local_addr().context("finding a free port")?.port())
+}
 
 /// Logs to stderr, `RUST_LOG` style (default `info`).
 pub fn init_logging() {

@@ -3,6 +3,7 @@
 //! liveliness token, one heartbeat, one shutdown path.
 
 use std::collections::HashMap;
+use std::marker::PhantomData;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -10,7 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
-use timeless_msgs::{decode, encode, ClockMode, Header, Heartbeat, Keys, Message};
+use timeless_msgs::{decode, encode, ClockMode, Header, Heartbeat, Keys, Message, Service, Topic};
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::{Query, Queryable};
@@ -23,18 +24,41 @@ use crate::CommonArgs;
 /// Events waiting for the machine; a full queue blocks Zenoh's delivery (back-pressure).
 const QUEUE: usize = 4096;
 
-/// A publisher declared on the shell.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PubId(usize);
+/// A publisher of messages of type `M`, declared on the shell.
+pub struct PubId<M>(usize, PhantomData<fn(M)>);
 
-/// A query waiting for the machine's reply.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct QueryId(u64);
+/// A query waiting for the machine's reply, of type `R`.
+pub struct QueryId<R>(u64, PhantomData<fn(R)>);
 
-impl QueryId {
+impl<R> QueryId<R> {
     /// A query id for machine tests (no query behind it).
     pub fn for_tests(id: u64) -> Self {
-        Self(id)
+        Self(id, PhantomData)
+    }
+}
+
+// By hand: the derives would ask the message type for the same traits.
+impl<M> Clone for PubId<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<M> Copy for PubId<M> {}
+impl<R> Clone for QueryId<R> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<R> Copy for QueryId<R> {}
+impl<R> PartialEq for QueryId<R> {
+    fn eq(&self, other: &Self) -> bool {
+        self.0 == other.0
+    }
+}
+impl<R> Eq for QueryId<R> {}
+impl<R> std::fmt::Debug for QueryId<R> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "QueryId({})", self.0)
     }
 }
 
@@ -72,8 +96,6 @@ pub struct Shell<I: Send + 'static> {
     pub name: String,
     /// Key expressions of the namespace.
     pub keys: Keys,
-    /// The namespace's keys (the learner's, where a robot's node finds the shared policy).
-    pub stack_keys: Keys,
     /// The stack's clock.
     pub clock: ClockMode,
     session: Session,
@@ -98,8 +120,8 @@ pub struct Io<'a, I: Send + 'static> {
 }
 
 impl<I: Send + 'static> Io<'_, I> {
-    /// Publishes a message.
-    pub fn publish<T: Serialize>(&mut self, id: PubId, msg: &T) {
+    /// Publishes a message on the publisher's topic.
+    pub fn publish<M: Serialize>(&mut self, id: PubId<M>, msg: &M) {
         let publisher = &self.publishers[id.0];
         if let Err(e) = publisher.put(encode(msg)).wait() {
             tracing::warn!("publishing on {}: {e}", publisher.key_expr());
@@ -107,7 +129,7 @@ impl<I: Send + 'static> Io<'_, I> {
     }
 
     /// Replies to a query (once; the query is then finished).
-    pub fn reply<T: Serialize>(&mut self, id: QueryId, msg: &T) {
+    pub fn reply<R: Serialize>(&mut self, id: QueryId<R>, msg: &R) {
         let query = self.pending.lock().expect("query table").remove(&id.0);
         if let Some(query) = query {
             if let Err(e) = query.reply(query.key_expr().clone(), encode(msg)).wait() {
@@ -146,10 +168,10 @@ fn decode_or_count<T: DeserializeOwned + Message>(what: &str, bytes: &[u8], malf
 impl<I: Send + 'static> Shell<I> {
     /// Opens the node's session. Declare subscriptions, queryables and publishers, then `run`.
     pub fn open(name: &str, args: &CommonArgs) -> Result<Self> {
-        let stack_keys = Keys::new(&args.ns).map_err(|e| crate::UsageError::new("ns", e.to_string()))?;
+        let stack = Keys::new(&args.ns).map_err(|e| crate::UsageError::new("ns", e.to_string()))?;
         let keys = match args.robot {
-            Some(robot) => stack_keys.robot(robot),
-            None => stack_keys.clone(),
+            Some(robot) => stack.robot(robot),
+            None => stack,
         };
         if let Some(nice) = args.nice {
             set_niceness(nice);
@@ -162,7 +184,6 @@ impl<I: Send + 'static> Shell<I> {
         Ok(Self {
             name: name.to_string(),
             keys,
-            stack_keys,
             clock: args.clock.into(),
             session,
             tx,
@@ -196,11 +217,12 @@ impl<I: Send + 'static> Shell<I> {
         self.drop_oldest = true;
     }
 
-    /// Delivers every decodable message on `key` to the machine as `wrap(msg)`; counts the rest.
-    pub fn subscribe<T>(&mut self, key: &str, wrap: impl Fn(T) -> I + Send + Sync + 'static) -> Result<()>
+    /// Delivers every decodable message on `topic` to the machine as `wrap(msg)`; counts the rest.
+    pub fn subscribe<T>(&mut self, topic: &Topic<T>, wrap: impl Fn(T) -> I + Send + Sync + 'static) -> Result<()>
     where
         T: DeserializeOwned + Message + Send + 'static,
     {
+        let key = topic.key();
         let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
         let (rx, drop_oldest) = (self.rx.clone(), self.drop_oldest);
         let sub = self
@@ -230,10 +252,12 @@ impl<I: Send + 'static> Shell<I> {
 
     /// Delivers every decodable query on `key` as `wrap(request, id)`; the machine replies with
     /// [`Io::reply`]. Undecodable queries get an error reply and are counted.
-    pub fn serve<Q>(&mut self, key: &str, wrap: fn(Q, QueryId) -> I) -> Result<()>
+    pub fn serve<Q, R>(&mut self, service: &Service<Q, R>, wrap: fn(Q, QueryId<R>) -> I) -> Result<()>
     where
         Q: DeserializeOwned + Message + Send + 'static,
+        R: 'static,
     {
+        let key = service.key();
         let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
         let (pending, next) = (self.pending.clone(), self.next_query.clone());
         let queryable = self
@@ -251,7 +275,7 @@ impl<I: Send + 'static> Shell<I> {
                         }
                         table.insert(id, query);
                         drop(table);
-                        let _ = tx.send(Queued::In(wrap(req, QueryId(id))));
+                        let _ = tx.send(Queued::In(wrap(req, QueryId(id, PhantomData))));
                     }
                     None => {
                         let _ = query.reply_err("malformed request").wait();
@@ -266,7 +290,8 @@ impl<I: Send + 'static> Shell<I> {
     }
 
     /// Declares a publisher once.
-    pub fn publisher(&mut self, key: &str, lane: Lane) -> Result<PubId> {
+    pub fn publisher<M>(&mut self, topic: &Topic<M>, lane: Lane) -> Result<PubId<M>> {
+        let key = topic.key();
         let builder = self.session.declare_publisher(key.to_string());
         // Wall clock: a message that cannot go out now is dropped, as a robot's would be, so a
         // slow reader never stalls the control loop. Sim time: every message is part of the
@@ -282,7 +307,7 @@ impl<I: Send + 'static> Shell<I> {
         };
         let publisher = builder.wait().map_err(|e| anyhow!("{e}")).with_context(|| format!("declaring {key}"))?;
         self.publishers.push(publisher);
-        Ok(PubId(self.publishers.len() - 1))
+        Ok(PubId(self.publishers.len() - 1, PhantomData))
     }
 
     /// Delivers the other nodes' liveliness changes as [`Event::Peer`].
@@ -311,10 +336,11 @@ impl<I: Send + 'static> Shell<I> {
     /// answers three times with a reply that does not decode is reported at once, with why.
     pub fn query<Q: Serialize, R: DeserializeOwned + Message>(
         &self,
-        key: &str,
+        service: &Service<Q, R>,
         request: &Q,
         patience: Duration,
     ) -> Result<R> {
+        let key = service.key();
         let deadline = Instant::now() + patience;
         let mut bad_replies = 0;
         loop {
@@ -462,7 +488,7 @@ impl<I: Send + 'static> Shell<I> {
         // `stop`: set once the machine's loop has ended.
         let publisher = self
             .session
-            .declare_publisher(self.keys.heartbeat(&self.name))
+            .declare_publisher(self.keys.heartbeat(&self.name).key().to_string())
             .priority(Priority::InteractiveLow)
             .wait()
             .map_err(|e| anyhow!("{e}"))?;
@@ -524,18 +550,12 @@ fn set_realtime(priority: i32) {
 /// SIGINT and SIGTERM stop the machine; if it does not return within 1.5 s (stuck in an
 /// event), the process exits anyway, so every node stops within 2 s in every state.
 fn watch_signals<I: Send + 'static>(tx: flume::Sender<Queued<I>>, stop: Arc<AtomicBool>) -> Result<()> {
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let (mut term, mut int) = runtime.block_on(async {
-        use tokio::signal::unix::{signal, SignalKind};
-        Ok::<_, std::io::Error>((signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?))
-    })?;
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGTERM, SIGINT]).context("watching SIGINT and SIGTERM")?;
     std::thread::Builder::new().name("signals".into()).spawn(move || {
-        runtime.block_on(async {
-            tokio::select! {
-                _ = term.recv() => {}
-                _ = int.recv() => {}
-            }
-        });
+        if signals.forever().next().is_none() {
+            return;
+        }
         stop.store(true, Ordering::Relaxed);
         let _ = tx.try_send(Queued::Stop);
         std::thread::sleep(Duration::from_millis(1500));

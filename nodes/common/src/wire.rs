@@ -198,6 +198,51 @@ pub fn spec_from_task(
     }
 }
 
+/// `eval` of policy `version`: its evaluation, the task's references and its latency score,
+/// as the plant publishes them.
+pub fn eval_msg(
+    header: Header,
+    version: u64,
+    evaluation: &timeless_core::simulator::Evaluation,
+    refs: &timeless_record::References,
+    latency: Option<&timeless_record::LatencyScore>,
+) -> timeless_msgs::Eval {
+    timeless_msgs::Eval {
+        header,
+        // The policy of version v is the one trained after episode v − 1 (version 0: none yet).
+        episode: version.saturating_sub(1),
+        policy_version: version,
+        eval_cost: evaluation.cost,
+        optimum: refs.optimum,
+        static_optimum: refs.static_optimum,
+        zero_cost: refs.zero_cost,
+        reference_cost: refs.reference_cost,
+        max_deviation: evaluation.max_deviation.clone(),
+        eval_latency: latency.map(|l| l.cost),
+        eval_latency_se: latency.map(|l| l.std_error),
+        eval_latency_compensated: latency.and_then(|l| l.compensated),
+        eval_no_latency: latency.and_then(|l| l.no_latency),
+        method: String::new(),
+    }
+}
+
+/// The references and the latency score an `eval` carries.
+pub fn eval_scores(eval: &timeless_msgs::Eval) -> (timeless_record::References, Option<timeless_record::LatencyScore>) {
+    let refs = timeless_record::References {
+        optimum: eval.optimum,
+        static_optimum: eval.static_optimum,
+        zero_cost: eval.zero_cost,
+        reference_cost: eval.reference_cost,
+    };
+    let latency = eval.eval_latency.map(|cost| timeless_record::LatencyScore {
+        cost,
+        std_error: eval.eval_latency_se.unwrap_or(f64::NAN),
+        compensated: eval.eval_latency_compensated,
+        no_latency: eval.eval_no_latency,
+    });
+    (refs, latency)
+}
+
 /// The pipeline perception's spec describes, if it runs one (an empirical distribution, known
 /// only by its sample count, is not reconstructed).
 pub fn pipeline_from_spec(spec: &timeless_msgs::PerceptionSpec) -> Option<timeless_core::latency_cost::Pipeline> {

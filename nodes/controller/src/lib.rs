@@ -11,7 +11,6 @@ pub use machine::{ControllerIn, ControllerMachine, ControllerOut};
 
 use anyhow::Result;
 use clap::Args;
-use timeless_msgs::{EpisodeEvent, Observation, PolicyMsg};
 use timeless_node::{CommonArgs, Lane, Shell, UsageError};
 
 /// Flags of the controller node.
@@ -55,10 +54,10 @@ pub fn run(config: ControllerConfig) -> Result<()> {
         .with_compensation(config.compensate == Compensate::Model);
     let keys = shell.keys.clone();
     // A fleet's robots all follow the one learner's policy, at the namespace.
-    shell.subscribe::<PolicyMsg>(&shell.stack_keys.policy(), ControllerIn::Policy)?;
-    shell.subscribe::<EpisodeEvent>(&keys.episode(), ControllerIn::Episode)?;
-    shell.subscribe::<Observation>(&keys.obs(), ControllerIn::Obs)?;
-    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.controller_spec(), |_, q| ControllerIn::Spec(q))?;
+    shell.subscribe(&keys.policy(), ControllerIn::Policy)?;
+    shell.subscribe(&keys.episode(), ControllerIn::Episode)?;
+    shell.subscribe(&keys.obs(), ControllerIn::Obs)?;
+    shell.serve(&keys.controller_spec(), |_, q| ControllerIn::Spec(q))?;
     let cmd = shell.publisher(&keys.cmd(), Lane::Control)?;
     shell.run(&mut machine, |out, io| match out {
         ControllerOut::Cmd(c) => Ok(io.publish(cmd, &c)),

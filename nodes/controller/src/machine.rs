@@ -20,7 +20,7 @@ pub enum ControllerIn {
     /// An observation from perception.
     Obs(Observation),
     /// A query of `controller/spec`.
-    Spec(QueryId),
+    Spec(QueryId<ControllerSpec>),
 }
 
 /// What the controller emits.
@@ -29,7 +29,7 @@ pub enum ControllerOut {
     /// `controller/cmd`.
     Cmd(Command),
     /// The reply to a query of `controller/spec`.
-    Spec(QueryId, ControllerSpec),
+    Spec(QueryId<ControllerSpec>, ControllerSpec),
 }
 
 /// The controller node's machine.

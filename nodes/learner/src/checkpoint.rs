@@ -8,63 +8,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use timeless_core::learner::LearnerSnapshot;
 use timeless_core::model::Transition;
-use timeless_core::simulator::References;
-
-/// The plant's score of a policy through perception's pipeline.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct LatencyEval {
-    /// Acting on stale states.
-    pub cost: f64,
-    /// Its standard error.
-    pub std_error: f64,
-    /// With the controller's model-based compensation.
-    pub compensated: Option<f64>,
-    /// Through the same capture with zero latency.
-    pub no_latency: Option<f64>,
-}
-
-/// One evaluated episode (a row of eval.csv).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeRow {
-    /// Episode index.
-    pub episode: u64,
-    /// True expected cost of the policy trained after it.
-    pub eval_cost: f64,
-    /// The cost eval is compared with (J* for LQR; NaN until the plant's references are in).
-    pub reference: f64,
-    /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
-    #[serde(default)]
-    pub max_deviation: Option<Vec<f64>>,
-    /// The plant's score through perception's pipeline.
-    #[serde(default)]
-    pub eval_latency: Option<LatencyEval>,
-    /// Seconds of model fitting and policy learning.
-    pub train_seconds: f64,
-    /// What the policy learning did (skipped steps, solver steps).
-    #[serde(default)]
-    pub policy_steps: Option<timeless_core::learner::StepTally>,
-    /// The ridge penalty of the model fit (relative).
-    #[serde(default)]
-    pub ridge_lambda: Option<f64>,
-    /// What the trajectory-matching model fit did (`derivatives = "none"`).
-    #[serde(default)]
-    pub model_fit: Option<timeless_core::model::FlowFitReport>,
-    /// Observations delivered.
-    pub samples: u64,
-    /// Smallest control interval.
-    pub interval_min: f64,
-    /// Mean control interval.
-    pub interval_mean: f64,
-    /// Largest control interval.
-    pub interval_max: f64,
-    /// Wall seconds from Start to End (sim time: the stack's speed).
-    pub collect_seconds: f64,
-    /// Attempts this episode needed (1 unless it was retried).
-    pub attempts: u64,
-    /// Wall seconds from the first episode's Start to this episode's evaluation.
-    #[serde(default)]
-    pub wall_seconds: Option<f64>,
-}
+use timeless_record::{EpisodeResult, References};
 
 /// Everything but the buffer: enough, with the buffer, to continue bit for bit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -76,7 +20,7 @@ pub struct State {
     /// The learner (policy, optimiser moments, model, RNG).
     pub learner: LearnerSnapshot,
     /// Evaluations so far.
-    pub rows: Vec<EpisodeRow>,
+    pub rows: Vec<EpisodeResult>,
     /// The plant's references, once known.
     pub references: Option<References>,
     /// Transitions in the buffer file that belong to this state.

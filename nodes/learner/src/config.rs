@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use timeless_core::learner::{LearnerArgs, Method};
-use timeless_node::{CommonArgs, UsageError};
+use timeless_core::learner::Method;
+use timeless_node::{CommonArgs, LearnerArgs, UsageError};
 
 /// Flags of the learner node.
 #[derive(Debug, Clone, Args)]
@@ -13,7 +13,7 @@ pub struct LearnerNodeConfig {
     #[command(flatten)]
     pub common: CommonArgs,
     /// The agent: ct (continuous time), dt (discrete-time baseline), ce (certainty equivalence).
-    #[arg(long, value_enum, default_value = "ct")]
+    #[arg(long, default_value = "ct", value_parser = timeless_node::named::<Method>())]
     pub method: Method,
     /// Episodes to run.
     #[arg(long, default_value_t = 30)]

@@ -13,14 +13,13 @@ mod report;
 #[cfg(test)]
 mod tests;
 
-pub use checkpoint::{Checkpoint, EpisodeRow, State};
+pub use checkpoint::{Checkpoint, State};
 pub use config::LearnerNodeConfig;
-pub use machine::{transitions, Completed, LearnerIn, LearnerMachine, LearnerOut, MAX_ATTEMPTS, NEEDED};
+pub use machine::{transitions, Completed, LearnerIn, LearnerMachine, LearnerOut, RobotIn, MAX_ATTEMPTS, NEEDED};
 
 use anyhow::{anyhow, bail, Context, Result};
 use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerConfig};
-use timeless_msgs::{Command, EpisodeEvent, Eval, Observation};
 use timeless_node::{wire, Lane, Shell};
 
 /// Attempt numbers unique to this process: a restarted learner's attempts never clash.
@@ -46,7 +45,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
             if other.robot != Some(i as u64) || (other.n, other.m) != (spec.n, spec.m) {
                 bail!(
                     "fleet of {robots}: the plant at {} declares robot {:?} with (n, m) = ({}, {}); expected robot {i} with ({}, {}) (start it with --robot {i})",
-                    keys.spec(), other.robot, other.n, other.m, spec.n, spec.m
+                    keys.spec().key(), other.robot, other.n, other.m, spec.n, spec.m
                 );
             }
         }
@@ -100,12 +99,12 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     machine.also_wait_for(&config.wait_for);
     let keys = shell.keys.clone();
     for (i, robot) in (0u64..).zip(&robot_keys) {
-        shell.subscribe::<Observation>(&robot.obs(), move |o| LearnerIn::of_robot(i, LearnerIn::Obs(o)))?;
-        shell.subscribe::<Command>(&robot.cmd(), move |c| LearnerIn::of_robot(i, LearnerIn::Cmd(c)))?;
-        shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| LearnerIn::of_robot(i, LearnerIn::Episode(e)))?;
+        shell.subscribe(&robot.obs(), move |o| LearnerIn::Robot(i, RobotIn::Obs(o)))?;
+        shell.subscribe(&robot.cmd(), move |c| LearnerIn::Robot(i, RobotIn::Cmd(c)))?;
+        shell.subscribe(&robot.episode(), move |e| LearnerIn::Robot(i, RobotIn::Episode(e)))?;
     }
-    shell.subscribe::<Eval>(&robot_keys[0].eval(), LearnerIn::Eval)?;
-    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.position(), |_, q| LearnerIn::Position(q))?;
+    shell.subscribe(&robot_keys[0].eval(), LearnerIn::Eval)?;
+    shell.serve(&keys.position(), |_, q| LearnerIn::Position(q))?;
     shell.watch_peers()?;
     // The same lane as the Start that names it: one priority queue, so the policy is never
     // overtaken by its Start (a controller would reject the episode's observations).
@@ -126,7 +125,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
             LearnerOut::Report(r) => io.publish(report, &r),
             LearnerOut::Completed(done) => {
                 let done = *done;
-                println!("{}", report::line(&done.row));
+                println!("{}", report::line(&done.row, &done.references));
                 state.rows.push(done.row);
                 state.episodes = state.rows.last().map_or(0, |r| r.episode + 1);
                 state.version = done.version;

@@ -12,45 +12,37 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use timeless_core::environment::{self, Sample};
 use timeless_core::learner::{Learner, Method};
 use timeless_core::model::Transition;
-use timeless_core::simulator::References;
 use timeless_msgs::{ClockMode, Command, EpisodeEvent, EpisodeKind, Eval, Header, Observation, PolicyMsg, RunPosition};
 use timeless_node::{wire, Event, Machine, QueryId, Rejections};
-
-use crate::checkpoint::EpisodeRow;
+use timeless_record::{EpisodeResult, IntervalStats, References};
 
 /// What the learner reacts to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LearnerIn {
+    /// What fleet robot `i`'s nodes publish (robot 0: the stack's one robot without a fleet).
+    Robot(u64, RobotIn),
+    /// The plant's evaluation of a policy.
+    Eval(Eval),
+    /// A `learner/position` query.
+    Position(QueryId<RunPosition>),
+}
+
+/// What one robot's nodes publish that the learner collects.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RobotIn {
     /// An observation.
     Obs(Observation),
     /// A command.
     Cmd(Command),
     /// An episode event (perception's End).
     Episode(EpisodeEvent),
-    /// The plant's evaluation of a policy.
-    Eval(Eval),
-    /// A `learner/position` query.
-    Position(QueryId),
-    /// An observation, command or episode event of fleet robot `i` (the plain variants are
-    /// robot 0's, the only robot of a stack without a fleet).
-    Robot(u64, Box<LearnerIn>),
-}
-
-impl LearnerIn {
-    /// `input` as fleet robot `robot`'s (robot 0's is the plain input).
-    pub fn of_robot(robot: u64, input: LearnerIn) -> LearnerIn {
-        match robot {
-            0 => input,
-            i => LearnerIn::Robot(i, Box::new(input)),
-        }
-    }
 }
 
 /// An episode done: what the checkpoint, eval.csv and results.json need.
 #[derive(Debug)]
 pub struct Completed {
     /// The row.
-    pub row: EpisodeRow,
+    pub row: EpisodeResult,
     /// The transitions this episode added to the buffer.
     pub transitions: Vec<Transition>,
     /// The published policy version.
@@ -69,7 +61,7 @@ pub enum LearnerOut {
     /// `episode` Start or Shutdown, to every robot.
     Episode(EpisodeEvent),
     /// The reply to a position query.
-    Position(QueryId, RunPosition),
+    Position(QueryId<RunPosition>, RunPosition),
     /// An episode is done: checkpoint it and report it.
     Completed(Box<Completed>),
     /// `learner/report`.
@@ -137,7 +129,7 @@ pub struct LearnerMachine {
     /// When the first episode started (for each row's wall_seconds).
     first_start: Option<f64>,
     train_seconds: f64,
-    pending: Option<(EpisodeRow, Vec<Transition>)>,
+    pending: Option<(EpisodeResult, Vec<Transition>)>,
     first_wait: Vec<String>,
     seq: u64,
     rejections: Rejections,
@@ -325,26 +317,14 @@ impl LearnerMachine {
             merged.extend(transitions(&obs, &c.cmds, config.method, config.derivatives));
             hs.extend(obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered));
         }
-        let (lo, hi) = hs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &h| (a.min(h), b.max(h)));
         let started_at = self.collections[0].started_at;
         let ended_at = self.collections.iter().map(|c| c.ended_at).fold(started_at, f64::max);
-        let row = EpisodeRow {
-            episode: self.episode,
-            eval_cost: f64::NAN,
-            reference: f64::NAN,
-            max_deviation: None,
-            eval_latency: None,
-            train_seconds: 0.0,
-            policy_steps: None,
-            ridge_lambda: None,
-            model_fit: None,
-            samples,
-            interval_min: if hs.is_empty() { 0.0 } else { lo },
-            interval_mean: hs.iter().sum::<f64>() / hs.len().max(1) as f64,
-            interval_max: hi,
-            collect_seconds: ended_at - started_at,
-            attempts: self.attempts,
-            wall_seconds: None,
+        let row = EpisodeResult {
+            samples: Some(samples),
+            intervals: Some(IntervalStats::of(&hs)),
+            collect_seconds: Some(ended_at - started_at),
+            attempts: Some(self.attempts),
+            ..EpisodeResult::new(self.episode)
         };
         let transitions = merged;
         let model_error = self.learner.prediction_error(&transitions);
@@ -378,36 +358,31 @@ impl LearnerMachine {
     }
 
     /// An input of robot `robot` (0 for a stack's one robot).
-    fn input(&mut self, now: f64, robot: usize, input: LearnerIn, out: &mut Vec<LearnerOut>) {
+    fn robot_input(&mut self, now: f64, robot: usize, input: RobotIn, out: &mut Vec<LearnerOut>) {
         let wall = self.clock == ClockMode::WallClock;
-        let known = robot < self.collections.len();
+        if robot >= self.collections.len() {
+            return self.rejections.reject("input", format_args!("robot {robot} is not in the fleet"));
+        }
         match input {
-            LearnerIn::Robot(i, inner) if robot == 0 && !matches!(*inner, LearnerIn::Robot(..)) => {
-                self.input(now, i as usize, *inner, out)
-            }
-            LearnerIn::Robot(i, _) => self.rejections.reject("input", format_args!("robot {i} nested")),
-            LearnerIn::Obs(_) | LearnerIn::Cmd(_) | LearnerIn::Episode(_) if !known => {
-                self.rejections.reject("input", format_args!("robot {robot} is not in the fleet"))
-            }
-            LearnerIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => {
+            RobotIn::Obs(o) if self.current(o.episode, o.attempt) && !self.fits(&o) => {
                 self.rejections.reject("observation", format_args!("dimensions ({}, {})", o.x.len(), o.u_applied.len()))
             }
-            LearnerIn::Cmd(c) if self.current(c.episode, c.attempt) && c.u.len() != self.dims().1 => {
+            RobotIn::Cmd(c) if self.current(c.episode, c.attempt) && c.u.len() != self.dims().1 => {
                 self.rejections.reject("command", format_args!("{} entries", c.u.len()))
             }
-            LearnerIn::Obs(o) if self.current(o.episode, o.attempt) => {
+            RobotIn::Obs(o) if self.current(o.episode, o.attempt) => {
                 let c = &mut self.collections[robot];
                 c.obs.entry(o.header.seq).or_insert(o);
                 c.last_progress = now;
                 self.complete_if_ready(now, out);
             }
-            LearnerIn::Cmd(cmd) if self.current(cmd.episode, cmd.attempt) && cmd.obs_seq.is_some() => {
+            RobotIn::Cmd(cmd) if self.current(cmd.episode, cmd.attempt) && cmd.obs_seq.is_some() => {
                 let c = &mut self.collections[robot];
                 c.cmds.entry(cmd.obs_seq.expect("checked")).or_insert(cmd);
                 c.last_progress = now;
                 self.complete_if_ready(now, out);
             }
-            LearnerIn::Episode(e) if e.kind == EpisodeKind::End && self.current(e.episode, e.attempt) => {
+            RobotIn::Episode(e) if e.kind == EpisodeKind::End && self.current(e.episode, e.attempt) => {
                 let c = &mut self.collections[robot];
                 if c.samples.is_none() {
                     c.samples = Some(e.samples);
@@ -419,25 +394,25 @@ impl LearnerMachine {
                 }
                 self.complete_if_ready(now, out);
             }
-            LearnerIn::Episode(e) if e.kind == EpisodeKind::End => {
+            RobotIn::Episode(e) if e.kind == EpisodeKind::End => {
                 self.rejections.reject("End", format_args!("episode {} attempt {}", e.episode, e.attempt))
             }
-            LearnerIn::Episode(_) => {} // our own Start and Shutdown come back
-            LearnerIn::Eval(e) => self.evaluated(now, e, out),
-            LearnerIn::Position(q) => {
-                let header = self.header(0.0);
-                let pos =
-                    RunPosition { header, episode: self.episode, attempt: self.attempt, policy_version: self.version };
-                out.push(LearnerOut::Position(q, pos));
-            }
-            LearnerIn::Obs(o) => {
+            RobotIn::Episode(_) => {} // our own Start and Shutdown come back
+            RobotIn::Obs(o) => {
                 self.rejections.reject("observation", format_args!("episode {} attempt {}", o.episode, o.attempt))
             }
-            LearnerIn::Cmd(c) if c.obs_seq.is_none() => {} // the watchdog's safe command: no sample
-            LearnerIn::Cmd(c) => {
+            RobotIn::Cmd(c) if c.obs_seq.is_none() => {} // the watchdog's safe command: no sample
+            RobotIn::Cmd(c) => {
                 self.rejections.reject("command", format_args!("episode {} attempt {}", c.episode, c.attempt))
             }
         }
+    }
+
+    /// A `learner/position` query: where the run is.
+    fn position(&mut self, q: QueryId<RunPosition>, out: &mut Vec<LearnerOut>) {
+        let header = self.header(0.0);
+        let pos = RunPosition { header, episode: self.episode, attempt: self.attempt, policy_version: self.version };
+        out.push(LearnerOut::Position(q, pos));
     }
 
     fn evaluated(&mut self, now: f64, eval: Eval, out: &mut Vec<LearnerOut>) {
@@ -446,25 +421,14 @@ impl LearnerMachine {
         }
         let Some((mut row, transitions)) = self.pending.take() else { return };
         row.wall_seconds = self.first_start.map(|t| now - t);
+        let (references, latency) = wire::eval_scores(&eval);
         row.eval_cost = eval.eval_cost;
-        row.reference = eval.reference_cost.unwrap_or(f64::NAN);
         row.max_deviation = eval.max_deviation;
-        row.eval_latency = eval.eval_latency.map(|cost| crate::checkpoint::LatencyEval {
-            cost,
-            std_error: eval.eval_latency_se.unwrap_or(f64::NAN),
-            compensated: eval.eval_latency_compensated,
-            no_latency: eval.eval_no_latency,
-        });
+        row.latency = latency;
         row.train_seconds = self.train_seconds;
         row.policy_steps = self.learner.last_tally();
         row.ridge_lambda = self.learner.ridge_lambda();
         row.model_fit = self.learner.flow_fit();
-        let references = References {
-            optimum: eval.optimum,
-            static_optimum: eval.static_optimum,
-            zero_cost: eval.zero_cost,
-            reference_cost: eval.reference_cost,
-        };
         let snapshot = self.learner.snapshot();
         let version = self.version;
         out.push(LearnerOut::Completed(Box::new(Completed { row, transitions, version, snapshot, references })));
@@ -558,7 +522,11 @@ impl Machine for LearnerMachine {
                 }
                 _ => {}
             },
-            Event::Input(input) => self.input(now, 0, input, out),
+            Event::Input(LearnerIn::Robot(robot, input)) => {
+                self.robot_input(now, usize::try_from(robot).unwrap_or(usize::MAX), input, out)
+            }
+            Event::Input(LearnerIn::Eval(e)) => self.evaluated(now, e, out),
+            Event::Input(LearnerIn::Position(q)) => self.position(q, out),
         }
     }
 

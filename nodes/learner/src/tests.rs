@@ -5,7 +5,7 @@ use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_msgs::*;
 use timeless_node::{Event, Machine};
 
-use crate::{LearnerIn, LearnerMachine, LearnerOut};
+use crate::{LearnerIn, LearnerMachine, LearnerOut, RobotIn};
 
 fn learner(method: Method) -> Learner {
     let mut config = LearnerConfig::new(method, IntervalDistribution::consistent(0.1).unwrap());
@@ -48,58 +48,59 @@ fn started(out: &[LearnerOut]) -> (u64, u64, u64) {
 
 fn obs(episode: u64, attempt: u64, k: u64) -> LearnerIn {
     let t = 0.1 * k as f64;
-    LearnerIn::Obs(Observation {
-        header: Header::new(k, t),
-        episode,
-        attempt,
-        t_capture: t,
-        x: vec![1.0 + t, (3.0 * t).sin()],
-        u_applied: vec![(7.0 * t).cos()],
-        xdot: vec![0.5 - t, 2.0 * t],
-        t_delivered: t,
-    })
+    LearnerIn::Robot(
+        0,
+        RobotIn::Obs(Observation {
+            header: Header::new(k, t),
+            episode,
+            attempt,
+            t_capture: t,
+            x: vec![1.0 + t, (3.0 * t).sin()],
+            u_applied: vec![(7.0 * t).cos()],
+            xdot: vec![0.5 - t, 2.0 * t],
+            t_delivered: t,
+        }),
+    )
 }
 
 fn cmd(episode: u64, attempt: u64, k: u64) -> LearnerIn {
-    LearnerIn::Cmd(Command {
-        header: Header::new(k, 0.0),
-        episode,
-        attempt,
-        obs_seq: Some(k),
-        t: 0.1 * k as f64,
-        u: vec![(7.0 * k as f64 * 0.1).cos()],
-        policy_version: 0,
-    })
+    LearnerIn::Robot(
+        0,
+        RobotIn::Cmd(Command {
+            header: Header::new(k, 0.0),
+            episode,
+            attempt,
+            obs_seq: Some(k),
+            t: 0.1 * k as f64,
+            u: vec![(7.0 * k as f64 * 0.1).cos()],
+            policy_version: 0,
+        }),
+    )
 }
 
 fn end(episode: u64, attempt: u64, samples: u64) -> LearnerIn {
-    LearnerIn::Episode(EpisodeEvent {
-        header: Header::new(0, 1.0),
-        episode,
-        attempt,
-        kind: EpisodeKind::End,
-        policy_version: 0,
-        samples,
-    })
+    LearnerIn::Robot(
+        0,
+        RobotIn::Episode(EpisodeEvent {
+            header: Header::new(0, 1.0),
+            episode,
+            attempt,
+            kind: EpisodeKind::End,
+            policy_version: 0,
+            samples,
+        }),
+    )
 }
 
 fn eval(version: u64) -> LearnerIn {
-    LearnerIn::Eval(Eval {
-        header: Header::new(0, 0.0),
-        episode: version - 1,
-        policy_version: version,
-        eval_cost: 2.0,
+    let evaluation = timeless_core::simulator::Evaluation { cost: 2.0, max_deviation: None };
+    let refs = timeless_record::References {
         optimum: Some(1.0),
         static_optimum: Some(1.5),
         zero_cost: Some(4.0),
         reference_cost: Some(1.0),
-        max_deviation: None,
-        eval_latency: None,
-        eval_latency_se: None,
-        eval_latency_compensated: None,
-        eval_no_latency: None,
-        method: String::new(),
-    })
+    };
+    LearnerIn::Eval(timeless_node::wire::eval_msg(Header::new(0, 0.0), version, &evaluation, &refs, None))
 }
 
 fn all_up(l: &mut LearnerMachine) -> (u64, u64, u64) {
@@ -144,7 +145,7 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     assert!(feed(&mut l, 0.3, eval(7)).is_empty(), "another version's evaluation is not ours");
     let out = feed(&mut l, 0.3, eval(1));
     let [LearnerOut::Completed(done), rest @ ..] = out.as_slice() else { panic!("{out:?}") };
-    assert_eq!((done.row.episode, done.row.samples, done.row.attempts, done.version), (0, 8, 1, 1));
+    assert_eq!((done.row.episode, done.row.samples, done.row.attempts, done.version), (0, Some(8), Some(1), 1));
     assert_eq!(done.row.eval_cost, 2.0);
     assert_eq!(done.transitions.len(), 8, "CT keeps every sample");
     assert_eq!(done.snapshot.episodes, 1);
@@ -170,12 +171,12 @@ fn messages_of_other_attempts_and_episodes_are_rejected_and_duplicates_ignored()
     assert!(feed(&mut l, 0.1, cmd(e, a - 1, 0)).is_empty());
     assert!(feed(&mut l, 0.1, end(e + 1, a, 8)).is_empty());
     let mut wide = obs(e, a, 0);
-    if let LearnerIn::Obs(o) = &mut wide {
+    if let LearnerIn::Robot(0, RobotIn::Obs(o)) = &mut wide {
         o.x.push(0.0);
     }
     assert!(feed(&mut l, 0.1, wide).is_empty(), "wrong dimension");
     let mut wide = cmd(e, a, 0);
-    if let LearnerIn::Cmd(c) = &mut wide {
+    if let LearnerIn::Robot(0, RobotIn::Cmd(c)) = &mut wide {
         c.u.push(0.0);
     }
     assert!(feed(&mut l, 0.1, wide).is_empty(), "wrong dimension");

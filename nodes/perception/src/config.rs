@@ -12,7 +12,7 @@ pub struct PerceptionConfig {
     #[command(flatten)]
     pub common: CommonArgs,
     /// Interval distribution: uniform (U[dt/e, dt·e]), exponential (mean dt), normal (N(dt, (jitter·dt)²)).
-    #[arg(long, value_enum, default_value = "uniform")]
+    #[arg(long, default_value = "uniform", value_parser = timeless_node::named::<IntervalKind>())]
     pub intervals: IntervalKind,
     /// Error rate e ≥ 1 of the uniform distribution (1 = consistent).
     #[arg(long, default_value_t = 1.0)]
@@ -34,7 +34,7 @@ pub struct PerceptionConfig {
     pub capture_rate: Option<f64>,
     /// With --latency-dist: `fifo` delivers every frame in capture order; `freshest` drops a
     /// frame still processing when a newer one is ready first (counted, logged at shutdown).
-    #[arg(long, value_enum, default_value = "fifo")]
+    #[arg(long, default_value = "fifo", value_parser = timeless_node::named::<DeliveryPolicy>())]
     pub delivery: DeliveryPolicy,
     /// Standard deviation σ of Gaussian measurement noise added to every delivered state (0: none).
     #[arg(long, default_value_t = 0.0)]

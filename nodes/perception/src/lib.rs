@@ -13,7 +13,7 @@ pub use config::PerceptionConfig;
 pub use machine::{PerceptionIn, PerceptionMachine, PerceptionOut};
 
 use anyhow::Result;
-use timeless_msgs::{EpisodeEvent, Header, PlantState};
+use timeless_msgs::Header;
 use timeless_node::{Lane, Shell};
 
 /// Runs the perception node until Shutdown, SIGINT or SIGTERM.
@@ -42,14 +42,14 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         machine = machine.with_pipeline(latency, config.delivery);
     }
     let keys = shell.keys.clone();
-    shell.subscribe::<EpisodeEvent>(&keys.episode(), PerceptionIn::Episode)?;
-    shell.subscribe::<PlantState>(&keys.plant_state(), |state| {
+    shell.subscribe(&keys.episode(), PerceptionIn::Episode)?;
+    shell.subscribe(&keys.plant_state(), |state| {
         // The only wall-clock reading: the transport's share of the sample's age.
         let sent = state.header.wall_time_ns;
         let age = Header::new(0, 0.0).wall_time_ns.saturating_sub(sent) as f64 * 1e-9;
         PerceptionIn::State(state, age.min(1.0))
     })?;
-    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.perception_spec(), |_, q| PerceptionIn::Spec(q))?;
+    shell.serve(&keys.perception_spec(), |_, q| PerceptionIn::Spec(q))?;
     let obs = shell.publisher(&keys.obs(), Lane::Control)?;
     let info = shell.publisher(&keys.perception_info(), Lane::Bulk)?;
     let schedule = shell.publisher(&keys.schedule(), Lane::Control)?;

@@ -26,7 +26,7 @@ pub enum PerceptionIn {
     /// the transport's share of the latency, from the header's wall time; 0 in sim time).
     State(PlantState, f64),
     /// A `perception/spec` query.
-    Spec(QueryId),
+    Spec(QueryId<PerceptionSpec>),
 }
 
 /// What perception emits.
@@ -39,7 +39,7 @@ pub enum PerceptionOut {
     /// `episode` End.
     End(EpisodeEvent),
     /// The reply to a spec query.
-    Spec(QueryId, PerceptionSpec),
+    Spec(QueryId<PerceptionSpec>, PerceptionSpec),
     /// `perception/info`: the spec again, at every Start.
     Info(PerceptionSpec),
 }

@@ -15,7 +15,7 @@ use anyhow::Result;
 use timeless_core::lqr::LqrTask;
 use timeless_core::plants::{CartPole, CartPoleSimulator};
 use timeless_core::simulator::{LqrSimulator, Simulator};
-use timeless_msgs::{ClockMode, Command, EpisodeEvent, PolicyMsg, Schedule};
+use timeless_msgs::ClockMode;
 use timeless_node::{Lane, Shell};
 
 /// The simulator the flags name.
@@ -52,14 +52,14 @@ pub fn run(config: PlantConfig) -> Result<()> {
         machine = machine.without_evaluation();
     }
     let keys = shell.keys.clone();
-    shell.subscribe::<EpisodeEvent>(&keys.episode(), PlantIn::Episode)?;
-    shell.subscribe::<Schedule>(&keys.schedule(), PlantIn::Schedule)?;
-    shell.subscribe::<Command>(&keys.cmd(), PlantIn::Cmd)?;
+    shell.subscribe(&keys.episode(), PlantIn::Episode)?;
+    shell.subscribe(&keys.schedule(), PlantIn::Schedule)?;
+    shell.subscribe(&keys.cmd(), PlantIn::Cmd)?;
     if !config.skip_eval {
-        shell.subscribe::<PolicyMsg>(&shell.stack_keys.policy(), PlantIn::Policy)?;
+        shell.subscribe(&keys.policy(), PlantIn::Policy)?;
     }
-    shell.subscribe::<timeless_msgs::PerceptionSpec>(&keys.perception_info(), PlantIn::Perception)?;
-    shell.serve::<timeless_msgs::EpisodeRequest>(&keys.spec(), |_, q| PlantIn::Spec(q))?;
+    shell.subscribe(&keys.perception_info(), PlantIn::Perception)?;
+    shell.serve(&keys.spec(), |_, q| PlantIn::Spec(q))?;
     let state = shell.publisher(&keys.plant_state(), Lane::Control)?;
     let eval = shell.publisher(&keys.eval(), Lane::Bulk)?;
     shell.run(&mut machine, |out, io| match out {
@@ -79,7 +79,7 @@ fn log_delays(delays: &[f64]) {
     }
     let mut d = delays.to_vec();
     d.sort_by(f64::total_cmp);
-    let q = |p: f64| d[((d.len() - 1) as f64 * p).round() as usize] * 1e3;
+    let q = |p: f64| timeless_core::stats::percentile(&d, p) * 1e3;
     let late = d.iter().filter(|&&x| x > 1e-3).count();
     tracing::info!(
         "command delay (observation to application): n={} p50={:.3}ms p99={:.3}ms max={:.3}ms late(>1ms)={}",

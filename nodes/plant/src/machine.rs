@@ -32,7 +32,7 @@ pub enum PlantIn {
     /// A policy to evaluate.
     Policy(PolicyMsg),
     /// A `plant/spec` query.
-    Spec(QueryId),
+    Spec(QueryId<PlantSpec>),
     /// A job finished: the cost of a policy version.
     Evaluated {
         /// The version.
@@ -65,7 +65,7 @@ pub enum PlantOut {
     /// `eval`.
     Eval(Eval),
     /// The reply to a spec query.
-    Spec(QueryId, PlantSpec),
+    Spec(QueryId<PlantSpec>, PlantSpec),
     /// Work for a thread.
     Job(Job),
 }
@@ -346,22 +346,7 @@ impl PlantMachine {
             return;
         };
         let header = self.header(0.0);
-        out.push(PlantOut::Eval(Eval {
-            header,
-            episode: version.saturating_sub(1),
-            policy_version: version,
-            eval_cost: evaluation.cost,
-            optimum: refs.optimum,
-            static_optimum: refs.static_optimum,
-            zero_cost: refs.zero_cost,
-            reference_cost: refs.reference_cost,
-            max_deviation: evaluation.max_deviation,
-            eval_latency: latency.map(|l| l.cost),
-            eval_latency_se: latency.map(|l| l.std_error),
-            eval_latency_compensated: latency.and_then(|l| l.compensated),
-            eval_no_latency: latency.map(|l| l.no_latency),
-            method: String::new(),
-        }));
+        out.push(PlantOut::Eval(wire::eval_msg(header, version, &evaluation, &refs, latency.as_ref())));
     }
 
     /// A plant that never evaluates (a fleet's robots other than 0): no references are

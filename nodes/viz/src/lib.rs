@@ -9,12 +9,11 @@ mod sink;
 #[cfg(test)]
 mod tests;
 
-pub use machine::{histogram, Record, Stamp, VizIn, VizMachine, BINS};
+pub use machine::{histogram, Record, RobotIn, Stamp, VizIn, VizMachine, BINS};
 pub use sink::{blueprint, Target};
 
 use anyhow::Result;
 use clap::Args;
-use timeless_msgs::{Command, EpisodeEvent, Eval, LearnerReport, Observation, PlantState, PolicyMsg};
 use timeless_node::{CommonArgs, Shell};
 
 /// Flags of the viz node.
@@ -54,16 +53,16 @@ pub fn run(config: VizConfig) -> Result<()> {
     let robot_keys = keys.fleet(config.robots);
     for (i, robot) in (0u64..).zip(&robot_keys) {
         // A fleet's robots each get their own entity tree (robot 0's too).
-        let of = move |input| VizIn::of_robot(config.robots.map(|_| i), input);
-        shell.subscribe::<PlantState>(&robot.plant_state(), move |s| of(VizIn::State(s)))?;
-        shell.subscribe::<Observation>(&robot.obs(), move |o| of(VizIn::Obs(o)))?;
-        shell.subscribe::<Command>(&robot.cmd(), move |c| of(VizIn::Cmd(c)))?;
-        shell.subscribe::<EpisodeEvent>(&robot.episode(), move |e| of(VizIn::Episode(e)))?;
+        let robot_id = config.robots.map(|_| i);
+        shell.subscribe(&robot.plant_state(), move |s| VizIn::Robot(robot_id, RobotIn::State(s)))?;
+        shell.subscribe(&robot.obs(), move |o| VizIn::Robot(robot_id, RobotIn::Obs(o)))?;
+        shell.subscribe(&robot.cmd(), move |c| VizIn::Robot(robot_id, RobotIn::Cmd(c)))?;
+        shell.subscribe(&robot.episode(), move |e| VizIn::Robot(robot_id, RobotIn::Episode(e)))?;
     }
     // Robot 0's plant evaluates the shared policy: one cost curve.
-    shell.subscribe::<Eval>(&robot_keys[0].eval(), VizIn::Eval)?;
-    shell.subscribe::<PolicyMsg>(&keys.policy(), VizIn::Policy)?;
-    shell.subscribe::<LearnerReport>(&keys.report(), VizIn::Report)?;
+    shell.subscribe(&robot_keys[0].eval(), VizIn::Eval)?;
+    shell.subscribe(&keys.policy(), VizIn::Policy)?;
+    shell.subscribe(&keys.report(), VizIn::Report)?;
     shell.watch_peers()?;
     // Series are labelled with the plant's names; a cart-pole is drawn (a plant that never
     // answers leaves the generic labels).

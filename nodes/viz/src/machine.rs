@@ -9,6 +9,20 @@ use timeless_node::{Event, Machine};
 /// What viz reacts to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VizIn {
+    /// What a robot's nodes publish: fleet robot `i`'s (logged under `robot/<i>/`; the cost
+    /// curve, policies and reports stay shared at the top), or the stack's one robot's (`None`).
+    Robot(Option<u64>, RobotIn),
+    /// An evaluation.
+    Eval(Eval),
+    /// A published policy.
+    Policy(PolicyMsg),
+    /// The learner's report of an episode.
+    Report(LearnerReport),
+}
+
+/// What one robot's nodes publish that viz records.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RobotIn {
     /// The plant's state.
     State(PlantState),
     /// An observation.
@@ -17,25 +31,6 @@ pub enum VizIn {
     Cmd(Command),
     /// An episode event.
     Episode(EpisodeEvent),
-    /// An evaluation.
-    Eval(Eval),
-    /// A published policy.
-    Policy(PolicyMsg),
-    /// The learner's report of an episode.
-    Report(LearnerReport),
-    /// A state, observation, command or episode event of fleet robot `i`: logged under
-    /// `robot/<i>/` (the cost curve, policies and reports stay shared at the top).
-    Robot(u64, Box<VizIn>),
-}
-
-impl VizIn {
-    /// `input` as fleet robot `robot`'s, or the plain input for a stack without a fleet.
-    pub fn of_robot(robot: Option<u64>, input: VizIn) -> VizIn {
-        match robot {
-            None => input,
-            Some(i) => VizIn::Robot(i, Box::new(input)),
-        }
-    }
 }
 
 /// When a record happened.
@@ -280,16 +275,14 @@ pub fn histogram(hs: &[f64]) -> Vec<f64> {
     counts
 }
 
-impl Machine for VizMachine {
-    type In = VizIn;
-    type Out = Record;
-
-    fn handle(&mut self, now: f64, event: Event<VizIn>, out: &mut Vec<Record>) {
-        match event {
-            Event::Input(VizIn::State(s)) => self.state(s, out),
-            Event::Input(VizIn::Obs(o)) => self.obs(o, out),
-            Event::Input(VizIn::Cmd(_)) => {}
-            Event::Input(VizIn::Episode(e)) => match e.kind {
+impl VizMachine {
+    /// What a robot's node published, logged at this machine's paths.
+    fn robot_input(&mut self, input: RobotIn, out: &mut Vec<Record>) {
+        match input {
+            RobotIn::State(s) => self.state(s, out),
+            RobotIn::Obs(o) => self.obs(o, out),
+            RobotIn::Cmd(_) => {}
+            RobotIn::Episode(e) => match e.kind {
                 EpisodeKind::End => self.end(&e, out),
                 EpisodeKind::Start => out.push(Record::Text {
                     path: "log/events".into(),
@@ -301,12 +294,19 @@ impl Machine for VizMachine {
                 }),
                 EpisodeKind::Shutdown => {}
             },
+        }
+    }
+}
+
+impl Machine for VizMachine {
+    type In = VizIn;
+    type Out = Record;
+
+    fn handle(&mut self, _now: f64, event: Event<VizIn>, out: &mut Vec<Record>) {
+        match event {
+            Event::Input(VizIn::Robot(None, input)) => self.robot_input(input, out),
             Event::Input(VizIn::Eval(e)) => self.eval(e, out),
-            Event::Input(VizIn::Robot(i, inner)) => {
-                if matches!(*inner, VizIn::Robot(..)) {
-                    self.rejected += 1;
-                    return;
-                }
+            Event::Input(VizIn::Robot(Some(i), input)) => {
                 if !self.robots.contains_key(&i) {
                     let labelled = Self {
                         state_names: self.state_names.clone(),
@@ -318,7 +318,7 @@ impl Machine for VizMachine {
                 }
                 let robot = self.robots.get_mut(&i).expect("inserted");
                 let mut records = Vec::new();
-                robot.handle(now, Event::Input(*inner), &mut records);
+                robot.robot_input(input, &mut records);
                 let prefix = format!("robot/{i}");
                 out.extend(records.into_iter().map(|r| r.under(&prefix)));
             }

@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use timeless_core::record::ExperimentResults;
+use anyhow::Result;
+use timeless_record::ExperimentResults;
 
 use crate::machine::{Record, Stamp};
 
@@ -33,12 +33,13 @@ pub fn records(results: &ExperimentResults) -> Vec<Record> {
             });
         }
         for ep in &run.episodes {
-            let stamp = Stamp { sim_time: None, episode: ep.episode as u64, wall_ns: 0 };
-            let reference = run.reference_cost.filter(|_| run.optimum.is_none());
+            let stamp = Stamp { sim_time: None, episode: ep.episode, wall_ns: 0 };
+            let refs = &run.references;
+            let reference = refs.reference_cost.filter(|_| refs.optimum.is_none());
             for (name, value) in [
                 ("eval", Some(ep.eval_cost)),
-                ("optimum", run.optimum),
-                ("static_optimum", run.static_optimum),
+                ("optimum", refs.optimum),
+                ("static_optimum", refs.static_optimum),
                 ("reference", reference),
             ] {
                 if let Some(value) = value {
@@ -52,6 +53,5 @@ pub fn records(results: &ExperimentResults) -> Vec<Record> {
 
 /// Reads a results.json.
 pub fn read(path: &Path) -> Result<ExperimentResults> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    Ok(timeless_record::files::read_results(path)?)
 }

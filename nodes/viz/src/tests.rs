@@ -3,19 +3,30 @@
 use timeless_msgs::*;
 use timeless_node::{Event, Machine};
 
-use crate::{histogram, Record, VizIn, VizMachine, BINS};
+use crate::{histogram, Record, RobotIn, VizIn, VizMachine, BINS};
+
+fn one(input: RobotIn) -> VizIn {
+    VizIn::Robot(None, input)
+}
 
 fn state(episode: u64, t: f64) -> VizIn {
-    VizIn::State(PlantState {
-        header: Header::new(0, t),
-        episode,
-        attempt: 1,
-        index: None,
-        t,
-        x: vec![t, -t, 0.5],
-        u: vec![1.0],
-        xdot: vec![0.0; 3],
-    })
+    state_of(None, episode, t)
+}
+
+fn state_of(robot: Option<u64>, episode: u64, t: f64) -> VizIn {
+    VizIn::Robot(
+        robot,
+        RobotIn::State(PlantState {
+            header: Header::new(0, t),
+            episode,
+            attempt: 1,
+            index: None,
+            t,
+            x: vec![t, -t, 0.5],
+            u: vec![1.0],
+            xdot: vec![0.0; 3],
+        }),
+    )
 }
 
 fn feed(v: &mut VizMachine, input: VizIn) -> Vec<Record> {
@@ -49,7 +60,7 @@ fn an_episode_end_logs_the_interval_histogram_and_the_whole_phase_portrait() {
         feed(&mut v, state(0, 0.01 * k as f64));
         let out = feed(
             &mut v,
-            VizIn::Obs(Observation {
+            one(RobotIn::Obs(Observation {
                 header: Header::new(k, 0.0),
                 episode: 0,
                 attempt: 1,
@@ -58,7 +69,7 @@ fn an_episode_end_logs_the_interval_histogram_and_the_whole_phase_portrait() {
                 u_applied: vec![0.0],
                 xdot: vec![0.0; 3],
                 t_delivered: 0.01 * k as f64 * (1.0 + 0.3 * (k % 2) as f64) + 0.001,
-            }),
+            })),
         );
         assert_eq!(out.iter().filter(|r| matches!(r, Record::Scalar { .. })).count(), if k == 0 { 1 } else { 2 });
         let styles = out.iter().filter(|r| matches!(r, Record::Style { .. })).count();
@@ -72,7 +83,7 @@ fn an_episode_end_logs_the_interval_histogram_and_the_whole_phase_portrait() {
         policy_version: 0,
         samples: 5,
     };
-    let out = feed(&mut v, VizIn::Episode(end));
+    let out = feed(&mut v, one(RobotIn::Episode(end)));
     let Some(Record::Bars { counts, .. }) = out.iter().find(|r| matches!(r, Record::Bars { .. })) else {
         panic!("{out:?}")
     };
@@ -168,7 +179,7 @@ fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
         u: vec![2.0],
         xdot: vec![0.0; 4],
     };
-    let out = feed(&mut v, VizIn::State(s.clone()));
+    let out = feed(&mut v, one(RobotIn::State(s.clone())));
     assert!(out.iter().any(|r| matches!(r, Record::Style { name, .. } if name == "theta")));
     assert!(out.iter().any(|r| matches!(r, Record::Style { name, .. } if name == "force")));
     assert!(out.iter().any(
@@ -176,22 +187,19 @@ fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
     ));
     // Any other plant is not drawn as a cart-pole.
     let mut lqr = VizMachine::for_plant(&PlantSpec { simulator: "lqr".into(), ..spec });
-    assert!(!feed(&mut lqr, VizIn::State(s)).iter().any(|r| matches!(r, Record::CartPole { .. })));
+    assert!(!feed(&mut lqr, one(RobotIn::State(s))).iter().any(|r| matches!(r, Record::CartPole { .. })));
 }
 
 #[test]
 fn a_fleet_robot_gets_its_own_entity_tree_styled_per_robot() {
     let mut v = VizMachine::new();
-    let robot = |i, input| VizIn::Robot(i, Box::new(input));
     let scalars = |out: &[Record]| -> Vec<String> {
         out.iter().filter_map(|r| if let Record::Scalar { path, .. } = r { Some(path.clone()) } else { None }).collect()
     };
-    let first = feed(&mut v, robot(0, state(2, 0.0)));
+    let first = feed(&mut v, state_of(Some(0), 2, 0.0));
     assert_eq!(scalars(&first)[0], "robot/0/state/ep002/x0");
     assert!(first.iter().any(|r| matches!(r, Record::Style { path, .. } if path == "robot/0/state/ep002/x0")));
-    let other = feed(&mut v, robot(3, state(2, 0.0)));
+    let other = feed(&mut v, state_of(Some(3), 2, 0.0));
     assert_eq!(scalars(&other)[0], "robot/3/state/ep002/x0");
     assert_eq!(other.iter().filter(|r| matches!(r, Record::Style { .. })).count(), 4, "robot 3 styles its own series");
-    assert!(feed(&mut v, robot(1, robot(2, state(0, 0.0)))).is_empty());
-    assert_eq!(v.rejected(), 1, "a nested robot is rejected");
 }

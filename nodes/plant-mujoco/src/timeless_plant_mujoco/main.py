@@ -13,6 +13,7 @@ import time
 import zenoh
 
 from . import wire, worker
+from .keys import Keys
 from .machine import PlantMachine
 
 MAX_BUSY_MS = 1000
@@ -81,8 +82,7 @@ def main(argv=None):
     clock = "SimTime" if a.clock == "sim" else "WallClock"
     machine = PlantMachine(clock, a.seed, a.dt, a.state_rate, robot=a.robot)
     # a fleet's robot lives under robot/<i>/; the learner's policy stays at the namespace
-    stack = f"timeless/{a.ns}"
-    root = stack if a.robot is None else f"{stack}/robot/{a.robot}"
+    keys = Keys(a.ns, a.robot)
     events = queue.Queue(maxsize=10000)
     spawn = multiprocessing.get_context("spawn")
     jobs, results = spawn.Queue(), spawn.Queue()
@@ -114,13 +114,13 @@ def main(argv=None):
         log(f"error: cannot open the Zenoh session (--connect {a.connect}): {e}")
         return 1
     subs = [
-        session.declare_subscriber(f"{root}/episode", inbox("episode", wire.episode_event)),
-        session.declare_subscriber(f"{root}/perception/schedule", inbox("schedule", wire.schedule)),
-        session.declare_subscriber(f"{root}/controller/cmd", inbox("command", wire.command)),
+        session.declare_subscriber(keys.episode, inbox("episode", wire.episode_event)),
+        session.declare_subscriber(keys.schedule, inbox("schedule", wire.schedule)),
+        session.declare_subscriber(keys.cmd, inbox("command", wire.command)),
     ]
     if not a.skip_eval:
         subs.append(session.declare_subscriber(
-            f"{stack}/learner/policy", inbox("policy", lambda b: (wire.policy(b, 4, 1)[0], b))))
+            keys.policy, inbox("policy", lambda b: (wire.policy(b, 4, 1)[0], b))))
 
     def on_spec(query):
         payload = query.payload
@@ -133,11 +133,11 @@ def main(argv=None):
             return
         events.put(("spec", query))
 
-    queryable = session.declare_queryable(f"{root}/plant/spec", on_spec)
-    state_pub = session.declare_publisher(f"{root}/plant/state", priority=zenoh.Priority.REAL_TIME, express=True)
-    eval_pub = session.declare_publisher(f"{root}/eval")
-    hb_pub = session.declare_publisher(f"{root}/heartbeat/plant")
-    token = session.liveliness().declare_token(f"{root}/alive/plant")
+    queryable = session.declare_queryable(keys.spec, on_spec)
+    state_pub = session.declare_publisher(keys.plant_state, priority=zenoh.Priority.REAL_TIME, express=True)
+    eval_pub = session.declare_publisher(keys.eval)
+    hb_pub = session.declare_publisher(keys.heartbeat("plant"))
+    token = session.liveliness().declare_token(keys.alive("plant"))
 
     def heartbeat():
         seq = 0

@@ -17,9 +17,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use timeless_launch::{Clock, LaunchSpec, Links};
+use timeless_launch::{LaunchSpec, Links};
 use timeless_msgs::{encode, Header, Observation};
-use timeless_node::{ClockArg, CommonArgs, Event, Lane, Machine, Mode, SessionConfig, Shell};
+use timeless_node::{Clock, CommonArgs, Event, Lane, Machine, Mode, SessionConfig, Shell};
 use zenoh::Wait;
 
 /// Benchmarks of the timeless stack against raw Zenoh.
@@ -70,8 +70,9 @@ fn keys() -> timeless_msgs::Keys {
     timeless_msgs::Keys::new(NS).expect("valid")
 }
 
-fn pong_key() -> String {
-    format!("timeless/{NS}/pong")
+/// Where the pong side answers: an observation topic of its own (robot 0's, unused otherwise).
+fn pong_topic() -> timeless_msgs::Topic<Observation> {
+    keys().robot(0).obs()
 }
 
 /// Echoes every observation: the smallest machine, so the figure is the shell's own cost.
@@ -95,9 +96,13 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
     match path {
         PongPath::Raw => {
             let session = config.open()?;
-            let publisher = session.declare_publisher(pong_key()).express(true).wait().map_err(|e| anyhow!("{e}"))?;
+            let publisher = session
+                .declare_publisher(pong_topic().key().to_string())
+                .express(true)
+                .wait()
+                .map_err(|e| anyhow!("{e}"))?;
             let _sub = session
-                .declare_subscriber(keys().obs())
+                .declare_subscriber(keys().obs().key().to_string())
                 .callback(move |sample| {
                     let _ = publisher.put(sample.payload().clone()).wait();
                 })
@@ -116,13 +121,13 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
                 zenoh_config: None,
                 ns: NS.into(),
                 robot: None,
-                clock: ClockArg::Wall,
+                clock: Clock::Wall,
                 nice: None,
                 rt_priority: None,
             };
             let mut shell = Shell::open("pong", &args)?;
-            shell.subscribe::<Observation>(&keys().obs(), |o| o)?;
-            let out = shell.publisher(&pong_key(), Lane::Control)?;
+            shell.subscribe(&keys().obs(), |o| o)?;
+            let out = shell.publisher(&pong_topic(), Lane::Control)?;
             shell.run(&mut Echo, |obs, io| {
                 io.publish(out, &obs);
                 Ok(())
@@ -145,13 +150,9 @@ fn observation() -> Observation {
     }
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 /// One-way latency (µs) p50 and p99 of `messages` ping-pongs with a pong process on `path`.
 fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = timeless_node::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     // The ping side hosts the router (client mode) or listens as a peer.
     let (_router, session) = match mode {
@@ -170,10 +171,14 @@ fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
         .spawn()
         .context("starting the pong process")?;
     let result = (|| {
-        let publisher = session.declare_publisher(keys().obs()).express(true).wait().map_err(|e| anyhow!("{e}"))?;
+        let publisher = session
+            .declare_publisher(keys().obs().key().to_string())
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow!("{e}"))?;
         let (tx, rx) = flume::unbounded::<Instant>();
         let _sub = session
-            .declare_subscriber(pong_key())
+            .declare_subscriber(pong_topic().key().to_string())
             .callback(move |_| {
                 let _ = tx.send(Instant::now());
             })
@@ -206,7 +211,7 @@ fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
             std::thread::sleep(Duration::from_micros(500));
         }
         one_way.sort_by(f64::total_cmp);
-        Ok((percentile(&one_way, 0.5), percentile(&one_way, 0.99)))
+        Ok((timeless_core::stats::percentile(&one_way, 0.5), timeless_core::stats::percentile(&one_way, 0.99)))
     })();
     let _ = child.kill();
     let _ = child.wait();

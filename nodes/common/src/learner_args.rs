@@ -1,9 +1,12 @@
-//! The learner's settings as command-line flags (feature `cli`).
+//! The learner's settings as command-line flags, shared by `timeless-exp` and the learner node
+//! so every setting has one name everywhere.
 
-use super::{GradientMethod, LearnerConfig, ModelKind, PolicyKind};
-use crate::error::Result;
-use crate::model::FitMethod;
-use crate::ode::Tolerances;
+use timeless_core::learner::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, ModelKind, PolicyKind};
+use timeless_core::model::FitMethod;
+use timeless_core::ode::Tolerances;
+use timeless_core::Result;
+
+use crate::args::named;
 
 /// How the model is fitted, as a flag.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -30,11 +33,11 @@ fn parse_ridge_lambda(s: &str) -> std::result::Result<RidgePenalty, String> {
 pub struct RidgePenalty(pub Option<f64>);
 
 fn parse_policy(s: &str) -> std::result::Result<PolicyKind, String> {
-    s.parse().map_err(|e: crate::CoreError| e.to_string())
+    s.parse().map_err(|e: timeless_core::CoreError| e.to_string())
 }
 
 fn parse_model(s: &str) -> std::result::Result<ModelKind, String> {
-    s.parse().map_err(|e: crate::CoreError| e.to_string())
+    s.parse().map_err(|e: timeless_core::CoreError| e.to_string())
 }
 
 /// The learner's settings as command-line flags (defaults: `LearnerConfig::new`), shared by
@@ -71,7 +74,7 @@ pub struct LearnerArgs {
     #[arg(long, default_value_t = 1.0)]
     pub exploration_std: f64,
     /// CT gradient: `adjoint` (continuous adjoint) or `backprop` (through the solver steps).
-    #[arg(long, value_enum, default_value = "adjoint")]
+    #[arg(long, default_value = "adjoint", value_parser = named::<GradientMethod>())]
     pub gradient: GradientMethod,
     /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0), `mlp:H` (tanh network, H hidden
     /// units), `mlp-t:H` (the same with t/T as an input) or `tv-linear:K` (u = K(t)x, K
@@ -80,14 +83,14 @@ pub struct LearnerArgs {
     pub policy: PolicyKind,
     /// DT and DT-Euler: plan H = round(T/dt) steps of the `nominal` dt, or of the `observed`
     /// mean interval of the buffer.
-    #[arg(long, value_enum, default_value = "nominal")]
-    pub dt_horizon: super::DtHorizon,
+    #[arg(long, default_value = "nominal", value_parser = named::<DtHorizon>())]
+    pub dt_horizon: DtHorizon,
     /// Models of ẋ (CT, DT-Euler, CE): `exact` labels from the plant, or `fd`, finite differences
     /// (x_{k+1} − x_k)/h_k of timestamped states with the true interval, paired with the command
     /// held over it, or `none`: timestamped states only, fitted by matching the model's exact
     /// ZOH flow over each observed interval to the next state (the affine model only).
-    #[arg(long, value_enum, default_value = "exact")]
-    pub derivatives: super::Derivatives,
+    #[arg(long, default_value = "exact", value_parser = named::<Derivatives>())]
+    pub derivatives: Derivatives,
     /// CT solver relative tolerance.
     #[arg(long, default_value_t = 1e-6)]
     pub rtol: f64,
@@ -119,7 +122,7 @@ impl LearnerArgs {
         config.exploration_std = self.exploration_std;
         config.tolerances = Tolerances { rtol: self.rtol, atol: self.atol };
         if let FitMethod::Adam { steps, .. } = config.fit {
-            crate::error::nonzero("fit_steps", steps)?;
+            timeless_core::error::nonzero("fit_steps", steps)?;
         }
         config.validate()
     }
