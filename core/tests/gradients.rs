@@ -325,7 +325,7 @@ fn the_adjoint_through_an_mlp_model_matches_finite_differences() {
 fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
     // g = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*) with x*, u* away from the origin.
     let (task, model, x0) = problem(3, 2, 41);
-    let cost = timeless_core::task::QuadraticCost {
+    let cost = timeless_core::sim::task::QuadraticCost {
         q: task.q.clone(),
         r: task.r.clone(),
         x_star: nalgebra::DVector::from_vec(vec![0.5, -0.25, 1.0]),

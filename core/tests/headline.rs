@@ -1,10 +1,10 @@
 //! The paper's headline behaviour on a small task, fast: CT is unaffected by the interval
 //! spread e, DT matches CT at e = 1 and breaks at e = 2.
 
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Derivatives, Learner, LearnerConfig, Method};
 use timeless_core::lqr::{LqrTask, RiccatiOptimum};
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 
 /// Final eval/J* after `episodes` on the (n, m) task of `seed` at spread e.
 fn final_ratio(method: Method, n: usize, m: usize, err: f64, episodes: usize, seed: u64) -> f64 {
@@ -28,10 +28,10 @@ fn final_ratio_with(
     config.seed = seed;
     config.derivatives = derivatives;
     let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = Environment::new(task);
+    let mut env = Environment::new(task.clone());
     let mut last = f64::NAN;
     for _ in 0..episodes {
-        last = learner.run_episode(&mut env, EpisodeSeeds::all(seed)).unwrap().eval_cost / optimum;
+        last = learner.run_episode(&mut env, &task, EpisodeSeeds::all(seed)).unwrap().eval_cost / optimum;
     }
     last
 }

@@ -1,10 +1,10 @@
 //! The learners on small tasks: CT learns under inconsistent intervals; bad input is a typed error.
 
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{GradientMethod, Learner, LearnerConfig, Method};
 use timeless_core::lqr::{LqrTask, RiccatiOptimum};
 use timeless_core::model::{ReplayBuffer, Transition};
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::CoreError;
 
 fn learn(method: Method, err: f64, episodes: usize, seed: u64) -> (Vec<f64>, f64) {
@@ -14,9 +14,9 @@ fn learn(method: Method, err: f64, episodes: usize, seed: u64) -> (Vec<f64>, f64
     let mut config = LearnerConfig::new(method, intervals);
     config.seed = seed;
     let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = Environment::new(task);
+    let mut env = Environment::new(task.clone());
     let ratios = (0..episodes)
-        .map(|_| learner.run_episode(&mut env, EpisodeSeeds::all(seed)).unwrap().eval_cost / optimum)
+        .map(|_| learner.run_episode(&mut env, &task, EpisodeSeeds::all(seed)).unwrap().eval_cost / optimum)
         .collect();
     (ratios, optimum)
 }
@@ -58,7 +58,9 @@ fn backprop_learner_matches_the_adjoint_learner() {
         let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
         let mut env = Environment::new(task.clone());
         curves.push(
-            (0..3).map(|_| learner.run_episode(&mut env, EpisodeSeeds::all(2)).unwrap().eval_cost).collect::<Vec<_>>(),
+            (0..3)
+                .map(|_| learner.run_episode(&mut env, &task, EpisodeSeeds::all(2)).unwrap().eval_cost)
+                .collect::<Vec<_>>(),
         );
     }
     for (a, b) in curves[0].iter().zip(&curves[1]) {
@@ -139,8 +141,8 @@ fn annealing_a_damping_stabilises_an_unstable_plant_from_zero_gain() {
     use timeless_core::learner::PolicyStep;
     use timeless_core::model::AffineModel;
     use timeless_core::ode::{PiController, SolveOptions, StepControl, DOPRI5};
-    use timeless_core::plants::{infinite_horizon_gain, linearise, CartPole};
     use timeless_core::policy::{LinearPolicy, Policy};
+    use timeless_core::sim::plants::{infinite_horizon_gain, linearise, CartPole};
     let task = CartPole::balancing_task();
     let (a, b) = linearise(&CartPole::default(), &[0.0; 4], &[0.0]);
     let reference = infinite_horizon_gain(&a, &b, &task.cost, 10.0).unwrap();

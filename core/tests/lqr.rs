@@ -4,7 +4,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use timeless_core::evaluate::monte_carlo_cost;
+use timeless_core::eval::expected::monte_carlo_cost;
 use timeless_core::gradient::ClosedLoopCost;
 use timeless_core::lqr::{
     affine_policy_cost, linear_policy_cost, CertaintyEquivalentGain, LqrTask, RiccatiOptimum, StaticOptimum, ZohStep,

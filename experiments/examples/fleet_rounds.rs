@@ -6,10 +6,11 @@
 //! (defaults: 0 8 2 30 4; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E], CT).
 
 use anyhow::{Context, Result};
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::eval::Evaluate;
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 
 fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> Result<T> {
     match args.get(i) {
@@ -30,7 +31,7 @@ fn main() -> Result<()> {
     let task = LqrTask::random(n, 8, seed)?;
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, e)?;
     let mut env = Environment::new(task.clone());
-    let optimum = env.references()?.optimum.context("LQR has J*")?;
+    let optimum = task.references()?.optimum.context("LQR has J*")?;
     for fleet in [1, robots] {
         let mut config = LearnerConfig::new(Method::Ct, intervals).for_fleet(fleet);
         config.seed = seed;
@@ -38,7 +39,7 @@ fn main() -> Result<()> {
         let mut line = format!("robots {fleet}:");
         let mut seconds = 0.0;
         for _ in 0..episodes {
-            let out = learner.run_fleet_episode(&mut env, EpisodeSeeds::all(seed), fleet)?;
+            let out = learner.run_fleet_episode(&mut env, &task, EpisodeSeeds::all(seed), fleet)?;
             seconds += out.train_seconds;
             line += &format!(" {:.5}", out.eval_cost / optimum);
         }

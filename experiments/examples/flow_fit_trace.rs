@@ -5,10 +5,10 @@
 //! (defaults: 2 64 2 10 ct 0; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E]).
 
 use anyhow::{Context, Result};
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Derivatives, Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 
 fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> Result<T> {
     match args.get(i) {
@@ -37,7 +37,7 @@ fn main() -> Result<()> {
     let norm = |a: &nalgebra::DMatrix<f64>| a.column_iter().map(|c| c.lp_norm(1)).fold(0.0, f64::max);
     println!("true ‖A‖₁ {:.3}", norm(&task.a));
     for _ in 0..episodes {
-        let out = learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
+        let out = learner.run_episode(&mut env, &task, EpisodeSeeds::all(seed))?;
         let model = learner.model();
         let error = (model.wx() - &task.a).norm() / task.a.norm();
         println!(

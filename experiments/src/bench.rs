@@ -57,7 +57,7 @@ fn compensation_table(sizes: &[(usize, usize)], reps: usize) -> Result<()> {
         let mut times = Vec::with_capacity(reps);
         for _ in 0..reps {
             let start = Instant::now();
-            let x_hat = timeless_core::latency_cost::predict(&s.model, &x, 0.0, 0.005, &history)?;
+            let x_hat = timeless_core::eval::latency_cost::predict(&s.model, &x, 0.0, 0.005, &history)?;
             times.push(start.elapsed().as_secs_f64());
             std::hint::black_box(x_hat);
         }
@@ -154,7 +154,7 @@ fn crossover(rows: &[(f64, f64, f64)]) -> Option<f64> {
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let err = || crate::cli::UsageError::new("sizes", format!("`{s}` is not n:m"));
+    let err = || timeless_node::UsageError::new("sizes", format!("`{s}` is not n:m"));
     let (n, m) = s.split_once(':').ok_or_else(err)?;
     Ok((n.trim().parse().map_err(|_| err())?, m.trim().parse().map_err(|_| err())?))
 }
@@ -162,10 +162,10 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.reps == 0 || args.episode_reps == 0 || args.steps == 0 {
-        return Err(crate::cli::UsageError::new("reps", "reps, episode-reps and steps must be >= 1").into());
+        return Err(timeless_node::UsageError::new("reps", "reps, episode-reps and steps must be >= 1").into());
     }
     if let Some(bad) = args.dts.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
-        return Err(crate::cli::UsageError::new("dts", format!("{bad} is not > 0")).into());
+        return Err(timeless_node::UsageError::new("dts", format!("{bad} is not > 0")).into());
     }
     let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
     compensation_table(&sizes, 1001)?;

@@ -4,12 +4,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use timeless_core::intervals::IntervalKind;
 use timeless_core::learner::{LearnerConfig, Method};
+use timeless_core::sim::intervals::IntervalKind;
 
 use crate::grid::{Experiment, GridSpec};
 
-pub use timeless_node::UsageError;
+use timeless_node::UsageError;
 
 /// The paper's experiments (Figures 1–3) and the benchmark table.
 #[derive(Debug, Parser)]
@@ -124,7 +124,7 @@ impl ExpArgs {
         let seeds = if self.quick { self.seeds.min(2) } else { self.seeds };
         // Validate the learner flags once, before any work starts.
         let mut probe =
-            LearnerConfig::new(Method::Ct, timeless_core::intervals::IntervalDistribution::consistent(0.01)?);
+            LearnerConfig::new(Method::Ct, timeless_core::sim::intervals::IntervalDistribution::consistent(0.01)?);
         self.learner.apply(&mut probe)?;
         if !(self.obs_noise.is_finite() && self.obs_noise >= 0.0) {
             return Err(UsageError::new("obs-noise", format!("{} (must be >= 0)", self.obs_noise)).into());

@@ -6,17 +6,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use rayon::prelude::*;
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::IntervalDistribution;
-use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
-use timeless_core::latency_cost::Pipeline;
+use timeless_core::eval::Evaluate;
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::IntervalDistribution;
+use timeless_core::sim::latency::Pipeline;
+use timeless_core::sim::latency::{DeliveryPolicy, LatencyDistribution};
 use timeless_node::LearnerArgs;
 
 use timeless_launch::{Clock, LaunchSpec};
 
-use crate::cli::UsageError;
+use timeless_node::UsageError;
 
 /// Flags of `timeless-exp exp3`.
 #[derive(Debug, Args)]
@@ -210,15 +211,15 @@ fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp
     let stale = pipeline(latency.clone())?;
     let mut env = Environment::new(task.clone()).with_pipeline(stale.clone());
     for _ in 0..episodes {
-        learner.run_episode(&mut env, EpisodeSeeds::all(*seed))?;
+        learner.run_episode(&mut env, &task, EpisodeSeeds::all(*seed))?;
     }
     let law = learner.control_law();
     // The controller compensates with the model of ẋ a policy carries (what `wire::policy_msg`
     // sends); DT's one-step model is not one, so a DT policy is sent without it.
     let model = method.fits_derivative().then(|| learner.model());
-    let score = env.under_latency(&law, &stale, model.as_ref()).context("the LQR plant scores under latency")?;
+    let score = task.under_latency(&law, &stale, model.as_ref()).context("the LQR plant scores under latency")?;
     let exact = timeless_core::model::AffineModel::new(task.a.clone(), task.b.clone());
-    let bound = env.under_latency(&law, &stale, Some(&exact)).and_then(|s| s.compensated);
+    let bound = task.under_latency(&law, &stale, Some(&exact)).and_then(|s| s.compensated);
     Ok(Exp3Cell {
         method: method.name().into(),
         n: *n,
@@ -226,7 +227,7 @@ fn run_one(cell: &Cell, episodes: usize, template: &LearnerConfig) -> Result<Exp
         latency_dist: latency.name(),
         seed: *seed,
         optimum,
-        eval_cost: learner.evaluate(&env)?,
+        eval_cost: learner.evaluate(&task),
         no_latency: score.no_latency.context("the LQR plant scores with zero latency")?,
         eval_latency: score.cost,
         eval_latency_se: score.std_error,

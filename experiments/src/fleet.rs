@@ -40,13 +40,13 @@ pub struct FleetArgs {
 impl FleetArgs {
     fn validate(&self) -> Result<()> {
         if self.n.is_empty() || self.n.contains(&0) {
-            bail!(crate::cli::UsageError::new("n", "at least one dimension, each ≥ 1"));
+            bail!(timeless_node::UsageError::new("n", "at least one dimension, each ≥ 1"));
         }
         if !(1..=timeless_msgs::MAX_ROBOTS).contains(&self.robots) {
-            bail!(crate::cli::UsageError::new("robots", format!("1 to {}", timeless_msgs::MAX_ROBOTS)));
+            bail!(timeless_node::UsageError::new("robots", format!("1 to {}", timeless_msgs::MAX_ROBOTS)));
         }
         if self.single_episodes == 0 || self.fleet_episodes == 0 {
-            bail!(crate::cli::UsageError::new("single-episodes / fleet-episodes", "at least 1"));
+            bail!(timeless_node::UsageError::new("single-episodes / fleet-episodes", "at least 1"));
         }
         Ok(())
     }

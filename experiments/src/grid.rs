@@ -5,11 +5,11 @@ use std::collections::HashMap;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::eval::{Evaluate, SampledIntervalsCost};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
-use timeless_core::lqr::{sampled_data_cost, LqrTask, SampledIntervalsCost};
-use timeless_core::simulator::Evaluate;
+use timeless_core::lqr::{sampled_data_cost, LqrTask};
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
 
 /// Which of the paper's experiments.
@@ -201,7 +201,7 @@ fn run_one(
     let sampled = SampledIntervalsCost::new(task, &run.intervals, 64, 256, run.seed)?;
     for episode in 0..episodes {
         let mut row = learner
-            .run_episode(&mut env, EpisodeSeeds::all(run.seed))
+            .run_episode(&mut env, task, EpisodeSeeds::all(run.seed))
             .with_context(|| format!("{} on ({}, {}) seed {}", run.method.name(), run.n, run.m, run.seed))?;
         let consistent = run.intervals.kind == IntervalKind::Uniform && run.intervals.err == 1.0;
         let zoh_eval_cost = match learner.policy().as_affine() {

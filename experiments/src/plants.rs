@@ -6,17 +6,19 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use rayon::prelude::*;
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::IntervalDistribution;
+use timeless_core::eval::rollout::RolloutEvaluator;
+use timeless_core::eval::Evaluate;
 use timeless_core::learner::{Learner, LearnerConfig, Method, ModelKind};
-use timeless_core::plants::{CartPole, CartPoleSimulator};
-use timeless_core::simulator::Simulator;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::IntervalDistribution;
+use timeless_core::sim::plants::{CartPole, CartPoleSimulator};
+use timeless_core::sim::simulator::Simulator;
 use timeless_node::LearnerArgs;
 use timeless_record::{ExperimentResults, RunResult, RunSetup};
 
 use timeless_launch::{Clock, LaunchSpec};
 
-use crate::cli::UsageError;
+use timeless_node::UsageError;
 
 /// Flags of `timeless-exp plants`.
 #[derive(Debug, Args)]
@@ -63,7 +65,7 @@ pub fn run(args: &PlantsArgs) -> Result<()> {
     if args.seeds == 0 || args.episodes == 0 {
         return Err(UsageError::new(if args.seeds == 0 { "seeds" } else { "episodes" }, "must be at least 1").into());
     }
-    let intervals = IntervalDistribution::new(timeless_core::intervals::IntervalKind::Uniform, 0.02, args.err)?;
+    let intervals = IntervalDistribution::new(timeless_core::sim::intervals::IntervalKind::Uniform, 0.02, args.err)?;
     let models: Vec<ModelKind> = args
         .models
         .iter()
@@ -149,8 +151,9 @@ fn over_the_stack(args: &PlantsArgs, cell: &Cell) -> Result<RunResult> {
 fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid::Progress) -> Result<RunResult> {
     let sim = CartPoleSimulator::new(CartPole::default(), seed);
     let task = sim.spec().clone();
-    let mut env = Environment::from_simulator(Box::new(sim))?;
-    let refs = env.references()?;
+    let judge = RolloutEvaluator::of_cartpole(&sim);
+    let mut env = Environment::from_simulator(Box::new(sim));
+    let refs = judge.references()?;
     let (method, model, intervals) = (config.method, config.model, config.intervals);
     let mut learner = Learner::new(config, task)?;
     let setup = RunSetup {
@@ -166,8 +169,8 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
     };
     let mut result = RunResult::new(setup, refs);
     for _ in 0..episodes {
-        let mut row = learner.run_episode(&mut env, EpisodeSeeds::all(seed))?;
-        let evaluation = env.evaluate(&learner.control_law());
+        let mut row = learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed))?;
+        let evaluation = judge.evaluate(&learner.control_law());
         row.eval_cost = evaluation.cost;
         row.max_deviation = evaluation.max_deviation;
         result.episodes.push(row);

@@ -2,8 +2,8 @@
 //! its evaluator gives.
 
 use anyhow::{Context, Result};
+use timeless_core::eval::Evaluate;
 use timeless_core::lqr::LqrTask;
-use timeless_core::simulator::Evaluate;
 
 /// `timeless-exp tasks`: difficulty and static ceiling of each seed's task.
 pub fn print_tasks(n: usize, m: usize, seeds: usize) -> Result<()> {

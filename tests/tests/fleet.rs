@@ -5,10 +5,10 @@
 //! eval curve, bit for bit: a robot whose data the learner dropped, duplicated, or drew from
 //! another robot's streams would change it.
 
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_e2e::*;
 
 const EPISODES: usize = 5;
@@ -21,11 +21,11 @@ fn in_process_fleet(robots: u64) -> Vec<(f64, u64)> {
     let mut config = LearnerConfig::new(Method::Ct, intervals).for_fleet(robots);
     config.seed = 3;
     let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = Environment::new(task);
+    let mut env = Environment::new(task.clone());
     let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
     (0..EPISODES)
         .map(|_| {
-            let out = learner.run_fleet_episode(&mut env, seeds, robots).unwrap();
+            let out = learner.run_fleet_episode(&mut env, &task, seeds, robots).unwrap();
             (out.eval_cost, out.samples.expect("counted"))
         })
         .collect()

@@ -1,10 +1,10 @@
 //! The stack and the in-process experiments run the same code: with the same seeds (and no
 //! latency or drops), a sim-time stack and core's learner give the same eval curve, bit for bit.
 
-use timeless_core::environment::{Environment, EpisodeSeeds};
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_e2e::*;
 
 const EPISODES: usize = 6;
@@ -26,9 +26,9 @@ fn in_process_with(
     config.seed = 3;
     configure(&mut config);
     let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-    let mut env = environment(Environment::new(task));
+    let mut env = environment(Environment::new(task.clone()));
     let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
-    (0..EPISODES).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect()
+    (0..EPISODES).map(|_| learner.run_episode(&mut env, &task, seeds).unwrap().eval_cost).collect()
 }
 
 #[test]
@@ -45,8 +45,9 @@ fn a_sim_time_stack_and_the_in_process_learner_give_the_same_curve_bit_for_bit()
 
 #[test]
 fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data_and_scores() {
-    use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
-    use timeless_core::latency_cost::Pipeline;
+    use timeless_core::eval::Evaluate;
+    use timeless_core::sim::latency::Pipeline;
+    use timeless_core::sim::latency::{DeliveryPolicy, LatencyDistribution};
     let (dir, ns) = scratch("inproc-pipeline");
     let episodes = 5;
     for (method, name) in [(Method::Ct, "ct"), (Method::Dt, "dt")] {
@@ -65,17 +66,17 @@ fn through_a_latency_pipeline_the_stack_and_the_in_process_learner_agree_on_data
         let mut config = LearnerConfig::new(method, IntervalDistribution::consistent(0.01).unwrap());
         config.seed = 3;
         let mut learner = Learner::new(config, task.task_spec(0.01).unwrap()).unwrap();
-        let mut env = Environment::new(task).with_pipeline(pipeline.clone());
+        let mut env = Environment::new(task.clone()).with_pipeline(pipeline.clone());
         let seeds = EpisodeSeeds { plant: 3, perception: 1, controller: 2 };
         let expected: Vec<f64> =
-            (0..episodes).map(|_| learner.run_episode(&mut env, seeds).unwrap().eval_cost).collect();
+            (0..episodes).map(|_| learner.run_episode(&mut env, &task, seeds).unwrap().eval_cost).collect();
         assert_eq!(curve(&runs), expected, "{name}: the stack collected other data through the pipeline");
 
         // The plant's score of the final policy under latency is the in-process one, bit for bit.
         let run = run_record(&runs);
         let last = &run.episodes[episodes - 1];
         let model = method.fits_derivative().then(|| learner.model());
-        let score = env.under_latency(&learner.control_law(), &pipeline, model.as_ref()).unwrap();
+        let score = task.under_latency(&learner.control_law(), &pipeline, model.as_ref()).unwrap();
         assert_eq!(last.latency, Some(score), "{name}: the plant's score is not the in-process one");
         assert!(score.cost > score.no_latency.unwrap(), "{name}: up to 30 ms of latency costs: {score:?}");
     }

@@ -2,11 +2,11 @@
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 
+use crate::cost::QuadraticCost;
 use crate::kernels;
 use crate::model::Dynamics;
 use crate::ode::OdeSystem;
 use crate::policy::Policy;
-use crate::task::QuadraticCost;
 
 /// The closed loop of a model and a policy with quadratic stage cost, on a batch of columns.
 ///

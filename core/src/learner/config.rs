@@ -1,9 +1,9 @@
 //! Learner configuration: data, not code.
 
 use crate::error::{nonzero, positive, CoreError, Result};
-use crate::intervals::IntervalDistribution;
 use crate::model::FitMethod;
 use crate::ode::Tolerances;
+use crate::sim::intervals::IntervalDistribution;
 
 fn default_fit_steps() -> usize {
     500

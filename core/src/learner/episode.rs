@@ -5,9 +5,10 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::transitions_with;
 use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep, StepTally};
-use crate::environment::{transitions_with, Environment, EpisodeSeeds};
 use crate::error::Result;
+use crate::eval::Evaluate;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
 use crate::model::{
@@ -17,7 +18,8 @@ use crate::model::{
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
 use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy, TvLinearPolicy};
-use crate::task::TaskSpec;
+use crate::sim::environment::{Environment, EpisodeSeeds};
+use crate::sim::task::TaskSpec;
 use timeless_record::{EpisodeResult, IntervalStats};
 
 /// Knots of certainty equivalence's published time-varying gain, over [0, T].
@@ -354,9 +356,10 @@ impl Learner {
         Ok(start.elapsed().as_secs_f64())
     }
 
-    /// The true expected cost of the current controller on `env` (continuous application).
-    pub fn evaluate(&self, env: &Environment) -> Result<f64> {
-        Ok(env.evaluate(&self.control_law()).cost)
+    /// The true expected cost of the current controller, as `judge` scores it (continuous
+    /// application).
+    pub fn evaluate(&self, judge: &dyn Evaluate) -> f64 {
+        judge.evaluate(&self.control_law()).cost
     }
 
     /// The affine part of the model fitted last (ẋ for CT and CE, x_{k+1} for DT).
@@ -390,9 +393,14 @@ impl Learner {
     }
 
     /// One full episode of Algorithm 1 on the simulated `env`, collected exactly as the stack
-    /// collects it in sim time (see [`Environment::rollout`]).
-    pub fn run_episode(&mut self, env: &mut Environment, seeds: EpisodeSeeds) -> Result<EpisodeResult> {
-        self.run_fleet_episode(env, seeds, 1)
+    /// collects it in sim time (see [`Environment::rollout`]), its policy scored by `judge`.
+    pub fn run_episode(
+        &mut self,
+        env: &mut Environment,
+        judge: &dyn Evaluate,
+        seeds: EpisodeSeeds,
+    ) -> Result<EpisodeResult> {
+        self.run_fleet_episode(env, judge, seeds, 1)
     }
 
     /// One episode of a fleet of `robots` on the same task: every robot runs the current policy
@@ -401,6 +409,7 @@ impl Learner {
     pub fn run_fleet_episode(
         &mut self,
         env: &mut Environment,
+        judge: &dyn Evaluate,
         seeds: EpisodeSeeds,
         robots: u64,
     ) -> Result<EpisodeResult> {
@@ -416,7 +425,7 @@ impl Learner {
         }
         self.observe(transitions)?;
         let train_seconds = self.train()?;
-        let eval_cost = self.evaluate(env)?;
+        let eval_cost = self.evaluate(judge);
         let outcome = EpisodeResult {
             eval_cost,
             train_seconds,

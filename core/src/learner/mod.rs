@@ -6,7 +6,9 @@
 mod config;
 mod episode;
 mod policy_step;
+mod transitions;
 
 pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
 pub use policy_step::{PolicyStep, StepTally, RISE_FACTOR};
+pub use transitions::{transitions, transitions_with};

@@ -8,7 +8,7 @@ use crate::gradient::{ClosedLoopCost, CostGradient};
 use crate::model::{DampedDynamics, DiscountedStep, Dynamics};
 use crate::optim::Adam;
 use crate::policy::Policy;
-use crate::task::TaskSpec;
+use crate::sim::task::TaskSpec;
 
 pub use timeless_record::StepTally;
 
@@ -102,6 +102,48 @@ impl PolicyStep {
         (growth * horizon > 10f64.ln()).then_some(growth + 1.0)
     }
 
+    /// The gradient of the model cost from `x0` under the model damped by `sigma` (a discount
+    /// per step for a discrete-time plan), into `self.grad`.
+    fn model_gradient(
+        &mut self,
+        model: &dyn Dynamics,
+        policy: &dyn Policy,
+        task: &TaskSpec,
+        x0: &DMatrix<f64>,
+        sigma: f64,
+    ) -> Result<crate::gradient::GradientReport> {
+        let batch = x0.ncols();
+        match self.discrete_dt {
+            None => {
+                let damped = DampedDynamics { inner: model, sigma };
+                let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, batch, 1.0 / batch as f64);
+                self.gradient.gradient(&mut closed, x0, task.horizon, &mut self.grad)
+            }
+            Some(dt) => {
+                let damped = DiscountedStep { inner: model, factor: (-sigma * dt).exp() };
+                let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, batch, 1.0 / batch as f64);
+                self.gradient.gradient(&mut closed, x0, task.horizon, &mut self.grad)
+            }
+        }
+    }
+
+    /// One Adam step of rate `lr` along `self.grad`, clipped to [`CLIP_FACTOR`] times the
+    /// running scale of accepted norms; returns whether it was clipped.
+    fn clipped_step(&mut self, policy: &mut dyn Policy, lr: f64) -> bool {
+        let norm = self.grad.iter().map(|g| g * g).sum::<f64>().sqrt();
+        let scale = *self.grad_scale.get_or_insert(norm);
+        let clipped = norm > CLIP_FACTOR * scale && norm > 0.0;
+        if clipped {
+            let shrink = CLIP_FACTOR * scale / norm;
+            self.grad.iter_mut().for_each(|g| *g *= shrink);
+        }
+        // A slow running scale: one outlier does not move it much.
+        self.grad_scale = Some(0.9 * scale + 0.1 * norm.min(CLIP_FACTOR * scale));
+        self.adam.lr = lr;
+        self.adam.step(policy.params_mut(), &self.grad);
+        clipped
+    }
+
     /// `steps` Adam steps, each on a fresh batch of x0 from the task's distribution; returns the
     /// mean model cost of the accepted steps. [`PolicyStep::last`] tells what happened.
     #[allow(clippy::too_many_arguments)]
@@ -138,19 +180,7 @@ impl PolicyStep {
             if sigma > 0.0 {
                 tally.damped += 1;
             }
-            let outcome = match self.discrete_dt {
-                None => {
-                    let damped = DampedDynamics { inner: model, sigma };
-                    let mut closed = ClosedLoopCost::for_cost(&damped, &*policy, &task.cost, batch, 1.0 / batch as f64);
-                    self.gradient.gradient(&mut closed, &x0, task.horizon, &mut self.grad)
-                }
-                Some(dt) => {
-                    let damped = DiscountedStep { inner: model, factor: (-sigma * dt).exp() };
-                    let mut closed = ClosedLoopCost::for_cost(&damped, &*policy, &task.cost, batch, 1.0 / batch as f64);
-                    self.gradient.gradient(&mut closed, &x0, task.horizon, &mut self.grad)
-                }
-            };
-            match outcome {
+            match self.model_gradient(model, &*policy, task, &x0, sigma) {
                 Ok(report) if report.cost.is_finite() && self.grad.iter().all(|g| g.is_finite()) => {
                     tally.solver_accepted += report.forward.accepted + report.backward.accepted;
                     tally.solver_rejected += report.forward.rejected + report.backward.rejected;
@@ -166,17 +196,7 @@ impl PolicyStep {
                     }
                     good.copy_from_slice(policy.params());
                     typical = if typical.is_finite() { 0.8 * typical + 0.2 * report.cost } else { report.cost };
-                    let norm = self.grad.iter().map(|g| g * g).sum::<f64>().sqrt();
-                    let scale = *self.grad_scale.get_or_insert(norm);
-                    if norm > CLIP_FACTOR * scale && norm > 0.0 {
-                        tally.clipped += 1;
-                        let shrink = CLIP_FACTOR * scale / norm;
-                        self.grad.iter_mut().for_each(|g| *g *= shrink);
-                    }
-                    // A slow running scale: one outlier does not move it much.
-                    self.grad_scale = Some(0.9 * scale + 0.1 * norm.min(CLIP_FACTOR * scale));
-                    self.adam.lr = lr;
-                    self.adam.step(policy.params_mut(), &self.grad);
+                    tally.clipped += usize::from(self.clipped_step(policy, lr));
                     total += report.cost;
                     used += 1;
                 }

@@ -2,14 +2,13 @@
 
 mod cost;
 mod riccati;
-mod sampled;
 mod static_gain;
 mod task;
 mod zoh;
 
+pub(crate) use cost::gramian_integral;
 pub use cost::{affine_policy_cost, linear_policy_cost, sampled_data_cost};
 pub use riccati::{time_varying_gain_cost, CertaintyEquivalentGain, RiccatiOptimum};
-pub use sampled::SampledIntervalsCost;
 pub use static_gain::StaticOptimum;
 pub use task::LqrTask;
 pub use zoh::ZohStep;

@@ -108,13 +108,6 @@ impl LqrTask {
         x.dot(&(&self.q * x)) + u.dot(&(&self.r * u))
     }
 
-    /// What a plant of this task declares: its cost at the origin, T, x0 ~ N(0, I), nominal `dt`.
-    pub fn task_spec(&self, dt: f64) -> Result<crate::task::TaskSpec> {
-        use crate::task::{InitialDistribution, QuadraticCost, TaskSpec};
-        let cost = QuadraticCost::at_origin(self.q.clone(), self.r.clone());
-        TaskSpec::new(self.horizon, cost, InitialDistribution::standard_normal(self.n()), dt)
-    }
-
     /// Expected cost of doing nothing, J(u = 0).
     pub fn zero_cost(&self) -> f64 {
         super::linear_policy_cost(self, &DMatrix::zeros(self.m(), self.n()))

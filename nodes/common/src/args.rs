@@ -90,7 +90,7 @@ impl CommonArgs {
     /// The seed this node's random streams draw from: `seed` itself, or fleet robot i's
     /// (`seeds::robot_seed`), so each robot draws its own x0, intervals and exploration.
     pub fn robot_seed(&self, seed: u64) -> u64 {
-        timeless_core::seeds::robot_seed(seed, self.robot.unwrap_or(0))
+        timeless_core::sim::seeds::robot_seed(seed, self.robot.unwrap_or(0))
     }
 
     /// The session these flags describe.

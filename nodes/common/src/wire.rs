@@ -93,8 +93,8 @@ pub fn model_from_msg(msg: &timeless_msgs::LinearModelMsg) -> timeless_core::mod
 #[cfg(test)]
 mod tests {
     use super::*;
-    use timeless_core::intervals::IntervalDistribution;
     use timeless_core::learner::LearnerConfig;
+    use timeless_core::sim::intervals::IntervalDistribution;
 
     #[test]
     fn a_learners_policy_survives_the_wire_and_computes_the_same_control() {
@@ -131,8 +131,8 @@ mod tests {
 }
 
 /// The core task of a wire spec (checked: a malformed spec is an error naming the field).
-pub fn task_from_spec(spec: &timeless_msgs::PlantSpec) -> Result<timeless_core::task::TaskSpec, PolicyError> {
-    use timeless_core::task::{InitialDistribution, QuadraticCost, TaskSpec};
+pub fn task_from_spec(spec: &timeless_msgs::PlantSpec) -> Result<timeless_core::sim::task::TaskSpec, PolicyError> {
+    use timeless_core::sim::task::{InitialDistribution, QuadraticCost, TaskSpec};
     let (n, m) = (spec.n, spec.m);
     let cost = QuadraticCost {
         q: DMatrix::from_column_slice(n, n, &spec.q),
@@ -164,11 +164,11 @@ pub fn task_from_spec(spec: &timeless_msgs::PlantSpec) -> Result<timeless_core::
 
 /// The wire spec of a core task.
 pub fn spec_from_task(
-    task: &timeless_core::task::TaskSpec,
+    task: &timeless_core::sim::task::TaskSpec,
     simulator: &str,
     mode: timeless_msgs::ClockMode,
 ) -> timeless_msgs::PlantSpec {
-    use timeless_core::task::InitialDistribution;
+    use timeless_core::sim::task::InitialDistribution;
     let x0 = match &task.x0 {
         InitialDistribution::Normal { mean, std } => {
             timeless_msgs::X0Distribution::Normal { mean: mean.clone(), std: std.clone() }
@@ -203,7 +203,7 @@ pub fn spec_from_task(
 pub fn eval_msg(
     header: Header,
     version: u64,
-    evaluation: &timeless_core::simulator::Evaluation,
+    evaluation: &timeless_core::eval::Evaluation,
     refs: &timeless_record::References,
     latency: Option<&timeless_record::LatencyScore>,
 ) -> timeless_msgs::Eval {
@@ -245,9 +245,9 @@ pub fn eval_scores(eval: &timeless_msgs::Eval) -> (timeless_record::References, 
 
 /// The pipeline perception's spec describes, if it runs one (an empirical distribution, known
 /// only by its sample count, is not reconstructed).
-pub fn pipeline_from_spec(spec: &timeless_msgs::PerceptionSpec) -> Option<timeless_core::latency_cost::Pipeline> {
-    use timeless_core::intervals::{IntervalDistribution, IntervalKind};
-    use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
+pub fn pipeline_from_spec(spec: &timeless_msgs::PerceptionSpec) -> Option<timeless_core::sim::latency::Pipeline> {
+    use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
+    use timeless_core::sim::latency::{DeliveryPolicy, LatencyDistribution};
     let latency = LatencyDistribution::parse(spec.latency_dist.as_deref()?).ok()?;
     let capture = match spec.intervals.parse::<IntervalKind>().ok()? {
         IntervalKind::Normal => IntervalDistribution::normal(spec.dt, spec.jitter).ok()?,
@@ -255,5 +255,5 @@ pub fn pipeline_from_spec(spec: &timeless_msgs::PerceptionSpec) -> Option<timele
     };
     let delivery =
         if spec.delivery.as_deref() == Some("freshest") { DeliveryPolicy::Freshest } else { DeliveryPolicy::Fifo };
-    Some(timeless_core::latency_cost::Pipeline { capture, latency, delivery })
+    Some(timeless_core::sim::latency::Pipeline { capture, latency, delivery })
 }

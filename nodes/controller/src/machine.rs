@@ -2,11 +2,11 @@
 
 use nalgebra::DVector;
 use std::collections::BTreeMap;
-use timeless_core::latency_cost::predict;
+use timeless_core::eval::latency_cost::predict;
 use timeless_core::model::AffineModel;
 
 use timeless_core::policy::ControlLaw;
-use timeless_core::seeds;
+use timeless_core::sim::seeds;
 use timeless_msgs::{ClockMode, Command, ControllerSpec, EpisodeEvent, EpisodeKind, Header, Observation, PolicyMsg};
 use timeless_node::{wire, EpisodeGate, Event, Machine, QueryId, Rejections, StartVerdict};
 

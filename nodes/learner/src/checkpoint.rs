@@ -126,8 +126,8 @@ impl Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use timeless_core::intervals::IntervalDistribution;
     use timeless_core::learner::{Learner, LearnerConfig, Method};
+    use timeless_core::sim::intervals::IntervalDistribution;
 
     fn transition(t: f64) -> Transition {
         // Values whose shortest decimal forms need all 17 digits.

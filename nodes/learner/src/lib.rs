@@ -18,8 +18,8 @@ pub use config::LearnerNodeConfig;
 pub use machine::{transitions, Completed, LearnerIn, LearnerMachine, LearnerOut, RobotIn, MAX_ATTEMPTS, NEEDED};
 
 use anyhow::{anyhow, bail, Context, Result};
-use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerConfig};
+use timeless_core::sim::intervals::IntervalDistribution;
 use timeless_node::{wire, Lane, Shell};
 
 /// Attempt numbers unique to this process: a restarted learner's attempts never clash.

@@ -9,9 +9,9 @@
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
-use timeless_core::environment::{self, Sample};
 use timeless_core::learner::{Learner, Method};
 use timeless_core::model::Transition;
+use timeless_core::sim::environment::Sample;
 use timeless_msgs::{ClockMode, Command, EpisodeEvent, EpisodeKind, Eval, Header, Observation, PolicyMsg, RunPosition};
 use timeless_node::{wire, Event, Machine, QueryId, Rejections};
 use timeless_record::{EpisodeResult, IntervalStats, References};
@@ -457,7 +457,7 @@ pub fn transitions(
             command: cmds.get(&o.header.seq).map(|c| c.u.clone()),
         })
         .collect();
-    environment::transitions_with(&samples, method, derivatives)
+    timeless_core::learner::transitions_with(&samples, method, derivatives)
 }
 
 impl Machine for LearnerMachine {

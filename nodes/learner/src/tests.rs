@@ -1,7 +1,7 @@
 //! Every transition of the learner's machine, without Zenoh.
 
-use timeless_core::intervals::IntervalDistribution;
 use timeless_core::learner::{Learner, LearnerConfig, Method};
+use timeless_core::sim::intervals::IntervalDistribution;
 use timeless_msgs::*;
 use timeless_node::{Event, Machine};
 
@@ -93,7 +93,7 @@ fn end(episode: u64, attempt: u64, samples: u64) -> LearnerIn {
 }
 
 fn eval(version: u64) -> LearnerIn {
-    let evaluation = timeless_core::simulator::Evaluation { cost: 2.0, max_deviation: None };
+    let evaluation = timeless_core::eval::Evaluation { cost: 2.0, max_deviation: None };
     let refs = timeless_record::References {
         optimum: Some(1.0),
         static_optimum: Some(1.5),

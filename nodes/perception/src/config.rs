@@ -1,8 +1,8 @@
 //! Flags of the perception node.
 
 use clap::Args;
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
-use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::sim::latency::{DeliveryPolicy, LatencyDistribution};
 use timeless_node::{CommonArgs, UsageError};
 
 /// Flags of the perception node.

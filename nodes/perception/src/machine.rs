@@ -8,10 +8,10 @@
 use std::collections::VecDeque;
 
 use rand::Rng;
-use timeless_core::intervals::IntervalDistribution;
-use timeless_core::latency::{draw_captures, DeliveryPolicy, LatencyDistribution};
-use timeless_core::schedule;
-use timeless_core::seeds::{self, Stream};
+use timeless_core::sim::intervals::IntervalDistribution;
+use timeless_core::sim::latency::{draw_captures, DeliveryPolicy, LatencyDistribution};
+use timeless_core::sim::schedule;
+use timeless_core::sim::seeds::{self, Stream};
 use timeless_msgs::{
     ClockMode, Due, EpisodeEvent, EpisodeKind, Header, Observation, PerceptionSpec, PlantState, Schedule,
 };

@@ -1,7 +1,7 @@
 //! Every transition of perception's machine, without Zenoh.
 
-use timeless_core::intervals::{IntervalDistribution, IntervalKind};
-use timeless_core::latency::{DeliveryPolicy, LatencyDistribution};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
+use timeless_core::sim::latency::{DeliveryPolicy, LatencyDistribution};
 use timeless_msgs::*;
 use timeless_node::{Event, Machine};
 

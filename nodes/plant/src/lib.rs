@@ -1,4 +1,4 @@
-//! The plant node: a [`Simulator`](timeless_core::simulator::Simulator) behind the plant contract.
+//! The plant node: a [`Simulator`](timeless_core::sim::simulator::Simulator) behind the plant contract.
 //! It answers `plant/spec`, resets on each Start, pushes each due sample (sim time) or its state
 //! at a fixed rate (wall clock) on `plant/state`, applies `controller/cmd`, and publishes the
 //! true cost of every policy it sees on `eval`.
@@ -12,29 +12,41 @@ pub use config::{PlantConfig, SimulatorArg};
 pub use machine::{Job, PlantIn, PlantMachine, PlantOut};
 
 use anyhow::Result;
+use std::sync::Arc;
 use timeless_core::lqr::LqrTask;
-use timeless_core::plants::{CartPole, CartPoleSimulator};
-use timeless_core::simulator::{LqrSimulator, Simulator};
+use timeless_core::sim::plants::{CartPole, CartPoleSimulator};
+
+use timeless_core::eval::rollout::RolloutEvaluator;
+use timeless_core::eval::Evaluate;
+use timeless_core::sim::simulator::{LqrSimulator, Simulator};
 use timeless_msgs::ClockMode;
 use timeless_node::{Lane, Shell};
 
-/// The simulator the flags name.
-pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<Box<dyn Simulator>> {
-    let mut sim: Box<dyn Simulator> = match config.simulator {
+/// The simulator the flags name, and what evaluates policies on its task.
+pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<(Box<dyn Simulator>, Arc<dyn Evaluate>)> {
+    Ok(match config.simulator {
         SimulatorArg::Lqr => {
-            let sim = LqrSimulator::new(LqrTask::random(config.n, config.m, config.seed)?, 0.01)?;
-            match clock {
+            let task = LqrTask::random(config.n, config.m, config.seed)?;
+            let mut sim = LqrSimulator::new(task.clone(), 0.01)?;
+            if let Some(dt) = config.dt {
+                sim.set_nominal_dt(dt);
+            }
+            let sim: Box<dyn Simulator> = match clock {
                 // Real time: events at arbitrary instants, stepped in exact 1 µs quanta.
                 ClockMode::WallClock => Box::new(sim.with_time_quantum(1e-6)?),
                 ClockMode::SimTime => Box::new(sim),
-            }
+            };
+            (sim, Arc::new(task))
         }
-        SimulatorArg::Cartpole => Box::new(CartPoleSimulator::new(CartPole::default(), config.seed)),
-    };
-    if let Some(dt) = config.dt {
-        sim.set_nominal_dt(dt);
-    }
-    Ok(sim)
+        SimulatorArg::Cartpole => {
+            let mut sim = CartPoleSimulator::new(CartPole::default(), config.seed);
+            if let Some(dt) = config.dt {
+                sim.set_nominal_dt(dt);
+            }
+            let judge = Arc::new(RolloutEvaluator::of_cartpole(&sim));
+            (Box::new(sim), judge)
+        }
+    })
 }
 
 /// Runs the plant node until Shutdown, SIGINT or SIGTERM.
@@ -44,8 +56,9 @@ pub fn run(config: PlantConfig) -> Result<()> {
     let clock = shell.clock;
     // A fleet's robot draws its own initial states from the same task.
     let x0_seed = config.common.robot_seed(config.seed);
-    let mut machine = PlantMachine::new(simulator(&config, clock)?, clock, x0_seed, config.state_rate)
-        .with_robot(config.common.robot);
+    let (sim, judge) = simulator(&config, clock)?;
+    let mut machine =
+        PlantMachine::new(sim, Some(judge), clock, x0_seed, config.state_rate).with_robot(config.common.robot);
     if config.skip_eval {
         // Four plants each computing the (64, 8) references on two cores doubled the wait for
         // robot 0's first evaluation (40 s against 20 s).

@@ -11,9 +11,10 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use timeless_core::latency_cost::Pipeline;
-use timeless_core::seeds;
-use timeless_core::simulator::{Evaluate, Evaluation, LatencyScore, References, Simulator};
+use timeless_core::eval::{Evaluate, Evaluation, LatencyScore, References};
+use timeless_core::sim::latency::Pipeline;
+use timeless_core::sim::seeds;
+use timeless_core::sim::simulator::Simulator;
 use timeless_msgs::{
     ClockMode, Command, Due, EpisodeEvent, EpisodeKind, Eval, Header, PlantSpec, PlantState, PolicyMsg, Schedule,
 };
@@ -111,10 +112,16 @@ pub struct PlantMachine {
 }
 
 impl PlantMachine {
-    /// A plant around `sim`, publishing its state at `state_rate` Hz in wall-clock mode.
-    pub fn new(sim: Box<dyn Simulator>, clock: ClockMode, seed: u64, state_rate: f64) -> Self {
+    /// A plant around `sim`, publishing its state at `state_rate` Hz in wall-clock mode, that
+    /// evaluates policies with `evaluator` (`None`: it evaluates none).
+    pub fn new(
+        sim: Box<dyn Simulator>,
+        evaluator: Option<Arc<dyn Evaluate>>,
+        clock: ClockMode,
+        seed: u64,
+        state_rate: f64,
+    ) -> Self {
         let spec = wire::spec_from_task(sim.spec(), sim.name(), clock);
-        let evaluator = sim.evaluator();
         Self {
             sim,
             clock,

@@ -1,15 +1,16 @@
 //! Every transition of the plant's machine, without Zenoh.
 
 use timeless_core::lqr::LqrTask;
-use timeless_core::simulator::{LqrSimulator, Simulator};
+use timeless_core::sim::simulator::{LqrSimulator, Simulator};
 use timeless_msgs::*;
 use timeless_node::{Event, Machine, QueryId};
 
 use crate::{PlantIn, PlantMachine, PlantOut};
 
 fn sim_plant() -> PlantMachine {
-    let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap(), 0.1).unwrap();
-    PlantMachine::new(Box::new(sim), ClockMode::SimTime, 5, 1000.0)
+    let task = LqrTask::random(2, 1, 3).unwrap();
+    let sim = LqrSimulator::new(task.clone(), 0.1).unwrap();
+    PlantMachine::new(Box::new(sim), Some(std::sync::Arc::new(task)), ClockMode::SimTime, 5, 1000.0)
 }
 
 fn start(episode: u64, attempt: u64, version: u64) -> PlantIn {
@@ -200,7 +201,7 @@ fn policies_are_evaluated_off_the_loop_cached_and_checked() {
 #[test]
 fn wall_clock_ticks_publish_the_state_until_t_and_commands_apply_on_arrival() {
     let sim = LqrSimulator::new(LqrTask::random(2, 1, 3).unwrap(), 0.1).unwrap().with_time_quantum(1e-6).unwrap();
-    let mut p = PlantMachine::new(Box::new(sim), ClockMode::WallClock, 5, 100.0);
+    let mut p = PlantMachine::new(Box::new(sim), None, ClockMode::WallClock, 5, 100.0);
     assert_eq!(p.deadline(), None);
     feed(&mut p, 10.0, start(0, 1, 0));
     assert_eq!(p.deadline(), Some(10.0));

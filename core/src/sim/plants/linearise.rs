@@ -4,9 +4,9 @@
 use nalgebra::DMatrix;
 
 use super::VectorField;
+use crate::cost::QuadraticCost;
 use crate::error::Result;
 use crate::lqr::{LqrTask, RiccatiOptimum};
-use crate::task::QuadraticCost;
 
 /// (A, B) = (∂f/∂x, ∂f/∂u) at (x*, u*) by central differences (step 1e-6 relative).
 pub fn linearise(field: &dyn VectorField, x_star: &[f64], u_star: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {

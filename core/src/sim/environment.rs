@@ -4,19 +4,14 @@
 //! latency or drops) therefore produce the same data, bit for bit.
 
 use crate::error::Result;
-use crate::intervals::IntervalDistribution;
-use crate::learner::Method;
 use crate::lqr::LqrTask;
-use crate::model::Transition;
 use crate::policy::ControlLaw;
-use crate::schedule;
-use crate::seeds::{self, Stream};
-use std::sync::Arc;
-
-use crate::latency::draw_captures;
-use crate::latency_cost::Pipeline;
-use crate::simulator::{Evaluate, Evaluation, LqrSimulator, References, Simulator};
-use crate::task::TaskSpec;
+use crate::sim::intervals::IntervalDistribution;
+use crate::sim::latency::{draw_captures, Pipeline};
+use crate::sim::schedule;
+use crate::sim::seeds::{self, Stream};
+use crate::sim::simulator::{LqrSimulator, Simulator};
+use crate::sim::task::TaskSpec;
 
 /// The seeds of the streams an episode draws from: the stack's plant (x0), perception
 /// (schedule) and controller (exploration) seeds.
@@ -38,7 +33,7 @@ impl EpisodeSeeds {
 
     /// Robot `robot`'s streams in a fleet (robot 0's are `self`'s).
     pub fn robot(self, robot: u64) -> Self {
-        use crate::seeds::robot_seed;
+        use crate::sim::seeds::robot_seed;
         Self {
             plant: robot_seed(self.plant, robot),
             perception: robot_seed(self.perception, robot),
@@ -65,53 +60,10 @@ pub struct Sample {
     pub command: Option<Vec<f64>>,
 }
 
-/// [`transitions`] for a learner whose models of ẋ take their labels from `derivatives`. Without
-/// exact derivatives a model of ẋ sees what DT sees, (x_k, the command for x_k, x_{k+1}, h_k),
-/// and its label is (x_{k+1} − x_k)/h_k (the finite-difference fit, and the start of trajectory
-/// matching, which reads only x_next and h); the last sample has no successor and is dropped.
-pub fn transitions_with(
-    samples: &[Sample],
-    method: Method,
-    derivatives: crate::learner::Derivatives,
-) -> Vec<Transition> {
-    if derivatives == crate::learner::Derivatives::Exact || !method.fits_derivative() {
-        return transitions(samples, method);
-    }
-    transitions(samples, Method::Dt)
-        .into_iter()
-        .filter(|tr| tr.h > 0.0)
-        .map(|mut tr| {
-            tr.xdot = tr.x_next.iter().zip(&tr.x).map(|(b, a)| (b - a) / tr.h).collect();
-            tr
-        })
-        .collect()
-}
-
-/// The samples as transitions; u is what the method regresses on. CT and CE fit ẋ(t) = f(x, u)
-/// at the sample instant, so every sample is one (u: the control in effect then; the last one of
-/// an episode has no successor and gets h = 0 and x_next = x, which they never read). DT fits
-/// x_{k+1} = F x_k + G u_k, so it joins consecutive samples (u: the command computed for x_k).
-pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
-    let successor = |k: usize| samples.get(k + 1);
-    samples
-        .iter()
-        .enumerate()
-        .filter_map(|(k, a)| {
-            let (u, h, x_next) = match (method, successor(k)) {
-                (Method::Dt, Some(b)) => (a.command.clone()?, b.t - a.t, b.x.clone()),
-                (Method::Dt, None) => return None,
-                (Method::Ct | Method::DtEuler | Method::Ce, Some(b)) => (a.u_applied.clone(), b.t - a.t, b.x.clone()),
-                (Method::Ct | Method::DtEuler | Method::Ce, None) => (a.u_applied.clone(), 0.0, a.x.clone()),
-            };
-            Some(Transition { t: a.t, h, x: a.x.clone(), u, xdot: a.xdot.clone(), x_next })
-        })
-        .collect()
-}
-
-/// The simulated plant an in-process learner collects from, and the judge of its policies.
+/// The simulated plant an in-process learner collects from (what judges its policies is an
+/// `eval::Evaluate` beside it).
 pub struct Environment {
     sim: Box<dyn Simulator>,
-    evaluator: Arc<dyn Evaluate>,
     pipeline: Option<Pipeline>,
     obs_noise: f64,
 }
@@ -126,16 +78,12 @@ impl Environment {
     /// An environment simulating the LQR `task` (exact ZOH steps; dt 0.01 is only declared).
     pub fn new(task: LqrTask) -> Self {
         let sim = LqrSimulator::new(task, 0.01).expect("a validated task has a valid spec");
-        Self::from_simulator(Box::new(sim)).expect("the LQR simulator has an evaluator")
+        Self::from_simulator(Box::new(sim))
     }
 
-    /// An environment around any simulator that knows how to evaluate a law.
-    pub fn from_simulator(sim: Box<dyn Simulator>) -> Result<Self> {
-        let evaluator = sim.evaluator().ok_or(crate::CoreError::InvalidDimension {
-            field: "simulator",
-            reason: format!("`{}` has no evaluator", sim.name()),
-        })?;
-        Ok(Self { sim, evaluator, pipeline: None, obs_noise: 0.0 })
+    /// An environment around any simulator.
+    pub fn from_simulator(sim: Box<dyn Simulator>) -> Self {
+        Self { sim, pipeline: None, obs_noise: 0.0 }
     }
 
     /// Collects through a perception pipeline (frames captured on its schedule, each command
@@ -156,27 +104,6 @@ impl Environment {
     /// The task the simulator declares.
     pub fn spec(&self) -> &TaskSpec {
         self.sim.spec()
-    }
-
-    /// The true cost of `law` (applied continuously, noise-free).
-    pub fn evaluate(&self, law: &ControlLaw) -> Evaluation {
-        self.evaluator.evaluate(law)
-    }
-
-    /// The plant's score of `law` through `pipeline` (stale, compensated by `model`, and with
-    /// zero latency), as a stack's plant publishes it; `None` where the plant cannot score it.
-    pub fn under_latency(
-        &self,
-        law: &ControlLaw,
-        pipeline: &Pipeline,
-        model: Option<&crate::model::AffineModel>,
-    ) -> Option<crate::simulator::LatencyScore> {
-        self.evaluator.under_latency(law, pipeline, model)
-    }
-
-    /// The costs evaluations are compared with.
-    pub fn references(&self) -> Result<References> {
-        self.evaluator.references()
     }
 
     /// One episode: perception's schedule of `intervals`, x0 from the plant's stream, at each
@@ -278,32 +205,5 @@ impl Environment {
         }
         sim.advance(horizon - t)?;
         Ok(samples)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::learner::Derivatives;
-
-    #[test]
-    fn finite_difference_labels_pair_the_held_command_with_the_true_interval() {
-        let sample = |t: f64, x: f64, command: f64| Sample {
-            index: 0,
-            t,
-            x: vec![x],
-            u_applied: vec![9.0],
-            xdot: vec![99.0],
-            command: Some(vec![command]),
-        };
-        let samples = [sample(0.0, 1.0, 0.5), sample(0.02, 1.1, -0.5), sample(0.025, 1.0, 0.0)];
-        let exact = transitions_with(&samples, Method::Ct, Derivatives::Exact);
-        assert_eq!((exact.len(), exact[0].xdot[0], exact[0].u[0]), (3, 99.0, 9.0));
-        let fd = transitions_with(&samples, Method::Ct, Derivatives::Fd);
-        assert_eq!(fd.len(), 2, "the last sample has no successor");
-        assert!((fd[0].xdot[0] - 0.1 / 0.02).abs() < 1e-12 && fd[0].u[0] == 0.5);
-        assert!((fd[1].xdot[0] + 0.1 / 0.005).abs() < 1e-9 && fd[1].u[0] == -0.5);
-        // One-step DT has no ẋ labels to replace.
-        assert_eq!(transitions_with(&samples, Method::Dt, Derivatives::Fd), transitions(&samples, Method::Dt));
     }
 }

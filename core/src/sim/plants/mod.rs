@@ -1,12 +1,11 @@
-//! Plants other than the LQR task: their true dynamics, simulators and evaluators.
+//! Plants other than the LQR task: their true dynamics and simulators (their evaluators are
+//! in `eval::rollout`).
 
 mod cartpole;
 mod linearise;
-mod rollout;
 
 pub use cartpole::{CartPole, CartPoleSimulator};
 pub use linearise::{infinite_horizon_gain, linearise};
-pub use rollout::{RolloutEvaluator, EVAL_GRID};
 
 /// The true dynamics ẋ = f(x, u) of a plant.
 pub trait VectorField: Send + Sync + std::fmt::Debug {

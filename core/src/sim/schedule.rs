@@ -2,7 +2,7 @@
 
 use rand::Rng;
 
-use crate::intervals::IntervalDistribution;
+use crate::sim::intervals::IntervalDistribution;
 
 /// One delivered sample of a schedule.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,11 +5,11 @@ use std::sync::Arc;
 
 use nalgebra::DMatrix;
 
-use super::{RolloutEvaluator, VectorField};
+use super::VectorField;
 use crate::error::Result;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
-use crate::simulator::{Evaluate, Simulator};
-use crate::task::{InitialDistribution, QuadraticCost, TaskSpec};
+use crate::sim::simulator::Simulator;
+use crate::sim::task::{InitialDistribution, QuadraticCost, TaskSpec};
 
 /// Physical parameters. State x = (cart position p, pole angle θ from upright, ṗ, θ̇); control
 /// u = (horizontal force on the cart, N).
@@ -105,6 +105,18 @@ impl CartPoleSimulator {
     }
 }
 
+impl CartPoleSimulator {
+    /// The true dynamics (what an evaluator rolls out).
+    pub fn plant(&self) -> Arc<CartPole> {
+        self.plant.clone()
+    }
+
+    /// The seed of the evaluation set of initial states.
+    pub fn eval_seed(&self) -> u64 {
+        self.eval_seed
+    }
+}
+
 impl Simulator for CartPoleSimulator {
     fn name(&self) -> &str {
         "cartpole"
@@ -141,9 +153,6 @@ impl Simulator for CartPoleSimulator {
         let mut xdot = vec![0.0; 4];
         self.plant.f(&self.x, &self.u, &mut xdot);
         xdot
-    }
-    fn evaluator(&self) -> Option<Arc<dyn Evaluate>> {
-        Some(Arc::new(RolloutEvaluator::new(self.plant.clone(), self.spec.clone(), 32, self.eval_seed)))
     }
 }
 

@@ -8,25 +8,14 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{CoreError, Result};
-use crate::evaluate::Estimate;
-use crate::intervals::IntervalDistribution;
-use crate::latency::{draw_captures, DeliveryPolicy, LatencyDistribution};
+use crate::eval::expected::Estimate;
+use crate::eval::LatencyScore;
 use crate::lqr::LqrTask;
 use crate::model::AffineModel;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::policy::ControlLaw;
-use crate::task::TaskSpec;
-
-/// How a perception pipeline delivers: capture schedule, processing latency, delivery policy.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Pipeline {
-    /// Capture intervals.
-    pub capture: IntervalDistribution,
-    /// Processing time per frame.
-    pub latency: LatencyDistribution,
-    /// Which frames are delivered.
-    pub delivery: DeliveryPolicy,
-}
+use crate::sim::latency::{draw_captures, LatencyDistribution, Pipeline};
+use crate::sim::task::TaskSpec;
 
 /// ẋ = Ax + Bu with u held, plus the running cost xᵀQx + uᵀRu (or only the state, for a model).
 pub struct Held<'a> {
@@ -207,7 +196,7 @@ pub fn score_under_latency<S: HeldLoop>(
     law: &ControlLaw,
     pipeline: &Pipeline,
     model: Option<&AffineModel>,
-) -> Result<crate::simulator::LatencyScore> {
+) -> Result<LatencyScore> {
     let scoring =
         |pipeline, compensate| LatencyScoring { pipeline, compensate, rollouts: SCORE_ROLLOUTS, seed: SCORE_SEED };
     let fresh = Pipeline { latency: LatencyDistribution::Const(0.0), ..pipeline.clone() };
@@ -217,12 +206,7 @@ pub fn score_under_latency<S: HeldLoop>(
         None => None,
     };
     let no_latency = scoring(&fresh, None).estimate(sys, spec, law)?.mean;
-    Ok(crate::simulator::LatencyScore {
-        cost: stale.mean,
-        std_error: stale.std_error,
-        compensated,
-        no_latency: Some(no_latency),
-    })
+    Ok(LatencyScore { cost: stale.mean, std_error: stale.std_error, compensated, no_latency: Some(no_latency) })
 }
 
 /// E[J] of `law` on `task` when it acts through `pipeline`, by `rollouts` seeded rollouts (see
@@ -247,6 +231,8 @@ mod tests {
     use super::*;
     use crate::lqr::{RiccatiOptimum, StaticOptimum};
     use crate::policy::{LinearPolicy, Policy};
+    use crate::sim::intervals::IntervalDistribution;
+    use crate::sim::latency::DeliveryPolicy;
 
     fn setting(latency: LatencyDistribution) -> Pipeline {
         Pipeline { capture: IntervalDistribution::consistent(0.01).unwrap(), latency, delivery: DeliveryPolicy::Fifo }
@@ -282,7 +268,7 @@ mod tests {
             ..setting(LatencyDistribution::Const(0.0))
         };
         let est = cost_under_latency(&task, &law, &fine, None, 400, 5).unwrap();
-        let continuous = crate::evaluate::evaluate_law(&task, &law);
+        let continuous = crate::eval::expected::evaluate_law(&task, &law);
         // Monte Carlo over x0 ~ N(0, I): within 4 standard errors (plus the 1 ms hold's bias).
         assert!((est.mean - continuous).abs() < 4.0 * est.std_error + 0.01 * continuous, "{est:?} vs {continuous}");
     }

@@ -2,69 +2,19 @@
 //! horizon, the initial-state distribution, names and bounds. The plant publishes it as
 //! `plant/spec`; the learner plans with it.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+pub use crate::cost::QuadraticCost;
 use crate::error::{all_finite, positive, CoreError, Result};
+use crate::lqr::LqrTask;
 
-/// g(x, u) = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*).
-#[derive(Debug, Clone, PartialEq)]
-pub struct QuadraticCost {
-    /// State weight (n×n, symmetric positive semi-definite).
-    pub q: DMatrix<f64>,
-    /// Control weight (m×m, symmetric positive definite).
-    pub r: DMatrix<f64>,
-    /// The state set point x*.
-    pub x_star: DVector<f64>,
-    /// The control set point u*.
-    pub u_star: DVector<f64>,
-}
-
-impl QuadraticCost {
-    /// The cost around the origin (x* = 0, u* = 0): the LQR task's.
-    pub fn at_origin(q: DMatrix<f64>, r: DMatrix<f64>) -> Self {
-        let (n, m) = (q.nrows(), r.nrows());
-        Self { q, r, x_star: DVector::zeros(n), u_star: DVector::zeros(m) }
-    }
-
-    /// Checks shapes and finiteness, naming the bad field.
-    pub fn validate(&self) -> Result<()> {
-        let (n, m) = (self.q.nrows(), self.r.nrows());
-        let square = |field: &'static str, mat: &DMatrix<f64>, k: usize| {
-            if mat.shape() != (k, k) {
-                return Err(CoreError::InvalidDimension { field, reason: format!("expected {k}x{k}") });
-            }
-            all_finite(field, mat.as_slice())
-        };
-        square("q", &self.q, n)?;
-        square("r", &self.r, m)?;
-        if self.x_star.len() != n || self.u_star.len() != m {
-            return Err(CoreError::InvalidDimension { field: "set point", reason: format!("expected ({n}, {m})") });
-        }
-        all_finite("x_star", self.x_star.as_slice())?;
-        all_finite("u_star", self.u_star.as_slice())?;
-        if self.r.clone().cholesky().is_none() {
-            return Err(CoreError::Singular { what: "r (must be positive definite)" });
-        }
-        Ok(())
-    }
-
-    /// State dimension n.
-    pub fn n(&self) -> usize {
-        self.q.nrows()
-    }
-
-    /// Control dimension m.
-    pub fn m(&self) -> usize {
-        self.r.nrows()
-    }
-
-    /// g(x, u).
-    pub fn stage(&self, x: &[f64], u: &[f64]) -> f64 {
-        let dx = DVector::from_column_slice(x) - &self.x_star;
-        let du = DVector::from_column_slice(u) - &self.u_star;
-        dx.dot(&(&self.q * &dx)) + du.dot(&(&self.r * &du))
+impl LqrTask {
+    /// What a plant of this task declares: its cost at the origin, T, x0 ~ N(0, I), nominal `dt`.
+    pub fn task_spec(&self, dt: f64) -> Result<TaskSpec> {
+        let cost = QuadraticCost::at_origin(self.q.clone(), self.r.clone());
+        TaskSpec::new(self.horizon, cost, InitialDistribution::standard_normal(self.n()), dt)
     }
 }
 

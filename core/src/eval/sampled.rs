@@ -5,11 +5,10 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::cost::gramian_integral;
-use super::{LqrTask, ZohStep};
 use crate::error::{CoreError, Result};
-use crate::evaluate::Estimate;
-use crate::intervals::IntervalDistribution;
+use crate::eval::expected::Estimate;
+use crate::lqr::{gramian_integral, LqrTask, ZohStep};
+use crate::sim::intervals::IntervalDistribution;
 
 /// One interval's exact ZOH step and its cost Gramian ∫₀ʰ e^{Mᵀs} diag(Q, R) e^{Ms} ds (both
 /// independent of the gain, so they are computed once).
@@ -120,8 +119,8 @@ impl SampledIntervalsCost {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::intervals::IntervalKind;
     use crate::lqr::{sampled_data_cost, RiccatiOptimum, StaticOptimum};
+    use crate::sim::intervals::IntervalKind;
 
     #[test]
     fn with_consistent_intervals_it_is_the_sampled_data_cost_and_spread_costs_more() {

@@ -6,8 +6,8 @@ use rand::Rng;
 use rand_distr::{Distribution, Exp, LogNormal};
 
 use crate::error::{CoreError, Result};
-use crate::intervals::IntervalDistribution;
-use crate::schedule::DueSample;
+use crate::sim::intervals::IntervalDistribution;
+use crate::sim::schedule::DueSample;
 
 /// The processing time of one frame.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -115,6 +115,17 @@ pub enum DeliveryPolicy {
 }
 
 crate::named_enum!(DeliveryPolicy, "delivery" { Fifo => "fifo", Freshest => "freshest" });
+
+/// How a perception pipeline delivers: capture schedule, processing latency, delivery policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pipeline {
+    /// Capture intervals.
+    pub capture: IntervalDistribution,
+    /// Processing time per frame.
+    pub latency: LatencyDistribution,
+    /// Which frames are delivered.
+    pub delivery: DeliveryPolicy,
+}
 
 /// A captured episode: the delivered frames (index = capture index) in delivery order, and how
 /// many `freshest` dropped.

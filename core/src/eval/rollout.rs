@@ -7,14 +7,16 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{infinite_horizon_gain, linearise, VectorField};
 use crate::error::Result;
-use crate::latency_cost::{score_under_latency, HeldLoop, Pipeline};
+use crate::eval::latency_cost::{score_under_latency, HeldLoop};
+use crate::eval::{Evaluate, Evaluation, LatencyScore, References};
 use crate::model::AffineModel;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::policy::{ControlLaw, LinearPolicy, Policy};
-use crate::simulator::{Evaluate, Evaluation, LatencyScore, References};
-use crate::task::TaskSpec;
+use crate::sim::latency::Pipeline;
+use crate::sim::plants::{infinite_horizon_gain, linearise, CartPoleSimulator, VectorField};
+use crate::sim::simulator::Simulator;
+use crate::sim::task::TaskSpec;
 
 /// Segments of [0, T] at whose ends the state deviation is checked.
 pub const EVAL_GRID: usize = 300;
@@ -58,6 +60,11 @@ impl OdeSystem for TrueLoop<'_> {
 }
 
 impl RolloutEvaluator {
+    /// The cart-pole's evaluator: its true dynamics and task, 32 initial states from its seed.
+    pub fn of_cartpole(sim: &CartPoleSimulator) -> Self {
+        Self::new(sim.plant(), sim.spec().clone(), 32, sim.eval_seed())
+    }
+
     /// An evaluator of `spec` on `field` with `samples` x0 drawn from `seed`.
     pub fn new(field: Arc<dyn VectorField>, spec: TaskSpec, samples: usize, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6576_616c_7365_7421);
@@ -168,7 +175,7 @@ impl Evaluate for RolloutEvaluator {
 mod tests {
     use super::*;
     use crate::lqr::LqrTask;
-    use crate::task::{InitialDistribution, QuadraticCost};
+    use crate::sim::task::{InitialDistribution, QuadraticCost};
 
     #[derive(Debug)]
     struct Linear(LqrTask);
@@ -202,9 +209,10 @@ mod tests {
 
     #[test]
     fn the_score_under_latency_of_a_linear_plant_matches_the_lqr_one() {
-        use crate::intervals::IntervalDistribution;
-        use crate::latency::{DeliveryPolicy, LatencyDistribution};
-        use crate::latency_cost::{cost_under_latency, Pipeline};
+        use crate::eval::latency_cost::cost_under_latency;
+        use crate::sim::intervals::IntervalDistribution;
+        use crate::sim::latency::Pipeline;
+        use crate::sim::latency::{DeliveryPolicy, LatencyDistribution};
         // The generic held loop (any vector field, clipping, set-point cost) against the LQR
         // one on the same draws: the same law, latency and model must give the same numbers.
         let task = LqrTask::random(3, 2, 11).unwrap();
@@ -229,11 +237,11 @@ mod tests {
 
     #[test]
     fn the_cart_pole_pays_for_latency_and_compensation_with_its_linearisation_pays_less() {
-        use crate::intervals::IntervalDistribution;
-        use crate::latency::{DeliveryPolicy, LatencyDistribution};
-        use crate::latency_cost::Pipeline;
-        let plant = crate::plants::CartPole::default();
-        let spec = crate::plants::CartPole::balancing_task();
+        use crate::sim::intervals::IntervalDistribution;
+        use crate::sim::latency::Pipeline;
+        use crate::sim::latency::{DeliveryPolicy, LatencyDistribution};
+        let plant = crate::sim::plants::CartPole::default();
+        let spec = crate::sim::plants::CartPole::balancing_task();
         let eval = RolloutEvaluator::new(Arc::new(plant), spec.clone(), 32, 1);
         let refs = eval.references().unwrap();
         let k = eval.reference_gain().unwrap();

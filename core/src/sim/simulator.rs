@@ -1,71 +1,14 @@
 //! The plant simulator: one implementation, used in process by the experiments and over the
-//! wire by the plant node. Another simulator is one more type implementing [`Simulator`].
+//! wire by the plant node. Another simulator is one more type implementing [`Simulator`]; what
+//! judges its policies lives in `eval`.
 
 use std::collections::HashMap;
-use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{positive, Result};
-use crate::evaluate::evaluate_law;
-use crate::lqr::{LqrTask, RiccatiOptimum, StaticOptimum, ZohStep};
-use crate::policy::ControlLaw;
-use crate::task::TaskSpec;
-
-pub use timeless_record::{LatencyScore, References};
-
-/// The true cost of a control law, and how far the state strayed from the set point.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Evaluation {
-    /// Expected cost (+∞ if the closed loop diverges).
-    pub cost: f64,
-    /// max |x_i − x*_i| over the evaluation set and the horizon, where rollouts computed it.
-    pub max_deviation: Option<Vec<f64>>,
-}
-
-/// What knows the true cost of a control law on a simulator's task (run off the simulation).
-pub trait Evaluate: Send + Sync {
-    /// The true expected cost of `law` applied continuously.
-    fn evaluate(&self, law: &ControlLaw) -> Evaluation;
-    /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
-    fn references(&self) -> Result<References>;
-    /// The cost of `law` acting through a perception pipeline (mean, standard error), and with
-    /// compensation by `model`, where this evaluator can score it.
-    fn under_latency(
-        &self,
-        _law: &ControlLaw,
-        _pipeline: &crate::latency_cost::Pipeline,
-        _model: Option<&crate::model::AffineModel>,
-    ) -> Option<LatencyScore> {
-        None
-    }
-}
-
-impl Evaluate for LqrTask {
-    fn evaluate(&self, law: &ControlLaw) -> Evaluation {
-        Evaluation { cost: evaluate_law(self, law), max_deviation: None }
-    }
-    fn references(&self) -> Result<References> {
-        let ric = RiccatiOptimum::solve(self)?;
-        let st = StaticOptimum::solve(self, &ric)?;
-        Ok(References {
-            optimum: Some(ric.cost),
-            static_optimum: Some(st.cost),
-            zero_cost: Some(self.zero_cost()),
-            reference_cost: Some(ric.cost),
-        })
-    }
-    fn under_latency(
-        &self,
-        law: &ControlLaw,
-        pipeline: &crate::latency_cost::Pipeline,
-        model: Option<&crate::model::AffineModel>,
-    ) -> Option<LatencyScore> {
-        let spec = self.task_spec(0.01).ok()?;
-        let mut sys = crate::latency_cost::Held::lqr(self);
-        crate::latency_cost::score_under_latency(&mut sys, &spec, law, pipeline, model).ok()
-    }
-}
+use crate::lqr::{LqrTask, ZohStep};
+use crate::sim::task::TaskSpec;
 
 /// A simulator a plant can drive: zero-order hold between control changes.
 pub trait Simulator: Send {
@@ -99,8 +42,6 @@ pub trait Simulator: Send {
     fn control(&self) -> &[f64];
     /// ẋ = f(x, u) now.
     fn derivative(&self) -> Vec<f64>;
-    /// The evaluator of this simulator's task, if it has one.
-    fn evaluator(&self) -> Option<Arc<dyn Evaluate>>;
 }
 
 /// ẋ = Ax + Bu stepped exactly by the ZOH exponential of each interval (cached by interval).
@@ -213,9 +154,6 @@ impl Simulator for LqrSimulator {
     }
     fn derivative(&self) -> Vec<f64> {
         self.task.derivative(self.x.as_slice(), self.u.as_slice())
-    }
-    fn evaluator(&self) -> Option<Arc<dyn Evaluate>> {
-        Some(Arc::new(self.task.clone()))
     }
 }
 

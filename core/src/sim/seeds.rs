@@ -56,7 +56,7 @@ pub fn robot_seed(seed: u64, robot: u64) -> u64 {
 }
 
 /// x0 of an episode: a draw of the task's distribution from the initial-state stream of (seed, episode).
-pub fn initial_state(seed: u64, episode: u64, dist: &crate::task::InitialDistribution) -> Vec<f64> {
+pub fn initial_state(seed: u64, episode: u64, dist: &crate::sim::task::InitialDistribution) -> Vec<f64> {
     dist.sample(&mut rng(seed, Stream::InitialState, episode, 0))
 }
 

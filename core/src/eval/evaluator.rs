@@ -1,0 +1,62 @@
+//! What judges a policy on the true plant: the [`Evaluate`] trait, its answer, and the LQR
+//! task's exact evaluator.
+
+use crate::error::Result;
+use crate::eval::expected::evaluate_law;
+use crate::eval::{LatencyScore, References};
+use crate::lqr::{LqrTask, RiccatiOptimum, StaticOptimum};
+use crate::policy::ControlLaw;
+use crate::sim::latency::Pipeline;
+
+/// The true cost of a control law, and how far the state strayed from the set point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// Expected cost (+∞ if the closed loop diverges).
+    pub cost: f64,
+    /// max |x_i − x*_i| over the evaluation set and the horizon, where rollouts computed it.
+    pub max_deviation: Option<Vec<f64>>,
+}
+
+/// What knows the true cost of a control law on a simulator's task (run off the simulation).
+pub trait Evaluate: Send + Sync {
+    /// The true expected cost of `law` applied continuously.
+    fn evaluate(&self, law: &ControlLaw) -> Evaluation;
+    /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
+    fn references(&self) -> Result<References>;
+    /// The cost of `law` acting through a perception pipeline (mean, standard error), and with
+    /// compensation by `model`, where this evaluator can score it.
+    fn under_latency(
+        &self,
+        _law: &ControlLaw,
+        _pipeline: &Pipeline,
+        _model: Option<&crate::model::AffineModel>,
+    ) -> Option<LatencyScore> {
+        None
+    }
+}
+
+impl Evaluate for LqrTask {
+    fn evaluate(&self, law: &ControlLaw) -> Evaluation {
+        Evaluation { cost: evaluate_law(self, law), max_deviation: None }
+    }
+    fn references(&self) -> Result<References> {
+        let ric = RiccatiOptimum::solve(self)?;
+        let st = StaticOptimum::solve(self, &ric)?;
+        Ok(References {
+            optimum: Some(ric.cost),
+            static_optimum: Some(st.cost),
+            zero_cost: Some(self.zero_cost()),
+            reference_cost: Some(ric.cost),
+        })
+    }
+    fn under_latency(
+        &self,
+        law: &ControlLaw,
+        pipeline: &Pipeline,
+        model: Option<&crate::model::AffineModel>,
+    ) -> Option<LatencyScore> {
+        let spec = self.task_spec(0.01).ok()?;
+        let mut sys = crate::eval::latency_cost::Held::lqr(self);
+        crate::eval::latency_cost::score_under_latency(&mut sys, &spec, law, pipeline, model).ok()
+    }
+}

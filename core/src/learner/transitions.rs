@@ -1,0 +1,71 @@
+//! An episode's samples as the transitions a learner regresses on: which u goes with which
+//! x, and where ẋ labels come from when the plant gives none.
+
+use crate::learner::{Derivatives, Method};
+use crate::model::Transition;
+use crate::sim::environment::Sample;
+
+/// [`transitions`] for a learner whose models of ẋ take their labels from `derivatives`. Without
+/// exact derivatives a model of ẋ sees what DT sees, (x_k, the command for x_k, x_{k+1}, h_k),
+/// and its label is (x_{k+1} − x_k)/h_k (the finite-difference fit, and the start of trajectory
+/// matching, which reads only x_next and h); the last sample has no successor and is dropped.
+pub fn transitions_with(samples: &[Sample], method: Method, derivatives: Derivatives) -> Vec<Transition> {
+    if derivatives == Derivatives::Exact || !method.fits_derivative() {
+        return transitions(samples, method);
+    }
+    transitions(samples, Method::Dt)
+        .into_iter()
+        .filter(|tr| tr.h > 0.0)
+        .map(|mut tr| {
+            tr.xdot = tr.x_next.iter().zip(&tr.x).map(|(b, a)| (b - a) / tr.h).collect();
+            tr
+        })
+        .collect()
+}
+
+/// The samples as transitions; u is what the method regresses on. CT and CE fit ẋ(t) = f(x, u)
+/// at the sample instant, so every sample is one (u: the control in effect then; the last one of
+/// an episode has no successor and gets h = 0 and x_next = x, which they never read). DT fits
+/// x_{k+1} = F x_k + G u_k, so it joins consecutive samples (u: the command computed for x_k).
+pub fn transitions(samples: &[Sample], method: Method) -> Vec<Transition> {
+    let successor = |k: usize| samples.get(k + 1);
+    samples
+        .iter()
+        .enumerate()
+        .filter_map(|(k, a)| {
+            let (u, h, x_next) = match (method, successor(k)) {
+                (Method::Dt, Some(b)) => (a.command.clone()?, b.t - a.t, b.x.clone()),
+                (Method::Dt, None) => return None,
+                (Method::Ct | Method::DtEuler | Method::Ce, Some(b)) => (a.u_applied.clone(), b.t - a.t, b.x.clone()),
+                (Method::Ct | Method::DtEuler | Method::Ce, None) => (a.u_applied.clone(), 0.0, a.x.clone()),
+            };
+            Some(Transition { t: a.t, h, x: a.x.clone(), u, xdot: a.xdot.clone(), x_next })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finite_difference_labels_pair_the_held_command_with_the_true_interval() {
+        let sample = |t: f64, x: f64, command: f64| Sample {
+            index: 0,
+            t,
+            x: vec![x],
+            u_applied: vec![9.0],
+            xdot: vec![99.0],
+            command: Some(vec![command]),
+        };
+        let samples = [sample(0.0, 1.0, 0.5), sample(0.02, 1.1, -0.5), sample(0.025, 1.0, 0.0)];
+        let exact = transitions_with(&samples, Method::Ct, Derivatives::Exact);
+        assert_eq!((exact.len(), exact[0].xdot[0], exact[0].u[0]), (3, 99.0, 9.0));
+        let fd = transitions_with(&samples, Method::Ct, Derivatives::Fd);
+        assert_eq!(fd.len(), 2, "the last sample has no successor");
+        assert!((fd[0].xdot[0] - 0.1 / 0.02).abs() < 1e-12 && fd[0].u[0] == 0.5);
+        assert!((fd[1].xdot[0] + 0.1 / 0.005).abs() < 1e-9 && fd[1].u[0] == -0.5);
+        // One-step DT has no ẋ labels to replace.
+        assert_eq!(transitions_with(&samples, Method::Dt, Derivatives::Fd), transitions(&samples, Method::Dt));
+    }
+}
