@@ -62,7 +62,8 @@ fn compensation_table(sizes: &[(usize, usize)], reps: usize) -> Result<()> {
             std::hint::black_box(x_hat);
         }
         times.sort_by(f64::total_cmp);
-        let (p50, p99) = (times[reps / 2], times[(reps * 99 / 100).min(reps - 1)]);
+        let p = |q| timeless_core::stats::percentile(&times, q);
+        let (p50, p99) = (p(0.5), p(0.99));
         println!("| ({n}, {m}) | {:.1} | {:.1} | {:.2} % |", p50 * 1e6, p99 * 1e6, 100.0 * p50 / 0.01);
     }
     println!();

@@ -5,9 +5,9 @@
 //! secrets --listen tls/…`; a node without the password, or with a certificate of another
 //! authority, is refused by the router.
 //!
-//! Needs root (`ip netns`) and zenohd (on PATH or in $ZENOHD). Without them the test says so and
-//! skips; with TIMELESS_REQUIRE_NETNS=1 (set by .ci/run) it fails instead, so CI cannot pass it
-//! silently.
+//! Needs root (`ip netns`) and zenohd (on PATH or in $ZENOHD), so both tests are `#[ignore]`d:
+//! `cargo test` reports them as ignored, and `.ci/run` (root, zenohd installed) runs them with
+//! `--include-ignored`, where a missing prerequisite fails them.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -68,19 +68,14 @@ fn zenohd() -> Option<PathBuf> {
     std::env::var_os("PATH")?.to_str()?.split(':').map(|d| PathBuf::from(d).join("zenohd")).find(|p| p.exists())
 }
 
-/// The namespaces and zenohd, or why not: a skip outside CI, a failure inside it.
-fn two_hosts_or_skip(tag: &str) -> Option<(TwoHosts, PathBuf)> {
-    let required = std::env::var_os("TIMELESS_REQUIRE_NETNS").is_some_and(|v| v == "1");
+/// Why the two-host tests are ignored by a plain `cargo test`.
+const NEEDS: &str = "needs root (ip netns) and zenohd: .ci/run runs it with --include-ignored";
+
+/// The namespaces and zenohd; a test that was asked to run fails without them.
+fn two_hosts(tag: &str) -> (TwoHosts, PathBuf) {
     let hosts = TwoHosts::make(tag)
         .and_then(|h| zenohd().map(|z| (h, z)).ok_or_else(|| "zenohd not found (PATH or $ZENOHD)".into()));
-    match hosts {
-        Ok(found) => Some(found),
-        Err(why) if required => panic!("two-host test required (TIMELESS_REQUIRE_NETNS=1) but: {why}"),
-        Err(why) => {
-            eprintln!("SKIPPED two-host test: {why} (needs root for ip netns, and zenohd)");
-            None
-        }
-    }
+    hosts.unwrap_or_else(|why| panic!("the two-host test cannot run here: {why} ({NEEDS})"))
 }
 
 /// One set of credentials and TLS certificates for the router and both machines (`secrets DIR
@@ -104,8 +99,9 @@ fn secrets_and_router(
 }
 
 #[test]
+#[ignore = "needs root (ip netns) and zenohd: .ci/run runs it with --include-ignored"]
 fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
-    let Some((hosts, zenohd)) = two_hosts_or_skip("2h") else { return };
+    let (hosts, zenohd) = two_hosts("2h");
     let (dir, ns) = scratch("two-hosts");
     let endpoint = format!("tls/{}:7447", hosts.robot_ip);
     // Every message through the router: peers would advertise loopback addresses of their own host.
@@ -173,8 +169,9 @@ fn robot_and_workstation_in_two_namespaces_learn_the_loopback_curve() {
 }
 
 #[test]
+#[ignore = "needs root (ip netns) and zenohd: .ci/run runs it with --include-ignored"]
 fn a_fleet_in_one_namespace_feeds_a_learner_in_the_other_with_the_loopback_curve() {
-    let Some((hosts, zenohd)) = two_hosts_or_skip("2f") else { return };
+    let (hosts, zenohd) = two_hosts("2f");
     let (dir, ns) = scratch("two-hosts-fleet");
     let endpoint = format!("tls/{}:7447", hosts.robot_ip);
     let mut spec = small_stack("two-hosts-fleet", Clock::Sim).set("learner", "episodes", 4);
