@@ -113,7 +113,9 @@ fn run_folder(runs: &Path, name: &str) -> Result<PathBuf> {
     Ok(run_dir)
 }
 
-/// Checks that every node binary exists; under `cargo run`, builds the missing ones first.
+/// Checks that every node binary exists; under `cargo run`, builds the missing ones first, with
+/// the README's own build command (the whole workspace, one feature resolution), so the tests and
+/// `timeless-exp` that come next compile no dependency again.
 fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
     let missing: Vec<String> = file
         .nodes
@@ -132,18 +134,14 @@ fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
             bin_dir.display()
         );
     };
-    eprintln!("[launch] building {}", missing.join(", "));
-    let release = bin_dir.file_name().is_some_and(|n| n == "release");
+    eprintln!("[launch] {} missing: cargo build --release --workspace", missing.join(", "));
     let mut cmd = std::process::Command::new(cargo);
-    cmd.arg("build");
-    if release {
+    cmd.args(["build", "--workspace"]);
+    if bin_dir.file_name().is_some_and(|n| n == "release") {
         cmd.arg("--release");
     }
-    for b in &missing {
-        cmd.args(["-p", b]);
-    }
     if !cmd.status().context("running cargo build")?.success() {
-        bail!("cargo build of {} failed", missing.join(", "));
+        bail!("cargo build --workspace failed (the nodes {} are missing)", missing.join(", "));
     }
     Ok(())
 }
