@@ -137,6 +137,22 @@ fn ensure_binaries(file: &LaunchFile, bin_dir: &Path) -> Result<()> {
     eprintln!("[launch] {} missing: cargo build --release --workspace", missing.join(", "));
     let mut cmd = std::process::Command::new(cargo);
     cmd.args(["build", "--workspace"]);
+    // What `cargo run` set for this binary must not reach the build: a build script that reads
+    // CARGO_MANIFEST_DIR (ring's) would otherwise be rebuilt, with all that depends on it, by
+    // every later cargo command.
+    for (key, _) in std::env::vars_os() {
+        let key = key.to_string_lossy().into_owned();
+        let set_by_run = [
+            "CARGO_MANIFEST_DIR",
+            "CARGO_MANIFEST_PATH",
+            "CARGO_CRATE_NAME",
+            "CARGO_BIN_NAME",
+            "CARGO_PRIMARY_PACKAGE",
+        ];
+        if key.starts_with("CARGO_PKG_") || set_by_run.contains(&key.as_str()) {
+            cmd.env_remove(key);
+        }
+    }
     if bin_dir.file_name().is_some_and(|n| n == "release") {
         cmd.arg("--release");
     }
