@@ -41,6 +41,14 @@ pub struct BenchArgs {
     /// Only the latency-compensation table: one prediction of the state at delivery.
     #[arg(long)]
     compensation: bool,
+    /// Only the peer table: the same gradient step in JAX + diffrax (experiments/peers), both
+    /// timed in this run, with the largest gap between the two gradients.
+    #[arg(long)]
+    peer: bool,
+    /// The Python the peer runs in (make it: python3 -m venv .venv-peers &&
+    /// .venv-peers/bin/pip install -r experiments/peers/requirements.txt).
+    #[arg(long, default_value = ".venv-peers/bin/python")]
+    peer_python: std::path::PathBuf,
 }
 
 /// The controller's latency compensation: x̂(t + 5 ms) from x(t) by the model over two held
@@ -70,15 +78,16 @@ fn compensation_table(sizes: &[(usize, usize)], reps: usize) -> Result<()> {
     Ok(())
 }
 
-struct Setup {
-    task: LqrTask,
-    model: AffineModel,
-    policy: LinearPolicy,
-    x0: DMatrix<f64>,
+/// One benchmark problem.
+pub(crate) struct Setup {
+    pub(crate) task: LqrTask,
+    pub(crate) model: AffineModel,
+    pub(crate) policy: LinearPolicy,
+    pub(crate) x0: DMatrix<f64>,
 }
 
 /// The benchmark problem: the true model, a trained-like gain (Riccati K(T/2)), batch 8.
-fn setup(n: usize, m: usize) -> Result<Setup> {
+pub(crate) fn setup(n: usize, m: usize) -> Result<Setup> {
     let task = LqrTask::random(n, m, 0)?;
     let riccati = RiccatiOptimum::solve(&task)?;
     let policy = LinearPolicy::from_gain(&riccati.gain(0.5 * task.horizon))?;
@@ -89,7 +98,7 @@ fn setup(n: usize, m: usize) -> Result<Setup> {
 }
 
 /// Median seconds of `reps` runs of `f`, and the last run's report.
-fn time_gradient(
+pub(crate) fn time_gradient(
     s: &Setup,
     model: &AffineModel,
     method: &mut dyn CostGradient,
@@ -169,6 +178,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         return Err(timeless_node::UsageError::new("dts", format!("{bad} is not > 0")).into());
     }
     let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
+    if args.peer {
+        return crate::peer::compare(&sizes, args.reps, &args.peer_python);
+    }
     compensation_table(&sizes, 1001)?;
     if args.compensation {
         return Ok(());

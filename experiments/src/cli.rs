@@ -37,6 +37,8 @@ enum Command {
     Fleet(crate::fleet::FleetArgs),
     /// Redraw the figures and print the summary table of an existing results.json.
     Plot(PlotArgs),
+    /// Regenerate every committed figure and table under docs/figures by the command that wrote it (`--quick`: a reduced form of each, minutes in all).
+    Reproduce(crate::reproduce::ReproduceArgs),
 }
 
 /// Flags of `plot`.
@@ -150,6 +152,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plants(args) => crate::plants::run(&args),
         Command::Exp3(args) => crate::exp3::run(&args),
         Command::Fleet(args) => crate::fleet::run(&args),
+        Command::Reproduce(args) => crate::reproduce::run(&args),
         Command::Tasks(args) => crate::references::print_tasks(args.n, args.m, args.seeds),
         Command::Plot(args) => {
             let results = crate::results::read(&args.results)?;

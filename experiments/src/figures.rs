@@ -159,13 +159,27 @@ fn save_grid<F>(path: &Path, size: (u32, u32), rows: usize, cols: usize, mut pan
 where
     F: FnMut(usize, usize, &DrawingArea<BitMapBackend, Shift>) -> Result<()>,
 {
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let areas = root.split_evenly((rows, cols));
-    for (i, area) in areas.iter().enumerate() {
-        panel(i / cols, i % cols, area)?;
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let areas = root.split_evenly((rows, cols));
+        for (i, area) in areas.iter().enumerate() {
+            panel(i / cols, i % cols, area)?;
+        }
+        root.present().map_err(|e| anyhow!("{e}"))?;
     }
-    root.present().with_context(|| format!("writing {}", path.display()))?;
+    write_png(path, size, &rgb).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Encodes an RGB8 buffer with the `png` crate (plotters' own encoder would bring a second
+/// `image` crate into the build).
+fn write_png(path: &Path, (width, height): (u32, u32), rgb: &[u8]) -> Result<()> {
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut encoder = png::Encoder::new(file, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.write_header()?.write_image_data(rgb)?;
     Ok(())
 }
 
@@ -188,13 +202,17 @@ fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
             learning_panel(area, &format!("(8, 8), dt = {}, ZOH evaluation", dts[c]), &runs, zoh_eval)
         },
     )?;
-    let fig2 = out.join("fig2_exp1_train_time.png");
-    let root = BitMapBackend::new(&fig2, (640, 440)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    save_grid(&out.join("fig2_exp1_train_time.png"), (640, 440), 1, 1, |_, _, root| {
+        train_time_panel(root, results, &dts)
+    })
+}
+
+/// Figure 2's one panel: the median training time per episode against dt, per method.
+fn train_time_panel(root: &DrawingArea<BitMapBackend, Shift>, results: &ExperimentResults, dts: &[f64]) -> Result<()> {
     let times: Vec<f64> = results.runs.iter().map(|r| r.mean_train_seconds()).filter(|t| *t > 0.0).collect();
     let (tmin, tmax) = times.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
     let (dmin, dmax) = (dts[0], dts[dts.len() - 1]);
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption("Training time per episode", ("sans-serif", 20))
         .margin(10)
         .x_label_area_size(36)
@@ -245,7 +263,6 @@ fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
         .label_font(("sans-serif", 13))
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
-    root.present().context("writing fig2")?;
     Ok(())
 }
 

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use timeless_core::eval::{Evaluate, SampledIntervalsCost};
+use timeless_core::eval::SampledIntervalsCost;
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::{sampled_data_cost, LqrTask};
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
@@ -153,7 +153,8 @@ pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
         .par_iter()
         .map(|&(n, m, seed)| {
             let task = LqrTask::random(n, m, seed)?;
-            let refs = task.references().with_context(|| format!("task ({n}, {m}) seed {seed}"))?;
+            let refs = timeless_node::reference_cache::references(&task)
+                .with_context(|| format!("task ({n}, {m}) seed {seed}"))?;
             refs_bar.inc(1);
             Ok(((n, m, seed), (task, refs)))
         })

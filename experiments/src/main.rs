@@ -7,8 +7,10 @@ mod figures;
 mod fleet;
 mod grid;
 mod peak_alloc;
+mod peer;
 mod plants;
 mod references;
+mod reproduce;
 mod results;
 mod stack;
 

@@ -23,6 +23,11 @@ pub trait Evaluate: Send + Sync {
     fn evaluate(&self, law: &ControlLaw) -> Evaluation;
     /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
     fn references(&self) -> Result<References>;
+    /// The bytes that determine `references()`, for a cache keyed by content; None where they
+    /// are not worth caching.
+    fn reference_key(&self) -> Option<Vec<u8>> {
+        None
+    }
     /// The cost of `law` acting through a perception pipeline (mean, standard error), and with
     /// compensation by `model`, where this evaluator can score it.
     fn under_latency(
@@ -48,6 +53,15 @@ impl Evaluate for LqrTask {
             zero_cost: Some(self.zero_cost()),
             reference_cost: Some(ric.cost),
         })
+    }
+    fn reference_key(&self) -> Option<Vec<u8>> {
+        // Bump the revision when the Riccati or static-gain solvers change their results.
+        const REVISION: u32 = 1;
+        let mut key = format!("lqr-references r{REVISION} n{} m{}", self.a.nrows(), self.b.ncols()).into_bytes();
+        for v in self.a.iter().chain(self.b.iter()).chain(self.q.iter()).chain(self.r.iter()).chain([&self.horizon]) {
+            key.extend(v.to_bits().to_le_bytes());
+        }
+        Some(key)
     }
     fn under_latency(
         &self,

@@ -11,6 +11,7 @@ mod error;
 mod gate;
 mod learner_args;
 mod machine;
+pub mod reference_cache;
 mod shell;
 pub mod wire;
 
@@ -20,6 +21,7 @@ pub use error::{exit_code, is_usage, UsageError};
 pub use gate::{EpisodeGate, StartVerdict};
 pub use learner_args::{FitArg, LearnerArgs, RidgePenalty};
 pub use machine::{Event, Machine, Rejections};
+pub use reference_cache::CachedReferences;
 pub use shell::{Io, Lane, PubId, QueryId, Shell};
 
 /// A loopback TCP port nothing listens on right now (for a router or a test's endpoint).

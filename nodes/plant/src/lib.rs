@@ -36,7 +36,8 @@ pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<(Box<dyn Simu
                 ClockMode::WallClock => Box::new(sim.with_time_quantum(1e-6)?),
                 ClockMode::SimTime => Box::new(sim),
             };
-            (sim, Arc::new(task))
+            // J* and the static optimum of a (64, 8) task take ≈ 35 s: computed once per task.
+            (sim, Arc::new(timeless_node::CachedReferences(Arc::new(task))))
         }
         SimulatorArg::Cartpole => {
             let mut sim = CartPoleSimulator::new(CartPole::default(), config.seed);
