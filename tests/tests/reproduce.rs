@@ -14,6 +14,7 @@ fn workspace() -> PathBuf {
 }
 
 /// Every file under docs/figures that README.md or a page of docs/ links to, relative to it.
+/// A link to a folder names no file; a link to nothing committed fails here.
 fn linked_figures() -> BTreeSet<String> {
     let root = workspace();
     let mut pages = vec![root.join("README.md")];
@@ -23,15 +24,20 @@ fn linked_figures() -> BTreeSet<String> {
             pages.push(path);
         }
     }
+    let committed = root.join("docs/figures");
     let mut linked = BTreeSet::new();
     for page in pages {
         let text = std::fs::read_to_string(&page).expect("a doc page");
         for (at, _) in text.match_indices("figures/") {
             let rest = &text[at + "figures/".len()..];
-            let end = rest.find(|c: char| c == ')' || c == '`' || c == ',' || c.is_whitespace()).unwrap_or(rest.len());
-            let target = rest[..end].trim_end_matches('.');
-            // A link to a folder names no file; its files are linked one by one elsewhere.
-            if target.rsplit('/').next().is_some_and(|name| name.contains('.')) {
+            let end = rest.find(|c: char| ")]`,\"'".contains(c) || c.is_whitespace()).unwrap_or(rest.len());
+            let target = rest[..end].trim_end_matches(['.', '/']);
+            if target.is_empty() || target.starts_with('<') {
+                continue;
+            }
+            let path = committed.join(target);
+            assert!(path.exists(), "{} links to figures/{target}, which is not committed", page.display());
+            if path.is_file() {
                 linked.insert(target.to_string());
             }
         }
@@ -41,6 +47,9 @@ fn linked_figures() -> BTreeSet<String> {
 
 #[test]
 fn reproduce_quick_writes_every_linked_figure() {
+    // The links first: a broken one fails before the reproduction runs.
+    let linked = linked_figures();
+    assert!(linked.len() >= 20, "the docs link to only {} figures: {linked:?}", linked.len());
     let bins = bin_dir();
     let (dir, _) = scratch("reproduce");
     let out = dir.join("figures");
@@ -53,8 +62,6 @@ fn reproduce_quick_writes_every_linked_figure() {
     let log = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "reproduce --quick failed:\n{log}");
 
-    let linked = linked_figures();
-    assert!(linked.len() >= 20, "the docs link to only {} figures: {linked:?}", linked.len());
     let missing: Vec<&String> =
         linked.iter().filter(|f| !SCREENSHOTS.contains(&f.as_str()) && !out.join(f).is_file()).collect();
     assert!(missing.is_empty(), "reproduce --quick did not write {missing:?}\n{log}");
