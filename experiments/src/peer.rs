@@ -87,7 +87,7 @@ pub fn compare(sizes: &[(usize, usize)], reps: usize, python: &Path) -> Result<(
     }
     let peer: PeerOutput = serde_json::from_slice(&output.stdout).context("reading the peer's JSON")?;
     println!(
-        "## Peer: one policy-gradient step against JAX {} + diffrax {} (CPU, float64; Dopri5, rtol {rtol}, atol {atol}; medians of {reps}, this run)\n",
+        "## Peer: one policy-gradient step against JAX {} + diffrax {} (CPU, float64; Dopri5, rtol {rtol:e}, atol {atol:e}; medians of {reps}, this run)\n",
         peer.jax, peer.diffrax
     );
     println!("| (n, m) | timeless CT adjoint ms | diffrax BacksolveAdjoint ms | diffrax / timeless | timeless CT backprop ms | diffrax RecursiveCheckpointAdjoint ms | diffrax / timeless | max gradient gap (rel.) |");
