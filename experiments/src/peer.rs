@@ -13,7 +13,7 @@ use timeless_core::ode::SolveOptions;
 use timeless_core::policy::Policy;
 use timeless_node::UsageError;
 
-use crate::bench::{setup, time_gradient, Setup};
+use crate::bench_problem::{setup, time_gradient, Setup};
 
 /// The peer script, relative to the workspace root.
 const SCRIPT: &str = "experiments/peers/jax_diffrax.py";

@@ -1,0 +1,57 @@
+//! The benchmark problem shared by `bench` and `bench --peer`: a (n, m) task, the true model, a
+//! trained-like gain and a batch of 8 initial states, and the timing of one gradient on it.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use timeless_core::gradient::{ClosedLoopCost, CostGradient, GradientReport};
+use timeless_core::lqr::{LqrTask, RiccatiOptimum};
+use timeless_core::model::AffineModel;
+use timeless_core::policy::{LinearPolicy, Policy};
+
+use crate::results::median;
+
+/// One benchmark problem.
+pub(crate) struct Setup {
+    pub(crate) task: LqrTask,
+    pub(crate) model: AffineModel,
+    pub(crate) policy: LinearPolicy,
+    pub(crate) x0: DMatrix<f64>,
+}
+
+/// The benchmark problem: the true model, a trained-like gain (Riccati K(T/2)), batch 8.
+pub(crate) fn setup(n: usize, m: usize) -> Result<Setup> {
+    let task = LqrTask::random(n, m, 0)?;
+    let riccati = RiccatiOptimum::solve(&task)?;
+    let policy = LinearPolicy::from_gain(&riccati.gain(0.5 * task.horizon))?;
+    let model = AffineModel::new(task.a.clone(), task.b.clone());
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let x0 = DMatrix::from_fn(n, 8, |_, _| StandardNormal.sample(&mut rng));
+    Ok(Setup { task, model, policy, x0 })
+}
+
+/// Median seconds of `reps` runs of `f`, and the last run's report.
+pub(crate) fn time_gradient(
+    s: &Setup,
+    model: &AffineModel,
+    method: &mut dyn CostGradient,
+    reps: usize,
+) -> Result<(f64, GradientReport)> {
+    let mut grad = vec![0.0; s.policy.params().len()];
+    let mut times = Vec::with_capacity(reps);
+    let mut report = GradientReport::default();
+    for rep in 0..reps + 2 {
+        let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, 8, 1.0 / 8.0);
+        let start = Instant::now();
+        report = method.gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
+        let elapsed = start.elapsed().as_secs_f64();
+        if rep >= 2 {
+            times.push(elapsed);
+        }
+    }
+    Ok((median(times), report))
+}
