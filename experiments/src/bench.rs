@@ -154,7 +154,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             ("CT adjoint", &mut AdjointGradient::new(opts) as &mut dyn CostGradient),
             ("CT backprop", &mut BackpropGradient::new(opts)),
         ] {
-            let (t, r) = time_gradient(&s, &s.model, method, args.reps)?;
+            let timed = time_gradient(&s, &s.model, method, args.reps)?;
+            let (t, r) = (timed.seconds, timed.report);
             let peak = if name == "CT adjoint" {
                 first_call_peak(&s, &s.model, || Ok(Box::new(AdjointGradient::new(opts))))?
             } else {
@@ -182,7 +183,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let zoh = ZohStep::new(&s.task, dt)?;
             let one_step = AffineModel::new(zoh.phi, zoh.gamma);
             let dt_peak = first_call_peak(&s, &one_step, || Ok(Box::new(DiscreteBptt::new(dt)?)))?;
-            let (_, r) = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?;
+            let r = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?.report;
             println!(
                 "| ({n}, {m}) | {dt} | {:.1} | {:.1} | {:.1} |",
                 ct_peak as f64 / 1024.0,

@@ -34,18 +34,29 @@ pub(crate) fn setup(n: usize, m: usize) -> Result<Setup> {
     Ok(Setup { task, model, policy, x0 })
 }
 
-/// Median seconds of `reps` runs of `f`, and the last run's report.
+/// One gradient timed: the median over the repetitions, the last run's report and gradient.
+pub(crate) struct GradientTiming {
+    /// Median seconds of one gradient.
+    pub(crate) seconds: f64,
+    /// The last run's solver report.
+    pub(crate) report: GradientReport,
+    /// The last run's dJ/dφ.
+    pub(crate) gradient: Vec<f64>,
+}
+
+/// Times `reps` gradients of J = (1/B) Σ_b cost_b over the batch (after two warm-up runs).
 pub(crate) fn time_gradient(
     s: &Setup,
     model: &AffineModel,
     method: &mut dyn CostGradient,
     reps: usize,
-) -> Result<(f64, GradientReport)> {
+) -> Result<GradientTiming> {
     let mut grad = vec![0.0; s.policy.params().len()];
     let mut times = Vec::with_capacity(reps);
     let mut report = GradientReport::default();
+    let batch = s.x0.ncols();
     for rep in 0..reps + 2 {
-        let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, 8, 1.0 / 8.0);
+        let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, batch, 1.0 / batch as f64);
         let start = Instant::now();
         report = method.gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
         let elapsed = start.elapsed().as_secs_f64();
@@ -53,5 +64,5 @@ pub(crate) fn time_gradient(
             times.push(elapsed);
         }
     }
-    Ok((median(times), report))
+    Ok(GradientTiming { seconds: median(times), report, gradient: grad })
 }

@@ -8,7 +8,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::DMatrix;
 use serde::Deserialize;
 use serde_json::json;
-use timeless_core::gradient::{AdjointGradient, BackpropGradient, CostGradient};
+use timeless_core::gradient::{AdjointGradient, BackpropGradient};
 use timeless_core::ode::SolveOptions;
 use timeless_core::policy::Policy;
 use timeless_node::UsageError;
@@ -96,19 +96,14 @@ pub fn compare(sizes: &[(usize, usize)], reps: usize, python: &Path) -> Result<(
         let backsolve = p.adjoints.get("backsolve").ok_or_else(|| anyhow!("peer: no backsolve timing"))?;
         let checkpoint =
             p.adjoints.get("recursive_checkpoint").ok_or_else(|| anyhow!("peer: no recursive_checkpoint timing"))?;
-        let mut grad = vec![0.0; s.policy.params().len()];
-        let (adjoint, _) = time_gradient(s, &s.model, &mut AdjointGradient::new(opts), reps)?;
-        let (backprop, _) = time_gradient(s, &s.model, &mut BackpropGradient::new(opts), reps)?;
-        let mut closed = timeless_core::gradient::ClosedLoopCost::new(
-            &s.model,
-            &s.policy,
-            &s.task.q,
-            &s.task.r,
-            s.x0.ncols(),
-            1.0 / s.x0.ncols() as f64,
-        );
-        AdjointGradient::new(opts).gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
-        let gap = gradient_gap(&grad, &backsolve.gradient, p.m).max(gradient_gap(&grad, &checkpoint.gradient, p.m));
+        let adjoint = time_gradient(s, &s.model, &mut AdjointGradient::new(opts), reps)?;
+        let backprop = time_gradient(s, &s.model, &mut BackpropGradient::new(opts), reps)?.seconds;
+        let gap = gradient_gap(&adjoint.gradient, &backsolve.gradient, p.m).max(gradient_gap(
+            &adjoint.gradient,
+            &checkpoint.gradient,
+            p.m,
+        ));
+        let adjoint = adjoint.seconds;
         println!(
             "| ({}, {}) | {:.3} | {:.3} | {:.2} | {:.3} | {:.3} | {:.2} | {gap:.1e} |",
             p.n,
