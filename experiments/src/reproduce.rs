@@ -16,10 +16,36 @@ use timeless_node::UsageError;
 pub struct Recipe {
     /// The folder under docs/figures.
     pub folder: &'static str,
-    /// The `timeless-exp` arguments of the committed run (without `--out`).
+    /// The `timeless-exp` arguments both forms share (without `--out`).
+    pub args: &'static str,
+    /// What the committed run added to them.
     pub full: &'static str,
-    /// A reduced form that writes the same files in seconds (fewer seeds and episodes).
+    /// What the reduced form adds instead, so it writes the same files in seconds.
     pub quick: &'static str,
+}
+
+/// The reduction most recipes use: one seed, two episodes.
+const SMALL: &str = "--seeds 1 --episodes 2";
+
+impl Recipe {
+    const fn new(folder: &'static str, args: &'static str) -> Self {
+        Self { folder, args, full: "", quick: SMALL }
+    }
+    const fn full(self, full: &'static str) -> Self {
+        Self { full, ..self }
+    }
+    const fn quick(self, quick: &'static str) -> Self {
+        Self { quick, ..self }
+    }
+    /// The whole argument list of one form.
+    pub fn command(&self, quick: bool) -> String {
+        let extra = if quick { self.quick } else { self.full };
+        if extra.is_empty() {
+            self.args.to_string()
+        } else {
+            format!("{} {extra}", self.args)
+        }
+    }
 }
 
 /// The MuJoCo plant the README's test command installs; the MuJoCo recipe runs it.
@@ -27,77 +53,29 @@ const MUJOCO_PLANT: &str = ".venv/bin/timeless-plant-mujoco";
 
 /// Every committed output, in the order they run (the docs link to each by its folder).
 pub const RECIPES: &[Recipe] = &[
-    Recipe { folder: "exp1", full: "exp1", quick: "exp1 --quick --seeds 1 --episodes 2" },
-    Recipe { folder: "exp2", full: "exp2", quick: "exp2 --quick --seeds 1 --episodes 2" },
-    Recipe { folder: "exp2-quick-fair", full: "exp2 --quick", quick: "exp2 --quick --seeds 1 --episodes 2" },
-    Recipe {
-        folder: "exp2-adam-quick",
-        full: "exp2 --quick --fit adam",
-        quick: "exp2 --quick --fit adam --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-dt-ridge-1e-3",
-        full: "exp2 --methods dt --ridge-lambda 1e-3",
-        quick: "exp2 --methods dt --ridge-lambda 1e-3 --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-horizon-observed",
-        full: "exp2 --methods dt,dt-euler --dt-horizon observed",
-        quick: "exp2 --methods dt,dt-euler --dt-horizon observed --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-exponential",
-        full: "exp2 --intervals exponential",
-        quick: "exp2 --intervals exponential --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-obs-noise-0.1",
-        full: "exp2 --obs-noise 0.1",
-        quick: "exp2 --obs-noise 0.1 --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-derivatives-fd",
-        full: "exp2 --derivatives fd --methods ct,dt-euler,ce",
-        quick: "exp2 --derivatives fd --methods ct,dt-euler,ce --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-derivatives-none",
-        full: "exp2 --seeds 3 --methods ct --derivatives none",
-        quick: "exp2 --methods ct --derivatives none --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-tv-linear",
-        full: "exp2 --methods ct --policy tv-linear:11",
-        quick: "exp2 --methods ct --policy tv-linear:11 --quick --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-mlp-t-quick",
-        full: "exp2 --quick --methods ct --policy mlp-t:16",
-        quick: "exp2 --quick --methods ct --policy mlp-t:16 --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "exp2-stack-quick",
-        full: "exp2 --stack --quick",
-        quick: "exp2 --stack --quick --methods ct --seeds 1 --episodes 2",
-    },
-    Recipe { folder: "exp3", full: "exp3", quick: "exp3 --seeds 1 --episodes 2" },
-    Recipe {
-        folder: "exp3/stack-goal",
-        full: "exp3 --stack --latencies lognormal:0.005,0.5",
-        quick: "exp3 --stack --latencies lognormal:0.005,0.5 --seeds 1 --episodes 2",
-    },
-    Recipe { folder: "plants/rust", full: "plants", quick: "plants --seeds 1 --episodes 2 --models affine" },
-    Recipe {
-        folder: "plants/rust-stack",
-        full: "plants --stack --models affine",
-        quick: "plants --stack --models affine --seeds 1 --episodes 2",
-    },
-    Recipe {
-        folder: "plants/mujoco-stack",
-        full: "plants --stack --models affine --plant-command .venv/bin/timeless-plant-mujoco",
-        quick: "plants --stack --models affine --methods ct --seeds 1 --episodes 2 --plant-command .venv/bin/timeless-plant-mujoco",
-    },
-    Recipe { folder: "fleet", full: "fleet", quick: "fleet --n 8 --single-episodes 2 --fleet-episodes 1" },
+    Recipe::new("exp1", "exp1"),
+    Recipe::new("exp2", "exp2"),
+    Recipe::new("exp2-quick-fair", "exp2 --quick"),
+    Recipe::new("exp2-adam-quick", "exp2 --quick --fit adam"),
+    Recipe::new("exp2-dt-ridge-1e-3", "exp2 --methods dt --ridge-lambda 1e-3"),
+    Recipe::new("exp2-horizon-observed", "exp2 --methods dt,dt-euler --dt-horizon observed"),
+    Recipe::new("exp2-exponential", "exp2 --intervals exponential"),
+    Recipe::new("exp2-obs-noise-0.1", "exp2 --obs-noise 0.1"),
+    Recipe::new("exp2-derivatives-fd", "exp2 --derivatives fd --methods ct,dt-euler,ce"),
+    Recipe::new("exp2-derivatives-none", "exp2 --methods ct --derivatives none").full("--seeds 3"),
+    Recipe::new("exp2-tv-linear", "exp2 --methods ct --policy tv-linear:11"),
+    Recipe::new("exp2-mlp-t-quick", "exp2 --quick --methods ct --policy mlp-t:16"),
+    Recipe::new("exp2-stack-quick", "exp2 --stack --quick").quick("--methods ct --seeds 1 --episodes 2"),
+    Recipe::new("exp3", "exp3"),
+    Recipe::new("exp3/stack-goal", "exp3 --stack --latencies lognormal:0.005,0.5"),
+    Recipe::new("plants/rust", "plants").quick("--seeds 1 --episodes 2 --models affine"),
+    Recipe::new("plants/rust-stack", "plants --stack --models affine"),
+    Recipe::new(
+        "plants/mujoco-stack",
+        "plants --stack --models affine --plant-command .venv/bin/timeless-plant-mujoco",
+    )
+    .quick("--methods ct --seeds 1 --episodes 2"),
+    Recipe::new("fleet", "fleet").quick("--n 8 --single-episodes 2 --fleet-episodes 1"),
 ];
 
 /// Flags of `reproduce`.
@@ -136,13 +114,13 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
             println!(
                 "{:<24} timeless-exp {} --out {}",
                 r.folder,
-                command_of(r, args.quick),
+                r.command(args.quick),
                 args.out.join(r.folder).display()
             );
         }
         return Ok(());
     }
-    if recipes.iter().any(|r| command_of(r, args.quick).contains(MUJOCO_PLANT)) && !Path::new(MUJOCO_PLANT).exists() {
+    if recipes.iter().any(|r| r.command(args.quick).contains(MUJOCO_PLANT)) && !Path::new(MUJOCO_PLANT).exists() {
         return Err(UsageError::new(
             "only",
             format!("plants/mujoco-stack runs {MUJOCO_PLANT}: install it with the README's test command (pip install ./nodes/plant-mujoco) or leave the folder out with --only"),
@@ -153,7 +131,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let commit = commit();
     let started = Instant::now();
     for (i, recipe) in recipes.iter().enumerate() {
-        let command = command_of(recipe, args.quick);
+        let command = recipe.command(args.quick);
         let out = args.out.join(recipe.folder);
         eprintln!("[{}/{}] {}: timeless-exp {command} --out {}", i + 1, recipes.len(), recipe.folder, out.display());
         let start = Instant::now();
@@ -185,14 +163,6 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         started.elapsed().as_secs_f64()
     );
     Ok(())
-}
-
-fn command_of(recipe: &Recipe, quick: bool) -> &'static str {
-    if quick {
-        recipe.quick
-    } else {
-        recipe.full
-    }
 }
 
 /// The recipes `--only` names (all when empty); an unknown folder is a usage error naming it.
@@ -231,7 +201,7 @@ mod tests {
     #[test]
     fn every_recipe_parses_in_both_forms() {
         for recipe in RECIPES {
-            for form in [recipe.full, recipe.quick] {
+            for form in [recipe.command(false), recipe.command(true)] {
                 let argv = std::iter::once("timeless-exp").chain(form.split_whitespace()).chain(["--out", "x"]);
                 crate::cli::Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{}: {form}: {e}", recipe.folder));
             }
