@@ -1,6 +1,8 @@
 //! The nodes' processes: start one, forward its output (prefixed with its name) to the
 //! terminal and its log file, and report its exit as soon as it happens (not when its pipes
-//! close: a helper process of a node that outlives it must not hide the death).
+//! close: a helper process of a node that outlives it must not hide the death). Every node
+//! runs in a process group of its own, signalled as a whole and killed as a whole once its
+//! main process has exited: nothing a node started survives it.
 
 use std::path::Path;
 use std::process::Stdio;
@@ -31,6 +33,8 @@ impl Children {
         let mut cmd = Command::new(&program);
         cmd.args(pre_args).args(args);
         cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).stdin(Stdio::null()).kill_on_drop(true);
+        // Its own process group (pgid = its pid): the launcher signals the whole group.
+        cmd.process_group(0);
         // SAFETY: prctl in the forked child before exec; it only sets the parent-death signal,
         // so no child outlives a launcher that is killed.
         unsafe {
@@ -73,6 +77,9 @@ impl Children {
         let node = name.clone();
         tokio::spawn(async move {
             let code = child.wait().await.ok().and_then(|s| s.code());
+            // Whatever it left behind (a worker, a shell's background job holding its pipes) goes
+            // with it, before a restart starts the next one.
+            signal_group(pid, libc::SIGKILL);
             let _ = exits.send(LaunchIn::Exited { node, code });
         });
         LaunchIn::Spawned { node: name, pid }
@@ -85,12 +92,19 @@ impl Children {
     }
 }
 
-/// Sends `signal` to process `pid`.
+/// Sends `signal` to the process group of node process `pid` (its pid is its group's id).
 pub fn signal(pid: u32, signal: Sig) {
     let sig = match signal {
         Sig::Term => libc::SIGTERM,
         Sig::Kill => libc::SIGKILL,
     };
-    // SAFETY: kill(2) on a child pid this launcher started; no memory is touched.
-    unsafe { libc::kill(pid as i32, sig) };
+    signal_group(pid, sig);
+}
+
+fn signal_group(pid: u32, sig: i32) {
+    if pid == 0 {
+        return;
+    }
+    // SAFETY: kill(2) on the group of a child this launcher started; no memory is touched.
+    unsafe { libc::kill(-(pid as i32), sig) };
 }

@@ -17,6 +17,7 @@ mod private;
 mod refusals;
 pub mod secrets;
 mod shell;
+mod spec_check;
 mod stuck;
 
 pub use cli::{Cli, Command};

@@ -53,6 +53,14 @@ pub enum LaunchIn {
     Heartbeat(Heartbeat),
     /// SIGINT or SIGTERM reached the launcher.
     Signal,
+    /// A plant answered `plant/spec` with a spec no node can use (the launcher asked it when
+    /// the plant came up): the plant is at fault, whichever node would die of it first.
+    SpecInvalid {
+        /// The plant node.
+        node: String,
+        /// What is wrong, naming the field.
+        why: String,
+    },
 }
 
 /// A process signal the machine asks for.
@@ -83,6 +91,11 @@ pub enum LaunchOut {
         /// Which signal.
         signal: Sig,
     },
+    /// Ask plant `node` for its spec and check it (answered by a SpecInvalid if it is bad).
+    CheckSpec {
+        /// The plant node.
+        node: String,
+    },
     /// A line of the launcher's log (printed as `[launch] …`).
     Log(String),
     /// The run is over: the launcher exits with this code.
@@ -100,6 +113,8 @@ pub struct LaunchPlan {
     pub run_dir: String,
     /// Seconds to wait for every liveliness token.
     pub start_timeout: f64,
+    /// The plant nodes (also another host's), whose spec is checked when they come up.
+    pub plants: Vec<String>,
 }
 
 /// Why the run ended.
@@ -113,6 +128,8 @@ enum Outcome {
     Interrupted,
     /// Some node never declared its liveliness token.
     NeverUp(Vec<String>),
+    /// A plant published a spec no node can use.
+    BadSpec { node: String, why: String },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -186,7 +203,7 @@ impl LaunchMachine {
         let phase = match &outcome {
             Outcome::Finished => Phase::Settling { until: now + SETTLE },
             Outcome::Failed { .. } => Phase::Gathering { until: now + GATHER },
-            Outcome::Interrupted | Outcome::NeverUp(_) => Phase::Running,
+            Outcome::Interrupted | Outcome::NeverUp(_) | Outcome::BadSpec { .. } => Phase::Running,
         };
         self.outcome.get_or_insert(outcome);
         match phase {
@@ -238,6 +255,16 @@ impl LaunchMachine {
                 );
                 out.push(LaunchOut::Log(why));
                 1
+            }
+            Outcome::BadSpec { node, why } => {
+                let line = format!(
+                    "error: the plant `{node}` answers plant/spec with an invalid spec ({why}); stopped the stack"
+                );
+                out.push(LaunchOut::Log(line));
+                for (other, c) in std::mem::take(&mut self.also_failed) {
+                    out.push(LaunchOut::Log(format!("node `{other}` died of it ({})", describe(c))));
+                }
+                3
             }
         };
         out.push(LaunchOut::Exit(code));
@@ -292,7 +319,12 @@ impl LaunchMachine {
         if !up {
             out.push(LaunchOut::Log(format!("{node} lost its liveliness token")));
             self.up.remove(&node);
-        } else if self.up.insert(node) && self.up.len() == self.plan.expected.len() && !self.all_up_once {
+            return;
+        }
+        if self.plan.plants.contains(&node) && !self.up.contains(&node) {
+            out.push(LaunchOut::CheckSpec { node: node.clone() });
+        }
+        if self.up.insert(node) && self.up.len() == self.plan.expected.len() && !self.all_up_once {
             self.all_up_once = true;
             out.push(LaunchOut::Log(format!("all {} nodes alive", self.up.len())));
         }
@@ -353,6 +385,24 @@ impl Machine for LaunchMachine {
                 self.exited(now, node, None, out);
             }
             Event::Input(LaunchIn::Exited { node, code }) => self.exited(now, node, code, out),
+            Event::Input(LaunchIn::SpecInvalid { node, why }) => {
+                if matches!(self.phase, Phase::Running | Phase::Gathering { .. }) {
+                    // Deaths it caused before this answer (a node that read the spec first) are
+                    // named with it, not blamed.
+                    let (blamed, code) = match self.outcome.take() {
+                        Some(Outcome::Failed { node, code }) => (Some(node), code),
+                        other => {
+                            self.outcome = other;
+                            (None, None)
+                        }
+                    };
+                    if let Some(blamed) = blamed {
+                        self.also_failed.insert(0, (blamed, code));
+                    }
+                    self.outcome = Some(Outcome::BadSpec { node, why });
+                    self.stop(now, out);
+                }
+            }
             Event::Input(LaunchIn::Heartbeat(beat)) => {
                 let pid = self.pids.get(&beat.node).copied();
                 self.watch.beat(now, &beat, pid);

@@ -11,6 +11,7 @@ fn plan(local: &[&str]) -> LaunchPlan {
         expected: NODES.iter().map(|n| n.to_string()).collect(),
         run_dir: "runs/t-1".into(),
         start_timeout: START_TIMEOUT,
+        plants: vec!["plant".into()],
     }
 }
 
@@ -246,4 +247,41 @@ fn without_a_local_learner_the_run_ends_when_every_local_node_has_exited() {
     assert!(exited(&mut m, 3.0, "plant", Some(0)).is_empty());
     let out = exited(&mut m, 3.1, "perception", Some(0));
     assert_eq!(exit_code(&out), Some(0));
+}
+
+#[test]
+fn a_plant_coming_up_has_its_spec_checked_each_time_and_only_plants_do() {
+    let mut m = started(&NODES);
+    let out = all_up(&mut m, 1.0);
+    let checks: Vec<&LaunchOut> = out.iter().filter(|o| matches!(o, LaunchOut::CheckSpec { .. })).collect();
+    assert_eq!(checks, [&LaunchOut::CheckSpec { node: "plant".into() }]);
+    let again = step(&mut m, 1.5, Event::Peer { node: "plant".into(), up: true });
+    assert!(!again.iter().any(|o| matches!(o, LaunchOut::CheckSpec { .. })), "a repeated token is not a new plant");
+    step(&mut m, 2.0, Event::Peer { node: "plant".into(), up: false });
+    let back = step(&mut m, 2.5, Event::Peer { node: "plant".into(), up: true });
+    assert!(back.contains(&LaunchOut::CheckSpec { node: "plant".into() }), "a restarted plant is checked again");
+}
+
+#[test]
+fn an_invalid_spec_stops_the_stack_at_once_blaming_the_plant_not_the_node_that_died_of_it() {
+    let mut m = started(&NODES);
+    all_up(&mut m, 1.0);
+    // The controller read the spec first and died for good (budget spent) just before the answer.
+    for (i, t) in [1.1, 1.2, 1.3].into_iter().enumerate() {
+        exited(&mut m, t, "controller", Some(1));
+        if i < 2 {
+            input(&mut m, t, LaunchIn::Spawned { node: "controller".into(), pid: 200 + i as u32 });
+        }
+    }
+    let why = "malformed message: `q` has 4 entries, expected 9 (n×n, n = 3)".to_string();
+    let out = input(&mut m, 1.35, LaunchIn::SpecInvalid { node: "plant".into(), why });
+    assert_eq!(signals(&out, Sig::Term).len(), 4, "SIGTERM at once to every node still running");
+    let out = all_exit(&mut m, 1.4, &["plant", "perception", "learner", "viz"]);
+    assert_eq!(exit_code(&out), Some(3));
+    let lines = logs(&out);
+    assert!(
+        lines[0].contains("the plant `plant` answers plant/spec with an invalid spec") && lines[0].contains("`q`"),
+        "{lines:?}"
+    );
+    assert!(lines.iter().any(|l| l.contains("`controller` died of it")), "{lines:?}");
 }

@@ -64,12 +64,6 @@ impl Run {
         }
         let session = zenoh::open(own.build()?).await.map_err(|e| anyhow!("{e}")).context("connecting the launcher")?;
         let local = file.local_nodes(&cli.overrides.only);
-        let mut zenoh_configs = BTreeMap::new();
-        if let Some(auth) = &auth {
-            for node in &local {
-                zenoh_configs.insert(node.name.clone(), auth.session_file(&node.user())?);
-            }
-        }
         let scheme = if file.tls { "tls" } else { "tcp" };
         let flags = RunFlags {
             endpoint,
@@ -82,6 +76,11 @@ impl Run {
             // episode; after that only the control path can pause an episode.
             wait_for: file.nodes.iter().map(|n| n.name.clone()).filter(|n| n != "learner").collect(),
         };
+        let mut zenoh_configs = BTreeMap::new();
+        for node in local.iter().filter(|n| n.flag("zenoh-config").is_none()) {
+            let path = node_session_file(node, &flags, auth.as_ref(), &run_dir.join("secrets"))?;
+            zenoh_configs.insert(node.name.clone(), path);
+        }
         Ok(Self { file, local, flags, zenoh_configs, bin_dir, run_dir, session, router })
     }
 
@@ -92,6 +91,7 @@ impl Run {
             expected: self.file.nodes.iter().map(|n| n.name.clone()).collect(),
             run_dir: self.run_dir.display().to_string(),
             start_timeout: START_TIMEOUT,
+            plants: self.file.nodes.iter().filter(|n| n.kind == "plant").map(|n| n.name.clone()).collect(),
         }
     }
 
@@ -176,6 +176,22 @@ async fn embedded_router(file: &LaunchFile, auth: Option<&StackAuth>) -> Result<
         zenoh::open(config.build()?).await.map_err(|e| anyhow!("{e}")).context("starting the embedded router")?;
     eprintln!("[launch] embedded zenoh router on {endpoint}");
     Ok((endpoint, router))
+}
+
+/// Writes the Zenoh configuration node `node` is handed (`--zenoh-config`): complete, so a node
+/// in any language that opens its session from it alone links as the Rust nodes do: its mode,
+/// endpoints, scouting and link rule (the same [`SessionConfig::settings`] its flags give),
+/// and, under auth, its credentials and the access control it applies to what it accepts.
+fn node_session_file(node: &NodeSpec, run: &RunFlags, auth: Option<&StackAuth>, dir: &Path) -> Result<PathBuf> {
+    let links = SessionConfig::from_flags(&node.run_flags(run, None, false))
+        .map_err(|e| UsageError::new(format!("{}.mode", node.name), format!("{e:#}")))?;
+    let mut config = match auth {
+        Some(auth) => auth.secrets.session_config(&node.user(), true)?,
+        None => serde_json::json!({}),
+    };
+    links.write_into(&mut config);
+    crate::private::private_dir(dir)?;
+    crate::private::write_private(dir, &format!("{}.json5", node.user()), &format!("{config:#}\n"))
 }
 
 /// The run's credentials and where its sessions' configurations go.

@@ -77,7 +77,7 @@ impl Secrets {
     }
 
     /// [`Secrets::session_json5`] as a JSON object (`transport`, `access_control`).
-    fn session_config(&self, user: &str, checks: bool) -> Result<Value> {
+    pub fn session_config(&self, user: &str, checks: bool) -> Result<Value> {
         let Some(password) = self.users.get(user) else {
             bail!("no user `{user}` in {}", self.dictionary.display());
         };

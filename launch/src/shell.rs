@@ -15,6 +15,7 @@ use zenoh::sample::SampleKind;
 use crate::child::Children;
 use crate::machine::{LaunchIn, LaunchMachine, LaunchOut};
 use crate::plan::Run;
+use crate::spec_check::check_spec;
 use crate::Cli;
 
 /// Runs the stack `cli` names; returns the launcher's exit code.
@@ -27,7 +28,7 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
     // Streams created once: a signal between two polls of the loop is not lost.
     let (mut term, mut int) = (signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?);
     let (exit_tx, mut exits) = tokio::sync::mpsc::unbounded_channel();
-    let mut children = Children::new(exit_tx);
+    let mut children = Children::new(exit_tx.clone());
     let mut machine = LaunchMachine::new(run.machine_plan());
     let origin = Instant::now();
     let mut events = VecDeque::from([Event::Start]);
@@ -45,6 +46,10 @@ pub async fn run(cli: Cli) -> Result<ExitCode> {
                         events.push_back(Event::Input(spawned));
                     }
                     LaunchOut::Signal { pid, signal, .. } => crate::child::signal(pid, signal),
+                    LaunchOut::CheckSpec { node } => {
+                        let check = check_spec(run.session.clone(), keys.clone(), node, exit_tx.clone());
+                        tokio::spawn(check);
+                    }
                     LaunchOut::Log(line) => eprintln!("[launch] {line}"),
                     LaunchOut::Exit(code) => break 'run code,
                 }

@@ -298,3 +298,15 @@ impl Router {
         try_client(&self.endpoint, self.probe.as_deref()).expect("the probe's session")
     }
 }
+
+/// A program the README's set-up installs into the workspace's .venv (the MuJoCo plant, the
+/// plant SDK's commands, python itself); panics naming the set-up step when it is missing.
+pub fn venv_bin(name: &str) -> PathBuf {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin").join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: python3 -m venv .venv && .venv/bin/pip install ./nodes/plant-sdk ./nodes/plant-mujoco",
+        path.display()
+    );
+    path
+}

@@ -35,13 +35,7 @@ fn the_cart_pole_learns_in_sim_time_against_its_linearisation_reference() {
 
 /// The MuJoCo plant, installed into the workspace's .venv by the README's set-up.
 fn mujoco_plant() -> std::path::PathBuf {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/timeless-plant-mujoco");
-    assert!(
-        path.exists(),
-        "{} is missing: python3 -m venv .venv && .venv/bin/pip install ./nodes/plant-mujoco",
-        path.display()
-    );
-    path
+    venv_bin("timeless-plant-mujoco")
 }
 
 fn check(plant: &[&str]) -> (bool, String) {
@@ -94,41 +88,6 @@ fn the_mujoco_cart_pole_learns_in_sim_time() {
     assert_eq!(curve.len(), 5);
     assert!(curve[4] < curve[0], "eval_cost did not improve: {curve:?}");
     assert_eq!(run.simulator, "mujoco-cartpole");
-    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
-}
-
-/// A plant that answers `plant/spec` with bytes that are not a PlantSpec.
-const BROKEN_PLANT: &str = r#"
-import sys, time, zenoh
-args = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--") and "=" in a)
-conf = zenoh.Config.from_file(args["zenoh-config"]) if "zenoh-config" in args else zenoh.Config()
-conf.insert_json5("mode", '"client"')
-conf.insert_json5("scouting/multicast/enabled", "false")
-conf.insert_json5("connect/endpoints", '["%s"]' % args["connect"])
-s = zenoh.open(conf)
-root = "timeless/%s" % args["ns"]
-q = s.declare_queryable(root + "/plant/spec", lambda query: query.reply(query.key_expr, b"\xa1\x61n\x61x"))
-t = s.liveliness().declare_token(root + "/alive/plant")
-time.sleep(60)
-"#;
-
-#[test]
-fn a_plant_with_a_malformed_spec_is_reported_by_name() {
-    let (dir, ns) = scratch("brokenspec");
-    let python = mujoco_plant().with_file_name("python");
-    let spec = LaunchSpec::new("brokenspec", Clock::Sim)
-        .with_viz(false)
-        .set("plant", "command", vec![python.to_str().unwrap(), "-c", BROKEN_PLANT])
-        .set("plant", "restart", "never")
-        .set("perception", "restart", "never")
-        .set("controller", "restart", "never")
-        .set("learner", "restart", "never");
-    let file = write_launch(&dir, &spec);
-    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &[]);
-    let status = run.finish(std::time::Duration::from_secs(60));
-    let out = run.output();
-    assert!(!status.success(), "{out}");
-    assert!(out.contains("plant/spec answered with a malformed reply"), "{out}");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
 

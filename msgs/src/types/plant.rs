@@ -105,39 +105,53 @@ pub struct PlantSpec {
 message!(PlantSpec, |self| {
     let (n, m) = (self.n, self.m);
     if n == 0 || m == 0 {
-        return Err(DecodeError::Malformed("n and m must be at least 1".into()));
+        return Err(DecodeError::Malformed(format!("n and m must be at least 1 (n = {n}, m = {m})")));
     }
-    if self.q.len() != n * n || self.r.len() != m * m {
-        return Err(DecodeError::Malformed("q or r has the wrong size".into()));
-    }
-    if self.x_star.len() != n || self.u_star.len() != m {
-        return Err(DecodeError::Malformed("x_star or u_star has the wrong size".into()));
-    }
-    let (a, b) = match &self.x0 {
-        X0Distribution::Normal { mean, std } => (mean, std),
-        X0Distribution::Uniform { low, high } => (low, high),
+    // Each size error names the field, what it holds and what the declared n and m ask.
+    let sized = |field: &str, len: usize, want: usize, of: &str| {
+        if len == want {
+            Ok(())
+        } else {
+            Err(DecodeError::Malformed(format!("`{field}` has {len} entries, expected {want} ({of})")))
+        }
     };
-    if a.len() != n || b.len() != n {
-        return Err(DecodeError::Malformed("x0 has the wrong size".into()));
+    sized("q", self.q.len(), n * n, &format!("n×n, n = {n}"))?;
+    sized("r", self.r.len(), m * m, &format!("m×m, m = {m}"))?;
+    sized("x_star", self.x_star.len(), n, &format!("n = {n}"))?;
+    sized("u_star", self.u_star.len(), m, &format!("m = {m}"))?;
+    let (a, b, names) = match &self.x0 {
+        X0Distribution::Normal { mean, std } => (mean, std, ["x0.Normal.mean", "x0.Normal.std"]),
+        X0Distribution::Uniform { low, high } => (low, high, ["x0.Uniform.low", "x0.Uniform.high"]),
+    };
+    sized(names[0], a.len(), n, &format!("n = {n}"))?;
+    sized(names[1], b.len(), n, &format!("n = {n}"))?;
+    sized("state_names", self.state_names.len(), n, &format!("n = {n}"))?;
+    sized("control_names", self.control_names.len(), m, &format!("m = {m}"))?;
+    if let Some(u_max) = &self.u_max {
+        sized("u_max", u_max.len(), m, &format!("m = {m}"))?;
+        if !u_max.iter().all(|v| *v > 0.0) {
+            return Err(DecodeError::Malformed("`u_max` entries must be > 0".into()));
+        }
     }
-    if self.state_names.len() != n || self.control_names.len() != m {
-        return Err(DecodeError::Malformed("state_names or control_names has the wrong size".into()));
+    if !(self.horizon > 0.0) {
+        return Err(DecodeError::Malformed(format!("`horizon` must be > 0 (is {})", self.horizon)));
     }
-    if self.u_max.as_ref().is_some_and(|u| u.len() != m || !u.iter().all(|v| *v > 0.0)) {
-        return Err(DecodeError::Malformed("u_max must have m entries > 0".into()));
+    if !(self.dt > 0.0) {
+        return Err(DecodeError::Malformed(format!("`dt` must be > 0 (is {})", self.dt)));
     }
-    if !(self.horizon > 0.0 && self.dt > 0.0) {
-        return Err(DecodeError::Malformed("horizon and dt must be > 0".into()));
-    }
-    finite("horizon", &[self.horizon, self.dt])?;
+    finite("horizon", &[self.horizon])?;
+    finite("dt", &[self.dt])?;
     finite("q", &self.q)?;
     finite("r", &self.r)?;
     finite("x_star", &self.x_star)?;
     finite("u_star", &self.u_star)?;
     finite("x0", a)?;
     finite("x0", b)?;
-    if self.region.as_ref().is_some_and(|r| r.len() != n || !r.iter().all(|v| *v > 0.0)) {
-        return Err(DecodeError::Malformed("region must have n entries > 0".into()));
+    if let Some(region) = &self.region {
+        sized("region", region.len(), n, &format!("n = {n}"))?;
+        if !region.iter().all(|v| *v > 0.0) {
+            return Err(DecodeError::Malformed("`region` entries must be > 0".into()));
+        }
     }
     finite("u_max", self.u_max.as_deref().unwrap_or(&[]))?;
     finite("region", self.region.as_deref().unwrap_or(&[]))

@@ -72,30 +72,92 @@ impl SessionConfig {
             (None, Some(_)) => zenoh::Config::from_env().map_err(|e| anyhow!("{e}")).context("ZENOH_CONFIG")?,
             (None, None) => zenoh::Config::default(),
         };
-        let list = |v: &[String]| format!("[{}]", v.iter().map(|e| format!("\"{e}\"")).collect::<Vec<_>>().join(","));
-        let mut set = |key: &str, value: String| {
-            config.insert_json5(key, &value).map_err(|e| anyhow!("zenoh config `{key}`: {e}"))
-        };
-        set("mode", format!("\"{}\"", self.mode.name()))?;
-        set("scouting/multicast/enabled", "false".into())?;
-        set("connect/endpoints", list(&self.connect))?;
-        set("listen/endpoints", list(&self.listen))?;
-        // Of two peers that learn of each other, only one opens the link: when both did at
-        // once, under authentication both links could be closed (seen: a node that never came
-        // up), and otherwise one was refused with an error in the log.
-        set(
-            "scouting/gossip/autoconnect_strategy",
-            r#"{ peer: { to_router: "always", to_peer: "greater-zid" } }"#.into(),
-        )?;
-        if !self.batching {
-            set("transport/link/tx/batching/enabled", "false".into())?;
+        for (key, value) in self.settings() {
+            config.insert_json5(key, &value.to_string()).map_err(|e| anyhow!("zenoh config `{key}`: {e}"))?;
         }
         Ok(config)
+    }
+
+    /// What this configuration sets, as (Zenoh configuration path, value): also written
+    /// whole into the configuration file the launcher hands each node, so that a node in any
+    /// language that opens its session from that file links exactly as the Rust nodes do.
+    pub fn settings(&self) -> Vec<(&'static str, serde_json::Value)> {
+        use serde_json::json;
+        let mut settings = vec![
+            ("mode", json!(self.mode.name())),
+            ("scouting/multicast/enabled", json!(false)),
+            ("connect/endpoints", json!(self.connect)),
+            ("listen/endpoints", json!(self.listen)),
+            // Of two peers that learn of each other, only one opens the link: when both did at
+            // once, under authentication both links could be closed (seen: a node that never
+            // came up), and otherwise one was refused with an error in the log.
+            (
+                "scouting/gossip/autoconnect_strategy",
+                json!({ "peer": { "to_router": "always", "to_peer": "greater-zid" } }),
+            ),
+        ];
+        if !self.batching {
+            settings.push(("transport/link/tx/batching/enabled", json!(false)));
+        }
+        settings
+    }
+
+    /// [`SessionConfig::settings`] merged into the JSON object of a configuration file.
+    pub fn write_into(&self, config: &mut serde_json::Value) {
+        for (path, value) in self.settings() {
+            let mut at = &mut *config;
+            for part in path.split('/') {
+                if !at.is_object() {
+                    *at = serde_json::json!({});
+                }
+                at = at.as_object_mut().expect("made an object").entry(part).or_insert(serde_json::Value::Null);
+            }
+            *at = value;
+        }
+    }
+
+    /// The session a node started with `flags` (`(key, value)`, the launcher's) opens: its
+    /// `mode` (client unless given), `connect` and `listen`, the last of each winning.
+    pub fn from_flags(flags: &[(String, String)]) -> Result<Self> {
+        let last = |key: &str| flags.iter().rev().find(|(k, _)| k == key).map(|(_, v)| v.as_str());
+        let mode = match last("mode") {
+            None => Mode::Client,
+            Some(m) => Mode::from_str(m, true).map_err(|_| anyhow!("mode `{m}`: client, peer or router"))?,
+        };
+        let endpoints = |key| {
+            last(key).map_or_else(Vec::new, |v| v.split(',').filter(|e| !e.is_empty()).map(String::from).collect())
+        };
+        Ok(Self { mode, connect: endpoints("connect"), listen: endpoints("listen"), file: None, batching: true })
     }
 
     /// Opens a session.
     pub fn open(&self) -> Result<zenoh::Session> {
         use zenoh::Wait;
         zenoh::open(self.build()?).wait().map_err(|e| anyhow!("{e}")).context("opening the zenoh session")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_handed_file_holds_what_the_flags_set_and_zenoh_reads_it_back_the_same() {
+        let flags: Vec<(String, String)> =
+            [("connect", "tcp/127.0.0.1:7000"), ("mode", "peer"), ("listen", "tcp/127.0.0.1:0")]
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .to_vec();
+        let session = SessionConfig::from_flags(&flags).unwrap();
+        assert_eq!(session, SessionConfig::peer(&["tcp/127.0.0.1:0"], &["tcp/127.0.0.1:7000"]));
+        let mut file =
+            serde_json::json!({ "transport": { "auth": { "usrpwd": { "user": "plant", "password": "p" } } } });
+        session.write_into(&mut file);
+        let from_file = zenoh::Config::from_json5(&file.to_string()).unwrap();
+        let built = session.build().unwrap();
+        for (path, _) in session.settings() {
+            assert_eq!(from_file.get_json(path).unwrap(), built.get_json(path).unwrap(), "{path}");
+        }
+        assert_eq!(from_file.get_json("transport/auth/usrpwd/user").unwrap(), "\"plant\"", "credentials kept");
+        assert!(SessionConfig::from_flags(&[("mode".into(), "bogus".into())]).is_err());
     }
 }
