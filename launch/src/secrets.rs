@@ -12,8 +12,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde_json::{json, Value};
 
+use timeless_msgs::KEY_TABLE;
+
 use crate::certs::{tls_hosts, StackCertificates};
 use crate::private::{private_dir, write_private};
+
+/// The node programs of a stack: a user is one of them (`plant`, a fleet's `robot-2-plant`).
+const NODE_KINDS: [&str; 5] = ["plant", "perception", "controller", "learner", "viz"];
+
+/// The node kind of user `user` (`robot-2-plant` is a plant), or the user itself.
+fn node_kind(user: &str) -> &str {
+    user.strip_prefix("robot-").and_then(|r| r.split_once('-')).map_or(user, |(_, kind)| kind)
+}
 
 /// The dictionary's file name inside a secrets folder.
 pub const DICTIONARY: &str = "dictionary";
@@ -85,7 +95,7 @@ impl Secrets {
         let mut config = json!({ "transport": { "auth": {} } });
         if checks {
             usrpwd["dictionary_file"] = json!(self.dictionary.display().to_string());
-            config["access_control"] = self.policy_acl();
+            config["access_control"] = self.least_privilege_acl();
         }
         config["transport"]["auth"]["usrpwd"] = usrpwd;
         if let Some(tls) = &self.tls {
@@ -94,25 +104,45 @@ impl Secrets {
         Ok(config)
     }
 
-    /// Zenoh access control on every accepting session: a policy (`…/learner/policy`) is
-    /// taken only from the learner's user, or from the router, which applies the same rule to
-    /// what it forwards. Every other admitted session (the probe, a viewer, the other nodes) may
-    /// subscribe to policies but not publish one.
-    fn policy_acl(&self) -> Value {
-        let others: Vec<&String> = self.users.keys().filter(|u| *u != "learner" && *u != "router").collect();
-        json!({
-            "enabled": true,
-            "default_permission": "allow",
-            "rules": [{
-                "id": "policy-only-from-the-learner",
-                "messages": ["put"],
+    /// Zenoh access control on every accepting session: least privilege on every key. Each key
+    /// of the table ([`KEY_TABLE`]) is written (published, or answered as a queryable) only by
+    /// the users of its writer nodes (`plant`, or a fleet's `robot-<i>-plant`), each node's
+    /// heartbeat and liveliness token only by that node's users, and the probe (a viewer, a tool)
+    /// writes nothing anywhere: it may subscribe and query. The router's own user is trusted: it
+    /// applies the same rules to what it receives before forwarding it.
+    fn least_privilege_acl(&self) -> Value {
+        let users: Vec<&str> = self.users.keys().map(String::as_str).filter(|u| *u != "router").collect();
+        let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
+        let mut deny = |id: String, messages: &[&str], key: String, writers: &[&str]| {
+            let others: Vec<&str> = users.iter().copied().filter(|u| !writers.contains(&node_kind(u))).collect();
+            if others.is_empty() {
+                return;
+            }
+            rules.push(json!({ "id": id, "messages": messages, "flows": ["ingress"], "permission": "deny", "key_exprs": [key] }));
+            subjects.push(json!({ "id": format!("not-{id}"), "usernames": others }));
+            policies.push(json!({ "rules": [id], "subjects": [format!("not-{id}")] }));
+        };
+        for entry in KEY_TABLE {
+            let messages: &[&str] =
+                if entry.kind == "service" { &["declare_queryable", "reply"] } else { &["put", "delete"] };
+            deny(format!("write-{}", entry.name), messages, format!("timeless/**/{}", entry.suffix), entry.writers);
+        }
+        for kind in NODE_KINDS {
+            deny(format!("heartbeat-{kind}"), &["put", "delete"], format!("timeless/**/heartbeat/{kind}"), &[kind]);
+            deny(format!("alive-{kind}"), &["liveliness_token"], format!("timeless/**/alive/{kind}"), &[kind]);
+        }
+        if users.contains(&"probe") {
+            rules.push(json!({
+                "id": "probe-writes-nothing",
+                "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
                 "flows": ["ingress"],
                 "permission": "deny",
-                "key_exprs": ["timeless/**/learner/policy"],
-            }],
-            "subjects": [{ "id": "not-the-learner", "usernames": others }],
-            "policies": [{ "rules": ["policy-only-from-the-learner"], "subjects": ["not-the-learner"] }],
-        })
+                "key_exprs": ["**"],
+            }));
+            subjects.push(json!({ "id": "probe", "usernames": ["probe"] }));
+            policies.push(json!({ "rules": ["probe-writes-nothing"], "subjects": ["probe"] }));
+        }
+        json!({ "enabled": true, "default_permission": "allow", "rules": rules, "subjects": subjects, "policies": policies })
     }
 
     /// A whole zenohd configuration: router mode, multicast scouting off, `listen` (else

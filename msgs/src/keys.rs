@@ -123,8 +123,11 @@ key_table! {
     cmd: Topic<Command> = "controller/cmd" by ["controller"];
     /// The learner's latest policy (a fleet's robots all follow the namespace's one).
     policy: Topic<PolicyMsg> = "learner/policy" by ["learner"], stack;
-    /// Episode events: the learner's Start and Shutdown, perception's End.
-    episode: Topic<EpisodeEvent> = "episode" by ["learner", "perception"];
+    /// Episode events from the learner: Start and Shutdown.
+    episode: Topic<EpisodeEvent> = "episode" by ["learner"];
+    /// Perception's End of an attempt (its last observation is out): its own key, since every
+    /// key has one writer.
+    episode_end: Topic<EpisodeEvent> = "perception/end" by ["perception"];
     /// Evaluation results (robot 0's plant evaluates a fleet's policy).
     eval: Topic<Eval> = "eval" by ["plant"];
     /// Sim time: perception's schedule of due samples for the plant.
@@ -213,6 +216,11 @@ impl Keys {
             Some(i) => format!("robot/{i}/{node}"),
             None => node.to_string(),
         }
+    }
+
+    /// The namespace's root, `timeless/<ns>` (a robot's keys live below it).
+    pub fn stack_root(&self) -> &str {
+        &self.stack
     }
 
     /// The key of table entry `suffix`: at the namespace for the learner's keys, else here.

@@ -1,6 +1,8 @@
 //! An outside client on the router floods every key and queryable of a running stack with
 //! random, truncated, NaN-filled and well-formed-but-wrong messages; the run still finishes
-//! every episode with the same final eval as without the flood.
+//! every episode with the same final eval as without the flood. The stack runs without
+//! authentication here: its access control would drop the flood at the router (tests/tests/
+//! least_privilege.rs), and what this tests is every node's own checks.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -113,7 +115,7 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
             encode(&policy(vec![f64::NAN; 8], 4, 0)),
             encode(&policy(vec![-1.0; 8], 4, far)),
         ],
-        "episode" => [
+        "episode" | "perception/end" => [
             encode(&event(kinds[(i % 3) as usize], 0)),
             encode(&event(EpisodeKind::Start, far)),
             encode(&event(kinds[(i % 3) as usize], far)),
@@ -150,6 +152,7 @@ fn flood(router: &Router, keys: &Keys, stop: &AtomicBool) -> usize {
         keys.cmd().key().to_string(),
         keys.policy().key().to_string(),
         keys.episode().key().to_string(),
+        keys.episode_end().key().to_string(),
         keys.eval().key().to_string(),
         keys.schedule().key().to_string(),
         keys.heartbeat("plant").key().to_string(),
@@ -184,10 +187,10 @@ fn an_outside_client_flooding_every_key_and_queryable_changes_nothing() {
     let spec = small_stack("flood", Clock::Sim).set("learner", "episodes", 40);
     let file = write_launch(&dir, &spec);
     let base = dir.join("base");
-    run_to_end(&file, &format!("{ns}-base"), &base, &[]);
+    run_to_end(&file, &format!("{ns}-base"), &base, &["--no-auth"]);
 
     let runs = dir.join("runs");
-    let mut run = Launched::start(&file, &ns, &runs, &[]);
+    let mut run = Launched::start(&file, &ns, &runs, &["--no-auth"]);
     let router = run.embedded_router();
     run.wait_for("all 4 nodes alive", Duration::from_secs(120));
     let keys = Keys::new(&ns).unwrap();

@@ -56,6 +56,7 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     // A fleet's robots all follow the one learner's policy, at the namespace.
     shell.subscribe(&keys.policy(), ControllerIn::Policy)?;
     shell.subscribe(&keys.episode(), ControllerIn::Episode)?;
+    shell.subscribe(&keys.episode_end(), ControllerIn::Episode)?;
     shell.subscribe(&keys.obs(), ControllerIn::Obs)?;
     shell.serve(&keys.controller_spec(), |_, q| ControllerIn::Spec(q))?;
     let cmd = shell.publisher(&keys.cmd(), Lane::Control)?;

@@ -101,7 +101,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     for (i, robot) in (0u64..).zip(&robot_keys) {
         shell.subscribe(&robot.obs(), move |o| LearnerIn::Robot(i, RobotIn::Obs(o)))?;
         shell.subscribe(&robot.cmd(), move |c| LearnerIn::Robot(i, RobotIn::Cmd(c)))?;
-        shell.subscribe(&robot.episode(), move |e| LearnerIn::Robot(i, RobotIn::Episode(e)))?;
+        shell.subscribe(&robot.episode_end(), move |e| LearnerIn::Robot(i, RobotIn::Episode(e)))?;
     }
     shell.subscribe(&robot_keys[0].eval(), LearnerIn::Eval)?;
     shell.serve(&keys.position(), |_, q| LearnerIn::Position(q))?;

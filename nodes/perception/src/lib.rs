@@ -53,11 +53,11 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
     let obs = shell.publisher(&keys.obs(), Lane::Control)?;
     let info = shell.publisher(&keys.perception_info(), Lane::Bulk)?;
     let schedule = shell.publisher(&keys.schedule(), Lane::Control)?;
-    let episode = shell.publisher(&keys.episode(), Lane::Control)?;
+    let end = shell.publisher(&keys.episode_end(), Lane::Control)?;
     shell.run(&mut machine, |out, io| match out {
         PerceptionOut::Obs(o) => Ok(io.publish(obs, &o)),
         PerceptionOut::Schedule(s) => Ok(io.publish(schedule, &s)),
-        PerceptionOut::End(e) => Ok(io.publish(episode, &e)),
+        PerceptionOut::End(e) => Ok(io.publish(end, &e)),
         PerceptionOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
         PerceptionOut::Info(spec) => Ok(io.publish(info, &spec)),
     })?;

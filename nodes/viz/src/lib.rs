@@ -58,6 +58,7 @@ pub fn run(config: VizConfig) -> Result<()> {
         shell.subscribe(&robot.obs(), move |o| VizIn::Robot(robot_id, RobotIn::Obs(o)))?;
         shell.subscribe(&robot.cmd(), move |c| VizIn::Robot(robot_id, RobotIn::Cmd(c)))?;
         shell.subscribe(&robot.episode(), move |e| VizIn::Robot(robot_id, RobotIn::Episode(e)))?;
+        shell.subscribe(&robot.episode_end(), move |e| VizIn::Robot(robot_id, RobotIn::Episode(e)))?;
     }
     // Robot 0's plant evaluates the shared policy: one cost curve.
     shell.subscribe(&robot_keys[0].eval(), VizIn::Eval)?;
