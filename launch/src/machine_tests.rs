@@ -173,6 +173,7 @@ fn a_silent_heartbeat_gets_its_node_killed_for_a_restart() {
     input(&mut m, 0.05, beat("plant", 100, 0));
     input(&mut m, 0.05, beat("controller", 999, 0)); // not the process the launcher started
     assert!(signals(&step(&mut m, 0.5, Event::Tick), Sig::Kill).is_empty());
+    input(&mut m, 0.8, beat("learner", 103, 0)); // the others still beat: the plant is silent alone
     let out = step(&mut m, 0.9, Event::Tick);
     assert_eq!(signals(&out, Sig::Kill), ["plant"]);
     assert!(logs(&out)[0].starts_with("plant is stuck (no heartbeat for"), "{out:?}");

@@ -39,14 +39,19 @@ impl HeartbeatWatch {
     }
 
     /// The nodes that are stuck at `now`, with their pid and why; `alive` says whether a pid runs.
+    /// A silent node is stuck only if another node's heartbeat came SILENCE after its last one:
+    /// when every heartbeat is late at once, the launcher itself (or the machine) stalled, and
+    /// killing every node for it would turn a load spike into a failed run (seen: four nodes
+    /// "stuck" together while tests loaded both cores).
     pub fn stuck(&self, now: f64, alive: impl Fn(u32) -> bool) -> Vec<(String, u32, String)> {
         let mut out = Vec::new();
+        let newest = self.nodes.values().map(|s| s.at).fold(f64::NEG_INFINITY, f64::max);
         for (node, seen) in &self.nodes {
             if !alive(seen.pid) {
                 continue;
             }
             let silent = now - seen.at;
-            if silent > SILENCE {
+            if silent > SILENCE && newest - seen.at > SILENCE {
                 out.push((node.clone(), seen.pid, format!("no heartbeat for {:.0} ms", silent * 1e3)));
             } else if let Some(limit) = seen.max_busy_ms.filter(|&l| seen.busy_ms > l) {
                 out.push((
@@ -87,6 +92,8 @@ mod tests {
         w.beat(0.0, &beat("learner", 11, 50_000, None), Some(11));
         w.beat(0.0, &beat("controller", 99, 0, Some(1000)), Some(12));
         assert!(w.stuck(0.5, |_| true).is_empty(), "a long-training learner is not stuck; a foreign pid is ignored");
+        assert!(w.stuck(1.0, |_| true).is_empty(), "every heartbeat late at once: the launcher stalled, not the nodes");
+        w.beat(0.9, &beat("viz", 13, 0, None), Some(13));
         let stuck = w.stuck(1.0, |_| true);
         assert_eq!(stuck.iter().map(|s| s.0.as_str()).collect::<Vec<_>>(), vec!["learner", "plant"]);
         assert!(w.stuck(1.0, |pid| pid != 10).iter().all(|s| s.0 != "plant"), "an exited process is not stuck");

@@ -146,7 +146,7 @@ key_table! {
     position: Service<EpisodeRequest, RunPosition> = "learner/position" by ["learner"], stack;
 }
 
-/// The key table as JSON, for the Python side (`nodes/plant-mujoco/…/keys.json`): the schema
+/// The key table as JSON, for the Python side (`nodes/plant-sdk/…/keys.json`): the schema
 /// version, the roots and every fixed key, then the per-node keys.
 pub fn key_table_json() -> String {
     let list = |items: &[&str]| items.iter().map(|i| format!("\"{i}\"")).collect::<Vec<_>>().join(", ");

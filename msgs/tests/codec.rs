@@ -199,7 +199,7 @@ fn the_contract_documents_payloads_that_decode() {
 /// today's (regenerate it with `cargo run -p timeless-msgs --example key_table`).
 #[test]
 fn the_python_key_table_is_this_builds() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../nodes/plant-mujoco/src/timeless_plant_mujoco/keys.json");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../nodes/plant-sdk/src/timeless_plant/keys.json");
     let committed = std::fs::read_to_string(path).expect("keys.json");
     assert_eq!(committed, key_table_json(), "keys.json is stale: cargo run -p timeless-msgs --example key_table");
     let keys = Keys::new("ns").unwrap();

@@ -99,7 +99,7 @@ fn the_python_plant_spells_every_key_as_msgs_does() {
     for robot in [None, Some(3u64)] {
         let arg = robot.map_or("None".to_string(), |r| r.to_string());
         let script = format!(
-            "import json; from timeless_plant_mujoco.keys import Keys, TABLE; k = Keys('lab/run1', {arg}); \
+            "import json; from timeless_plant.keys import Keys, TABLE; k = Keys('lab/run1', {arg}); \
              print(json.dumps(dict([(n, getattr(k, n)) for n in TABLE['keys']] + [('heartbeat', k.heartbeat('plant')), ('alive', k.alive('plant'))])))"
         );
         let out = std::process::Command::new(&python).args(["-c", &script]).output().expect("running python");

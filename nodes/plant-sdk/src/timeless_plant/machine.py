@@ -1,8 +1,7 @@
-"""The plant's state machine, event by event (no I/O): the duties of docs/plant-contract.md."""
+"""The plant's state machine, event by event (no I/O): the duties of docs/plant-contract.md,
+for any `Plant` (the author's simulator) and its `Task`."""
 
-import numpy as np
-
-from . import sim, wire
+from . import wire
 
 
 class Attempt:
@@ -21,13 +20,13 @@ class Attempt:
 class PlantMachine:
     """Events in (`handle_*`), messages out (`self.out`: (topic, message) pairs)."""
 
-    def __init__(self, clock, seed, dt, state_rate, model=None, robot=None):
+    def __init__(self, plant, clock, seed, state_rate, robot=None):
         self.clock = clock  # "SimTime" or "WallClock"
         self.seed = seed
         self.robot = robot  # a fleet's robot id, declared in the spec; None: the one robot
-        self.sim = sim.CartPole(model)
-        self.model = self.sim.model
-        self.dt = dt
+        self.sim = plant
+        self.task = plant.task
+        self.horizon = self.task.horizon
         self.state_period = 1.0 / state_rate
         self.current = None  # (episode, attempt)
         self.version = None
@@ -51,25 +50,7 @@ class PlantMachine:
         return wire.header(self.seq, t)
 
     def spec(self):
-        return {
-            "header": self.header(0.0),
-            "n": 4,
-            "m": 1,
-            "horizon": sim.HORIZON,
-            "q": [float(v) for v in sim.Q.flatten(order="F")],
-            "r": [float(v) for v in sim.R.flatten(order="F")],
-            "x_star": [0.0] * 4,
-            "u_star": [0.0],
-            "x0": {"Uniform": {"low": list(sim.X0_LOW), "high": list(sim.X0_HIGH)}},
-            "dt": float(self.dt),
-            "simulator": "mujoco-cartpole",
-            "mode": self.clock,
-            "state_names": sim.STATE_NAMES,
-            "control_names": sim.CONTROL_NAMES,
-            "u_max": [sim.U_MAX],
-            "region": list(sim.REGION),
-            **({} if self.robot is None else {"robot": self.robot}),
-        }
+        return self.task.spec(self.header(0.0), self.clock, self.robot)
 
     def state_msg(self, index):
         run = self.run
@@ -100,11 +81,7 @@ class PlantMachine:
         if self.current and episode not in (self.current[0], self.current[0] + 1):
             return self.reject(f"Start of foreign episode {episode}")
         self.current, self.version = (episode, attempt), version
-        # x0 of (seed, episode): a retried attempt starts from the same state.
-        # a fleet robot i > 0 draws its own: (seed, episode, i)
-        key = [self.seed, episode] if not self.robot else [self.seed, episode, self.robot]
-        x0 = np.random.default_rng(key).uniform(sim.X0_LOW, sim.X0_HIGH)
-        self.sim.reset(x0)
+        self.sim.reset(self.task.episode_x0(self.seed, episode, self.robot))
         self.run = Attempt(episode, attempt, now)
         early, self.early_schedule = self.early_schedule, None
         if early and early[:2] == (episode, attempt):
@@ -125,7 +102,7 @@ class PlantMachine:
             return
         if run.due is not None:
             return  # a re-send
-        if due and due[-1][2] > sim.HORIZON:
+        if due and due[-1][2] > self.horizon:
             return self.reject("schedule delivers after T")
         run.due = due
         run.cmds = [None] * len(due)
@@ -134,8 +111,8 @@ class PlantMachine:
     # Commands -------------------------------------------------------------------------------
 
     def handle_command(self, now, episode, attempt, obs_seq, u):
-        if len(u) != 1:
-            return self.reject(f"command with {len(u)} entries, m = 1")
+        if len(u) != self.task.m:
+            return self.reject(f"command with {len(u)} entries, m = {self.task.m}")
         run = self.run
         if run is None or self.current != (episode, attempt):
             return self.reject(f"command of episode {episode} attempt {attempt}")
@@ -151,7 +128,7 @@ class PlantMachine:
         else:
             if run.done:
                 return
-            t = min(now - run.started_at, sim.HORIZON)
+            t = min(now - run.started_at, self.horizon)
             self.sim.advance(t - run.t)
             run.t = max(run.t, t)
             self.sim.set_control(u)
@@ -161,7 +138,7 @@ class PlantMachine:
         run = self.run
         while run is not None and run.due is not None and not run.done:
             due = run.due
-            target = due[run.next][1] if run.next < len(due) else sim.HORIZON
+            target = due[run.next][1] if run.next < len(due) else self.horizon
             # Every command delivered before the target must be in.
             while run.applied < run.next and due[run.applied][2] <= target:
                 u = run.cmds[run.applied]
@@ -189,12 +166,12 @@ class PlantMachine:
         run = self.run
         if self.clock != "WallClock" or run is None or run.done or now < run.next_tick:
             return
-        t = min(now - run.started_at, sim.HORIZON)
+        t = min(now - run.started_at, self.horizon)
         self.sim.advance(t - run.t)
         run.t = max(run.t, t)
         period = self.state_period
         run.next_tick = run.next_tick + period if run.next_tick + period > now else now + period
-        run.done = t >= sim.HORIZON
+        run.done = t >= self.horizon
         self.out.append(("state", self.state_msg(None)))
 
     def deadline(self):
