@@ -185,13 +185,16 @@ async fn embedded_router(file: &LaunchFile, auth: Option<&StackAuth>) -> Result<
 fn node_session_file(node: &NodeSpec, run: &RunFlags, auth: Option<&StackAuth>, dir: &Path) -> Result<PathBuf> {
     let links = SessionConfig::from_flags(&node.run_flags(run, None, false))
         .map_err(|e| UsageError::new(format!("{}.mode", node.name), format!("{e:#}")))?;
-    let mut config = match auth {
-        Some(auth) => auth.secrets.session_config(&node.user(), true)?,
-        None => serde_json::json!({}),
+    let text = match auth {
+        Some(auth) => auth.secrets.node_config_json5(&node.user(), &links)?,
+        None => {
+            let mut config = serde_json::json!({});
+            links.write_into(&mut config);
+            format!("{config:#}\n")
+        }
     };
-    links.write_into(&mut config);
     crate::private::private_dir(dir)?;
-    crate::private::write_private(dir, &format!("{}.json5", node.user()), &format!("{config:#}\n"))
+    crate::private::write_private(dir, &format!("{}.json5", node.user()), &text)
 }
 
 /// The run's credentials and where its sessions' configurations go.

@@ -145,6 +145,15 @@ impl Secrets {
         json!({ "enabled": true, "default_permission": "allow", "rules": rules, "subjects": subjects, "policies": policies })
     }
 
+    /// The configuration file a node with user `user` is handed: complete (its mode, endpoints,
+    /// scouting and link rule from `links`, as [`SessionConfig::settings`] gives them), with its
+    /// credentials and the access control it applies to what it accepts.
+    pub fn node_config_json5(&self, user: &str, links: &timeless_node::SessionConfig) -> Result<String> {
+        let mut config = self.session_config(user, true)?;
+        links.write_into(&mut config);
+        Ok(format!("{config:#}\n"))
+    }
+
     /// A whole zenohd configuration: router mode, multicast scouting off, `listen` (else
     /// zenohd's `-l`), and the router's credentials with the dictionary.
     pub fn router_json5(&self, listen: &[String]) -> Result<String> {

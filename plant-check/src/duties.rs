@@ -148,6 +148,12 @@ pub fn evaluation(probe: &mut Probe, evals: &Listener, spec: &PlantSpec, patienc
     bail!("no eval within {} s", patience.as_secs_f64())
 }
 
+/// A re-sent policy: the same version again gets its Eval again (from the plant's cache).
+pub fn resent_policy(probe: &mut Probe, evals: &Listener, spec: &PlantSpec, patience: Duration) -> Result<String> {
+    while evals.try_recv().is_ok() {}
+    evaluation(probe, evals, spec, patience).map(|_| "the Eval of version 1 published again".into())
+}
+
 /// Malformed input: garbage on every topic the plant reads and on its queryable; it lives on,
 /// counts them in its heartbeat, and still answers its spec.
 pub fn malformed(probe: &mut Probe, beats: &Listener) -> Result<String> {
@@ -155,7 +161,7 @@ pub fn malformed(probe: &mut Probe, beats: &Listener) -> Result<String> {
     for g in garbage {
         let k = &probe.keys;
         for key in [k.episode().key(), k.schedule().key(), k.cmd().key(), k.policy().key()] {
-            probe.session.put(key, g.to_vec()).wait().map_err(zerr)?;
+            probe.writer(key).put(key, g.to_vec()).wait().map_err(zerr)?;
         }
         let _ =
             probe.session.get(probe.keys.spec().key()).payload(g.to_vec()).timeout(Duration::from_millis(200)).wait();
