@@ -139,6 +139,8 @@ fn a_spec_that_is_not_cbor_of_a_spec_is_the_plants_fault_too() {
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
 
+/// The SDK's plants add nothing to a handed configuration (nodes/plant-sdk/…/flags.py): what
+/// makes them link as the Rust nodes do (the link rule) must be in the file the launcher writes.
 #[test]
 fn ten_launches_of_the_python_plant_in_peer_mode_all_start() {
     let plant = venv_bin("timeless-plant-mujoco");

@@ -59,18 +59,23 @@ def floats(text, name, p, count=None):
 
 
 def session_config(a):
-    """The Zenoh configuration: the handed file (complete), else the flags' client; the flags
-    given override it; multicast scouting is always off and only the greater id opens a link."""
+    """The Zenoh configuration: the handed file as it is (the launcher's is complete: the SDK
+    adds nothing to it, so a plant of the SDK links exactly as the file says), with the flags
+    given on top; without a file, the flags' session with multicast scouting off and the link
+    rule the Rust nodes apply (of two peers only the greater id opens their link)."""
     import zenoh
 
-    conf = zenoh.Config.from_file(a.zenoh_config) if a.zenoh_config else zenoh.Config()
     endpoints = lambda s: "[" + ",".join(f'"{e}"' for e in s.split(",") if e) + "]"  # noqa: E731
+    if a.zenoh_config:
+        conf = zenoh.Config.from_file(a.zenoh_config)
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/autoconnect_strategy", '{ peer: { to_router: "always", to_peer: "greater-zid" } }')
     if a.mode is not None or not a.zenoh_config:
         conf.insert_json5("mode", f'"{a.mode or "client"}"')
     if a.connect is not None or not a.zenoh_config:
         conf.insert_json5("connect/endpoints", endpoints(a.connect or DEFAULT_CONNECT))
     if a.listen is not None:
         conf.insert_json5("listen/endpoints", endpoints(a.listen))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/autoconnect_strategy", '{ peer: { to_router: "always", to_peer: "greater-zid" } }')
     return conf
