@@ -103,13 +103,12 @@ fn group_members(pgid: u32) -> Vec<String> {
 
 impl Drop for Plant {
     fn drop(&mut self) {
-        if matches!(self.child.try_wait(), Ok(Some(_))) {
-            return;
-        }
-        self.terminate();
-        if self.exit_within(Duration::from_secs(2)).is_err() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
+        if !matches!(self.child.try_wait(), Ok(Some(_))) {
+            self.terminate();
+            if self.exit_within(Duration::from_secs(2)).is_err() {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+            }
         }
         // Whatever it left behind goes too: a checked plant must not leak into the next check.
         // SAFETY: signalling the process group of a child we started.

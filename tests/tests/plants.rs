@@ -58,8 +58,17 @@ fn every_plant_keeps_the_contract() {
     ] {
         let (ok, out) = check(&command);
         assert!(ok, "{command:?}:\n{out}");
-        assert_eq!(out.matches("PASS").count(), 8, "{out}");
+        assert_eq!(out.matches("PASS").count(), 16, "{out}");
     }
+}
+
+#[test]
+fn a_plant_that_leaves_a_helper_behind_fails_the_check_naming_it() {
+    let script = format!("sleep 300 & exec {} \"$@\"", bin_dir().join("timeless-plant").display());
+    let (ok, out) = check(&["sh", "-c", &script, "sh"]);
+    assert!(!ok, "{out}");
+    assert!(out.contains("FAIL  nothing it started survives it") && out.contains("sleep"), "{out}");
+    assert!(out.contains("PASS  Shutdown: exit 0 within 2 s"), "{out}");
 }
 
 #[test]

@@ -95,3 +95,27 @@ fn a_gym_environment_that_cannot_be_stepped_per_interval_is_refused_naming_the_f
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("--env CartPole-v1"), "{err}");
 }
+
+#[test]
+fn with_the_reward_as_its_cost_pendulum_is_scored_by_gymnasium_and_still_learns() {
+    let _one = serial();
+    let (dir, ns) = scratch("gym-reward");
+    let gym = venv_bin("timeless-plant-gym");
+    let spec = LaunchSpec::new("gym-reward", Clock::Sim)
+        .with_viz(false)
+        .set("plant", "command", vec![gym.to_str().unwrap(), "--env", "Pendulum-v1", "--cost=reward"])
+        .set("plant", "x0_low", vec![-0.3, -0.3])
+        .set("plant", "x0_high", vec![0.3, 0.3])
+        .set("plant", "q", vec![10.0, 1.0])
+        .set("plant", "region", vec![1.0, 8.0])
+        .set("learner", "episodes", 8);
+    let file = write_launch(&dir, &spec);
+    run_to_end(&file, &ns, &dir.join("runs"), &[]);
+    let run = run_record(&dir.join("runs"));
+    // Pendulum-v1's reward is −(θ² + 0.1 θ̇² + 0.001 u²) per 50 ms step, weights that are not
+    // the file's (Q = diag(10, 1), R = 0.1): the reference differs from the quadratic one
+    // (0.2208 with these starts, measured by the gym-pendulum test's run).
+    let reference = run.references.reference_cost.expect("a reference");
+    assert!((reference - 0.2208).abs() > 0.01, "scored by the quadratic, not the reward: {reference}");
+    assert_learns(&run, "gym:Pendulum-v1", 8);
+}

@@ -46,7 +46,7 @@ def rollouts(make_plant, law, x0s, pool=None):
                     sim.u = ui
                     sim.advance(step)
                 x1 = np.array([sim.state() for sim in sims])
-            cost += 0.5 * (task.stage_cost(x, u) + task.stage_cost(x1, u)) * step
+            cost += 0.5 * (plant.stage_cost(x, u) + plant.stage_cost(x1, u)) * step
             worst = np.maximum(worst, np.max(np.abs(x1 - x_star), axis=0))
             if not np.all(np.isfinite(x1)):
                 return math.inf, None

@@ -4,7 +4,9 @@ x is the environment's physical state, not its observation: MuJoCo environments'
 classic control's `state`. Each interval is integrated exactly as long as the stack holds the
 command: MuJoCo environments in whole steps of their model's timestep and one shorter step,
 classic control ones (Pendulum) by setting their `dt` for the step. The task (cost, starts,
-horizon) is the launch file's: `q`, `r` (diagonals), `x_star`, `x0_low`/`x0_high`."""
+horizon) is the launch file's: `q`, `r` (diagonals), `x_star`, `x0_low`/`x0_high`; with
+`cost = "reward"` the plant scores policies by the environment's reward instead (the learner
+still trains on q and r, the only cost the wire carries)."""
 
 import math
 import sys
@@ -27,12 +29,15 @@ def add_arguments(p):
     g.add_argument("--x0-high", default=None, help="episode starts' upper bounds (n; default 0.1 each)")
     g.add_argument("--horizon", type=float, default=3.0, help="episode horizon T (s)")
     g.add_argument("--region", default=None, help="the task's operating region |x - x*| per component (n; default none)")
+    g.add_argument("--cost", choices=["quadratic", "reward"], default="quadratic",
+                   help="what eval_cost and reference_cost measure: the task's quadratic g (default), or the environment's "
+                        "reward as a cost, -reward per second of its own step (the learner still trains on q and r)")
 
 
 class GymPlant(Plant):
     """A Gymnasium environment behind the SDK's Plant."""
 
-    def __init__(self, env_id, task_of):
+    def __init__(self, env_id, task_of, reward_cost=False):
         import gymnasium
 
         try:
@@ -54,6 +59,8 @@ class GymPlant(Plant):
             raise ValueError(f"--env {env_id}: neither a MuJoCo environment nor classic control with a settable `dt`")
         super().__init__(task_of(env_id, n, space))
         self.eval_step = min(self.timestep, 0.005)
+        self.reward_cost = reward_cost
+        self.nominal_step = float(getattr(self.env, "dt", self.timestep))
 
     def reset(self, x0):
         self.set_x(np.asarray(x0, dtype=float))
@@ -103,6 +110,23 @@ class GymPlant(Plant):
         return xdot
 
 
+    def stage_cost(self, x, u):
+        """The quadratic g, or −reward per second of the environment's own step: the reward of
+        one step from x holding u, each row of a batch (the step is undone)."""
+        if not self.reward_cost:
+            return super().stage_cost(x, u)
+        xs, us = np.atleast_2d(x), np.atleast_2d(u)
+        saved, saved_u = np.array(self.state()), self.u
+        costs = []
+        for xi, ui in zip(xs, us):
+            self.set_x(xi)
+            reward = self.env.step(np.asarray(self.task.clip(ui), dtype=np.float32))[1]
+            costs.append(-float(reward) / self.nominal_step)
+        self.set_x(saved)
+        self.u = saved_u
+        return np.array(costs) if np.ndim(x) == 2 else costs[0]
+
+
 def make_plant(args):
     """The environment of --env with the launch file's task."""
     p = flags.parser("timeless-plant-gym", "")
@@ -126,7 +150,7 @@ def make_plant(args):
             region=vec(args.region, "region", None),
         )
 
-    return GymPlant(args.env, task_of)
+    return GymPlant(args.env, task_of, reward_cost=args.cost == "reward")
 
 
 def main(argv=None):

@@ -49,6 +49,11 @@ class Plant:
         """f(x, u) at any state and control (for the linearisation)."""
         raise NotImplementedError
 
+    def stage_cost(self, x, u):
+        """What the evaluation integrates, for a state or a batch (rows): the task's quadratic
+        g unless the plant scores otherwise (a Gymnasium environment's reward)."""
+        return self.task.stage_cost(x, u)
+
 
 class OdePlant(Plant):
     """A plant given by ẋ = f(x, u) alone: write `derivatives(x, u)` with numpy on x[..., i]
