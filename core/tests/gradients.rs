@@ -326,6 +326,7 @@ fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
     // g = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*) with x*, u* away from the origin.
     let (task, model, x0) = problem(3, 2, 41);
     let cost = timeless_core::sim::task::QuadraticCost {
+        periodic: Vec::new(),
         q: task.q.clone(),
         r: task.r.clone(),
         x_star: nalgebra::DVector::from_vec(vec![0.5, -0.25, 1.0]),
@@ -350,6 +351,33 @@ fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
     let mut g = vec![0.0; policy.params().len()];
     let at_origin = AdjointGradient::new(opts).gradient(&mut origin, &x0, 0.7, &mut g).unwrap().cost;
     assert!((at_origin - cost_of(&policy).0).abs() > 1e-3);
+}
+
+#[test]
+fn the_adjoint_of_a_cost_with_angles_matches_finite_differences() {
+    // Two of three coordinates are angles: they enter by their chord 2 sin(Δ/2), with states
+    // far from the set point (beyond ±π) where the chord and the difference part ways.
+    let (task, model, _) = problem(3, 2, 43);
+    let mut cost = timeless_core::sim::task::QuadraticCost::at_origin(task.q.clone(), task.r.clone());
+    cost.x_star = nalgebra::DVector::from_vec(vec![0.2, 0.0, -0.4]);
+    cost.periodic = vec![true, false, true];
+    let x0 = DMatrix::from_column_slice(3, 2, &[3.0, 0.5, -2.5, 4.0, -1.0, 1.5]);
+    let policy = linear_policy(3, 2, 44);
+    let opts = SolveOptions::dopri5(1e-10, 1e-12);
+    let cost_of = |p: &LinearPolicy| {
+        let mut closed = ClosedLoopCost::for_cost(&model, p, &cost, x0.ncols(), 0.5);
+        let mut grad = vec![0.0; p.params().len()];
+        let report = AdjointGradient::new(opts).gradient(&mut closed, &x0, 0.6, &mut grad).unwrap();
+        (report.cost, grad)
+    };
+    adjoint_matches_central_differences(&policy, cost_of);
+    // The angles matter: the same loop with every coordinate plain costs something else.
+    let mut plain = cost.clone();
+    plain.periodic.clear();
+    let mut closed = ClosedLoopCost::for_cost(&model, &policy, &plain, x0.ncols(), 0.5);
+    let mut g = vec![0.0; policy.params().len()];
+    let plain_cost = AdjointGradient::new(opts).gradient(&mut closed, &x0, 0.6, &mut g).unwrap().cost;
+    assert!((plain_cost - cost_of(&policy).0).abs() > 1e-2, "{plain_cost}");
 }
 
 /// Every parameter's adjoint derivative against central differences of the cost (step 1e-6).

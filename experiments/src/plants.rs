@@ -11,7 +11,7 @@ use timeless_core::eval::Evaluate;
 use timeless_core::learner::{Learner, LearnerConfig, Method, ModelKind};
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
 use timeless_core::sim::intervals::IntervalDistribution;
-use timeless_core::sim::plants::{CartPole, CartPoleSimulator};
+use timeless_core::sim::plants::{CartPole, FieldSimulator};
 use timeless_core::sim::simulator::Simulator;
 use timeless_node::LearnerArgs;
 use timeless_record::{ExperimentResults, RunResult, RunSetup};
@@ -149,9 +149,9 @@ fn over_the_stack(args: &PlantsArgs, cell: &Cell) -> Result<RunResult> {
 }
 
 fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid::Progress) -> Result<RunResult> {
-    let sim = CartPoleSimulator::new(CartPole::default(), seed);
+    let sim = FieldSimulator::cartpole(CartPole::default(), seed);
     let task = sim.spec().clone();
-    let judge = RolloutEvaluator::of_cartpole(&sim);
+    let judge = RolloutEvaluator::of_simulator(&sim);
     let mut env = Environment::from_simulator(Box::new(sim));
     let refs = judge.references()?;
     let (method, model, intervals) = (config.method, config.model, config.intervals);

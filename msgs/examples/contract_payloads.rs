@@ -37,6 +37,7 @@ fn main() {
             u_max: Some(vec![30.0]),
             region: Some(vec![2.4, 0.5, 5.0, 5.0]),
             robot: None,
+            periodic: None,
         },
     );
     show(

@@ -124,3 +124,24 @@ fn the_python_plant_spells_every_key_as_msgs_does() {
         assert_eq!(python_keys["alive"], keys.alive("plant"));
     }
 }
+
+#[test]
+fn the_pendulum_swing_up_runs_over_the_stack_with_its_angle_periodic_on_the_wire() {
+    let (dir, ns) = scratch("swingup");
+    let spec = LaunchSpec::new("swingup", Clock::Sim)
+        .with_viz(false)
+        .set("plant", "simulator", "pendulum-swingup")
+        .set("learner", "episodes", 3);
+    let file = write_launch(&dir, &spec);
+    run_to_end(&file, &ns, &dir.join("runs"), &[]);
+    let run = run_record(&dir.join("runs"));
+    assert_eq!(run.simulator, "pendulum-swingup");
+    assert_eq!(run.episodes.len(), 3);
+    let deviation = run.episodes[2].max_deviation.as_ref().expect("the plant's rollouts");
+    // From hanging (θ = π ± 0.1) the angle's distance to upright is measured on the circle.
+    assert!(deviation[0] <= std::f64::consts::PI + 1e-9 && deviation[0] > 2.5, "{deviation:?}");
+    let (zero, reference) = (run.references.zero_cost.unwrap(), run.references.reference_cost.unwrap());
+    // The LQR gain of the upright linearisation cannot swing it up: its cost is near doing nothing.
+    assert!(reference > 0.8 * zero, "reference {reference}, zero {zero}");
+    assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
+}

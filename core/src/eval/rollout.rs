@@ -14,7 +14,7 @@ use crate::model::AffineModel;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::policy::{ControlLaw, LinearPolicy, Policy};
 use crate::sim::latency::Pipeline;
-use crate::sim::plants::{infinite_horizon_gain, linearise, CartPoleSimulator, VectorField};
+use crate::sim::plants::{infinite_horizon_gain, linearise, FieldSimulator, VectorField};
 use crate::sim::simulator::Simulator;
 use crate::sim::task::TaskSpec;
 
@@ -60,8 +60,8 @@ impl OdeSystem for TrueLoop<'_> {
 }
 
 impl RolloutEvaluator {
-    /// The cart-pole's evaluator: its true dynamics and task, 32 initial states from its seed.
-    pub fn of_cartpole(sim: &CartPoleSimulator) -> Self {
+    /// A simulated plant's evaluator: its true dynamics and task, 32 initial states from its seed.
+    pub fn of_simulator(sim: &FieldSimulator) -> Self {
         Self::new(sim.plant(), sim.spec().clone(), 32, sim.eval_seed())
     }
 
@@ -105,7 +105,8 @@ impl RolloutEvaluator {
             integrate(&mut sys, &opts, t0, t1, &mut y, &mut NoObserver)?;
             for b in 0..batch {
                 for (i, w) in worst.iter_mut().enumerate() {
-                    *w = w.max((y[b * n + i] - self.spec.cost.x_star[i]).abs());
+                    let cost = &self.spec.cost;
+                    *w = w.max(cost.distance(i, y[b * n + i] - cost.x_star[i]));
                 }
             }
         }

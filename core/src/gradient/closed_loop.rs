@@ -8,7 +8,8 @@ use crate::model::Dynamics;
 use crate::ode::OdeSystem;
 use crate::policy::Policy;
 
-/// The closed loop of a model and a policy with quadratic stage cost, on a batch of columns.
+/// The closed loop of a model and a policy with quadratic stage cost (angles by their chord),
+/// on a batch of columns.
 ///
 /// State layout: X (n×B, column-major) then B accumulated costs. All scratch is allocated
 /// once here; `rhs` and `vjp` allocate nothing.
@@ -19,6 +20,10 @@ pub struct ClosedLoopCost<'a> {
     q: &'a DMatrix<f64>,
     r: &'a DMatrix<f64>,
     set_point: Option<(&'a DVector<f64>, &'a DVector<f64>)>,
+    /// The cost, where some coordinates are angles (their chords enter the cost).
+    angles: Option<&'a QuadraticCost>,
+    /// ∂e/∂x per entry of the batch, for the angles' chain rule.
+    slope: DMatrix<f64>,
     batch: usize,
     /// J = weight · Σ_b c_b.
     pub weight: f64,
@@ -49,6 +54,8 @@ impl<'a> ClosedLoopCost<'a> {
             q,
             r,
             set_point: None,
+            angles: None,
+            slope: DMatrix::zeros(0, 0),
             batch,
             weight,
             u: DMatrix::zeros(m, batch),
@@ -74,6 +81,10 @@ impl<'a> ClosedLoopCost<'a> {
         if cost.x_star.iter().chain(cost.u_star.iter()).any(|v| *v != 0.0) {
             closed.set_point = Some((&cost.x_star, &cost.u_star));
         }
+        if cost.periodic.iter().any(|p| *p) {
+            closed.angles = Some(cost);
+            closed.slope = DMatrix::zeros(cost.n(), batch);
+        }
         closed
     }
 
@@ -87,6 +98,14 @@ impl<'a> ClosedLoopCost<'a> {
             }
             for mut c in self.du.column_iter_mut() {
                 c -= us;
+            }
+        }
+        if let Some(cost) = self.angles {
+            for (j, mut col) in self.dx.column_iter_mut().enumerate() {
+                for (i, d) in col.iter_mut().enumerate() {
+                    self.slope[(i, j)] = cost.deviation_slope(i, *d);
+                    *d = cost.deviation(i, *d);
+                }
             }
         }
     }
@@ -146,6 +165,10 @@ impl<'a> ClosedLoopCost<'a> {
         self.deviations(&x);
         kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
         kernels::gemm(2.0, self.r, &self.du, 0.0, &mut self.u_bar);
+        if self.angles.is_some() {
+            // ∂g/∂x = (∂e/∂x)ᵀ 2Qe, ∂e/∂x diagonal.
+            x_bar.component_mul_assign(&self.slope);
+        }
         for (j, &cb) in c_bar.iter().enumerate() {
             x_bar.column_mut(j).scale_mut(cb);
             self.u_bar.column_mut(j).scale_mut(cb);

@@ -101,6 +101,10 @@ pub struct PlantSpec {
     /// `None` for a stack's one robot.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot: Option<u64>,
+    /// Which state coordinates are angles (n): the cost measures those by their chord,
+    /// 2 sin((x_i − x*_i)/2), so it has no 2π jump. Absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub periodic: Option<Vec<bool>>,
 }
 message!(PlantSpec, |self| {
     let (n, m) = (self.n, self.m);
@@ -152,6 +156,9 @@ message!(PlantSpec, |self| {
         if !region.iter().all(|v| *v > 0.0) {
             return Err(DecodeError::Malformed("`region` entries must be > 0".into()));
         }
+    }
+    if let Some(periodic) = &self.periodic {
+        sized("periodic", periodic.len(), n, &format!("n = {n}"))?;
     }
     finite("u_max", self.u_max.as_deref().unwrap_or(&[]))?;
     finite("region", self.region.as_deref().unwrap_or(&[]))

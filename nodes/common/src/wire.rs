@@ -139,6 +139,7 @@ pub fn task_from_spec(spec: &timeless_msgs::PlantSpec) -> Result<timeless_core::
         r: DMatrix::from_column_slice(m, m, &spec.r),
         x_star: nalgebra::DVector::from_column_slice(&spec.x_star),
         u_star: nalgebra::DVector::from_column_slice(&spec.u_star),
+        periodic: spec.periodic.clone().unwrap_or_default(),
     };
     let x0 = match &spec.x0 {
         timeless_msgs::X0Distribution::Normal { mean, std } => {
@@ -195,6 +196,7 @@ pub fn spec_from_task(
         u_max: task.u_max.clone(),
         region: task.region.clone(),
         robot: None,
+        periodic: task.cost.periodic.iter().any(|p| *p).then(|| task.cost.periodic.clone()),
     }
 }
 

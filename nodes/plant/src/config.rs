@@ -11,6 +11,10 @@ pub enum SimulatorArg {
     /// The classical cart-pole balancing upright (x = cart position, pole angle, their rates;
     /// u = force), integrated by Dopri5; T = 3 s, dt = 20 ms (docs/plant-contract.md).
     Cartpole,
+    /// A torque-limited rod swung up from hanging (x = angle from upright, its rate; u =
+    /// torque, |u| ≤ 2.5 N·m, less than it takes to hold the rod level); T = 5 s, dt = 20 ms,
+    /// the angle periodic in the cost. Linear feedback cannot solve it.
+    PendulumSwingup,
 }
 
 /// Flags of the plant node.

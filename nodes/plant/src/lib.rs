@@ -14,7 +14,7 @@ pub use machine::{Job, PlantIn, PlantMachine, PlantOut};
 use anyhow::Result;
 use std::sync::Arc;
 use timeless_core::lqr::LqrTask;
-use timeless_core::sim::plants::{CartPole, CartPoleSimulator};
+use timeless_core::sim::plants::{CartPole, FieldSimulator, Pendulum};
 
 use timeless_core::eval::rollout::RolloutEvaluator;
 use timeless_core::eval::Evaluate;
@@ -39,12 +39,15 @@ pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<(Box<dyn Simu
             // J* and the static optimum of a (64, 8) task take ≈ 35 s: computed once per task.
             (sim, Arc::new(timeless_node::CachedReferences(Arc::new(task))))
         }
-        SimulatorArg::Cartpole => {
-            let mut sim = CartPoleSimulator::new(CartPole::default(), config.seed);
+        SimulatorArg::Cartpole | SimulatorArg::PendulumSwingup => {
+            let mut sim = match config.simulator {
+                SimulatorArg::Cartpole => FieldSimulator::cartpole(CartPole::default(), config.seed),
+                _ => FieldSimulator::pendulum_swingup(Pendulum::default(), config.seed),
+            };
             if let Some(dt) = config.dt {
                 sim.set_nominal_dt(dt);
             }
-            let judge = Arc::new(RolloutEvaluator::of_cartpole(&sim));
+            let judge = Arc::new(RolloutEvaluator::of_simulator(&sim));
             (Box::new(sim), judge)
         }
     })

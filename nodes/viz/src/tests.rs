@@ -167,6 +167,7 @@ fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
         u_max: None,
         region: None,
         robot: None,
+        periodic: None,
     };
     let mut v = VizMachine::for_plant(&spec);
     let s = PlantState {

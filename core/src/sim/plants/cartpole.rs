@@ -1,14 +1,9 @@
 //! The classical cart-pole (Barto, Sutton & Anderson 1983; Florian 2007's corrected equations
 //! without friction), balancing upright, integrated by core's Dopri5.
 
-use std::sync::Arc;
-
 use nalgebra::DMatrix;
 
 use super::VectorField;
-use crate::error::Result;
-use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
-use crate::sim::simulator::Simulator;
 use crate::sim::task::{InitialDistribution, QuadraticCost, TaskSpec};
 
 /// Physical parameters. State x = (cart position p, pole angle θ from upright, ṗ, θ̇); control
@@ -73,92 +68,11 @@ impl VectorField for CartPole {
     }
 }
 
-/// ẋ = f(x, u) with u held, as an ODE.
-struct HeldControl<'a> {
-    field: &'a dyn VectorField,
-    u: &'a [f64],
-}
-
-impl OdeSystem for HeldControl<'_> {
-    fn dim(&self) -> usize {
-        self.field.n()
-    }
-    fn rhs(&mut self, _t: f64, y: &[f64], dydt: &mut [f64]) {
-        self.field.f(y, self.u, dydt);
-    }
-}
-
-/// The cart-pole behind the [`Simulator`] trait: Dopri5 (rtol 1e-9) between control changes.
-#[derive(Debug)]
-pub struct CartPoleSimulator {
-    plant: Arc<CartPole>,
-    spec: TaskSpec,
-    x: Vec<f64>,
-    u: Vec<f64>,
-    eval_seed: u64,
-}
-
-impl CartPoleSimulator {
-    /// The balancing task on `plant`; its evaluation set is drawn from `eval_seed`.
-    pub fn new(plant: CartPole, eval_seed: u64) -> Self {
-        Self { plant: Arc::new(plant), spec: CartPole::balancing_task(), x: vec![0.0; 4], u: vec![0.0], eval_seed }
-    }
-}
-
-impl CartPoleSimulator {
-    /// The true dynamics (what an evaluator rolls out).
-    pub fn plant(&self) -> Arc<CartPole> {
-        self.plant.clone()
-    }
-
-    /// The seed of the evaluation set of initial states.
-    pub fn eval_seed(&self) -> u64 {
-        self.eval_seed
-    }
-}
-
-impl Simulator for CartPoleSimulator {
-    fn name(&self) -> &str {
-        "cartpole"
-    }
-    fn spec(&self) -> &TaskSpec {
-        &self.spec
-    }
-    fn set_nominal_dt(&mut self, dt: f64) {
-        self.spec.dt = dt;
-    }
-    fn reset(&mut self, x0: &[f64]) {
-        self.x.copy_from_slice(x0);
-        self.u.fill(0.0);
-    }
-    fn set_control(&mut self, u: &[f64]) {
-        self.u.copy_from_slice(u);
-        self.spec.clip(&mut self.u);
-    }
-    fn advance(&mut self, h: f64) -> Result<()> {
-        if !(h > 0.0) {
-            return Ok(());
-        }
-        let mut sys = HeldControl { field: &*self.plant, u: &self.u };
-        integrate(&mut sys, &SolveOptions::dopri5(1e-9, 1e-11), 0.0, h, &mut self.x, &mut NoObserver)?;
-        Ok(())
-    }
-    fn state(&self) -> &[f64] {
-        &self.x
-    }
-    fn control(&self) -> &[f64] {
-        &self.u
-    }
-    fn derivative(&self) -> Vec<f64> {
-        let mut xdot = vec![0.0; 4];
-        self.plant.f(&self.x, &self.u, &mut xdot);
-        xdot
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim::plants::FieldSimulator;
+    use crate::sim::simulator::Simulator;
 
     #[test]
     fn energy_is_conserved_without_force() {
@@ -171,7 +85,7 @@ mod tests {
                 + 0.5 * (4.0 / 3.0) * m * l * l * x[3] * x[3]
                 + m * cp.gravity * l * x[1].cos()
         };
-        let mut sim = CartPoleSimulator::new(cp, 0);
+        let mut sim = FieldSimulator::cartpole(cp, 0);
         sim.reset(&[0.0, 0.3, 0.2, -0.1]);
         let e0 = energy(sim.state());
         let mut lowest = 0.0f64;
@@ -189,7 +103,7 @@ mod tests {
         let cp = CartPole::default();
         let total = cp.cart_mass + cp.pole_mass;
         let omega = (cp.gravity / (cp.half_length * (4.0 / 3.0 - cp.pole_mass / total))).sqrt();
-        let mut sim = CartPoleSimulator::new(cp, 0);
+        let mut sim = FieldSimulator::cartpole(cp, 0);
         sim.reset(&[0.0, std::f64::consts::PI + 1e-4, 0.0, 0.0]);
         let period = 2.0 * std::f64::consts::PI / omega;
         sim.advance(period).unwrap();
@@ -198,7 +112,7 @@ mod tests {
 
     #[test]
     fn commands_are_clipped_to_the_declared_bound() {
-        let mut sim = CartPoleSimulator::new(CartPole::default(), 0);
+        let mut sim = FieldSimulator::cartpole(CartPole::default(), 0);
         sim.set_control(&[100.0]);
         assert_eq!(sim.control(), &[30.0]);
     }

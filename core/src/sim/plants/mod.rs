@@ -2,10 +2,14 @@
 //! in `eval::rollout`).
 
 mod cartpole;
+mod field_simulator;
 mod linearise;
+mod pendulum;
 
-pub use cartpole::{CartPole, CartPoleSimulator};
+pub use cartpole::CartPole;
+pub use field_simulator::FieldSimulator;
 pub use linearise::{infinite_horizon_gain, linearise};
+pub use pendulum::Pendulum;
 
 /// The true dynamics ẋ = f(x, u) of a plant.
 pub trait VectorField: Send + Sync + std::fmt::Debug {

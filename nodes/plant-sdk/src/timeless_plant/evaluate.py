@@ -20,7 +20,6 @@ def rollouts(make_plant, law, x0s, pool=None):
     task = plant.task
     step = plant.eval_step
     steps = int(round(task.horizon / step))
-    x_star = np.asarray(task.x_star)
     if isinstance(plant, OdePlant):
         sims = [plant]  # one batch of every start
         plant.reset(np.array(x0s, dtype=float))
@@ -47,7 +46,7 @@ def rollouts(make_plant, law, x0s, pool=None):
                     sim.advance(step)
                 x1 = np.array([sim.state() for sim in sims])
             cost += 0.5 * (plant.stage_cost(x, u) + plant.stage_cost(x1, u)) * step
-            worst = np.maximum(worst, np.max(np.abs(x1 - x_star), axis=0))
+            worst = np.maximum(worst, np.max(task.distance(x1), axis=0))
             if not np.all(np.isfinite(x1)):
                 return math.inf, None
     total = float(np.mean(cost))

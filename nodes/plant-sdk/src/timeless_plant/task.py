@@ -1,6 +1,7 @@
 """The task a plant declares in plant/spec: dimensions, horizon, cost, where episodes start,
 bounds. The cost is the stack's one definition (docs/plant-contract.md, "The cost"):
-J = ∫₀ᵀ g(x, u) dt, g = (x − x*)ᵀQ(x − x*) + (u − u*)ᵀR(u − u*), no terminal cost."""
+J = ∫₀ᵀ g(x, u) dt, g = eᵀQe + (u − u*)ᵀR(u − u*), e = x − x* except for the coordinates
+declared `periodic` (angles), whose e_i is the chord 2 sin((x_i − x*_i)/2); no terminal cost."""
 
 from dataclasses import dataclass, field
 
@@ -24,6 +25,8 @@ class Task:
     u_star: list = None
     u_max: list = None
     region: list = None
+    # Which state coordinates are angles (their cost has no 2π jump); None: none.
+    periodic: list = None
     # Rollouts per evaluation (the fixed, seeded set every policy is scored from).
     eval_samples: int = 32
     extra: dict = field(default_factory=dict)
@@ -49,6 +52,8 @@ class Task:
             checks.append(("u_max", (len(self.u_max),), (m,)))
         if self.region is not None:
             checks.append(("region", (len(self.region),), (n,)))
+        if self.periodic is not None:
+            checks.append(("periodic", (len(self.periodic),), (n,)))
         for name, got, want in checks:
             if got != want:
                 raise ValueError(f"Task.{name} has shape {got}, expected {want} (n = {n}, m = {m})")
@@ -71,8 +76,18 @@ class Task:
     def stage_cost(self, x, u):
         """g(x, u) for one state or a batch (rows)."""
         dx = np.asarray(x, dtype=float) - np.asarray(self.x_star)
+        if self.periodic is not None and any(self.periodic):
+            dx = np.where(np.asarray(self.periodic, dtype=bool), 2.0 * np.sin(0.5 * dx), dx)
         du = np.asarray(u, dtype=float) - np.asarray(self.u_star)
         return np.einsum("...i,ij,...j->...", dx, self.q, dx) + np.einsum("...i,ij,...j->...", du, self.r, du)
+
+    def distance(self, x):
+        """|x − x*| per component (rows of a batch), an angle's on the circle (≤ π)."""
+        d = np.asarray(x, dtype=float) - np.asarray(self.x_star)
+        if self.periodic is not None and any(self.periodic):
+            wrapped = np.abs((d + np.pi) % (2 * np.pi) - np.pi)
+            d = np.where(np.asarray(self.periodic, dtype=bool), wrapped, d)
+        return np.abs(d)
 
     def evaluation_set(self, seed):
         """The fixed, seeded initial states every policy is evaluated from."""
@@ -106,4 +121,5 @@ class Task:
             "u_max": None if self.u_max is None else floats(self.u_max),
             "region": None if self.region is None else floats(self.region),
             **({} if robot is None else {"robot": robot}),
+            **({} if not self.periodic or not any(self.periodic) else {"periodic": [bool(p) for p in self.periodic]}),
         }
