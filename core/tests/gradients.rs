@@ -354,6 +354,26 @@ fn the_adjoint_of_a_set_point_cost_matches_finite_differences() {
 }
 
 #[test]
+fn a_bounded_mlp_policy_has_exact_vjps_and_adjoint_and_stays_in_its_bounds() {
+    let (task, model, x0) = problem(3, 2, 45);
+    let mut policy = mlp_policy(3, 2, 46).bounded(vec![0.5, 2.0]).unwrap();
+    // Large output weights: the squash is far from linear, some outputs near their bounds.
+    let o = 5 * 3 + 5;
+    for w in &mut policy.params_mut()[o..o + 10] {
+        *w *= 4.0;
+    }
+    check_policy_vjp(&policy, 4);
+    let mut u = DMatrix::zeros(2, x0.ncols());
+    let mut scratch = vec![0.0; policy.scratch_len(x0.ncols())];
+    policy.forward(0.0, (x0.clone() * 10.0).as_view(), u.as_view_mut(), &mut scratch);
+    assert!(u.row(0).iter().all(|v| v.abs() < 0.5) && u.row(1).iter().all(|v| v.abs() < 2.0), "{u}");
+    let mut gradient = AdjointGradient::new(SolveOptions::dopri5(1e-10, 1e-12));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut gradient, 1e-6);
+    assert!(relative_error(&grad, &fd) < 1e-5, "{}", relative_error(&grad, &fd));
+    assert!(mlp_policy(3, 2, 46).bounded(vec![1.0]).is_err(), "one bound per control");
+}
+
+#[test]
 fn the_adjoint_of_a_cost_with_angles_matches_finite_differences() {
     // Two of three coordinates are angles: they enter by their chord 2 sin(Δ/2), with states
     // far from the set point (beyond ±π) where the chord and the difference part ways.

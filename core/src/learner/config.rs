@@ -52,6 +52,7 @@ impl PolicyKind {
             Self::Linear { bias: true } => "affine".into(),
             Self::Mlp { hidden } => format!("mlp:{hidden}"),
             Self::MlpTime { hidden } => format!("mlp-t:{hidden}"),
+            Self::MlpBounded { hidden } => format!("mlp-bounded:{hidden}"),
             Self::TvLinear { knots } => format!("tv-linear:{knots}"),
         }
     }
@@ -63,6 +64,10 @@ impl std::str::FromStr for PolicyKind {
         match s {
             "linear" => Ok(Self::Linear { bias: false }),
             "affine" => Ok(Self::Linear { bias: true }),
+            other if other.starts_with("mlp-bounded:") => match other["mlp-bounded:".len()..].parse::<usize>() {
+                Ok(hidden) if hidden > 0 => Ok(Self::MlpBounded { hidden }),
+                _ => Err(CoreError::UnknownName { field: "policy", value: other.into(), expected: "mlp-bounded:H with H >= 1" }),
+            },
             other => match (
                 other.strip_prefix("mlp:").map(str::parse::<usize>),
                 other.strip_prefix("mlp-t:").map(str::parse::<usize>),
@@ -74,7 +79,7 @@ impl std::str::FromStr for PolicyKind {
                 _ => Err(CoreError::UnknownName {
                     field: "policy",
                     value: other.into(),
-                    expected: "linear, affine, mlp:H or mlp-t:H with H >= 1, or tv-linear:K with K >= 2",
+                    expected: "linear, affine, mlp:H, mlp-t:H or mlp-bounded:H with H >= 1, or tv-linear:K with K >= 2",
                 }),
             },
         }
@@ -139,6 +144,11 @@ pub enum PolicyKind {
     },
     /// u = W2 tanh(W1 x + w_t·t/T + b1) + b2: the MLP with time as an input.
     MlpTime {
+        /// Hidden width.
+        hidden: usize,
+    },
+    /// u = u_max ⊙ tanh(W2 tanh(W1 x + b1) + b2): the MLP squashed into the plant's bounds.
+    MlpBounded {
         /// Hidden width.
         hidden: usize,
     },
@@ -280,7 +290,7 @@ impl LearnerConfig {
         positive("lr_decay_episodes", self.lr_decay_episodes)?;
         positive("rtol", self.tolerances.rtol)?;
         positive("atol", self.tolerances.atol)?;
-        if let PolicyKind::Mlp { hidden } | PolicyKind::MlpTime { hidden } = self.policy {
+        if let PolicyKind::Mlp { hidden } | PolicyKind::MlpTime { hidden } | PolicyKind::MlpBounded { hidden } = self.policy {
             nonzero("hidden", hidden)?;
         }
         if let ModelKind::Mlp { hidden } = self.model {

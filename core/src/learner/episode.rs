@@ -109,6 +109,13 @@ impl Learner {
             PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
             PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
             PolicyKind::MlpTime { hidden } => Box::new(MlpPolicy::with_time(n, m, hidden, task.horizon, config.seed)?),
+            PolicyKind::MlpBounded { hidden } => {
+                let u_max = task.u_max.clone().ok_or_else(|| crate::CoreError::InvalidDimension {
+                    field: "policy",
+                    reason: "mlp-bounded:H needs a plant that declares u_max".into(),
+                })?;
+                Box::new(MlpPolicy::new(n, m, hidden, config.seed)?.bounded(u_max)?)
+            }
             PolicyKind::TvLinear { knots } => Box::new(TvLinearPolicy::zeros(n, m, knots, task.horizon)?),
         };
         // CE needs least squares; it takes the configured ridge penalty (GCV by default).

@@ -1,5 +1,7 @@
 //! A one-hidden-layer tanh network u = W2 tanh(W1 x + b1) + b2, optionally with time as an
-//! input: u = W2 tanh(W1 x + w_t·t/T + b1) + b2 (a finite-horizon optimum is time-varying).
+//! input: u = W2 tanh(W1 x + w_t·t/T + b1) + b2 (a finite-horizon optimum is time-varying), and
+//! optionally bounded: u = u_max ⊙ tanh(W2 tanh(…) + b2), inside the plant's torque limits
+//! everywhere, with a gradient (a clipped command has none).
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
 use rand::SeedableRng;
@@ -19,6 +21,8 @@ pub struct MlpPolicy {
     hidden: usize,
     /// T, when t/T is an input.
     horizon: Option<f64>,
+    /// The bound of a squashed output.
+    u_max: Option<Vec<f64>>,
     params: Vec<f64>,
 }
 
@@ -40,6 +44,23 @@ impl MlpPolicy {
         self.horizon
     }
 
+    /// The same network with its output squashed into ±u_max (m entries > 0).
+    pub fn bounded(mut self, u_max: Vec<f64>) -> Result<Self> {
+        if u_max.len() != self.m || !u_max.iter().all(|u| *u > 0.0 && u.is_finite()) {
+            return Err(crate::CoreError::InvalidDimension {
+                field: "u_max",
+                reason: format!("a bounded policy needs {} finite bounds > 0", self.m),
+            });
+        }
+        self.u_max = Some(u_max);
+        Ok(self)
+    }
+
+    /// The bound of its output, if squashed.
+    pub fn u_max(&self) -> Option<&[f64]> {
+        self.u_max.as_deref()
+    }
+
     fn build(n: usize, m: usize, hidden: usize, horizon: Option<f64>, seed: u64) -> Result<Self> {
         nonzero("n", n)?;
         nonzero("m", m)?;
@@ -52,7 +73,7 @@ impl MlpPolicy {
             let z: f64 = StandardNormal.sample(&mut rng);
             *w = std * z;
         }
-        Ok(Self { n, m, hidden, horizon, params })
+        Ok(Self { n, m, hidden, horizon, u_max: None, params })
     }
 
     fn offsets(&self) -> (usize, usize, usize) {
@@ -102,7 +123,7 @@ impl Policy for MlpPolicy {
     }
 
     fn scratch_len(&self, batch: usize) -> usize {
-        2 * self.hidden * batch
+        2 * self.hidden * batch + if self.u_max.is_some() { 2 * self.m * batch } else { 0 }
     }
 
     fn forward(&self, t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
@@ -116,6 +137,11 @@ impl Policy for MlpPolicy {
         for mut col in u.column_iter_mut() {
             for (c, b) in col.iter_mut().zip(b2) {
                 *c += b;
+            }
+            if let Some(u_max) = &self.u_max {
+                for (c, bound) in col.iter_mut().zip(u_max) {
+                    *c = bound * c.tanh();
+                }
             }
         }
     }
@@ -132,9 +158,31 @@ impl Policy for MlpPolicy {
         let batch = x.ncols();
         let (hd, n, m) = (self.hidden, self.n, self.m);
         let (o1, o2, o3) = self.offsets();
-        let (h_buf, z_buf) = scratch[..2 * hd * batch].split_at_mut(hd * batch);
+        let (layers, out) = scratch.split_at_mut(2 * hd * batch);
+        let (h_buf, z_buf) = layers.split_at_mut(hd * batch);
         let mut h = DMatrixViewMut::from_slice(h_buf, hd, batch);
         self.hidden_layer(t, &x, &mut h);
+        // Squashed: the cotangent of v = W2 H + b2 is Ū ⊙ u_max ⊙ (1 − tanh² v).
+        let squashed;
+        let u_bar = match &self.u_max {
+            None => u_bar,
+            Some(u_max) => {
+                let (v_buf, vb_buf) = out[..2 * m * batch].split_at_mut(m * batch);
+                let mut v = DMatrixViewMut::from_slice(v_buf, m, batch);
+                let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, hd);
+                kernels::gemm(1.0, &w2, &h, 0.0, &mut v);
+                let b2 = &self.params[o3..o3 + m];
+                let mut vb = DMatrixViewMut::from_slice(vb_buf, m, batch);
+                for j in 0..batch {
+                    for i in 0..m {
+                        let s = (v[(i, j)] + b2[i]).tanh();
+                        vb[(i, j)] = u_bar[(i, j)] * u_max[i] * (1.0 - s * s);
+                    }
+                }
+                squashed = vb;
+                squashed.as_view()
+            }
+        };
         let (w1_bar, rest) = p_bar.split_at_mut(o1);
         let (b1_bar, rest) = rest.split_at_mut(o2 - o1);
         let (w2_bar, rest) = rest.split_at_mut(o3 - o2);

@@ -29,6 +29,9 @@ pub enum PolicyKind {
         /// T, when t/T is an input (absent otherwise).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         horizon: Option<f64>,
+        /// The bound of a squashed output, u = u_max ⊙ tanh(W2 tanh(…) + b2) (absent: none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        u_max: Option<Vec<f64>>,
     },
     /// u = K(t)x, K linear between knots: params are the gains at each knot, concatenated.
     TimeVaryingLinear {
@@ -46,7 +49,7 @@ impl PolicyKind {
     pub fn n_params(&self) -> usize {
         match self {
             Self::Linear { n, m, bias } => m * n + if *bias { *m } else { 0 },
-            Self::Mlp { n, m, hidden, horizon } => {
+            Self::Mlp { n, m, hidden, horizon, .. } => {
                 hidden * n + hidden + m * hidden + m + if horizon.is_some() { *hidden } else { 0 }
             }
             Self::TimeVaryingLinear { n, m, knots } => knots.len() * m * n,
@@ -107,6 +110,11 @@ message!(PolicyMsg, |self| {
     if let PolicyKind::Mlp { horizon: Some(horizon), .. } = self.kind {
         if !(horizon > 0.0 && horizon.is_finite()) {
             return Err(DecodeError::Malformed("mlp horizon must be finite and > 0".into()));
+        }
+    }
+    if let PolicyKind::Mlp { m, u_max: Some(u_max), .. } = &self.kind {
+        if u_max.len() != *m || !u_max.iter().all(|u| *u > 0.0 && u.is_finite()) {
+            return Err(DecodeError::Malformed(format!("mlp `u_max` must have m = {m} finite entries > 0")));
         }
     }
     if self.params.len() != self.kind.n_params() {

@@ -27,12 +27,15 @@ pub fn law_from_msg(msg: &PolicyMsg, n: usize, m: usize) -> Result<ControlLaw, P
             p.params_mut().copy_from_slice(&msg.params);
             ControlLaw::Feedback(Box::new(p))
         }
-        PolicyKind::Mlp { n: pn, m: pm, hidden, horizon } => {
+        PolicyKind::Mlp { n: pn, m: pm, hidden, horizon, u_max } => {
             check(*pn, *pm)?;
             let mut p = match horizon {
                 None => MlpPolicy::new(n, m, *hidden, 0)?,
                 Some(horizon) => MlpPolicy::with_time(n, m, *hidden, *horizon, 0)?,
             };
+            if let Some(u_max) = u_max {
+                p = p.bounded(u_max.clone())?;
+            }
             p.params_mut().copy_from_slice(&msg.params);
             ControlLaw::Feedback(Box::new(p))
         }
@@ -57,9 +60,12 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
             let kind = match (config.method, config.policy) {
                 (Method::Ce, _) => PolicyKind::Linear { n, m, bias: false },
                 (_, CorePolicyKind::Linear { bias }) => PolicyKind::Linear { n, m, bias },
-                (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden, horizon: None },
+                (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden, horizon: None, u_max: None },
                 (_, CorePolicyKind::MlpTime { hidden }) => {
-                    PolicyKind::Mlp { n, m, hidden, horizon: Some(learner.task().horizon) }
+                    PolicyKind::Mlp { n, m, hidden, horizon: Some(learner.task().horizon), u_max: None }
+                }
+                (_, CorePolicyKind::MlpBounded { hidden }) => {
+                    PolicyKind::Mlp { n, m, hidden, horizon: None, u_max: learner.task().u_max.clone() }
                 }
                 (_, CorePolicyKind::TvLinear { .. }) => unreachable!("a time-varying gain's law is TimeVarying"),
             };

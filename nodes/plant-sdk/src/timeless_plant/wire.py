@@ -132,7 +132,14 @@ def policy(payload, n, m):
         # With a horizon T, time is an input: w_t follows b2.
         wt = p[h * n + h + m * h + m :] if horizon is not None else np.zeros(h)
         scale = 1.0 / horizon if horizon is not None else 0.0
-        law = lambda t, x: w2 @ np.tanh(w1 @ x + wt * (t * scale) + b1) + b2  # noqa: E731
+        u_max = shape.get("u_max")
+        if u_max is not None:
+            u_max = np.array(_floats(u_max, "u_max", m))
+            if not np.all(u_max > 0):
+                raise Malformed("mlp u_max must be > 0")
+            law = lambda t, x: u_max * np.tanh(w2 @ np.tanh(w1 @ x + wt * (t * scale) + b1) + b2)  # noqa: E731
+        else:
+            law = lambda t, x: w2 @ np.tanh(w1 @ x + wt * (t * scale) + b1) + b2  # noqa: E731
     elif name == "TimeVaryingLinear":
         knots = _floats(shape.get("knots"), "knots")
         if not knots or any(b <= a for a, b in zip(knots, knots[1:])) or len(p) != len(knots) * m * n:
