@@ -66,7 +66,11 @@ impl std::str::FromStr for PolicyKind {
             "affine" => Ok(Self::Linear { bias: true }),
             other if other.starts_with("mlp-bounded:") => match other["mlp-bounded:".len()..].parse::<usize>() {
                 Ok(hidden) if hidden > 0 => Ok(Self::MlpBounded { hidden }),
-                _ => Err(CoreError::UnknownName { field: "policy", value: other.into(), expected: "mlp-bounded:H with H >= 1" }),
+                _ => Err(CoreError::UnknownName {
+                    field: "policy",
+                    value: other.into(),
+                    expected: "mlp-bounded:H with H >= 1",
+                }),
             },
             other => match (
                 other.strip_prefix("mlp:").map(str::parse::<usize>),
@@ -290,7 +294,9 @@ impl LearnerConfig {
         positive("lr_decay_episodes", self.lr_decay_episodes)?;
         positive("rtol", self.tolerances.rtol)?;
         positive("atol", self.tolerances.atol)?;
-        if let PolicyKind::Mlp { hidden } | PolicyKind::MlpTime { hidden } | PolicyKind::MlpBounded { hidden } = self.policy {
+        if let PolicyKind::Mlp { hidden } | PolicyKind::MlpTime { hidden } | PolicyKind::MlpBounded { hidden } =
+            self.policy
+        {
             nonzero("hidden", hidden)?;
         }
         if let ModelKind::Mlp { hidden } = self.model {

@@ -77,8 +77,9 @@ pub struct LearnerArgs {
     #[arg(long, default_value = "adjoint", value_parser = named::<GradientMethod>())]
     pub gradient: GradientMethod,
     /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0), `mlp:H` (tanh network, H hidden
-    /// units), `mlp-t:H` (the same with t/T as an input) or `tv-linear:K` (u = K(t)x, K
-    /// piecewise-linear on K knots over [0, T]).
+    /// units), `mlp-t:H` (the same with t/T as an input), `mlp-bounded:H` (the MLP squashed
+    /// into the plant's bounds, u = u_max ⊙ tanh(…); needs a plant that declares u_max) or
+    /// `tv-linear:K` (u = K(t)x, K piecewise-linear on K knots over [0, T]).
     #[arg(long, default_value = "linear", value_parser = parse_policy)]
     pub policy: PolicyKind,
     /// DT and DT-Euler: plan H = round(T/dt) steps of the `nominal` dt, or of the `observed`

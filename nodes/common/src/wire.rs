@@ -134,6 +134,29 @@ mod tests {
         }
         assert_ne!(law.control(0.0, &x), law.control(0.4, &x), "time is not an input");
     }
+
+    #[test]
+    fn a_bounded_mlp_survives_the_wire_with_its_bounds() {
+        let mut config = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.02).unwrap());
+        config.policy = CorePolicyKind::MlpBounded { hidden: 4 };
+        let sim = timeless_core::sim::plants::FieldSimulator::pendulum_swingup(Default::default(), 0);
+        let task = timeless_core::sim::simulator::Simulator::spec(&sim).clone();
+        let mut learner = Learner::new(config.clone(), task).unwrap();
+        let mut snapshot = learner.snapshot();
+        snapshot.params.iter_mut().enumerate().for_each(|(i, p)| *p = 3.0 * (i as f64).sin());
+        learner.resume(snapshot, Vec::new()).unwrap();
+        let msg = policy_msg(Header::new(0, 0.0), 1, &learner);
+        assert!(matches!(&msg.kind, PolicyKind::Mlp { u_max: Some(u), .. } if u == &vec![2.5]), "{:?}", msg.kind);
+        let decoded = timeless_msgs::decode::<PolicyMsg>(&timeless_msgs::encode(&msg)).unwrap();
+        let law = law_from_msg(&decoded, 2, 1).unwrap();
+        for x in [[3.0, 1.0], [-2.0, 8.0], [0.1, -0.1]] {
+            let u = law.control(0.0, &x);
+            assert_eq!(u, learner.control_law().control(0.0, &x));
+            assert!(u[0].abs() < 2.5, "{u:?}");
+        }
+        let lqr = timeless_core::lqr::LqrTask::random(3, 2, 0).unwrap().task_spec(0.01).unwrap();
+        assert!(Learner::new(config, lqr).is_err(), "an unbounded plant has no u_max to squash into");
+    }
 }
 
 /// The core task of a wire spec (checked: a malformed spec is an error naming the field).
