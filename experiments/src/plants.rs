@@ -173,6 +173,7 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
         let evaluation = judge.evaluate(&learner.control_law());
         row.eval_cost = evaluation.cost;
         row.max_deviation = evaluation.max_deviation;
+        row.success_rate = evaluation.success_rate;
         result.episodes.push(row);
         bar.inc(1);
     }

@@ -111,6 +111,7 @@ fn main() {
             zero_cost: Some(564.67),
             reference_cost: Some(0.1147),
             max_deviation: Some(vec![0.31, 0.097, 0.52, 0.61]),
+            success_rate: None,
             eval_latency: None,
             eval_latency_se: None,
             eval_latency_compensated: None,

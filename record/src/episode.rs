@@ -70,6 +70,9 @@ pub struct EpisodeResult {
     /// max |x_i − x*_i| over the plant's evaluation rollouts, where it computed them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_deviation: Option<Vec<f64>>,
+    /// The fraction of evaluation rollouts that met the plant's success criterion, where it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_rate: Option<f64>,
     /// The cost through perception's pipeline, where the plant scored it.
     #[serde(flatten)]
     pub latency: Option<LatencyScore>,

@@ -87,6 +87,7 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
         zero_cost: Some(1.0),
         reference_cost: Some(1.0),
         max_deviation: None,
+        success_rate: None,
         eval_latency: None,
         eval_latency_se: None,
         eval_latency_compensated: None,

@@ -143,5 +143,6 @@ fn the_pendulum_swing_up_runs_over_the_stack_with_its_angle_periodic_on_the_wire
     let (zero, reference) = (run.references.zero_cost.unwrap(), run.references.reference_cost.unwrap());
     // The LQR gain of the upright linearisation cannot swing it up: its cost is near doing nothing.
     assert!(reference > 0.8 * zero, "reference {reference}, zero {zero}");
+    assert_eq!(run.episodes[2].success_rate, Some(0.0), "swung up by a linear gain?");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }

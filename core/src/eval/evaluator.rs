@@ -15,6 +15,8 @@ pub struct Evaluation {
     pub cost: f64,
     /// max |x_i − x*_i| over the evaluation set and the horizon, where rollouts computed it.
     pub max_deviation: Option<Vec<f64>>,
+    /// The fraction of evaluation rollouts that met the task's success criterion, where it has one.
+    pub success_rate: Option<f64>,
 }
 
 /// What knows the true cost of a control law on a simulator's task (run off the simulation).
@@ -42,7 +44,7 @@ pub trait Evaluate: Send + Sync {
 
 impl Evaluate for LqrTask {
     fn evaluate(&self, law: &ControlLaw) -> Evaluation {
-        Evaluation { cost: evaluate_law(self, law), max_deviation: None }
+        Evaluation { cost: evaluate_law(self, law), max_deviation: None, success_rate: None }
     }
     fn references(&self) -> Result<References> {
         let ric = RiccatiOptimum::solve(self)?;

@@ -98,20 +98,31 @@ impl RolloutEvaluator {
         let mut y = self.x0.as_slice().to_vec();
         y.resize(sys.dim(), 0.0);
         let mut worst = vec![0.0f64; n];
+        let mut succeeded = vec![true; batch];
         let opts = SolveOptions::dopri5(1e-8, 1e-10);
-        let horizon = self.spec.horizon;
+        let (horizon, cost) = (self.spec.horizon, &self.spec.cost);
         for k in 0..EVAL_GRID {
             let (t0, t1) = (horizon * k as f64 / EVAL_GRID as f64, horizon * (k + 1) as f64 / EVAL_GRID as f64);
             integrate(&mut sys, &opts, t0, t1, &mut y, &mut NoObserver)?;
-            for b in 0..batch {
+            let judged = self.spec.success.as_ref().filter(|s| t1 >= (1.0 - s.tail) * horizon - 1e-12);
+            for (b, ok) in succeeded.iter_mut().enumerate() {
                 for (i, w) in worst.iter_mut().enumerate() {
-                    let cost = &self.spec.cost;
-                    *w = w.max(cost.distance(i, y[b * n + i] - cost.x_star[i]));
+                    let d = cost.distance(i, y[b * n + i] - cost.x_star[i]);
+                    *w = w.max(d);
+                    if judged.is_some_and(|s| !(d <= s.tolerance[i])) {
+                        *ok = false;
+                    }
                 }
             }
         }
-        let cost = y[n * batch..].iter().sum::<f64>() / batch as f64;
-        Ok(Evaluation { cost: if cost.is_finite() { cost } else { f64::INFINITY }, max_deviation: Some(worst) })
+        let total = y[n * batch..].iter().sum::<f64>() / batch as f64;
+        let success_rate =
+            self.spec.success.as_ref().map(|_| succeeded.iter().filter(|s| **s).count() as f64 / batch as f64);
+        Ok(Evaluation {
+            cost: if total.is_finite() { total } else { f64::INFINITY },
+            max_deviation: Some(worst),
+            success_rate,
+        })
     }
 }
 
@@ -143,7 +154,7 @@ impl HeldLoop for HeldField<'_> {
 
 impl Evaluate for RolloutEvaluator {
     fn evaluate(&self, law: &ControlLaw) -> Evaluation {
-        self.rollout(law).unwrap_or(Evaluation { cost: f64::INFINITY, max_deviation: None })
+        self.rollout(law).unwrap_or(Evaluation { cost: f64::INFINITY, max_deviation: None, success_rate: None })
     }
 
     fn references(&self) -> Result<References> {

@@ -119,6 +119,18 @@ pub struct TaskSpec {
     /// outside it the plant has failed. Local (affine) models are fitted on samples inside it.
     /// `None`: everywhere.
     pub region: Option<Vec<f64>>,
+    /// When a rollout of the evaluation counts as a success (`None`: the task has no such notion).
+    pub success: Option<SuccessCriterion>,
+}
+
+/// A rollout succeeds when every coordinate stays within its tolerance of the set point (an
+/// angle's distance on the circle) over the last `tail` of the horizon.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SuccessCriterion {
+    /// |x_i − x*_i| ≤ tolerance_i (n; +∞: any).
+    pub tolerance: Vec<f64>,
+    /// The fraction of the horizon, at its end, over which it must hold (0 < tail ≤ 1).
+    pub tail: f64,
 }
 
 impl TaskSpec {
@@ -134,6 +146,7 @@ impl TaskSpec {
             control_names: (0..m).map(|i| format!("u{i}")).collect(),
             u_max: None,
             region: None,
+            success: None,
         };
         spec.validate()?;
         Ok(spec)

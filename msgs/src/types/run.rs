@@ -55,6 +55,10 @@ pub struct Eval {
     pub reference_cost: Option<f64>,
     /// max |x_i − x*_i| over the evaluation rollouts, where the plant computed them.
     pub max_deviation: Option<Vec<f64>>,
+    /// The fraction of evaluation starts whose rollout met the plant's success criterion (the
+    /// pendulum swing-up: within 0.2 rad of upright over the last 20 % of T); absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_rate: Option<f64>,
     /// The cost acting through perception's pipeline (stale states), where the plant can score it.
     #[serde(default)]
     pub eval_latency: Option<f64>,

@@ -187,6 +187,8 @@ pub fn task_from_spec(spec: &timeless_msgs::PlantSpec) -> Result<timeless_core::
         control_names: spec.control_names.clone(),
         u_max: spec.u_max.clone(),
         region: spec.region.clone(),
+        // The plant judges success; the agent's task needs no notion of it.
+        success: None,
     };
     task.validate()?;
     Ok(task)
@@ -249,6 +251,7 @@ pub fn eval_msg(
         zero_cost: refs.zero_cost,
         reference_cost: refs.reference_cost,
         max_deviation: evaluation.max_deviation.clone(),
+        success_rate: evaluation.success_rate,
         eval_latency: latency.map(|l| l.cost),
         eval_latency_se: latency.map(|l| l.std_error),
         eval_latency_compensated: latency.and_then(|l| l.compensated),

@@ -424,6 +424,7 @@ impl LearnerMachine {
         let (references, latency) = wire::eval_scores(&eval);
         row.eval_cost = eval.eval_cost;
         row.max_deviation = eval.max_deviation;
+        row.success_rate = eval.success_rate;
         row.latency = latency;
         row.train_seconds = self.train_seconds;
         row.policy_steps = self.learner.last_tally();

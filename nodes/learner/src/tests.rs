@@ -93,7 +93,7 @@ fn end(episode: u64, attempt: u64, samples: u64) -> LearnerIn {
 }
 
 fn eval(version: u64) -> LearnerIn {
-    let evaluation = timeless_core::eval::Evaluation { cost: 2.0, max_deviation: None };
+    let evaluation = timeless_core::eval::Evaluation { cost: 2.0, max_deviation: None, success_rate: None };
     let refs = timeless_record::References {
         optimum: Some(1.0),
         static_optimum: Some(1.5),

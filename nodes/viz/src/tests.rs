@@ -104,6 +104,7 @@ fn evaluations_policies_and_node_events_are_logged() {
         zero_cost: Some(9.0),
         reference_cost: Some(1.0),
         max_deviation: None,
+        success_rate: None,
         eval_latency: None,
         eval_latency_se: None,
         eval_latency_compensated: None,

@@ -6,7 +6,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::VectorField;
-use crate::sim::task::{InitialDistribution, QuadraticCost, TaskSpec};
+use crate::sim::task::{InitialDistribution, QuadraticCost, SuccessCriterion, TaskSpec};
 
 /// Physical parameters. State x = (θ from upright, θ̇); control u = (torque at the pivot, N·m).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,6 +43,8 @@ impl Pendulum {
         spec.state_names = vec!["angle".into(), "angular_velocity".into()];
         spec.control_names = vec!["torque".into()];
         spec.u_max = Some(vec![self.u_max]);
+        // Swung up: within 0.2 rad of upright over the last 20 % of the horizon.
+        spec.success = Some(SuccessCriterion { tolerance: vec![0.2, f64::INFINITY], tail: 0.2 });
         spec
     }
 
@@ -111,6 +113,27 @@ mod tests {
         let mut sim = FieldSimulator::pendulum_swingup(plant, 0);
         sim.set_control(&[10.0]);
         assert_eq!(sim.control(), &[2.5]);
+    }
+
+    #[test]
+    fn success_means_upright_at_the_end_hanging_never_is_and_the_upright_lqr_gain_holds_it() {
+        use crate::eval::rollout::RolloutEvaluator;
+        use crate::eval::Evaluate;
+        use crate::policy::{ControlLaw, LinearPolicy, Policy};
+        let plant = Pendulum::default();
+        let hanging = RolloutEvaluator::new(std::sync::Arc::new(plant), plant.swingup_task(), 8, 0);
+        let zero = hanging.evaluate(&ControlLaw::zero(2, 1));
+        assert_eq!(zero.success_rate, Some(0.0), "hanging is no success");
+        assert!(zero.max_deviation.unwrap()[0] <= std::f64::consts::PI);
+        // Started near upright, the LQR gain of the upright linearisation keeps it there.
+        let mut near = plant.swingup_task();
+        near.x0 = InitialDistribution::Uniform { low: vec![-0.1, -0.1], high: vec![0.1, 0.1] };
+        let upright = RolloutEvaluator::new(std::sync::Arc::new(plant), near, 8, 0);
+        let mut policy = LinearPolicy::zeros(2, 1, false).unwrap();
+        policy.params_mut().copy_from_slice(upright.reference_gain().unwrap().as_slice());
+        let held = upright.evaluate(&ControlLaw::Feedback(Box::new(policy)));
+        assert_eq!(held.success_rate, Some(1.0), "{held:?}");
+        assert!(held.cost < zero.cost);
     }
 
     #[test]
