@@ -310,3 +310,16 @@ pub fn venv_bin(name: &str) -> PathBuf {
     );
     path
 }
+
+/// `timeless-plant-check -- <plant…>` run from the workspace root (where launch files' relative
+/// commands resolve): whether every check passed, and its report.
+pub fn plant_check(plant: &[&str]) -> (bool, String) {
+    let out = Command::new(bin_dir().join("timeless-plant-check"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .arg("--")
+        .args(plant)
+        .output()
+        .expect("running timeless-plant-check");
+    let report = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    (out.status.success(), report)
+}

@@ -68,8 +68,9 @@ fn a_plant_whose_helper_holds_its_pipes_is_restarted_and_the_helper_dies_with_it
 }
 
 /// A plant that opens its session from the handed `--zenoh-config` alone (no endpoint, mode
-/// or link rule of its own) and answers `plant/spec` with a spec of n = 3 whose Q is 2×2.
-const BAD_SPEC_PLANT: &str = r#"
+/// or link rule of its own) and answers `plant/spec` with its first argument's reply:
+/// `wrong-size`, a spec of n = 3 whose Q is 2×2; `garbage`, bytes that are no PlantSpec at all.
+const SPEC_PLANT: &str = r#"
 import sys, time, cbor2, zenoh
 args = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--") and "=" in a)
 s = zenoh.open(zenoh.Config.from_file(args["zenoh-config"]))
@@ -78,23 +79,26 @@ spec = {"header": {"schema": 3, "seq": 1, "sim_time": 0.0, "wall_time_ns": 0}, "
         "horizon": 1.0, "q": [1.0, 0.0, 0.0, 1.0], "r": [1.0], "x_star": [0.0] * 3, "u_star": [0.0],
         "x0": {"Uniform": {"low": [-1.0] * 3, "high": [1.0] * 3}}, "dt": 0.01, "simulator": "bad",
         "mode": "SimTime", "state_names": ["a", "b", "c"], "control_names": ["u"], "u_max": None, "region": None}
-q = s.declare_queryable(root + "/plant/spec", lambda query: query.reply(query.key_expr, cbor2.dumps(spec)))
+reply = cbor2.dumps(spec) if sys.argv[1] == "wrong-size" else b"\xa1\x61n\x61x"
+q = s.declare_queryable(root + "/plant/spec", lambda query: query.reply(query.key_expr, reply))
 t = s.liveliness().declare_token(root + "/alive/plant")
 time.sleep(60)
 "#;
 
+/// Launches a stack whose plant is [`SPEC_PLANT`] answering `reply`, every node on its default
+/// restart policy (none of them is to blame); returns the run and its namespace.
+fn with_spec_plant(reply: &str, args: &[&str]) -> (Launched, String) {
+    let (dir, ns) = scratch(&format!("spec-{reply}"));
+    let python = venv_bin("python");
+    let command = vec![python.to_str().unwrap(), "-c", SPEC_PLANT, reply];
+    let spec = LaunchSpec::new("badspec", Clock::Sim).with_viz(false).set("plant", "command", command);
+    let file = write_launch(&dir, &spec);
+    (Launched::start(&file, &ns, &dir.join("runs"), args), ns)
+}
+
 #[test]
 fn a_malformed_spec_ends_the_run_within_10_s_naming_the_plant_and_the_field() {
-    let (dir, ns) = scratch("badspec");
-    let python = venv_bin("python");
-    // Every node on its default restart policy: none of them is to blame.
-    let spec = LaunchSpec::new("badspec", Clock::Sim).with_viz(false).set(
-        "plant",
-        "command",
-        vec![python.to_str().unwrap(), "-c", BAD_SPEC_PLANT],
-    );
-    let file = write_launch(&dir, &spec);
-    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &[]);
+    let (mut run, ns) = with_spec_plant("wrong-size", &[]);
     run.wait_for("[launch] run folder", Duration::from_secs(60));
     let started = Instant::now();
     let status = run.finish(Duration::from_secs(10));
@@ -110,28 +114,9 @@ fn a_malformed_spec_ends_the_run_within_10_s_naming_the_plant_and_the_field() {
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
 
-/// A plant that answers `plant/spec` with bytes that are not a PlantSpec at all.
-const GARBAGE_SPEC_PLANT: &str = r#"
-import sys, time, zenoh
-args = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--") and "=" in a)
-s = zenoh.open(zenoh.Config.from_file(args["zenoh-config"]))
-root = "timeless/%s" % args["ns"]
-q = s.declare_queryable(root + "/plant/spec", lambda query: query.reply(query.key_expr, b"\xa1\x61n\x61x"))
-t = s.liveliness().declare_token(root + "/alive/plant")
-time.sleep(60)
-"#;
-
 #[test]
 fn a_spec_that_is_not_cbor_of_a_spec_is_the_plants_fault_too() {
-    let (dir, ns) = scratch("garbagespec");
-    let python = venv_bin("python");
-    let spec = LaunchSpec::new("garbagespec", Clock::Sim).with_viz(false).set(
-        "plant",
-        "command",
-        vec![python.to_str().unwrap(), "-c", GARBAGE_SPEC_PLANT],
-    );
-    let file = write_launch(&dir, &spec);
-    let mut run = Launched::start(&file, &ns, &dir.join("runs"), &["--links", "peer"]);
+    let (mut run, ns) = with_spec_plant("garbage", &["--links", "peer"]);
     let status = run.finish(Duration::from_secs(60));
     let out = run.output();
     assert_eq!(status.code(), Some(3), "{out}");

@@ -38,15 +38,6 @@ fn mujoco_plant() -> std::path::PathBuf {
     venv_bin("timeless-plant-mujoco")
 }
 
-fn check(plant: &[&str]) -> (bool, String) {
-    let out = std::process::Command::new(bin_dir().join("timeless-plant-check"))
-        .arg("--")
-        .args(plant)
-        .output()
-        .expect("running timeless-plant-check");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
 #[test]
 fn every_plant_keeps_the_contract() {
     let plant = bin_dir().join("timeless-plant");
@@ -56,7 +47,7 @@ fn every_plant_keeps_the_contract() {
         vec![plant.to_str().unwrap(), "--simulator", "cartpole"],
         vec![mujoco.to_str().unwrap()],
     ] {
-        let (ok, out) = check(&command);
+        let (ok, out) = plant_check(&command);
         assert!(ok, "{command:?}:\n{out}");
         assert_eq!(out.matches("PASS").count(), 16, "{out}");
     }
@@ -65,7 +56,7 @@ fn every_plant_keeps_the_contract() {
 #[test]
 fn a_plant_that_leaves_a_helper_behind_fails_the_check_naming_it() {
     let script = format!("sleep 300 & exec {} \"$@\"", bin_dir().join("timeless-plant").display());
-    let (ok, out) = check(&["sh", "-c", &script, "sh"]);
+    let (ok, out) = plant_check(&["sh", "-c", &script, "sh"]);
     assert!(!ok, "{out}");
     assert!(out.contains("FAIL  nothing it started survives it") && out.contains("sleep"), "{out}");
     assert!(out.contains("PASS  Shutdown: exit 0 within 2 s"), "{out}");

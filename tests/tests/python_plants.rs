@@ -47,16 +47,9 @@ fn assert_learns(run: &timeless_record::RunResult, simulator: &str, episodes: us
     assert!(ratios[episodes - 1] < ratios[0] || ratios[0] <= 1.2, "{simulator} did not improve: {ratios:?}");
 }
 
-fn check(plant: &[&str]) -> String {
-    let out = Command::new(bin_dir().join("timeless-plant-check"))
-        .current_dir(workspace())
-        .arg("--")
-        .args(plant)
-        .output()
-        .expect("running timeless-plant-check");
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(out.status.success(), "{plant:?} fails the contract:\n{text}{}", String::from_utf8_lossy(&out.stderr));
-    text
+fn check(plant: &[&str]) {
+    let (ok, report) = plant_check(plant);
+    assert!(ok, "{plant:?} fails the contract:\n{report}");
 }
 
 #[test]

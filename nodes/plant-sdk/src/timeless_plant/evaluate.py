@@ -14,14 +14,17 @@ def rollouts(make_plant, law, x0s, pool=None):
     `pool`, a list kept between calls, holds the plants made (a Gymnasium environment takes
     milliseconds to make: one per start per evaluation added up to a stalled machine)."""
     pool = [] if pool is None else pool
-    while len(pool) < 1 + len(x0s):
+    if not pool:
         pool.append(make_plant())
     plant = pool[0]
+    # An OdePlant rolls every start at once as one batch; any other plant one copy per start.
+    batched = isinstance(plant, OdePlant)
+    while not batched and len(pool) < 1 + len(x0s):
+        pool.append(make_plant())
     task = plant.task
     step = plant.eval_step
     steps = int(round(task.horizon / step))
-    if isinstance(plant, OdePlant):
-        sims = [plant]  # one batch of every start
+    if batched:
         plant.reset(np.array(x0s, dtype=float))
     else:
         sims = pool[1 : 1 + len(x0s)]
@@ -32,10 +35,10 @@ def rollouts(make_plant, law, x0s, pool=None):
     with np.errstate(all="ignore"):
         for k in range(steps):
             t = k * step
-            if len(sims) == 1 and len(x0s) > 1:
+            if batched:
                 x = plant.x
-                u = task.clip(np.stack([law(t, row) for row in x]))
-                plant.u = u
+                plant.u = task.clip(np.stack([law(t, row) for row in x]))
+                u = plant.u
                 plant.advance(step)
                 x1 = plant.x
             else:
