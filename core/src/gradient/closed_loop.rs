@@ -88,8 +88,9 @@ impl<'a> ClosedLoopCost<'a> {
         closed
     }
 
-    /// X − x* and U − u* into the scratch (the cost's arguments).
-    fn deviations(&mut self, x: &DMatrixView<f64>) {
+    /// X − x* and U − u* into the scratch (the cost's arguments; an angle's chord), and with
+    /// `slopes` the chords' derivatives (the VJP's; the right-hand side needs none).
+    fn deviations(&mut self, x: &DMatrixView<f64>, slopes: bool) {
         self.dx.copy_from(x);
         self.du.copy_from(&self.u);
         if let Some((xs, us)) = self.set_point {
@@ -103,7 +104,9 @@ impl<'a> ClosedLoopCost<'a> {
         if let Some(cost) = self.angles {
             for (j, mut col) in self.dx.column_iter_mut().enumerate() {
                 for (i, d) in col.iter_mut().enumerate() {
-                    self.slope[(i, j)] = cost.deviation_slope(i, *d);
+                    if slopes {
+                        self.slope[(i, j)] = cost.deviation_slope(i, *d);
+                    }
                     *d = cost.deviation(i, *d);
                 }
             }
@@ -162,7 +165,7 @@ impl<'a> ClosedLoopCost<'a> {
         c_bar_out.fill(0.0);
         let mut x_bar = DMatrixViewMut::from_slice(x_bar_s, n, b);
         // Stage cost: ∂g/∂x = 2Q(x − x*), ∂g/∂u = 2R(u − u*), scaled by each column's cotangent.
-        self.deviations(&x);
+        self.deviations(&x, true);
         kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
         kernels::gemm(2.0, self.r, &self.du, 0.0, &mut self.u_bar);
         if self.angles.is_some() {
@@ -197,7 +200,7 @@ impl OdeSystem for ClosedLoopCost<'_> {
         self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
         self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
-        self.deviations(&x);
+        self.deviations(&x, false);
         kernels::gemm(1.0, self.q, &self.dx, 0.0, &mut self.qx);
         kernels::gemm(1.0, self.r, &self.du, 0.0, &mut self.ru);
         for (j, c) in dc.iter_mut().enumerate() {
