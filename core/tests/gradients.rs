@@ -249,8 +249,11 @@ fn dt_bptt_with_the_exact_zoh_model_converges_to_the_ct_gradient_as_dt_shrinks()
 
 /// An MLP model fitted on a nonlinear field (ẋ = sin of a mix of x and u), so its residual is
 /// far from zero.
-fn fitted_mlp_model(n: usize, m: usize, hidden: usize) -> timeless_core::model::MlpModel {
-    use timeless_core::model::{MlpResidual, Transition};
+/// An mlp model fitted on a smooth nonlinear field; with `periodic`, on φ(x) (angles as sine
+/// and cosine, the affine part the ridge fit on φ(x)).
+fn fitted_mlp_model(n: usize, m: usize, hidden: usize, periodic: &[bool]) -> timeless_core::model::MlpModel {
+    use timeless_core::angles::AngleFeatures;
+    use timeless_core::model::{ridge_on_features, MlpResidual, Transition};
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     let items: Vec<Transition> = (0..200)
         .map(|_| {
@@ -260,15 +263,40 @@ fn fitted_mlp_model(n: usize, m: usize, hidden: usize) -> timeless_core::model::
             Transition { t: 0.0, h: 0.01, x: x.clone(), u, xdot, x_next: x }
         })
         .collect();
-    let affine = AffineModel::new(random_matrix(n, n, &mut rng, 0.5), random_matrix(n, m, &mut rng, 0.5));
-    let mut residual = MlpResidual::new(n, m, hidden, 200, 32, 0.01, 5).unwrap();
+    if periodic.is_empty() {
+        let affine = AffineModel::new(random_matrix(n, n, &mut rng, 0.5), random_matrix(n, m, &mut rng, 0.5));
+        let mut residual = MlpResidual::new(n, m, hidden, 200, 32, 0.01, 5).unwrap();
+        return residual.fit(affine, &items, &mut rng).unwrap();
+    }
+    let affine = ridge_on_features(&items, &AngleFeatures::new(periodic), n, m).unwrap();
+    let mut residual = MlpResidual::on_angles(n, m, periodic, hidden, 200, 32, 0.01, 5).unwrap();
     residual.fit(affine, &items, &mut rng).unwrap()
 }
 
 #[test]
 fn mlp_model_vjps_match_finite_differences() {
+    mlp_model_vjp_check(&[]);
+}
+
+#[test]
+fn an_mlp_model_on_angles_has_exact_vjps_and_is_periodic_in_them() {
+    mlp_model_vjp_check(&[true, false, false, true]);
+    let model = fitted_mlp_model(4, 2, 6, &[true, false, false, true]);
+    assert!(model.linear_part().is_none(), "not linear in x");
+    let (mut y, mut shifted) = (DMatrix::zeros(4, 1), DMatrix::zeros(4, 1));
+    let mut scratch = vec![0.0; model.scratch_len(1)];
+    let u = DMatrix::from_column_slice(2, 1, &[0.3, -0.2]);
+    let x = DMatrix::from_column_slice(4, 1, &[0.5, 0.1, -0.4, 2.0]);
+    let tau = 2.0 * std::f64::consts::PI;
+    let wrapped = DMatrix::from_column_slice(4, 1, &[0.5 - tau, 0.1, -0.4, 2.0 + 2.0 * tau]);
+    model.forward(x.as_view(), u.as_view(), y.as_view_mut(), &mut scratch);
+    model.forward(wrapped.as_view(), u.as_view(), shifted.as_view_mut(), &mut scratch);
+    assert!((&y - &shifted).norm() < 1e-9, "{y} {shifted}");
+}
+
+fn mlp_model_vjp_check(periodic: &[bool]) {
     let (n, m, b) = (4, 2, 3);
-    let model = fitted_mlp_model(n, m, 6);
+    let model = fitted_mlp_model(n, m, 6, periodic);
     let mut rng = ChaCha8Rng::seed_from_u64(32);
     let x = random_matrix(n, b, &mut rng, 1.0);
     let u = random_matrix(m, b, &mut rng, 1.0);
@@ -306,7 +334,7 @@ fn mlp_model_vjps_match_finite_differences() {
 #[test]
 fn the_adjoint_through_an_mlp_model_matches_finite_differences() {
     let (n, m) = (3, 2);
-    let model = fitted_mlp_model(n, m, 5);
+    let model = fitted_mlp_model(n, m, 5, &[]);
     let task = LqrTask::random(n, m, 33).unwrap();
     let policy = linear_policy(n, m, 34);
     let mut rng = ChaCha8Rng::seed_from_u64(35);
@@ -371,6 +399,36 @@ fn a_bounded_mlp_policy_has_exact_vjps_and_adjoint_and_stays_in_its_bounds() {
     let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut gradient, 1e-6);
     assert!(relative_error(&grad, &fd) < 1e-5, "{}", relative_error(&grad, &fd));
     assert!(mlp_policy(3, 2, 46).bounded(vec![1.0]).is_err(), "one bound per control");
+}
+
+#[test]
+fn an_mlp_policy_reading_angles_has_exact_vjps_and_adjoint_and_is_periodic_in_them() {
+    let (task, model, x0) = problem(3, 2, 47);
+    let periodic = [true, false, true];
+    let policy = MlpPolicy::on_angles(3, 2, 5, &periodic, 48).unwrap().bounded(vec![1.0, 2.0]).unwrap();
+    let mut policy = policy;
+    let len = policy.params().len();
+    assert_eq!(len, 5 * 5 + 5 + 2 * 5 + 2, "W1 reads (sin, cos, x, sin, cos)");
+    for (i, w) in policy.params_mut().iter_mut().enumerate() {
+        *w += 0.3 * ((i as f64) * 0.7).sin();
+    }
+    check_policy_vjp(&policy, 4);
+    let mut gradient = AdjointGradient::new(SolveOptions::dopri5(1e-10, 1e-12));
+    let (grad, fd) = cost_and_fd(&task, &model, &policy, &x0, &mut gradient, 1e-6);
+    assert!(relative_error(&grad, &fd) < 1e-5, "{}", relative_error(&grad, &fd));
+    // θ and θ + 2π are one state to it; the plain coordinate is not periodic.
+    let (mut u, mut shifted) = (DMatrix::zeros(2, 1), DMatrix::zeros(2, 1));
+    let mut scratch = vec![0.0; policy.scratch_len(1)];
+    let x = DMatrix::from_column_slice(3, 1, &[0.4, -0.2, 3.0]);
+    let tau = 2.0 * std::f64::consts::PI;
+    policy.forward(0.0, x.as_view(), u.as_view_mut(), &mut scratch);
+    let wrapped = DMatrix::from_column_slice(3, 1, &[0.4 + tau, -0.2, 3.0 - tau]);
+    policy.forward(0.0, wrapped.as_view(), shifted.as_view_mut(), &mut scratch);
+    assert!((&u - &shifted).norm() < 1e-12, "{u} {shifted}");
+    let moved = DMatrix::from_column_slice(3, 1, &[0.4, -0.2 + tau, 3.0]);
+    policy.forward(0.0, moved.as_view(), shifted.as_view_mut(), &mut scratch);
+    assert!((&u - &shifted).norm() > 1e-3);
+    assert!(MlpPolicy::on_angles(3, 2, 5, &[true], 0).is_err(), "one flag per coordinate");
 }
 
 #[test]

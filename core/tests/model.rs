@@ -66,3 +66,55 @@ fn one_step_models_keep_unexcited_states_persistent() {
         assert!((model.wx().columns(0, 3) - phi.columns(0, 3)).amax() < 1e-6);
     }
 }
+
+/// Transitions of the true cart-pole field at random states in a box (velocities ±`speed`).
+fn cartpole_items(count: usize, speed: f64, seed: u64) -> Vec<Transition> {
+    use timeless_core::sim::plants::{CartPole, VectorField};
+    let plant = CartPole::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut uniform = |a: f64| a * (2.0 * rand::Rng::random::<f64>(&mut rng) - 1.0);
+    (0..count)
+        .map(|_| {
+            let x = vec![uniform(1.0), uniform(speed), uniform(3.0), uniform(speed)];
+            let u = vec![uniform(10.0)];
+            let mut xdot = vec![0.0; 4];
+            plant.f(&x, &u, &mut xdot);
+            Transition { t: 0.0, h: 0.02, x: x.clone(), u, xdot, x_next: x }
+        })
+        .collect()
+}
+
+#[test]
+fn an_ensemble_learns_the_cart_pole_and_disagrees_where_it_has_no_data() {
+    use timeless_core::model::EnsembleFit;
+    let periodic = [false, false, true, false];
+    let mut fit = EnsembleFit::new(3, 4, 1, &periodic, 32, 2000, 128, 0.01, 7).unwrap();
+    let train = cartpole_items(1500, 1.0, 1);
+    let ensemble = fit.fit(&train, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+    assert_eq!(ensemble.members().len(), 3);
+    // Held-out states like the data: the mean prediction is close and the members agree.
+    let near = cartpole_items(300, 1.0, 3);
+    let mean = ensemble.mean_predictions(&near);
+    let (mut err, mut norm) = (0.0, 0.0);
+    for (tr, p) in near.iter().zip(&mean) {
+        err += tr.xdot.iter().zip(p).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        norm += tr.xdot.iter().map(|a| a * a).sum::<f64>();
+    }
+    assert!((err / norm).sqrt() < 0.05, "relative error {}", (err / norm).sqrt());
+    let spread_near = ensemble.spread(&near).unwrap();
+    // Velocities five times anything seen: the members part ways.
+    let far = cartpole_items(300, 5.0, 4);
+    let spread_far = ensemble.spread(&far).unwrap();
+    assert!(spread_far > 3.0 * spread_near, "near {spread_near}, far {spread_far}");
+    // Bootstrap and initialisation differ per member: their predictions are not identical.
+    let one = timeless_core::model::predictions_of(&ensemble.members()[0], &near[..1]);
+    let two = timeless_core::model::predictions_of(&ensemble.members()[1], &near[..1]);
+    assert_ne!(one, two);
+    // The fit resumes from its states exactly.
+    let mut resumed = EnsembleFit::new(3, 4, 1, &periodic, 32, 2000, 128, 0.01, 7).unwrap();
+    resumed.set_states(fit.states()).unwrap();
+    let a = fit.fit(&train[..200], &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+    let b = resumed.fit(&train[..200], &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+    assert_eq!(a.mean_predictions(&near[..3]), b.mean_predictions(&near[..3]));
+    assert!(resumed.set_states(fit.states()[..2].to_vec()).is_err(), "one state per member");
+}

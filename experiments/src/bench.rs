@@ -7,7 +7,7 @@ use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use timeless_core::gradient::{AdjointGradient, BackpropGradient, ClosedLoopCost, CostGradient, DiscreteBptt};
-use timeless_core::learner::PolicyStep;
+use timeless_core::learner::{PolicyStep, StartStates};
 use timeless_core::lqr::ZohStep;
 use timeless_core::model::AffineModel;
 use timeless_core::ode::SolveOptions;
@@ -101,7 +101,8 @@ fn time_episode(
         let mut policy = s.policy.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let start = Instant::now();
-        step.improve(model, &mut policy, &s.task.task_spec(0.01)?, 8, steps, 0.01, &mut rng)?;
+        let spec = s.task.task_spec(0.01)?;
+        step.improve(model, &mut policy, &spec, StartStates::task(&spec), 8, steps, 0.01, &mut rng)?;
         times.push(start.elapsed().as_secs_f64());
     }
     Ok(median(times))

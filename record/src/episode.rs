@@ -95,6 +95,10 @@ pub struct EpisodeResult {
     /// steps, the start's and the end's Σ‖r‖², and whether it converged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model_fit: Option<FlowFitReport>,
+    /// How much the model ensemble's members disagreed on this episode's new data before they
+    /// were fitted on it: √(Σ Var_k f_k / Σ (ẋ − mean ẋ)²) (ensembles of two or more members).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_spread: Option<f64>,
     /// Observations this update learned from (a fleet's: every robot's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub samples: Option<u64>,

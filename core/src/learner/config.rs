@@ -173,14 +173,31 @@ pub enum ModelKind {
         /// Hidden width.
         hidden: usize,
     },
+    /// `members` such models, each on its own bootstrap resample and initialisation; the policy
+    /// step minimises the mean cost over them (CT and DT-Euler).
+    Ensemble {
+        /// K.
+        members: usize,
+        /// Hidden width of each.
+        hidden: usize,
+    },
 }
 
 impl ModelKind {
-    /// The flag spelling: `affine` or `mlp:H`.
+    /// The flag spelling: `affine`, `mlp:H` or `ensemble:K×mlp:H`.
     pub fn name(&self) -> String {
         match self {
             Self::Affine => "affine".into(),
             Self::Mlp { hidden } => format!("mlp:{hidden}"),
+            Self::Ensemble { members, hidden } => format!("ensemble:{members}×mlp:{hidden}"),
+        }
+    }
+
+    /// The hidden width of a neural model (`None` for the affine one).
+    pub fn hidden(&self) -> Option<usize> {
+        match self {
+            Self::Affine => None,
+            Self::Mlp { hidden } | Self::Ensemble { hidden, .. } => Some(*hidden),
         }
     }
 }
@@ -188,12 +205,20 @@ impl ModelKind {
 impl std::str::FromStr for ModelKind {
     type Err = CoreError;
     fn from_str(s: &str) -> Result<Self> {
-        match (s, s.strip_prefix("mlp:").map(str::parse::<usize>)) {
-            ("affine", _) => Ok(Self::Affine),
-            (_, Some(Ok(hidden))) if hidden > 0 => Ok(Self::Mlp { hidden }),
-            _ => {
-                Err(CoreError::UnknownName { field: "model", value: s.into(), expected: "affine or mlp:H with H >= 1" })
-            }
+        // `ensemble:K×mlp:H`, with `x` for the × a keyboard lacks.
+        let ensemble = s.strip_prefix("ensemble:").and_then(|rest| {
+            let (k, mlp) = rest.split_once('×').or_else(|| rest.split_once('x'))?;
+            Some((k.parse::<usize>().ok()?, mlp.strip_prefix("mlp:")?.parse::<usize>().ok()?))
+        });
+        match (s, s.strip_prefix("mlp:").map(str::parse::<usize>), ensemble) {
+            ("affine", _, _) => Ok(Self::Affine),
+            (_, Some(Ok(hidden)), _) if hidden > 0 => Ok(Self::Mlp { hidden }),
+            (_, _, Some((members, hidden))) if members > 0 && hidden > 0 => Ok(Self::Ensemble { members, hidden }),
+            _ => Err(CoreError::UnknownName {
+                field: "model",
+                value: s.into(),
+                expected: "affine, mlp:H or ensemble:K×mlp:H (or ensemble:KxMLP:H) with K, H >= 1",
+            }),
         }
     }
 }
@@ -241,6 +266,10 @@ pub struct LearnerConfig {
     /// Models of ẋ: exact labels, or finite differences of timestamped states.
     #[serde(default)]
     pub derivatives: Derivatives,
+    /// The fraction of each policy-step batch started at visited states instead of the task's
+    /// x0 ([`super::StartStates`]; 0: the task's x0 only).
+    #[serde(default)]
+    pub visited_starts: f64,
 }
 
 impl LearnerConfig {
@@ -264,7 +293,40 @@ impl LearnerConfig {
             seed: 0,
             dt_horizon: DtHorizon::Nominal,
             derivatives: Derivatives::Exact,
+            visited_starts: 0.0,
         }
+    }
+
+    /// The defaults for `method` on `task`: [`LearnerConfig::swingup`]'s where the task is a
+    /// swing-up (it declares bounds and angles), else [`LearnerConfig::new`]'s.
+    pub fn for_task(method: Method, intervals: IntervalDistribution, task: &crate::sim::task::TaskSpec) -> Self {
+        let swingup = task.u_max.is_some() && task.cost.periodic.iter().any(|p| *p);
+        if !swingup {
+            return Self::new(method, intervals);
+        }
+        let mut config = Self::swingup(intervals, ModelKind::Ensemble { members: 5, hidden: 32 });
+        config.method = method;
+        if !method.fits_derivative() {
+            // One-step DT and CE fit affine models.
+            config.model = ModelKind::Affine;
+        }
+        config
+    }
+
+    /// The continuous-time learner of a swing-up: a bounded network policy (32 units), a neural
+    /// model of ẋ on finite differences of the states (no ẋ labels), half of each batch started
+    /// at visited states, 150 policy steps at rate 0.01 per episode with solver rtol 1e-4 (the
+    /// swing's rollouts need no more; it halves the solver's steps against 1e-6).
+    pub fn swingup(intervals: IntervalDistribution, model: ModelKind) -> Self {
+        let mut config = Self::new(Method::Ct, intervals);
+        config.policy = PolicyKind::MlpBounded { hidden: 32 };
+        config.model = model;
+        config.derivatives = Derivatives::Fd;
+        config.visited_starts = 0.5;
+        config.policy_steps = 150;
+        config.policy_lr = 0.01;
+        config.tolerances.rtol = 1e-4;
+        config
     }
 
     /// The learner of a fleet of `robots`: each update learns from `robots` episodes, so it
@@ -288,6 +350,13 @@ impl LearnerConfig {
                 reason: "must be finite and >= 0",
             });
         }
+        if !(0.0..=1.0).contains(&self.visited_starts) {
+            return Err(CoreError::InvalidParameter {
+                field: "visited_starts",
+                value: self.visited_starts,
+                reason: "must be a fraction in [0, 1]",
+            });
+        }
         nonzero("policy_steps", self.policy_steps)?;
         nonzero("batch", self.batch)?;
         positive("policy_lr", self.policy_lr)?;
@@ -299,20 +368,23 @@ impl LearnerConfig {
         {
             nonzero("hidden", hidden)?;
         }
-        if let ModelKind::Mlp { hidden } = self.model {
+        if let Some(hidden) = self.model.hidden() {
             nonzero("model hidden", hidden)?;
+            if let ModelKind::Ensemble { members, .. } = self.model {
+                nonzero("ensemble members", members)?;
+            }
             if self.derivatives == Derivatives::StatesOnly {
                 return Err(CoreError::UnknownName {
                     field: "derivatives",
                     value: "none".into(),
-                    expected: "exact or fd with --model mlp:H (trajectory matching fits the affine model only)",
+                    expected: "exact or fd with a neural model (trajectory matching fits the affine model only)",
                 });
             }
-            if self.method != Method::Ct {
+            if !matches!(self.method, Method::Ct | Method::DtEuler) {
                 return Err(CoreError::UnknownName {
                     field: "model",
                     value: self.model.name(),
-                    expected: "affine (mlp:H fits ẋ, so it needs --method ct)",
+                    expected: "affine (a neural model fits ẋ, so it needs --method ct or dt-euler)",
                 });
             }
         }

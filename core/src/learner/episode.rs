@@ -12,9 +12,10 @@ use crate::eval::Evaluate;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
 use crate::model::{
-    Dynamics, FitMethod, LinearRegression, MlpModel, MlpResidual, MlpResidualState, Prior, RegressionState,
-    ReplayBuffer, Transition,
+    Dynamics, Ensemble, EnsembleFit, FitMethod, LinearRegression, MlpModel, MlpResidual, MlpResidualState, Prior,
+    RegressionState, ReplayBuffer, Transition,
 };
+use crate::model::predictions_of;
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
 use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy, TvLinearPolicy};
@@ -69,6 +70,9 @@ pub struct LearnerSnapshot {
     /// The mlp model's residual network.
     #[serde(default)]
     pub residual: Option<MlpResidualState>,
+    /// The residual networks of an ensemble's members (or of an mlp model on angles).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ensemble: Vec<MlpResidualState>,
     /// The learner's own random stream.
     pub rng: RngState,
 }
@@ -81,8 +85,10 @@ pub struct Learner {
     buffer: ReplayBuffer,
     regression: LinearRegression,
     residual: Option<MlpResidual>,
-    /// The mlp model fitted last (prediction error uses it).
-    fitted: Option<MlpModel>,
+    /// The ensemble's members (also an mlp model on a plant with angles: one member on φ(x)).
+    ensemble: Option<EnsembleFit>,
+    /// The neural model fitted last (prediction error uses it).
+    fitted: Option<Fitted>,
     policy: Box<dyn Policy>,
     step: Option<PolicyStep>,
     ce: Option<CertaintyEquivalentGain>,
@@ -105,16 +111,20 @@ impl Learner {
                 reason: "ce's gain u = K(t)x needs the set point at the origin".into(),
             });
         }
+        // Networks read the plant's angles as (sin θ, cos θ).
+        let periodic = &task.cost.periodic;
         let policy: Box<dyn Policy> = match config.policy {
             PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
-            PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::new(n, m, hidden, config.seed)?),
-            PolicyKind::MlpTime { hidden } => Box::new(MlpPolicy::with_time(n, m, hidden, task.horizon, config.seed)?),
+            PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::with_inputs(n, m, hidden, None, periodic, config.seed)?),
+            PolicyKind::MlpTime { hidden } => {
+                Box::new(MlpPolicy::with_inputs(n, m, hidden, Some(task.horizon), periodic, config.seed)?)
+            }
             PolicyKind::MlpBounded { hidden } => {
                 let u_max = task.u_max.clone().ok_or_else(|| crate::CoreError::InvalidDimension {
                     field: "policy",
                     reason: "mlp-bounded:H needs a plant that declares u_max".into(),
                 })?;
-                Box::new(MlpPolicy::new(n, m, hidden, config.seed)?.bounded(u_max)?)
+                Box::new(MlpPolicy::with_inputs(n, m, hidden, None, periodic, config.seed)?.bounded(u_max)?)
             }
             PolicyKind::TvLinear { knots } => Box::new(TvLinearPolicy::zeros(n, m, knots, task.horizon)?),
         };
@@ -125,10 +135,21 @@ impl Learner {
         };
         let prior = if config.method == Method::Dt { Prior::Identity } else { Prior::Zero };
         let regression = LinearRegression::new(n, m, config.model_bias, fit, prior)?;
-        let residual = match config.model {
-            ModelKind::Affine => None,
+        // A plant with angles gets neural models on (sin θ, cos θ): an mlp model is then an
+        // ensemble of one (its affine part on φ(x) too).
+        let periodic = &task.cost.periodic;
+        let angles = periodic.iter().any(|p| *p);
+        let (residual, ensemble) = match config.model {
+            ModelKind::Affine => (None, None),
+            ModelKind::Mlp { hidden } if !angles => {
+                (Some(MlpResidual::new(n, m, hidden, config.fit_steps, 256, 0.01, config.seed)?), None)
+            }
             ModelKind::Mlp { hidden } => {
-                Some(MlpResidual::new(n, m, hidden, config.fit_steps, 256, 0.01, config.seed)?)
+                (None, Some(EnsembleFit::new(1, n, m, periodic, hidden, config.fit_steps, 256, 0.01, config.seed)?))
+            }
+            ModelKind::Ensemble { members, hidden } => {
+                let fit = EnsembleFit::new(members, n, m, periodic, hidden, config.fit_steps, 256, 0.01, config.seed)?;
+                (None, Some(fit))
             }
         };
         let mut pi = PiController::new(config.tolerances.rtol, config.tolerances.atol);
@@ -154,6 +175,7 @@ impl Learner {
             task,
             regression,
             residual,
+            ensemble,
             fitted: None,
             policy,
             step,
@@ -188,6 +210,7 @@ impl Learner {
             skipped: self.step.as_ref().map_or(0, |s| s.skipped),
             regression: self.regression.state(),
             residual: self.residual.as_ref().map(MlpResidual::state),
+            ensemble: self.ensemble.as_ref().map_or_else(Vec::new, EnsembleFit::states),
             rng: RngState::of(&self.rng),
         }
     }
@@ -209,6 +232,9 @@ impl Learner {
         self.regression.set_state(snapshot.regression)?;
         if let (Some(residual), Some(state)) = (&mut self.residual, snapshot.residual) {
             residual.set_state(state)?;
+        }
+        if let Some(ensemble) = &mut self.ensemble {
+            ensemble.set_states(snapshot.ensemble)?;
         }
         self.fitted = None;
         self.rng = snapshot.rng.rng();
@@ -261,28 +287,33 @@ impl Learner {
     /// them): ‖ŷ − y‖ / ‖y‖ over all of them, where y is ẋ (CT, CE), or for DT the one-step
     /// change x_{k+1} − x_k (its prior already predicts x_{k+1} ≈ x_k). `None` without data.
     pub fn prediction_error(&self, transitions: &[Transition]) -> Option<f64> {
-        let affine = self.regression.model();
-        let model: &dyn Dynamics = match &self.fitted {
-            Some(mlp) => mlp,
-            None => &affine,
+        let predicted = match &self.fitted {
+            Some(Fitted::Ensemble(ensemble)) => ensemble.mean_predictions(transitions),
+            Some(Fitted::Mlp(mlp)) => predictions_of(&**mlp, transitions),
+            None => predictions_of(&self.regression.model(), transitions),
         };
-        let mut scratch = vec![0.0; model.scratch_len(1)];
-        let mut predicted = nalgebra::DVector::zeros(self.task.n());
         let (mut err, mut norm) = (0.0, 0.0);
-        for tr in transitions {
-            let x = nalgebra::DVector::from_column_slice(&tr.x);
-            let xm = nalgebra::DMatrixView::from_slice(&tr.x, tr.x.len(), 1);
-            let um = nalgebra::DMatrixView::from_slice(&tr.u, tr.u.len(), 1);
-            let pm = nalgebra::DMatrixViewMut::from_slice(predicted.as_mut_slice(), tr.x.len(), 1);
-            model.forward(xm, um, pm, &mut scratch);
-            let (target, base) = match self.config.method {
-                Method::Dt => (nalgebra::DVector::from_column_slice(&tr.x_next), x.clone()),
-                _ => (nalgebra::DVector::from_column_slice(&tr.xdot), x.scale(0.0)),
+        for (tr, predicted) in transitions.iter().zip(&predicted) {
+            let (target, base): (&[f64], Option<&[f64]>) = match self.config.method {
+                Method::Dt => (&tr.x_next, Some(&tr.x)),
+                _ => (&tr.xdot, None),
             };
-            err += (&predicted - &target).norm_squared();
-            norm += (&target - &base).norm_squared();
+            for i in 0..target.len() {
+                err += (predicted[i] - target[i]).powi(2);
+                norm += (target[i] - base.map_or(0.0, |b| b[i])).powi(2);
+            }
         }
         (norm > 0.0).then(|| (err / norm).sqrt())
+    }
+
+    /// How much the ensemble's members disagree on `transitions` (new data, before it is fitted
+    /// on them), relative to how much ẋ varies there ([`Ensemble::spread`]); `None` without an
+    /// ensemble of two or more members or before its first fit.
+    pub fn model_spread(&self, transitions: &[Transition]) -> Option<f64> {
+        match &self.fitted {
+            Some(Fitted::Ensemble(ensemble)) if ensemble.members().len() > 1 => ensemble.spread(transitions),
+            _ => None,
+        }
     }
 
     /// Adds externally collected transitions (e.g. from a real plant) to the buffer.
@@ -318,11 +349,16 @@ impl Learner {
             model = self.regression.model();
         }
         if let Some(residual) = &mut self.residual {
-            self.fitted = Some(residual.fit(model.clone(), items, &mut self.rng)?);
+            self.fitted = Some(Fitted::Mlp(Box::new(residual.fit(model.clone(), items, &mut self.rng)?)));
         }
-        let dynamics: &dyn Dynamics = match &self.fitted {
-            Some(mlp) => mlp,
-            None => &model,
+        if let Some(ensemble) = &mut self.ensemble {
+            self.fitted = Some(Fitted::Ensemble(ensemble.fit(items, &mut self.rng)?));
+        }
+        // An ensemble's members take equal shares of the steps in turn ([`crate::model::Ensemble`]).
+        let members: Vec<&dyn Dynamics> = match &self.fitted {
+            Some(Fitted::Ensemble(ensemble)) => ensemble.members().iter().map(|m| m as &dyn Dynamics).collect(),
+            Some(Fitted::Mlp(mlp)) => vec![&**mlp],
+            None => vec![&model],
         };
         match (&mut self.step, self.config.method) {
             (_, Method::Ce) => {
@@ -340,23 +376,39 @@ impl Learner {
                 if let Some(dt) = step_dt {
                     step.plan_with_step(dt)?;
                 }
-                let euler = match (method, step_dt) {
-                    (Method::DtEuler, Some(dt)) => Some(crate::model::EulerStep::new(dynamics, dt)),
-                    _ => None,
+                let starts = super::StartStates {
+                    task: &self.task.x0,
+                    visited: self.buffer.items(),
+                    fraction: self.config.visited_starts,
                 };
-                let dynamics: &dyn Dynamics = match &euler {
-                    Some(e) => e,
-                    None => dynamics,
-                };
-                step.improve(
-                    dynamics,
-                    &mut *self.policy,
-                    &self.task,
-                    self.config.batch,
-                    self.config.policy_steps,
-                    lr,
-                    &mut self.rng,
-                )?;
+                let mut tally = StepTally::default();
+                let (total, k) = (self.config.policy_steps, members.len());
+                for (i, member) in members.into_iter().enumerate() {
+                    let steps = total / k + usize::from(i < total % k);
+                    if steps == 0 {
+                        continue;
+                    }
+                    let euler = match (method, step_dt) {
+                        (Method::DtEuler, Some(dt)) => Some(crate::model::EulerStep::new(member, dt)),
+                        _ => None,
+                    };
+                    let dynamics: &dyn Dynamics = match &euler {
+                        Some(e) => e,
+                        None => member,
+                    };
+                    step.improve(
+                        dynamics,
+                        &mut *self.policy,
+                        &self.task,
+                        starts,
+                        self.config.batch,
+                        steps,
+                        lr,
+                        &mut self.rng,
+                    )?;
+                    tally.add(&step.last);
+                }
+                step.last = tally;
             }
             (None, _) => unreachable!("CT and DT always have a policy step"),
         }
@@ -430,6 +482,7 @@ impl Learner {
             samples += collected.len();
             transitions.extend(transitions_with(&collected, self.config.method, self.config.derivatives));
         }
+        let model_spread = self.model_spread(&transitions);
         self.observe(transitions)?;
         let train_seconds = self.train()?;
         let eval_cost = self.evaluate(judge);
@@ -441,11 +494,19 @@ impl Learner {
             policy_steps: self.last_tally(),
             ridge_lambda: self.regression.chosen_lambda(),
             model_fit: self.flow_fit,
+            model_spread,
             ..EpisodeResult::new(self.episodes as u64)
         };
         self.episodes += 1;
         Ok(outcome)
     }
+}
+
+/// A neural model as fitted: one network, or an ensemble.
+#[derive(Debug)]
+enum Fitted {
+    Mlp(Box<MlpModel>),
+    Ensemble(Ensemble),
 }
 
 /// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.

@@ -10,5 +10,5 @@ mod transitions;
 
 pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
-pub use policy_step::{PolicyStep, StepTally, RISE_FACTOR};
+pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
 pub use transitions::{transitions, transitions_with};

@@ -5,12 +5,50 @@ use rand::Rng;
 
 use crate::error::{CoreError, Result};
 use crate::gradient::{ClosedLoopCost, CostGradient};
-use crate::model::{DampedDynamics, DiscountedStep, Dynamics};
+use crate::model::{DampedDynamics, DiscountedStep, Dynamics, Transition};
 use crate::optim::Adam;
 use crate::policy::Policy;
-use crate::sim::task::TaskSpec;
+use crate::sim::task::{InitialDistribution, TaskSpec};
 
 pub use timeless_record::StepTally;
+
+/// Where a policy step's model rollouts start: the task's x0 distribution, and a fraction of
+/// each batch at states the plant has visited (drawn from the buffer).
+///
+/// A swing-up needs the second: from the task's starts alone (hanging) the policy is judged only
+/// on whole swings, and it learns to balance only once its rollouts start near the top, which
+/// the buffer holds as soon as a swing got there; the starts grow with what the data cover, so
+/// the model is asked about nothing far from its data.
+#[derive(Debug, Clone, Copy)]
+pub struct StartStates<'a> {
+    /// The task's x0 distribution.
+    pub task: &'a InitialDistribution,
+    /// Visited states to draw from.
+    pub visited: &'a [Transition],
+    /// The fraction of each batch drawn from `visited` (0: none; the draws of x0 are then those
+    /// of the task alone).
+    pub fraction: f64,
+}
+
+impl<'a> StartStates<'a> {
+    /// The task's x0 distribution alone.
+    pub fn task(task: &'a TaskSpec) -> Self {
+        Self { task: &task.x0, visited: &[], fraction: 0.0 }
+    }
+
+    /// Fills the columns of `x0`: the last round(fraction·B) at visited states.
+    pub fn fill<R: Rng>(&self, x0: &mut DMatrix<f64>, rng: &mut R) {
+        self.task.fill_columns(x0, rng);
+        if self.fraction > 0.0 && !self.visited.is_empty() {
+            let b = x0.ncols();
+            let k = ((self.fraction * b as f64).round() as usize).min(b);
+            for j in b - k..b {
+                let state = &self.visited[rng.random_range(0..self.visited.len())].x;
+                x0.column_mut(j).copy_from_slice(state);
+            }
+        }
+    }
+}
 
 /// Runs Algorithm 3's loop (or the DT baseline's) with some [`CostGradient`], with one safeguard
 /// for every method: gradient-norm clipping, backtracking when the model rollout diverges, a
@@ -144,14 +182,15 @@ impl PolicyStep {
         clipped
     }
 
-    /// `steps` Adam steps, each on a fresh batch of x0 from the task's distribution; returns the
-    /// mean model cost of the accepted steps. [`PolicyStep::last`] tells what happened.
+    /// `steps` Adam steps, each on a fresh batch of starts; returns the mean model cost of the
+    /// accepted steps. [`PolicyStep::last`] tells what happened.
     #[allow(clippy::too_many_arguments)]
     pub fn improve<R: Rng>(
         &mut self,
         model: &dyn Dynamics,
         policy: &mut dyn Policy,
         task: &TaskSpec,
+        starts: StartStates,
         batch: usize,
         steps: usize,
         lr: f64,
@@ -174,7 +213,7 @@ impl PolicyStep {
         let mut typical = f64::INFINITY;
         for i in 0..steps {
             tally.steps += 1;
-            task.x0.fill_columns(&mut x0, rng);
+            starts.fill(&mut x0, rng);
             let progress = (i - anneal_from) as f64 / half as f64;
             let sigma = sigma0 * (1.0 - progress).max(0.0);
             if sigma > 0.0 {
@@ -265,8 +304,37 @@ fn eigenvalue_bound(m: nalgebra::DMatrix<f64>, of: fn(&nalgebra::Complex<f64>) -
 
 #[cfg(test)]
 mod tests {
-    use super::spectral_abscissa;
+    use super::{spectral_abscissa, StartStates};
+    use crate::model::Transition;
+    use crate::sim::task::InitialDistribution;
     use nalgebra::DMatrix;
+    use rand::SeedableRng;
+
+    #[test]
+    fn visited_starts_take_their_share_of_the_batch_and_none_leaves_the_task_draws_alone() {
+        let task = InitialDistribution::Uniform { low: vec![3.0, -0.1], high: vec![3.2, 0.1] };
+        let visited: Vec<Transition> = (0..5)
+            .map(|k| Transition { t: 0.0, h: 0.02, x: vec![k as f64, -1.0], u: vec![0.0], xdot: vec![0.0; 2], x_next: vec![0.0; 2] })
+            .collect();
+        let draw = |fraction: f64| {
+            let mut x0 = DMatrix::zeros(2, 8);
+            let starts = StartStates { task: &task, visited: &visited, fraction };
+            starts.fill(&mut x0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+            x0
+        };
+        let mut alone = DMatrix::zeros(2, 8);
+        task.fill_columns(&mut alone, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(draw(0.0), alone, "no visited starts: the task's draws, unchanged");
+        let half = draw(0.5);
+        assert_eq!(half.columns(0, 4), alone.columns(0, 4));
+        for j in 4..8 {
+            assert_eq!(half[(1, j)], -1.0, "column {j} is a visited state");
+        }
+        let mut x0 = DMatrix::zeros(2, 8);
+        let empty = StartStates { task: &task, visited: &[], fraction: 1.0 };
+        empty.fill(&mut x0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(x0, alone, "nothing visited yet: the task's starts");
+    }
 
     #[test]
     fn the_spectral_abscissa_is_the_largest_real_part_and_never_hangs() {

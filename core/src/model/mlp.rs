@@ -1,14 +1,17 @@
-//! ẋ = Wx·x + Wu·u + w0 + σ ⊙ g((z − μ)/s), z = (x, u): the affine model plus a one-hidden-layer
-//! tanh residual g, trained by Algorithm 2 (minibatch Adam on the residual of ẋ).
+//! ẋ = Wx·φ(x) + Wu·u + w0 + σ ⊙ g((z − μ)/s), z = (φ(x), u): the affine model plus a
+//! one-hidden-layer tanh residual g, trained by Algorithm 2 (minibatch Adam on the residual of ẋ).
 //!
 //! The affine part is the ridge fit, so the MLP only learns what a linear model cannot (the
 //! cart-pole's sin θ, cos θ and θ̇² terms); inputs and outputs are standardised by the data,
-//! so one learning rate fits every plant's units.
+//! so one learning rate fits every plant's units. φ reads angles as (sin θ, cos θ)
+//! ([`AngleFeatures`]; the identity on a plant without angles), which makes the model periodic in
+//! them and, for a pendulum, its affine part already exact.
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
 use rand::Rng;
 
 use super::{AffineModel, Dynamics, Transition};
+use crate::angles::AngleFeatures;
 use crate::error::{nonzero, positive, CoreError, Result};
 use crate::optim::Adam;
 use crate::policy::{MlpPolicy, Policy};
@@ -25,6 +28,7 @@ pub struct MlpResidualState {
 /// The affine model plus the residual network, as one [`Dynamics`].
 #[derive(Debug, Clone)]
 pub struct MlpModel {
+    features: AngleFeatures,
     affine: AffineModel,
     net: MlpPolicy,
     z_mean: Vec<f64>,
@@ -38,21 +42,30 @@ impl MlpModel {
         &self.affine
     }
 
-    fn dims(&self) -> (usize, usize, usize) {
+    /// (n, m, parameters, dim φ(x)).
+    fn dims(&self) -> (usize, usize, usize, usize) {
         let n = self.affine.wx().nrows();
         let m = self.affine.wu().ncols();
-        (n, m, self.net.params().len())
+        (n, m, self.net.params().len(), self.affine.wx().ncols())
     }
 
-    /// Standardised inputs Ẑ = (Z − μ)/s into `zn` ((n+m)×B).
-    fn standardise(&self, x: &DMatrixView<f64>, u: &DMatrixView<f64>, zn: &mut DMatrixViewMut<f64>) {
-        let n = x.nrows();
-        for b in 0..x.ncols() {
-            for i in 0..n {
-                zn[(i, b)] = (x[(i, b)] - self.z_mean[i]) / self.z_scale[i];
+    /// φ(X) into `buf` (dim φ × B; a copy of X for the identity).
+    fn features_of<'a>(&self, x: &DMatrixView<f64>, buf: &'a mut [f64]) -> DMatrixViewMut<'a, f64> {
+        let (nf, b) = (self.dims().3, x.ncols());
+        let mut phi = DMatrixViewMut::from_slice(&mut buf[..nf * b], nf, b);
+        self.features.embed(x, &mut phi);
+        phi
+    }
+
+    /// Standardised inputs Ẑ = (Z − μ)/s into `zn` ((dim φ + m)×B), Z = (φ(X), U).
+    fn standardise(&self, phi: &DMatrixView<f64>, u: &DMatrixView<f64>, zn: &mut DMatrixViewMut<f64>) {
+        let nf = phi.nrows();
+        for b in 0..phi.ncols() {
+            for i in 0..nf {
+                zn[(i, b)] = (phi[(i, b)] - self.z_mean[i]) / self.z_scale[i];
             }
             for i in 0..u.nrows() {
-                zn[(n + i, b)] = (u[(i, b)] - self.z_mean[n + i]) / self.z_scale[n + i];
+                zn[(nf + i, b)] = (u[(i, b)] - self.z_mean[nf + i]) / self.z_scale[nf + i];
             }
         }
     }
@@ -68,24 +81,27 @@ impl Dynamics for MlpModel {
     }
 
     fn linear_part(&self) -> Option<(&DMatrix<f64>, &DMatrix<f64>)> {
-        self.affine.linear_part()
+        // Linear in x only when φ is the identity.
+        self.features.is_identity().then(|| self.affine.linear_part()).flatten()
     }
 
     fn scratch_len(&self, batch: usize) -> usize {
-        let (n, m, p) = self.dims();
-        2 * (n + m) * batch + n * batch + p + self.net.scratch_len(batch)
+        let (n, m, p, nf) = self.dims();
+        2 * nf * batch + 2 * (nf + m) * batch + n * batch + p + self.net.scratch_len(batch)
     }
 
     fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>, scratch: &mut [f64]) {
-        let (n, m, _) = self.dims();
+        let (n, m, _, nf) = self.dims();
         let b = x.ncols();
-        self.affine.forward(x, u, y.as_view_mut(), &mut []);
-        let (zn, rest) = scratch.split_at_mut((n + m) * b);
+        let (phi_buf, rest) = scratch.split_at_mut(2 * nf * b);
+        let phi = self.features_of(&x, phi_buf);
+        self.affine.forward(phi.as_view(), u, y.as_view_mut(), &mut []);
+        let (zn, rest) = rest.split_at_mut((nf + m) * b);
         let (g, rest) = rest.split_at_mut(n * b);
-        let mut zn = DMatrixViewMut::from_slice(zn, n + m, b);
-        self.standardise(&x, &u, &mut zn);
+        let mut zn = DMatrixViewMut::from_slice(zn, nf + m, b);
+        self.standardise(&phi.as_view(), &u, &mut zn);
         let mut g = DMatrixViewMut::from_slice(g, n, b);
-        let net_scratch = &mut rest[(n + m) * b + self.net.params().len()..];
+        let net_scratch = &mut rest[(nf + m) * b + self.net.params().len()..];
         self.net.forward(0.0, zn.as_view(), g.as_view_mut(), net_scratch);
         for j in 0..b {
             for i in 0..n {
@@ -103,15 +119,20 @@ impl Dynamics for MlpModel {
         mut u_bar: DMatrixViewMut<f64>,
         scratch: &mut [f64],
     ) {
-        let (n, m, p) = self.dims();
+        let (n, m, p, nf) = self.dims();
         let b = x.ncols();
-        self.affine.vjp(x, u, y_bar, x_bar.as_view_mut(), u_bar.as_view_mut(), &mut []);
-        let (zn, rest) = scratch.split_at_mut((n + m) * b);
+        let (phi_buf, rest) = scratch.split_at_mut(nf * b);
+        let (phi_bar, rest) = rest.split_at_mut(nf * b);
+        let phi = self.features_of(&x, phi_buf);
+        phi_bar.fill(0.0);
+        let mut phi_bar = DMatrixViewMut::from_slice(phi_bar, nf, b);
+        self.affine.vjp(phi.as_view(), u, y_bar, phi_bar.as_view_mut(), u_bar.as_view_mut(), &mut []);
+        let (zn, rest) = rest.split_at_mut((nf + m) * b);
         let (g_bar, rest) = rest.split_at_mut(n * b);
-        let (z_bar, rest) = rest.split_at_mut((n + m) * b);
+        let (z_bar, rest) = rest.split_at_mut((nf + m) * b);
         let (p_bar, net_scratch) = rest.split_at_mut(p);
-        let mut zn = DMatrixViewMut::from_slice(zn, n + m, b);
-        self.standardise(&x, &u, &mut zn);
+        let mut zn = DMatrixViewMut::from_slice(zn, nf + m, b);
+        self.standardise(&phi.as_view(), &u, &mut zn);
         let mut g_bar = DMatrixViewMut::from_slice(g_bar, n, b);
         for j in 0..b {
             for i in 0..n {
@@ -119,22 +140,24 @@ impl Dynamics for MlpModel {
             }
         }
         z_bar.fill(0.0);
-        let mut z_bar = DMatrixViewMut::from_slice(z_bar, n + m, b);
+        let mut z_bar = DMatrixViewMut::from_slice(z_bar, nf + m, b);
         self.net.vjp(0.0, zn.as_view(), g_bar.as_view(), z_bar.as_view_mut(), p_bar, net_scratch);
         for j in 0..b {
-            for i in 0..n {
-                x_bar[(i, j)] += z_bar[(i, j)] / self.z_scale[i];
+            for i in 0..nf {
+                phi_bar[(i, j)] += z_bar[(i, j)] / self.z_scale[i];
             }
             for i in 0..m {
-                u_bar[(i, j)] += z_bar[(n + i, j)] / self.z_scale[n + i];
+                u_bar[(i, j)] += z_bar[(nf + i, j)] / self.z_scale[nf + i];
             }
         }
+        self.features.pullback(&x, &phi_bar.as_view(), &mut x_bar);
     }
 }
 
 /// Algorithm 2 for the residual network: warm-started minibatch Adam on every fit.
 #[derive(Debug, Clone)]
 pub struct MlpResidual {
+    features: AngleFeatures,
     net: MlpPolicy,
     adam: Option<Adam>,
     steps: usize,
@@ -145,11 +168,29 @@ pub struct MlpResidual {
 impl MlpResidual {
     /// A network of `hidden` tanh units for states of dimension n and controls of dimension m.
     pub fn new(n: usize, m: usize, hidden: usize, steps: usize, batch: usize, lr: f64, seed: u64) -> Result<Self> {
+        Self::on_angles(n, m, &[], hidden, steps, batch, lr, seed)
+    }
+
+    /// [`MlpResidual::new`] on φ(x), the coordinates `periodic` marks read as (sin θ, cos θ);
+    /// its fit then takes an affine model on φ(x) (as [`super::ridge_on_features`] fits).
+    #[allow(clippy::too_many_arguments)]
+    pub fn on_angles(
+        n: usize,
+        m: usize,
+        periodic: &[bool],
+        hidden: usize,
+        steps: usize,
+        batch: usize,
+        lr: f64,
+        seed: u64,
+    ) -> Result<Self> {
         nonzero("model hidden", hidden)?;
         nonzero("fit_steps", steps)?;
         nonzero("fit_batch", batch)?;
         positive("fit_lr", lr)?;
-        let mut net = MlpPolicy::new(n + m, n, hidden, seed ^ 0x6d6f_6465_6c21)?;
+        let features = AngleFeatures::new(periodic);
+        let inputs = features.dim(n);
+        let mut net = MlpPolicy::new(inputs + m, n, hidden, seed ^ 0x6d6f_6465_6c21)?;
         // A random output layer too: the policy's zero output layer would start at a saddle.
         let len = net.params().len();
         let out_start = len - n - n * hidden;
@@ -157,7 +198,12 @@ impl MlpResidual {
         for w in &mut net.params_mut()[out_start..len - n] {
             *w = (rng.random::<f64>() - 0.5) * 2.0 / (hidden as f64).sqrt();
         }
-        Ok(Self { net, adam: None, steps, batch, lr })
+        Ok(Self { features, net, adam: None, steps, batch, lr })
+    }
+
+    /// The input map φ.
+    pub fn features(&self) -> &AngleFeatures {
+        &self.features
     }
 
     /// The resumable state.
@@ -178,37 +224,52 @@ impl MlpResidual {
         Ok(())
     }
 
-    /// Fits the residual ẋ − affine(x, u) on `items` and returns the combined model.
+    /// Fits the residual ẋ − affine(φ(x), u) on `items` and returns the combined model.
     pub fn fit<R: Rng>(&mut self, affine: AffineModel, items: &[Transition], rng: &mut R) -> Result<MlpModel> {
         if items.is_empty() {
             return Err(CoreError::NotEnoughData { reason: "the replay buffer is empty".into() });
         }
         let (n, m) = (affine.wx().nrows(), affine.wu().ncols());
-        let z_of = |tr: &Transition| tr.x.iter().chain(&tr.u).copied().collect::<Vec<f64>>();
+        let nf = self.features.dim(n);
+        if affine.wx().ncols() != nf {
+            return Err(CoreError::InvalidDimension {
+                field: "mlp model affine part",
+                reason: format!("Wx has {} columns, φ(x) has {nf} entries", affine.wx().ncols()),
+            });
+        }
+        let features = &self.features;
+        let phi_of = |x: &[f64]| {
+            let mut phi = DMatrix::zeros(nf, 1);
+            features.embed(&DMatrixView::from_slice(x, n, 1), &mut phi.as_view_mut());
+            phi
+        };
+        let z_of = |tr: &Transition| phi_of(&tr.x).iter().chain(&tr.u).copied().collect::<Vec<f64>>();
         let residual_of = |tr: &Transition| {
-            let pred = affine.wx() * nalgebra::DVector::from_column_slice(&tr.x)
+            let pred = affine.wx() * phi_of(&tr.x).column(0)
                 + affine.wu() * nalgebra::DVector::from_column_slice(&tr.u)
                 + affine.bias();
             tr.xdot.iter().zip(pred.iter()).map(|(a, b)| a - b).collect::<Vec<f64>>()
         };
-        let (z_mean, z_scale) = moments(items.iter().map(z_of), n + m);
+        let inputs: Vec<Vec<f64>> = items.iter().map(z_of).collect();
+        let (z_mean, z_scale) = moments(inputs.iter().cloned(), nf + m);
         let residuals: Vec<Vec<f64>> = items.iter().map(residual_of).collect();
         let (_, y_scale) = moments(residuals.iter().cloned(), n);
-        let model = MlpModel { affine, net: self.net.clone(), z_mean, z_scale, y_scale };
+        let model =
+            MlpModel { features: self.features.clone(), affine, net: self.net.clone(), z_mean, z_scale, y_scale };
         let mut adam = self.adam.take().unwrap_or_else(|| Adam::new(self.net.params().len(), self.lr));
         let bsz = self.batch.min(items.len()).max(1);
-        let mut zn = DMatrix::zeros(n + m, bsz);
+        let mut zn = DMatrix::zeros(nf + m, bsz);
         let mut target = DMatrix::zeros(n, bsz);
         let mut out = DMatrix::zeros(n, bsz);
         let mut out_bar = DMatrix::zeros(n, bsz);
-        let mut z_bar = DMatrix::zeros(n + m, bsz);
+        let mut z_bar = DMatrix::zeros(nf + m, bsz);
         let mut grad = vec![0.0; self.net.params().len()];
         let mut scratch = vec![0.0; self.net.scratch_len(bsz)];
         for step in 0..self.steps {
             for j in 0..bsz {
                 let k = rng.random_range(0..items.len());
-                let z = z_of(&items[k]);
-                for i in 0..n + m {
+                let z = &inputs[k];
+                for i in 0..nf + m {
                     zn[(i, j)] = (z[i] - model.z_mean[i]) / model.z_scale[i];
                 }
                 for i in 0..n {

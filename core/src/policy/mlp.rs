@@ -1,7 +1,8 @@
 //! A one-hidden-layer tanh network u = W2 tanh(W1 x + b1) + b2, optionally with time as an
 //! input: u = W2 tanh(W1 x + w_t·t/T + b1) + b2 (a finite-horizon optimum is time-varying), and
 //! optionally bounded: u = u_max ⊙ tanh(W2 tanh(…) + b2), inside the plant's torque limits
-//! everywhere, with a gradient (a clipped command has none).
+//! everywhere, with a gradient (a clipped command has none), and optionally reading angles as
+//! (sin θ, cos θ) ([`AngleFeatures`]): W1 then multiplies φ(x).
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
 use rand::SeedableRng;
@@ -9,10 +10,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::{add_row_sums, Policy};
+use crate::angles::AngleFeatures;
 use crate::error::{nonzero, Result};
 use crate::kernels;
 
-/// Parameters: W1 (h×n), b1 (h), W2 (m×h), b2 (m), each column-major, in that order, then
+/// Parameters: W1 (h×dim φ(x)), b1 (h), W2 (m×h), b2 (m), each column-major, in that order, then
 /// w_t (h) when time is an input.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MlpPolicy {
@@ -23,20 +25,53 @@ pub struct MlpPolicy {
     horizon: Option<f64>,
     /// The bound of a squashed output.
     u_max: Option<Vec<f64>>,
+    /// The input map φ (identity unless some coordinates are angles).
+    features: AngleFeatures,
     params: Vec<f64>,
 }
 
 impl MlpPolicy {
     /// W1 ~ N(0, 1/n), everything else zero, so the initial policy is u = 0 like K = 0.
     pub fn new(n: usize, m: usize, hidden: usize, seed: u64) -> Result<Self> {
-        Self::build(n, m, hidden, None, seed)
+        Self::build(n, m, hidden, None, AngleFeatures::default(), seed)
+    }
+
+    /// [`MlpPolicy::new`] reading the coordinates `periodic` marks as (sin θ, cos θ).
+    pub fn on_angles(n: usize, m: usize, hidden: usize, periodic: &[bool], seed: u64) -> Result<Self> {
+        Self::with_inputs(n, m, hidden, None, periodic, seed)
+    }
+
+    /// The general network: t/T an input when `horizon` is given, the coordinates `periodic`
+    /// marks read as angles (empty: none).
+    pub fn with_inputs(
+        n: usize,
+        m: usize,
+        hidden: usize,
+        horizon: Option<f64>,
+        periodic: &[bool],
+        seed: u64,
+    ) -> Result<Self> {
+        if !periodic.is_empty() && periodic.len() != n {
+            return Err(crate::CoreError::InvalidDimension {
+                field: "periodic",
+                reason: format!("{} entries for a state of dimension {n}", periodic.len()),
+            });
+        }
+        if let Some(horizon) = horizon {
+            crate::error::positive("horizon", horizon)?;
+        }
+        Self::build(n, m, hidden, horizon, AngleFeatures::new(periodic), seed)
+    }
+
+    /// Which inputs it reads as angles (empty: none).
+    pub fn periodic(&self) -> &[bool] {
+        self.features.periodic()
     }
 
     /// [`MlpPolicy::new`] with t/T as an input (w_t starts at zero: the initial policy is the
     /// same as without it).
     pub fn with_time(n: usize, m: usize, hidden: usize, horizon: f64, seed: u64) -> Result<Self> {
-        crate::error::positive("horizon", horizon)?;
-        Self::build(n, m, hidden, Some(horizon), seed)
+        Self::with_inputs(n, m, hidden, Some(horizon), &[], seed)
     }
 
     /// T if time is an input.
@@ -61,23 +96,36 @@ impl MlpPolicy {
         self.u_max.as_deref()
     }
 
-    fn build(n: usize, m: usize, hidden: usize, horizon: Option<f64>, seed: u64) -> Result<Self> {
+    fn build(
+        n: usize,
+        m: usize,
+        hidden: usize,
+        horizon: Option<f64>,
+        features: AngleFeatures,
+        seed: u64,
+    ) -> Result<Self> {
         nonzero("n", n)?;
         nonzero("m", m)?;
         nonzero("hidden", hidden)?;
-        let len = hidden * n + hidden + m * hidden + m + if horizon.is_some() { hidden } else { 0 };
+        let inputs = features.dim(n);
+        let len = hidden * inputs + hidden + m * hidden + m + if horizon.is_some() { hidden } else { 0 };
         let mut params = vec![0.0; len];
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let std = 1.0 / (n as f64).sqrt();
-        for w in &mut params[..hidden * n] {
+        let std = 1.0 / (inputs as f64).sqrt();
+        for w in &mut params[..hidden * inputs] {
             let z: f64 = StandardNormal.sample(&mut rng);
             *w = std * z;
         }
-        Ok(Self { n, m, hidden, horizon, u_max: None, params })
+        Ok(Self { n, m, hidden, horizon, u_max: None, features, params })
+    }
+
+    /// dim φ(x): the columns of W1.
+    fn inputs(&self) -> usize {
+        self.features.dim(self.n)
     }
 
     fn offsets(&self) -> (usize, usize, usize) {
-        let w1 = self.hidden * self.n;
+        let w1 = self.hidden * self.inputs();
         let b1 = w1 + self.hidden;
         let w2 = b1 + self.m * self.hidden;
         (w1, b1, w2)
@@ -89,13 +137,21 @@ impl MlpPolicy {
         (&self.params[end..], self.horizon.map_or(0.0, |horizon| t / horizon))
     }
 
-    /// H = tanh(W1 X + w_t·t/T + b1) into `h` (hidden×B).
-    fn hidden_layer(&self, t: f64, x: &DMatrixView<f64>, h: &mut DMatrixViewMut<f64>) {
+    /// H = tanh(W1 φ(X) + w_t·t/T + b1) into `h` (hidden×B); `phi` holds φ(X) unless φ is
+    /// the identity.
+    fn hidden_layer(&self, t: f64, x: &DMatrixView<f64>, h: &mut DMatrixViewMut<f64>, phi: &mut [f64]) {
         let (o1, o2, _) = self.offsets();
-        let w1 = DMatrixView::from_slice(&self.params[..o1], self.hidden, self.n);
+        let w1 = DMatrixView::from_slice(&self.params[..o1], self.hidden, self.inputs());
         let b1 = &self.params[o1..o2];
         let (wt, tau) = self.time_input(t);
-        kernels::gemm(1.0, &w1, x, 0.0, h);
+        if self.features.is_identity() {
+            kernels::gemm(1.0, &w1, x, 0.0, h);
+        } else {
+            let len = self.inputs() * x.ncols();
+            self.features.embed(x, &mut DMatrixViewMut::from_slice(&mut phi[..len], self.inputs(), x.ncols()));
+            let phi = DMatrixView::from_slice(&phi[..len], self.inputs(), x.ncols());
+            kernels::gemm(1.0, &w1, &phi, 0.0, h);
+        }
         for mut col in h.column_iter_mut() {
             for (i, (z, b)) in col.iter_mut().zip(b1).enumerate() {
                 let time = wt.get(i).map_or(0.0, |w| w * tau);
@@ -123,14 +179,17 @@ impl Policy for MlpPolicy {
     }
 
     fn scratch_len(&self, batch: usize) -> usize {
-        2 * self.hidden * batch + if self.u_max.is_some() { 2 * self.m * batch } else { 0 }
+        let phi = if self.features.is_identity() { 0 } else { 2 * self.inputs() * batch };
+        2 * self.hidden * batch + 2 * self.m * batch + phi
     }
 
     fn forward(&self, t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
         let batch = x.ncols();
         let (_, o2, o3) = self.offsets();
-        let mut h = DMatrixViewMut::from_slice(&mut scratch[..self.hidden * batch], self.hidden, batch);
-        self.hidden_layer(t, &x, &mut h);
+        let (h_buf, rest) = scratch.split_at_mut(self.hidden * batch);
+        let mut h = DMatrixViewMut::from_slice(h_buf, self.hidden, batch);
+        let phi = &mut rest[self.hidden * batch + 2 * self.m * batch..];
+        self.hidden_layer(t, &x, &mut h, phi);
         let w2 = DMatrixView::from_slice(&self.params[o2..o3], self.m, self.hidden);
         kernels::gemm(1.0, &w2, &h, 0.0, &mut u);
         let b2 = &self.params[o3..o3 + self.m];
@@ -156,12 +215,15 @@ impl Policy for MlpPolicy {
         scratch: &mut [f64],
     ) {
         let batch = x.ncols();
-        let (hd, n, m) = (self.hidden, self.n, self.m);
+        let (hd, m) = (self.hidden, self.m);
         let (o1, o2, o3) = self.offsets();
-        let (layers, out) = scratch.split_at_mut(2 * hd * batch);
+        let inputs = self.inputs();
+        let (layers, rest) = scratch.split_at_mut(2 * hd * batch);
+        let (out, phi) = rest.split_at_mut(2 * m * batch);
+        let (phi, phi_bar) = phi.split_at_mut(phi.len() / 2);
         let (h_buf, z_buf) = layers.split_at_mut(hd * batch);
         let mut h = DMatrixViewMut::from_slice(h_buf, hd, batch);
-        self.hidden_layer(t, &x, &mut h);
+        self.hidden_layer(t, &x, &mut h, phi);
         // Squashed: the cotangent of v = W2 H + b2 is Ū ⊙ u_max ⊙ (1 − tanh² v).
         let squashed;
         let u_bar = match &self.u_max {
@@ -198,8 +260,13 @@ impl Policy for MlpPolicy {
         for (zb, hv) in z_bar.iter_mut().zip(h.iter()) {
             *zb *= 1.0 - hv * hv;
         }
-        let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, n);
-        kernels::gemm_nt(1.0, &z_bar, &x, 1.0, &mut w1_bar);
+        let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, inputs);
+        if self.features.is_identity() {
+            kernels::gemm_nt(1.0, &z_bar, &x, 1.0, &mut w1_bar);
+        } else {
+            let phi = DMatrixView::from_slice(&phi[..inputs * batch], inputs, batch);
+            kernels::gemm_nt(1.0, &z_bar, &phi, 1.0, &mut w1_bar);
+        }
         add_row_sums(&z_bar, b1_bar);
         if !wt_bar.is_empty() {
             let tau = self.time_input(t).1;
@@ -207,11 +274,21 @@ impl Policy for MlpPolicy {
                 *w += tau * z_bar.row(i).sum();
             }
         }
-        let w1 = DMatrixView::from_slice(&self.params[..o1], hd, n);
-        kernels::gemm_tn(1.0, &w1, &z_bar, 1.0, &mut x_bar);
+        let w1 = DMatrixView::from_slice(&self.params[..o1], hd, inputs);
+        if self.features.is_identity() {
+            kernels::gemm_tn(1.0, &w1, &z_bar, 1.0, &mut x_bar);
+        } else {
+            let mut phi_bar = DMatrixViewMut::from_slice(&mut phi_bar[..inputs * batch], inputs, batch);
+            kernels::gemm_tn(1.0, &w1, &z_bar, 0.0, &mut phi_bar);
+            self.features.pullback(&x, &phi_bar.as_view(), &mut x_bar);
+        }
     }
 
     fn clone_box(&self) -> Box<dyn Policy> {
         Box::new(self.clone())
+    }
+
+    fn as_mlp(&self) -> Option<&MlpPolicy> {
+        Some(self)
     }
 }

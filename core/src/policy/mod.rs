@@ -45,6 +45,10 @@ pub trait Policy: Send + Sync + std::fmt::Debug {
     fn as_affine(&self) -> Option<(nalgebra::DMatrix<f64>, nalgebra::DVector<f64>)> {
         None
     }
+    /// The network, if it is an [`MlpPolicy`] (its wire form names its inputs and bounds).
+    fn as_mlp(&self) -> Option<&MlpPolicy> {
+        None
+    }
     /// Its knots and gains if it is a gain piecewise-linear in time, u = K(t)x.
     fn as_time_varying(&self) -> Option<(Vec<f64>, Vec<nalgebra::DMatrix<f64>>)> {
         None

@@ -17,8 +17,9 @@ pub enum PolicyKind {
         /// Whether k0 follows K.
         bias: bool,
     },
-    /// u = W2 tanh(W1 x + b1) + b2: params W1, b1, W2, b2, each column-major; with a
-    /// `horizon` T, time is an input, u = W2 tanh(W1 x + w_t·t/T + b1) + b2, and w_t follows b2.
+    /// u = W2 tanh(W1 φ(x) + b1) + b2: params W1, b1, W2, b2, each column-major; with a
+    /// `horizon` T, time is an input, u = W2 tanh(W1 φ(x) + w_t·t/T + b1) + b2, and w_t follows
+    /// b2. φ(x) = x, or with `periodic`, each angle θ replaced by (sin θ, cos θ) in place.
     Mlp {
         /// State dimension.
         n: usize,
@@ -32,6 +33,10 @@ pub enum PolicyKind {
         /// The bound of a squashed output, u = u_max ⊙ tanh(W2 tanh(…) + b2) (absent: none).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         u_max: Option<Vec<f64>>,
+        /// Which of the n inputs are angles, read as (sin θ, cos θ): W1 then has n + (their
+        /// count) columns (absent: none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        periodic: Option<Vec<bool>>,
     },
     /// u = K(t)x, K linear between knots: params are the gains at each knot, concatenated.
     TimeVaryingLinear {
@@ -49,8 +54,9 @@ impl PolicyKind {
     pub fn n_params(&self) -> usize {
         match self {
             Self::Linear { n, m, bias } => m * n + if *bias { *m } else { 0 },
-            Self::Mlp { n, m, hidden, horizon, .. } => {
-                hidden * n + hidden + m * hidden + m + if horizon.is_some() { *hidden } else { 0 }
+            Self::Mlp { n, m, hidden, horizon, periodic, .. } => {
+                let angles = periodic.as_ref().map_or(0, |p| p.iter().filter(|a| **a).count());
+                hidden * (n + angles) + hidden + m * hidden + m + if horizon.is_some() { *hidden } else { 0 }
             }
             Self::TimeVaryingLinear { n, m, knots } => knots.len() * m * n,
         }
@@ -115,6 +121,11 @@ message!(PolicyMsg, |self| {
     if let PolicyKind::Mlp { m, u_max: Some(u_max), .. } = &self.kind {
         if u_max.len() != *m || !u_max.iter().all(|u| *u > 0.0 && u.is_finite()) {
             return Err(DecodeError::Malformed(format!("mlp `u_max` must have m = {m} finite entries > 0")));
+        }
+    }
+    if let PolicyKind::Mlp { n, periodic: Some(periodic), .. } = &self.kind {
+        if periodic.len() != *n {
+            return Err(DecodeError::Malformed(format!("mlp `periodic` must have n = {n} entries")));
         }
     }
     if self.params.len() != self.kind.n_params() {

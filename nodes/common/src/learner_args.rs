@@ -40,7 +40,7 @@ fn parse_model(s: &str) -> std::result::Result<ModelKind, String> {
     s.parse().map_err(|e: timeless_core::CoreError| e.to_string())
 }
 
-/// The learner's settings as command-line flags (defaults: `LearnerConfig::new`), shared by
+/// The learner's settings as command-line flags (defaults: `LearnerConfig::for_task`), shared by
 /// `timeless-exp` and the learner node so every setting has one name everywhere.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LearnerArgs {
@@ -51,22 +51,26 @@ pub struct LearnerArgs {
     /// cross-validation (the chosen values are reported), or a fixed value such as 1e-6.
     #[arg(long, default_value = "gcv", value_parser = parse_ridge_lambda)]
     pub ridge_lambda: RidgePenalty,
-    /// Dynamics model: `affine` (ẋ = Âx + B̂u) or `mlp:H` (affine plus a tanh residual of H units,
-    /// trained by minibatch Adam for --fit-steps steps; CT only).
-    #[arg(long, default_value = "affine", value_parser = parse_model)]
-    pub model: ModelKind,
+    /// Dynamics model: `affine` (ẋ = Âx + B̂u), `mlp:H` (affine plus a tanh residual of H units,
+    /// trained by minibatch Adam for --fit-steps steps; CT and DT-Euler) or `ensemble:K×mlp:H`
+    /// (also `ensemble:KxMLP:H`: K of those, each on its own bootstrap resample; the policy step
+    /// gives each an equal share of its steps). Networks read a plant's angles as (sin, cos).
+    /// Default: affine; ensemble:5×mlp:32 on a swing-up task (bounds and angles declared).
+    #[arg(long, value_parser = parse_model)]
+    pub model: Option<ModelKind>,
     /// Adam steps per model fit (with --fit adam, and for the mlp model's residual).
     #[arg(long, default_value_t = 500)]
     pub fit_steps: usize,
-    /// Policy gradient steps per episode (N_steps of Algorithm 3).
-    #[arg(long, default_value_t = 50)]
-    pub policy_steps: usize,
+    /// Policy gradient steps per episode (N_steps of Algorithm 3). Default: 50; 150 on a
+    /// swing-up task.
+    #[arg(long)]
+    pub policy_steps: Option<usize>,
     /// Initial states x0 per policy gradient step.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
-    /// Adam learning rate of the policy.
-    #[arg(long, default_value_t = 0.3)]
-    pub policy_lr: f64,
+    /// Adam learning rate of the policy. Default: 0.3; 0.01 on a swing-up task.
+    #[arg(long)]
+    pub policy_lr: Option<f64>,
     /// Policy learning rate after e episodes: policy_lr / (1 + e / lr_decay_episodes).
     #[arg(long, default_value_t = 30.0)]
     pub lr_decay_episodes: f64,
@@ -79,9 +83,10 @@ pub struct LearnerArgs {
     /// Policy class: `linear` (u = Kx), `affine` (u = Kx + k0), `mlp:H` (tanh network, H hidden
     /// units), `mlp-t:H` (the same with t/T as an input), `mlp-bounded:H` (the MLP squashed
     /// into the plant's bounds, u = u_max ⊙ tanh(…); needs a plant that declares u_max) or
-    /// `tv-linear:K` (u = K(t)x, K piecewise-linear on K knots over [0, T]).
-    #[arg(long, default_value = "linear", value_parser = parse_policy)]
-    pub policy: PolicyKind,
+    /// `tv-linear:K` (u = K(t)x, K piecewise-linear on K knots over [0, T]). Networks read a
+    /// plant's angles as (sin, cos). Default: linear; mlp-bounded:32 on a swing-up task.
+    #[arg(long, value_parser = parse_policy)]
+    pub policy: Option<PolicyKind>,
     /// DT and DT-Euler: plan H = round(T/dt) steps of the `nominal` dt, or of the `observed`
     /// mean interval of the buffer.
     #[arg(long, default_value = "nominal", value_parser = named::<DtHorizon>())]
@@ -90,18 +95,25 @@ pub struct LearnerArgs {
     /// (x_{k+1} − x_k)/h_k of timestamped states with the true interval, paired with the command
     /// held over it, or `none`: timestamped states only, fitted by matching the model's exact
     /// ZOH flow over each observed interval to the next state (the affine model only).
-    #[arg(long, default_value = "exact", value_parser = named::<Derivatives>())]
-    pub derivatives: Derivatives,
-    /// CT solver relative tolerance.
-    #[arg(long, default_value_t = 1e-6)]
-    pub rtol: f64,
+    /// Default: exact; fd on a swing-up task.
+    #[arg(long, value_parser = named::<Derivatives>())]
+    pub derivatives: Option<Derivatives>,
+    /// The fraction of each policy-step batch started at states the plant has visited (drawn
+    /// from the buffer) instead of the task's x0 distribution, in [0, 1]. Default: 0; 0.5 on a
+    /// swing-up task.
+    #[arg(long)]
+    pub visited_starts: Option<f64>,
+    /// CT solver relative tolerance. Default: 1e-6; 1e-4 on a swing-up task.
+    #[arg(long)]
+    pub rtol: Option<f64>,
     /// CT solver absolute tolerance.
     #[arg(long, default_value_t = 1e-8)]
     pub atol: f64,
 }
 
 impl LearnerArgs {
-    /// Applies these settings to a learner configuration, validating each.
+    /// Applies these settings to a learner configuration (the flags given override it), validating
+    /// each.
     pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
         config.fit = match self.fit {
             FitArg::Ridge => match self.ridge_lambda.0 {
@@ -112,16 +124,18 @@ impl LearnerArgs {
         };
         config.gradient = self.gradient;
         config.dt_horizon = self.dt_horizon;
-        config.derivatives = self.derivatives;
-        config.model = self.model;
         config.fit_steps = self.fit_steps;
-        config.policy = self.policy;
-        config.policy_steps = self.policy_steps;
         config.batch = self.batch;
-        config.policy_lr = self.policy_lr;
         config.lr_decay_episodes = self.lr_decay_episodes;
         config.exploration_std = self.exploration_std;
-        config.tolerances = Tolerances { rtol: self.rtol, atol: self.atol };
+        // The task's defaults (LearnerConfig::for_task) stand unless a flag is given.
+        config.derivatives = self.derivatives.unwrap_or(config.derivatives);
+        config.model = self.model.unwrap_or(config.model);
+        config.policy = self.policy.unwrap_or(config.policy);
+        config.policy_steps = self.policy_steps.unwrap_or(config.policy_steps);
+        config.policy_lr = self.policy_lr.unwrap_or(config.policy_lr);
+        config.visited_starts = self.visited_starts.unwrap_or(config.visited_starts);
+        config.tolerances = Tolerances { rtol: self.rtol.unwrap_or(config.tolerances.rtol), atol: self.atol };
         if let FitMethod::Adam { steps, .. } = config.fit {
             timeless_core::error::nonzero("fit_steps", steps)?;
         }

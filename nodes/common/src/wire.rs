@@ -27,12 +27,10 @@ pub fn law_from_msg(msg: &PolicyMsg, n: usize, m: usize) -> Result<ControlLaw, P
             p.params_mut().copy_from_slice(&msg.params);
             ControlLaw::Feedback(Box::new(p))
         }
-        PolicyKind::Mlp { n: pn, m: pm, hidden, horizon, u_max } => {
+        PolicyKind::Mlp { n: pn, m: pm, hidden, horizon, u_max, periodic } => {
             check(*pn, *pm)?;
-            let mut p = match horizon {
-                None => MlpPolicy::new(n, m, *hidden, 0)?,
-                Some(horizon) => MlpPolicy::with_time(n, m, *hidden, *horizon, 0)?,
-            };
+            let periodic = periodic.as_deref().unwrap_or(&[]);
+            let mut p = MlpPolicy::with_inputs(n, m, *hidden, *horizon, periodic, 0)?;
             if let Some(u_max) = u_max {
                 p = p.bounded(u_max.clone())?;
             }
@@ -60,12 +58,16 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
             let kind = match (config.method, config.policy) {
                 (Method::Ce, _) => PolicyKind::Linear { n, m, bias: false },
                 (_, CorePolicyKind::Linear { bias }) => PolicyKind::Linear { n, m, bias },
-                (_, CorePolicyKind::Mlp { hidden }) => PolicyKind::Mlp { n, m, hidden, horizon: None, u_max: None },
-                (_, CorePolicyKind::MlpTime { hidden }) => {
-                    PolicyKind::Mlp { n, m, hidden, horizon: Some(learner.task().horizon), u_max: None }
-                }
-                (_, CorePolicyKind::MlpBounded { hidden }) => {
-                    PolicyKind::Mlp { n, m, hidden, horizon: None, u_max: learner.task().u_max.clone() }
+                (_, CorePolicyKind::Mlp { hidden } | CorePolicyKind::MlpTime { hidden } | CorePolicyKind::MlpBounded { hidden }) => {
+                    let mlp = policy.as_mlp().expect("an mlp policy kind builds an MlpPolicy");
+                    PolicyKind::Mlp {
+                        n,
+                        m,
+                        hidden,
+                        horizon: mlp.horizon(),
+                        u_max: mlp.u_max().map(<[f64]>::to_vec),
+                        periodic: (!mlp.periodic().is_empty()).then(|| mlp.periodic().to_vec()),
+                    }
                 }
                 (_, CorePolicyKind::TvLinear { .. }) => unreachable!("a time-varying gain's law is TimeVarying"),
             };

@@ -64,11 +64,12 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
         compensate = controller.compensate,
         "task from plant/spec and perception/spec"
     );
-    let mut core_config = LearnerConfig::new(config.method, IntervalDistribution::consistent(spec.dt)?);
+    let mut core_config = LearnerConfig::for_task(config.method, IntervalDistribution::consistent(spec.dt)?, &task);
     core_config.seed = config.seed;
     config.learner.apply(&mut core_config)?;
     // After the flags: they set the single-robot budget the fleet multiplies.
     let core_config = core_config.for_fleet(config.robots.unwrap_or(1));
+    let resolved = core_config.clone();
     let mut learner = Learner::new(core_config, task)?;
     let checkpoint = Checkpoint::new(&config.out);
     let mut state = State {
@@ -133,7 +134,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
                 state.references = Some(done.references);
                 checkpoint.save(&mut state, &done.transitions)?;
                 let specs = report::Specs { plant: &spec, perception: &perception, controller: &controller };
-                report::write(&config, &specs, &state)?;
+                report::write(&config, &resolved, &specs, &state)?;
             }
         }
         Ok(())

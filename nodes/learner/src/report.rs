@@ -2,6 +2,7 @@
 //! schema), from the one row type.
 
 use anyhow::Result;
+use timeless_core::learner::LearnerConfig;
 use timeless_msgs::{ControllerSpec, PerceptionSpec, PlantSpec};
 use timeless_record::{files, EpisodeResult, ExperimentResults, References, RunResult, RunSetup};
 
@@ -38,13 +39,13 @@ pub struct Specs<'a> {
     pub controller: &'a ControllerSpec,
 }
 
-/// The run so far, as results.json records it.
-pub fn run_record(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> RunResult {
+/// The run so far, as results.json records it (`learner`: the settings resolved for the task).
+pub fn run_record(config: &LearnerNodeConfig, learner: &LearnerConfig, specs: &Specs, state: &State) -> RunResult {
     let (spec, perception) = (specs.plant, specs.perception);
     let setup = RunSetup {
         method: config.method.name().into(),
         simulator: spec.simulator.clone(),
-        model: config.learner.model.name(),
+        model: learner.model.name(),
         n: spec.n,
         m: spec.m,
         dt: spec.dt,
@@ -55,8 +56,8 @@ pub fn run_record(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> R
     let mut run = RunResult::new(setup, state.references.unwrap_or_default());
     run.latency_dist = perception.latency_dist.clone();
     run.obs_noise = perception.obs_noise;
-    run.derivatives = (config.learner.derivatives != timeless_core::learner::Derivatives::Exact)
-        .then(|| config.learner.derivatives.name().to_string());
+    run.derivatives = (learner.derivatives != timeless_core::learner::Derivatives::Exact)
+        .then(|| learner.derivatives.name().to_string());
     run.compensate = Some(specs.controller.compensate.clone());
     run.robots = config.robots;
     run.episodes = state.rows.clone();
@@ -64,8 +65,8 @@ pub fn run_record(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> R
 }
 
 /// Rewrites eval.csv and results.json (both are small: one row per episode).
-pub fn write(config: &LearnerNodeConfig, specs: &Specs, state: &State) -> Result<()> {
-    let run = run_record(config, specs, state);
+pub fn write(config: &LearnerNodeConfig, learner: &LearnerConfig, specs: &Specs, state: &State) -> Result<()> {
+    let run = run_record(config, learner, specs, state);
     write_atomic(&config.out.join("eval.csv"), &files::eval_csv(&run)?)?;
     let results = ExperimentResults { experiment: "stack".into(), runs: vec![run] };
     write_atomic(&config.out.join("results.json"), &files::results_json(&results)?)

@@ -2,11 +2,13 @@
 //! in `eval::rollout`).
 
 mod cartpole;
+mod field_dynamics;
 mod field_simulator;
 mod linearise;
 mod pendulum;
 
 pub use cartpole::CartPole;
+pub use field_dynamics::FieldDynamics;
 pub use field_simulator::FieldSimulator;
 pub use linearise::{infinite_horizon_gain, linearise};
 pub use pendulum::Pendulum;

@@ -31,9 +31,16 @@ impl Default for Pendulum {
 
 impl Pendulum {
     /// The swing-up task: T = 5 s, dt = 20 ms, x0 = (π, 0) ± 0.1 (hanging), goal upright with
-    /// g = 2(1 − cos θ)·1 + 0.1 θ̇² + 0.01 u² (θ periodic: its chord enters the cost), |u| ≤ u_max.
+    /// g = 2(1 − cos θ)·1 + 0.01 θ̇² + 0.01 u² (θ periodic: its chord enters the cost), |u| ≤ u_max.
+    ///
+    /// The rate's weight is small on purpose: a small swing of amplitude A about the bottom
+    /// gains A²/2 on the angle and costs q_θ̇·ω²·A²/2 on the rate (ω² = 3g/2l = 14.7), so with
+    /// q_θ̇ ≥ 1/ω² ≈ 0.07 pumping energy is uphill until the swing is large, and the only descent
+    /// from u = 0 is a constant push that holds the rod 0.5 rad off the bottom. Measured with
+    /// q_θ̇ = 0.1: every seed of a bounded MLP trained on the true dynamics stopped there (cost
+    /// 18.76 of 20); with 0.01 they pump and swing up.
     pub fn swingup_task(&self) -> TaskSpec {
-        let q = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.1]));
+        let q = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.01]));
         let r = DMatrix::from_element(1, 1, 0.01);
         let mut cost = QuadraticCost::at_origin(q, r);
         cost.periodic = vec![true, false];

@@ -122,24 +122,38 @@ def policy(payload, n, m):
         horizon = shape.get("horizon")
         if horizon is not None and (not isinstance(horizon, (int, float)) or not 0 < horizon < float("inf")):
             raise Malformed("mlp horizon must be finite and > 0")
+        # With `periodic`, each angle θ is read as (sin θ, cos θ) in place: W1 has n + (angles) columns.
+        periodic = shape.get("periodic")
+        if periodic is not None and (
+            not isinstance(periodic, list) or len(periodic) != n or not all(isinstance(a, bool) for a in periodic)
+        ):
+            raise Malformed(f"mlp periodic must have n = {n} booleans")
+        angles = [bool(a) for a in periodic] if periodic is not None else [False] * n
+        nf = n + sum(angles)
         extra = h if horizon is not None and isinstance(h, int) else 0
-        if not isinstance(h, int) or h < 1 or len(p) != h * n + h + m * h + m + extra:
+        if not isinstance(h, int) or h < 1 or len(p) != h * nf + h + m * h + m + extra:
             raise Malformed("mlp parameters do not fit its shape")
-        w1 = p[: h * n].reshape((n, h)).T
-        b1 = p[h * n : h * n + h]
-        w2 = p[h * n + h : h * n + h + m * h].reshape((h, m)).T
-        b2 = p[h * n + h + m * h : h * n + h + m * h + m]
+        w1 = p[: h * nf].reshape((nf, h)).T
+        b1 = p[h * nf : h * nf + h]
+        w2 = p[h * nf + h : h * nf + h + m * h].reshape((h, m)).T
+        b2 = p[h * nf + h + m * h : h * nf + h + m * h + m]
         # With a horizon T, time is an input: w_t follows b2.
-        wt = p[h * n + h + m * h + m :] if horizon is not None else np.zeros(h)
+        wt = p[h * nf + h + m * h + m :] if horizon is not None else np.zeros(h)
         scale = 1.0 / horizon if horizon is not None else 0.0
+
+        def features(x):
+            if not any(angles):
+                return x
+            return np.concatenate([[np.sin(v), np.cos(v)] if a else [v] for v, a in zip(x, angles)])
+
         u_max = shape.get("u_max")
         if u_max is not None:
             u_max = np.array(_floats(u_max, "u_max", m))
             if not np.all(u_max > 0):
                 raise Malformed("mlp u_max must be > 0")
-            law = lambda t, x: u_max * np.tanh(w2 @ np.tanh(w1 @ x + wt * (t * scale) + b1) + b2)  # noqa: E731
+            law = lambda t, x: u_max * np.tanh(w2 @ np.tanh(w1 @ features(x) + wt * (t * scale) + b1) + b2)  # noqa: E731
         else:
-            law = lambda t, x: w2 @ np.tanh(w1 @ x + wt * (t * scale) + b1) + b2  # noqa: E731
+            law = lambda t, x: w2 @ np.tanh(w1 @ features(x) + wt * (t * scale) + b1) + b2  # noqa: E731
     elif name == "TimeVaryingLinear":
         knots = _floats(shape.get("knots"), "knots")
         if not knots or any(b <= a for a, b in zip(knots, knots[1:])) or len(p) != len(knots) * m * n:
