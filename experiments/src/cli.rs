@@ -33,6 +33,8 @@ enum Command {
     Exp3(crate::exp3::Exp3Args),
     /// The learners on the nonlinear cart-pole against the LQR gain of its linearisation.
     Plants(crate::plants::PlantsArgs),
+    /// The learners on the pendulum swing-up (CT, DT-Euler, one-step DT, CE; e ∈ {1, 2}) against the best policy of their class trained on the true dynamics, in process.
+    Swingup(crate::swingup::SwingupArgs),
     /// The fleet's throughput over the real stack: one robot, then a fleet on the same task; when the fleet reaches the single robot's final eval/J*, in wall seconds.
     Fleet(crate::fleet::FleetArgs),
     /// Redraw the figures and print the summary table of an existing results.json.
@@ -150,6 +152,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Exp2(args) => run_experiment(&args, Experiment::Exp2),
         Command::Bench(args) => crate::bench::run(&args),
         Command::Plants(args) => crate::plants::run(&args),
+        Command::Swingup(args) => crate::swingup::run(&args),
         Command::Exp3(args) => crate::exp3::run(&args),
         Command::Fleet(args) => crate::fleet::run(&args),
         Command::Reproduce(args) => crate::reproduce::run(&args),

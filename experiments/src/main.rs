@@ -14,6 +14,7 @@ mod references;
 mod reproduce;
 mod results;
 mod stack;
+mod swingup;
 
 use std::process::ExitCode;
 

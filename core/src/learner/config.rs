@@ -306,7 +306,7 @@ impl LearnerConfig {
         }
         let mut config = Self::swingup(intervals, ModelKind::Ensemble { members: 5, hidden: 32 });
         config.method = method;
-        if !method.fits_derivative() {
+        if !matches!(method, Method::Ct | Method::DtEuler) {
             // One-step DT and CE fit affine models.
             config.model = ModelKind::Affine;
         }

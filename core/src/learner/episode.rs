@@ -96,6 +96,8 @@ pub struct Learner {
     episodes: usize,
     /// What the last trajectory-matching fit did (`--derivatives none`).
     flow_fit: Option<crate::model::FlowFitReport>,
+    /// Dynamics given instead of learned (a reference trained on the true model).
+    known: Option<std::sync::Arc<dyn Dynamics>>,
 }
 
 impl Learner {
@@ -183,7 +185,26 @@ impl Learner {
             rng,
             episodes: 0,
             flow_fit: None,
+            known: None,
         })
+    }
+
+    /// An agent that plans with `dynamics` instead of fitting a model (the same policy step, the
+    /// same starts): how a reference is trained on a plant's true dynamics.
+    pub fn with_known_dynamics(
+        config: LearnerConfig,
+        task: TaskSpec,
+        dynamics: std::sync::Arc<dyn Dynamics>,
+    ) -> Result<Self> {
+        if config.method == Method::Ce {
+            return Err(crate::CoreError::InvalidDimension {
+                field: "method",
+                reason: "known dynamics need a policy step (ct, dt-euler)".into(),
+            });
+        }
+        let mut learner = Self::new(config, task)?;
+        learner.known = Some(dynamics);
+        Ok(learner)
     }
 
     /// The current policy (CT and DT).
@@ -327,6 +348,10 @@ impl Learner {
     /// Fits the model and improves the policy on the buffer; returns the seconds it took.
     pub fn train(&mut self) -> Result<f64> {
         let start = Instant::now();
+        if let Some(known) = self.known.clone() {
+            self.improve_policy(&[&*known])?;
+            return Ok(start.elapsed().as_secs_f64());
+        }
         let target: fn(&Transition) -> &[f64] = match self.config.method {
             Method::Dt => |tr| &tr.x_next,
             _ => |tr| &tr.xdot,
@@ -354,16 +379,26 @@ impl Learner {
         if let Some(ensemble) = &mut self.ensemble {
             self.fitted = Some(Fitted::Ensemble(ensemble.fit(items, &mut self.rng)?));
         }
+        if self.config.method == Method::Ce {
+            self.ce = Some(self.certainty_equivalent_gain(&model)?);
+            return Ok(start.elapsed().as_secs_f64());
+        }
         // An ensemble's members take equal shares of the steps in turn ([`crate::model::Ensemble`]).
-        let members: Vec<&dyn Dynamics> = match &self.fitted {
+        let fitted = self.fitted.take();
+        let members: Vec<&dyn Dynamics> = match &fitted {
             Some(Fitted::Ensemble(ensemble)) => ensemble.members().iter().map(|m| m as &dyn Dynamics).collect(),
             Some(Fitted::Mlp(mlp)) => vec![&**mlp],
             None => vec![&model],
         };
+        let improved = self.improve_policy(&members);
+        self.fitted = fitted;
+        improved?;
+        Ok(start.elapsed().as_secs_f64())
+    }
+
+    /// The policy step on `members` (one model, or an ensemble's members in turn).
+    fn improve_policy(&mut self, members: &[&dyn Dynamics]) -> Result<()> {
         match (&mut self.step, self.config.method) {
-            (_, Method::Ce) => {
-                self.ce = Some(self.certainty_equivalent_gain(&model)?);
-            }
             (Some(step), method) => {
                 let lr = self.config.policy_lr / (1.0 + self.episodes as f64 / self.config.lr_decay_episodes);
                 let step_dt = match (method.plans_in_steps(), self.config.dt_horizon) {
@@ -383,7 +418,7 @@ impl Learner {
                 };
                 let mut tally = StepTally::default();
                 let (total, k) = (self.config.policy_steps, members.len());
-                for (i, member) in members.into_iter().enumerate() {
+                for (i, &member) in members.iter().enumerate() {
                     let steps = total / k + usize::from(i < total % k);
                     if steps == 0 {
                         continue;
@@ -410,9 +445,9 @@ impl Learner {
                 }
                 step.last = tally;
             }
-            (None, _) => unreachable!("CT and DT always have a policy step"),
+            (None, _) => unreachable!("every method but CE has a policy step"),
         }
-        Ok(start.elapsed().as_secs_f64())
+        Ok(())
     }
 
     /// The true expected cost of the current controller, as `judge` scores it (continuous

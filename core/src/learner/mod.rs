@@ -6,9 +6,11 @@
 mod config;
 mod episode;
 mod policy_step;
+mod reference;
 mod transitions;
 
 pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
 pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
+pub use reference::{train_on_true_dynamics, TrainedReference};
 pub use transitions::{transitions, transitions_with};
