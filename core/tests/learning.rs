@@ -157,8 +157,18 @@ fn annealing_a_damping_stabilises_an_unstable_plant_from_zero_gain() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let mut cost = 0.0;
         for episode in 0..10 {
-            cost =
-                step.improve(&model, &mut policy, &task, StartStates::task(&task), 8, 50, 0.3 / (1.0 + episode as f64 / 30.0), &mut rng).unwrap();
+            cost = step
+                .improve(
+                    &model,
+                    &mut policy,
+                    &task,
+                    StartStates::task(&task),
+                    8,
+                    50,
+                    0.3 / (1.0 + episode as f64 / 30.0),
+                    &mut rng,
+                )
+                .unwrap();
         }
         (cost, policy.params().to_vec())
     };
@@ -200,4 +210,28 @@ fn the_ct_learner_swings_the_pendulum_up_from_timestamped_states_where_its_linea
     let mut gain = LinearPolicy::zeros(2, 1, false).unwrap();
     gain.params_mut().copy_from_slice(judge.reference_gain().unwrap().as_slice());
     assert_eq!(judge.evaluate(&ControlLaw::Feedback(Box::new(gain))).success_rate, Some(0.0));
+}
+
+#[test]
+fn a_reference_trained_on_the_true_dynamics_improves_on_doing_nothing_and_the_best_run_is_kept() {
+    use timeless_core::eval::rollout::RolloutEvaluator;
+    use timeless_core::eval::Evaluate;
+    use timeless_core::learner::{train_on_true_dynamics, ModelKind, TrainedReference};
+    use timeless_core::sim::plants::{FieldSimulator, Pendulum};
+    let sim = |seed| FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
+    let judge = RolloutEvaluator::of_simulator(&sim(0));
+    let zero = judge.references().unwrap().zero_cost.unwrap();
+    let intervals = IntervalDistribution::consistent(0.02).unwrap();
+    let config = LearnerConfig::swingup(intervals, ModelKind::Affine);
+    let runs: Vec<TrainedReference> =
+        (0..2).map(|seed| train_on_true_dynamics(sim(seed), &judge, &config, seed, 3).unwrap()).collect();
+    for run in &runs {
+        assert!(run.cost < 0.9 * zero, "{run:?} against doing nothing {zero}");
+        assert!(run.episode < 3);
+    }
+    let best = TrainedReference::best(&runs).unwrap();
+    assert_eq!(best.cost, runs.iter().map(|r| r.cost).fold(f64::INFINITY, f64::min));
+    // Known dynamics need a policy step: CE has none.
+    let ce = LearnerConfig { method: Method::Ce, ..config };
+    assert!(train_on_true_dynamics(sim(0), &judge, &ce, 0, 1).is_err());
 }

@@ -38,6 +38,10 @@ pub struct BenchArgs {
     /// Only the latency-compensation table: one prediction of the state at delivery.
     #[arg(long)]
     compensation: bool,
+    /// Only the swing-up table: one gradient step and one episode's training with a neural ODE
+    /// ensemble (batch 8; K × H = 1 × 32, 5 × 32, 5 × 64).
+    #[arg(long)]
+    swingup: bool,
     /// Only the peer table: the same gradient step in JAX + diffrax (experiments/peers), both
     /// timed in this run, with the largest gap between the two gradients.
     #[arg(long)]
@@ -137,6 +141,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
     if args.peer {
         return crate::peer::compare(&sizes, args.reps, &args.peer_python);
+    }
+    if args.swingup {
+        return crate::bench_swingup::table(args.episode_reps);
     }
     compensation_table(&sizes, 1001)?;
     if args.compensation {

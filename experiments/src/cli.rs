@@ -164,6 +164,9 @@ pub fn run(cli: Cli) -> Result<()> {
             crate::figures::draw_all(&results, &out)?;
             if results.experiment.starts_with("plants") {
                 crate::plants::print_summary(&results);
+            } else if results.experiment == "swingup" {
+                let episodes = results.runs.iter().map(|r| r.episodes.len()).max().unwrap_or(0);
+                crate::swingup::print_summary(&results, episodes);
             } else {
                 crate::results::print_summary(&results);
             }

@@ -99,7 +99,11 @@ fn learning_panel(
     chart
         .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
         .map_err(|e| anyhow!("{e}"))?
-        .label(if lqr { "Riccati optimum J*" } else { "reference: LQR gain of the linearisation" })
+        .label(match (lqr, runs[0].simulator.as_str()) {
+            (true, _) => "Riccati optimum J*",
+            (false, "pendulum-swingup") => "reference: trained on the true dynamics",
+            (false, _) => "reference: LQR gain of the linearisation",
+        })
         .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
     if static_ratio.is_finite() {
         chart
@@ -306,12 +310,82 @@ fn plants_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
     })
 }
 
+/// The fraction of evaluation starts swung up per episode: median over seeds and the band of
+/// all seeds, one line per method.
+fn success_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &[&RunResult]) -> Result<()> {
+    let episodes = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(1);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(32)
+        .y_label_area_size(48)
+        .build_cartesian_2d(0f64..(episodes.max(2) - 1) as f64, -0.02f64..1.02)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("episode")
+        .y_desc("success rate (eval starts upright)")
+        .light_line_style(TRANSPARENT)
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    let mut methods: Vec<&str> = runs.iter().map(|r| r.method.as_str()).collect();
+    methods.sort();
+    methods.dedup();
+    for method in methods {
+        let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.method == method).collect();
+        let color = method_color(method);
+        let per_episode: Vec<Vec<f64>> = (0..episodes)
+            .map(|e| of_method.iter().filter_map(|r| r.episodes.get(e).and_then(|ep| ep.success_rate)).collect())
+            .collect();
+        let lo: Vec<(f64, f64)> =
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(1.0, f64::min))).collect();
+        let hi: Vec<(f64, f64)> =
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(0.0, f64::max))).collect();
+        let band: Vec<(f64, f64)> = lo.iter().cloned().chain(hi.iter().rev().cloned()).collect();
+        chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(|e| anyhow!("{e}"))?;
+        let mid: Vec<(f64, f64)> =
+            per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
+        chart
+            .draw_series(LineSeries::new(mid, color.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(method_label(method))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// The swing-up: per error rate e, the eval cost over the reference (top) and the success rate
+/// (bottom) per episode, every method.
+fn swingup_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
+    let mut errs: Vec<u64> = results.runs.iter().map(|r| (r.err * 1000.0).round() as u64).collect();
+    errs.sort();
+    errs.dedup();
+    save_grid(&out.join("fig_swingup.png"), (520 * errs.len() as u32, 800), 2, errs.len(), |row, c, area| {
+        let runs: Vec<&RunResult> =
+            results.runs.iter().filter(|r| (r.err * 1000.0).round() as u64 == errs[c]).collect();
+        let e = errs[c] as f64 / 1000.0;
+        match row {
+            0 => learning_panel(area, &format!("pendulum swing-up, e = {e}"), &runs, continuous_eval),
+            _ => success_panel(area, &format!("swung up, e = {e}"), &runs),
+        }
+    })
+}
+
 /// Draws the experiment's figures into `out`.
 pub fn draw_all(results: &ExperimentResults, out: &Path) -> Result<()> {
     ensure_font()?;
     match results.experiment.as_str() {
         "exp1" => exp1_figures(results, out),
         e if e.starts_with("plants") => plants_figure(results, out),
+        "swingup" => swingup_figure(results, out),
         _ => exp2_figure(results, out),
     }
 }

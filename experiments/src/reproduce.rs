@@ -75,6 +75,8 @@ pub const RECIPES: &[Recipe] = &[
         "plants --stack --models affine --plant-command .venv/bin/timeless-plant-mujoco",
     )
     .quick("--methods ct --seeds 1 --episodes 2"),
+    Recipe::new("swingup", "swingup")
+        .quick("--seeds 1 --episodes 2 --errs 2 --reference-seeds 1 --reference-episodes 2 --methods ct,ce"),
     Recipe::new("fleet", "fleet").quick("--n 8 --single-episodes 2 --fleet-episodes 1"),
 ];
 

@@ -103,7 +103,10 @@ pub fn run(args: &SwingupArgs) -> Result<()> {
         .collect::<timeless_core::Result<Vec<_>>>()?;
     let reference = TrainedReference::best(&runs).context("no reference run")?;
     std::fs::write(args.out.join("reference.json"), serde_json::to_string_pretty(&runs)?)?;
-    eprintln!("reference cost {:.4} (success {:?}, seed {}, episode {})", reference.cost, reference.success_rate, reference.seed, reference.episode);
+    eprintln!(
+        "reference cost {:.4} (success {:?}, seed {}, episode {})",
+        reference.cost, reference.success_rate, reference.seed, reference.episode
+    );
     let mut cells = Vec::new();
     for &method in &args.methods {
         for &err in &errs {
@@ -189,8 +192,7 @@ pub fn print_summary(results: &ExperimentResults, episodes: usize) {
             .collect();
         let firsts: Vec<String> = runs.iter().map(|r| first_success(r).map_or("–".into(), |e| e.to_string())).collect();
         let within = runs.iter().filter(|r| first_success(r).is_some()).count();
-        let at_end =
-            runs.iter().filter(|r| r.episodes.last().and_then(|e| e.success_rate) == Some(1.0)).count();
+        let at_end = runs.iter().filter(|r| r.episodes.last().and_then(|e| e.success_rate) == Some(1.0)).count();
         let finals: Vec<f64> = runs.iter().map(|r| r.final_ratio()).collect();
         let per_seed: Vec<String> = finals.iter().map(|v| format!("{v:.3}")).collect();
         println!(

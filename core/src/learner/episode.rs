@@ -11,11 +11,11 @@ use crate::error::Result;
 use crate::eval::Evaluate;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
+use crate::model::predictions_of;
 use crate::model::{
     Dynamics, Ensemble, EnsembleFit, FitMethod, LinearRegression, MlpModel, MlpResidual, MlpResidualState, Prior,
     RegressionState, ReplayBuffer, Transition,
 };
-use crate::model::predictions_of;
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
 use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy, TvLinearPolicy};

@@ -314,7 +314,14 @@ mod tests {
     fn visited_starts_take_their_share_of_the_batch_and_none_leaves_the_task_draws_alone() {
         let task = InitialDistribution::Uniform { low: vec![3.0, -0.1], high: vec![3.2, 0.1] };
         let visited: Vec<Transition> = (0..5)
-            .map(|k| Transition { t: 0.0, h: 0.02, x: vec![k as f64, -1.0], u: vec![0.0], xdot: vec![0.0; 2], x_next: vec![0.0; 2] })
+            .map(|k| Transition {
+                t: 0.0,
+                h: 0.02,
+                x: vec![k as f64, -1.0],
+                u: vec![0.0],
+                xdot: vec![0.0; 2],
+                x_next: vec![0.0; 2],
+            })
             .collect();
         let draw = |fraction: f64| {
             let mut x0 = DMatrix::zeros(2, 8);

@@ -33,7 +33,9 @@ pub fn ridge_on_features(items: &[Transition], features: &AngleFeatures, n: usiz
     }
     let w_t = gram
         .cholesky()
-        .ok_or_else(|| CoreError::NotEnoughData { reason: "the features' Gram matrix is not positive definite".into() })?
+        .ok_or_else(|| CoreError::NotEnoughData {
+            reason: "the features' Gram matrix is not positive definite".into(),
+        })?
         .solve(&cross);
     let w = w_t.transpose();
     Ok(AffineModel::with_bias(

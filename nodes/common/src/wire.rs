@@ -58,7 +58,12 @@ pub fn policy_msg(header: Header, version: u64, learner: &Learner) -> PolicyMsg 
             let kind = match (config.method, config.policy) {
                 (Method::Ce, _) => PolicyKind::Linear { n, m, bias: false },
                 (_, CorePolicyKind::Linear { bias }) => PolicyKind::Linear { n, m, bias },
-                (_, CorePolicyKind::Mlp { hidden } | CorePolicyKind::MlpTime { hidden } | CorePolicyKind::MlpBounded { hidden }) => {
+                (
+                    _,
+                    CorePolicyKind::Mlp { hidden }
+                    | CorePolicyKind::MlpTime { hidden }
+                    | CorePolicyKind::MlpBounded { hidden },
+                ) => {
                     let mlp = policy.as_mlp().expect("an mlp policy kind builds an MlpPolicy");
                     PolicyKind::Mlp {
                         n,

@@ -79,8 +79,7 @@ impl Dynamics for FieldDynamics {
                 self.field.f(&z[..n], &z[n..], plus);
                 z[j] -= 2.0 * h;
                 self.field.f(&z[..n], &z[n..], minus);
-                let slope: f64 =
-                    (0..n).map(|i| y_bar[(i, b)] * (plus[i] - minus[i])).sum::<f64>() / (2.0 * h);
+                let slope: f64 = (0..n).map(|i| y_bar[(i, b)] * (plus[i] - minus[i])).sum::<f64>() / (2.0 * h);
                 if j < n {
                     x_bar[(j, b)] += slope;
                 } else {
