@@ -328,6 +328,7 @@ impl LearnerMachine {
         };
         let transitions = merged;
         let model_error = self.learner.prediction_error(&transitions);
+        let row = EpisodeResult { model_spread: self.learner.model_spread(&transitions), ..row };
         let trained = self.learner.observe(transitions.clone()).and_then(|()| self.learner.train());
         match trained {
             Ok(seconds) => self.train_seconds = seconds,
