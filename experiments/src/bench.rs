@@ -130,15 +130,20 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
     Ok((n.trim().parse().map_err(|_| err())?, m.trim().parse().map_err(|_| err())?))
 }
 
-/// Runs the benchmark and prints its tables.
-pub fn run(args: &BenchArgs) -> Result<()> {
+/// The task sizes of valid flags (exit 2 naming the first bad one).
+fn checked_sizes(args: &BenchArgs) -> Result<Vec<(usize, usize)>> {
     if args.reps == 0 || args.episode_reps == 0 || args.steps == 0 {
         return Err(timeless_node::UsageError::new("reps", "reps, episode-reps and steps must be >= 1").into());
     }
     if let Some(bad) = args.dts.iter().find(|d| !(d.is_finite() && **d > 0.0)) {
         return Err(timeless_node::UsageError::new("dts", format!("{bad} is not > 0")).into());
     }
-    let sizes = args.sizes.iter().map(|s| parse_size(s)).collect::<Result<Vec<_>>>()?;
+    args.sizes.iter().map(|s| parse_size(s)).collect()
+}
+
+/// Runs the benchmark and prints its tables.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let sizes = checked_sizes(args)?;
     if args.peer {
         return crate::peer::compare(&sizes, args.reps, &args.peer_python);
     }
