@@ -217,7 +217,7 @@ impl std::str::FromStr for ModelKind {
             _ => Err(CoreError::UnknownName {
                 field: "model",
                 value: s.into(),
-                expected: "affine, mlp:H or ensemble:K×mlp:H (or ensemble:KxMLP:H) with K, H >= 1",
+                expected: "affine, mlp:H or ensemble:K×mlp:H (or ensemble:Kxmlp:H) with K, H >= 1",
             }),
         }
     }

@@ -53,7 +53,7 @@ pub struct LearnerArgs {
     pub ridge_lambda: RidgePenalty,
     /// Dynamics model: `affine` (ẋ = Âx + B̂u), `mlp:H` (affine plus a tanh residual of H units,
     /// trained by minibatch Adam for --fit-steps steps; CT and DT-Euler) or `ensemble:K×mlp:H`
-    /// (also `ensemble:KxMLP:H`: K of those, each on its own bootstrap resample; the policy step
+    /// (also `ensemble:Kxmlp:H`: K of those, each on its own bootstrap resample; the policy step
     /// gives each an equal share of its steps). Networks read a plant's angles as (sin, cos).
     /// Default: affine; ensemble:5×mlp:32 on a swing-up task (bounds and angles declared).
     #[arg(long, value_parser = parse_model)]
