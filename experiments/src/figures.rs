@@ -64,6 +64,34 @@ const Y_MIN: f64 = 0.95;
 const Y_MAX: f64 = 20.0;
 
 /// One panel: eval/J* per episode, median line and min–max band over seeds, per method.
+/// One method's seeds per episode: the band between their least and greatest values (within
+/// `range`) and the median line, labelled.
+fn band_and_median<'a, CT>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, CT>,
+    per_episode: &[Vec<f64>],
+    range: (f64, f64),
+    color: RGBColor,
+    method: &str,
+) -> Result<()>
+where
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    let lo: Vec<(f64, f64)> =
+        per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(range.1, f64::min))).collect();
+    let hi: Vec<(f64, f64)> =
+        per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(range.0, f64::max))).collect();
+    let band: Vec<(f64, f64)> = lo.iter().cloned().chain(hi.iter().rev().cloned()).collect();
+    chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(|e| anyhow!("{e}"))?;
+    let mid: Vec<(f64, f64)> =
+        per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
+    chart
+        .draw_series(LineSeries::new(mid, color.stroke_width(2)))
+        .map_err(|e| anyhow!("{e}"))?
+        .label(method_label(method))
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+    Ok(())
+}
+
 fn learning_panel(
     area: &DrawingArea<BitMapBackend, Shift>,
     title: &str,
@@ -134,19 +162,7 @@ fn learning_panel(
                     .collect()
             })
             .collect();
-        let lo: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(y_max, f64::min))).collect();
-        let hi: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(Y_MIN, f64::max))).collect();
-        let band: Vec<(f64, f64)> = lo.iter().cloned().chain(hi.iter().rev().cloned()).collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(|e| anyhow!("{e}"))?;
-        let mid: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
-        chart
-            .draw_series(LineSeries::new(mid, color.stroke_width(2)))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(method_label(method))
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+        band_and_median(&mut chart, &per_episode, (Y_MIN, y_max), color, method)?;
     }
     chart
         .configure_series_labels()
@@ -337,19 +353,7 @@ fn success_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &[
         let per_episode: Vec<Vec<f64>> = (0..episodes)
             .map(|e| of_method.iter().filter_map(|r| r.episodes.get(e).and_then(|ep| ep.success_rate)).collect())
             .collect();
-        let lo: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(1.0, f64::min))).collect();
-        let hi: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, v.iter().cloned().fold(0.0, f64::max))).collect();
-        let band: Vec<(f64, f64)> = lo.iter().cloned().chain(hi.iter().rev().cloned()).collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(|e| anyhow!("{e}"))?;
-        let mid: Vec<(f64, f64)> =
-            per_episode.iter().enumerate().map(|(e, v)| (e as f64, median(v.iter().cloned()))).collect();
-        chart
-            .draw_series(LineSeries::new(mid, color.stroke_width(2)))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(method_label(method))
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+        band_and_median(&mut chart, &per_episode, (0.0, 1.0), color, method)?;
     }
     chart
         .configure_series_labels()
