@@ -181,38 +181,6 @@ fn annealing_a_damping_stabilises_an_unstable_plant_from_zero_gain() {
 }
 
 #[test]
-fn the_ct_learner_swings_the_pendulum_up_from_timestamped_states_where_its_linearisation_cannot() {
-    use timeless_core::eval::rollout::RolloutEvaluator;
-    use timeless_core::eval::Evaluate;
-    use timeless_core::learner::ModelKind;
-    use timeless_core::policy::{ControlLaw, LinearPolicy, Policy};
-    use timeless_core::sim::plants::{FieldSimulator, Pendulum};
-    use timeless_core::sim::simulator::Simulator;
-    let seed = 2;
-    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
-    let judge = RolloutEvaluator::of_simulator(&sim);
-    let task = sim.spec().clone();
-    let mut env = Environment::from_simulator(Box::new(sim));
-    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
-    let config = LearnerConfig { seed, ..LearnerConfig::swingup(intervals, ModelKind::Mlp { hidden: 32 }) };
-    let mut learner = Learner::new(config, task).unwrap();
-    let mut rates = Vec::new();
-    for _ in 0..12 {
-        learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed)).unwrap();
-        let evaluation = judge.evaluate(&learner.control_law());
-        rates.push((evaluation.success_rate.unwrap(), evaluation.cost));
-        if evaluation.success_rate == Some(1.0) {
-            break;
-        }
-    }
-    assert_eq!(rates.last().unwrap().0, 1.0, "every eval start upright at the end, within 12 episodes: {rates:?}");
-    // The LQR gain of the upright linearisation, saturated by the plant, never gets it up.
-    let mut gain = LinearPolicy::zeros(2, 1, false).unwrap();
-    gain.params_mut().copy_from_slice(judge.reference_gain().unwrap().as_slice());
-    assert_eq!(judge.evaluate(&ControlLaw::Feedback(Box::new(gain))).success_rate, Some(0.0));
-}
-
-#[test]
 fn a_reference_trained_on_the_true_dynamics_improves_on_doing_nothing_and_the_best_run_is_kept() {
     use timeless_core::eval::rollout::RolloutEvaluator;
     use timeless_core::eval::Evaluate;

@@ -4,6 +4,8 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -96,6 +98,10 @@ pub struct ReproduceArgs {
     /// Print every folder with its command and exit.
     #[arg(long)]
     list: bool,
+    /// Recipes run at once, each printing its output when it ends (default 1, live output; 2
+    /// with --quick, whose timings are not results: the full form's tables quote seconds).
+    #[arg(long)]
+    jobs: Option<usize>,
 }
 
 /// What `reproduced.json` records beside each regenerated folder.
@@ -129,34 +135,29 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         )
         .into());
     }
+    let jobs = args.jobs.unwrap_or(if args.quick { 2 } else { 1 });
+    if jobs == 0 {
+        return Err(UsageError::new("jobs", "must be at least 1").into());
+    }
     let exe = std::env::current_exe().context("finding timeless-exp")?;
     let commit = commit();
     let started = Instant::now();
-    for (i, recipe) in recipes.iter().enumerate() {
-        let command = recipe.command(args.quick);
-        let out = args.out.join(recipe.folder);
-        eprintln!("[{}/{}] {}: timeless-exp {command} --out {}", i + 1, recipes.len(), recipe.folder, out.display());
-        let start = Instant::now();
-        let status = Command::new(&exe)
-            .args(command.split_whitespace())
-            .arg("--out")
-            .arg(&out)
-            .status()
-            .with_context(|| format!("running timeless-exp {command}"))?;
-        if !status.success() {
-            bail!("{}: timeless-exp {command} failed ({status})", recipe.folder);
+    let next = AtomicUsize::new(0);
+    let failed = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(recipes.len()) {
+            scope.spawn(|| {
+                while let Some(recipe) = recipes.get(next.fetch_add(1, Ordering::SeqCst)) {
+                    if let Err(e) = reproduce_one(&exe, recipe, args, &commit, jobs > 1) {
+                        failed.lock().unwrap_or_else(|e| e.into_inner()).push(format!("{e:#}"));
+                    }
+                }
+            });
         }
-        let provenance = Provenance {
-            command: format!("timeless-exp {command} --out {}", out.display()),
-            commit: commit.clone(),
-            quick: args.quick,
-            seconds: start.elapsed().as_secs_f64(),
-            folder: recipe.folder,
-        };
-        let path = out.join("reproduced.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&provenance)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
-        eprintln!("[{}/{}] {} done in {:.0} s", i + 1, recipes.len(), recipe.folder, provenance.seconds);
+    });
+    let failed = failed.into_inner().unwrap_or_else(|e| e.into_inner());
+    if !failed.is_empty() {
+        bail!("{}", failed.join("\n"));
     }
     eprintln!(
         "reproduced {} folders under {} in {:.0} s",
@@ -164,6 +165,41 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         args.out.display(),
         started.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// Runs one recipe and writes its `reproduced.json`; `captured`: its output is printed when it
+/// ends (another recipe runs beside it), else it goes straight to the terminal.
+fn reproduce_one(exe: &Path, recipe: &Recipe, args: &ReproduceArgs, commit: &str, captured: bool) -> Result<()> {
+    let command = recipe.command(args.quick);
+    let out = args.out.join(recipe.folder);
+    let index = RECIPES.iter().position(|r| r.folder == recipe.folder).unwrap_or(0) + 1;
+    let tag = format!("[{index}/{}] {}", RECIPES.len(), recipe.folder);
+    eprintln!("{tag}: timeless-exp {command} --out {}", out.display());
+    let start = Instant::now();
+    let mut child = Command::new(exe);
+    child.args(command.split_whitespace()).arg("--out").arg(&out);
+    let status = if captured {
+        let output = child.output().with_context(|| format!("running timeless-exp {command}"))?;
+        eprint!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
+        output.status
+    } else {
+        child.status().with_context(|| format!("running timeless-exp {command}"))?
+    };
+    if !status.success() {
+        bail!("{}: timeless-exp {command} failed ({status})", recipe.folder);
+    }
+    let provenance = Provenance {
+        command: format!("timeless-exp {command} --out {}", out.display()),
+        commit: commit.to_string(),
+        quick: args.quick,
+        seconds: start.elapsed().as_secs_f64(),
+        folder: recipe.folder,
+    };
+    let path = out.join("reproduced.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&provenance)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("{tag} done in {:.0} s", provenance.seconds);
     Ok(())
 }
 

@@ -117,14 +117,16 @@ fn the_python_plant_spells_every_key_as_msgs_does() {
 }
 
 #[test]
-fn the_pendulum_swings_up_over_the_stack_in_sim_time_bit_for_bit_as_in_process() {
+fn the_pendulum_swings_up_over_the_stack_in_sim_time_bit_for_bit_as_in_process_where_its_linearisation_cannot() {
     use timeless_core::eval::rollout::RolloutEvaluator;
+    use timeless_core::eval::Evaluate;
+    use timeless_core::policy::{ControlLaw, LinearPolicy, Policy};
     use timeless_core::learner::{Learner, LearnerConfig, Method, ModelKind};
     use timeless_core::sim::environment::{Environment, EpisodeSeeds};
     use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
     use timeless_core::sim::plants::{FieldSimulator, Pendulum};
     use timeless_core::sim::simulator::Simulator;
-    let (seed, episodes) = (2u64, 10usize);
+    let (seed, episodes) = (2u64, 8usize);
     let (dir, ns) = scratch("swingup");
     // The launch file's swing-up defaults, with one network for the model (the ensemble's five
     // take longer than a test should).
@@ -138,30 +140,38 @@ fn the_pendulum_swings_up_over_the_stack_in_sim_time_bit_for_bit_as_in_process()
         .set("learner", "model", "mlp:32")
         .set("learner", "seed", seed as i64)
         .set("learner", "episodes", episodes as i64);
+    // The same run in process, beside the stack's (each is deterministic on its own).
+    let replica = std::thread::spawn(move || {
+        let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
+        let judge = RolloutEvaluator::of_simulator(&sim);
+        let task = sim.spec().clone();
+        let mut env = Environment::from_simulator(Box::new(sim));
+        let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
+        let mut config = LearnerConfig::for_task(Method::Ct, intervals, &task);
+        config.model = ModelKind::Mlp { hidden: 32 };
+        config.seed = seed;
+        let mut learner = Learner::new(config, task).unwrap();
+        (0..episodes)
+            .map(|_| learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed)).unwrap().eval_cost)
+            .collect::<Vec<f64>>()
+    });
     let file = write_launch(&dir, &spec);
     run_to_end(&file, &ns, &dir.join("runs"), &[]);
     let run = run_record(&dir.join("runs"));
     assert_eq!((run.simulator.as_str(), run.model.as_str()), ("pendulum-swingup", "mlp:32"));
     let stack: Vec<f64> = run.episodes.iter().map(|e| e.eval_cost).collect();
-    // The same run in process.
-    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
-    let judge = RolloutEvaluator::of_simulator(&sim);
-    let task = sim.spec().clone();
-    let mut env = Environment::from_simulator(Box::new(sim));
-    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
-    let mut config = LearnerConfig::for_task(Method::Ct, intervals, &task);
-    config.model = ModelKind::Mlp { hidden: 32 };
-    config.seed = seed;
-    let mut learner = Learner::new(config, task).unwrap();
-    let in_process: Vec<f64> = (0..episodes)
-        .map(|_| learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed)).unwrap().eval_cost)
-        .collect();
+    let in_process = replica.join().expect("the in-process replica");
     assert_eq!(stack, in_process, "the stack and the in-process learner differ");
     // Swung up: every start of the plant's evaluation set upright over the last 20 % of T.
     let rates: Vec<Option<f64>> = run.episodes.iter().map(|e| e.success_rate).collect();
     assert!(rates.contains(&Some(1.0)), "never swung up in {episodes} episodes: {rates:?}");
-    // The LQR gain of the upright linearisation cannot: its cost is near doing nothing.
+    // The LQR gain of the upright linearisation cannot: its cost is near doing nothing, and
+    // saturated by the plant it gets no eval start up.
     let (zero, reference) = (run.references.zero_cost.unwrap(), run.references.reference_cost.unwrap());
     assert!(reference > 0.8 * zero, "reference {reference}, zero {zero}");
+    let judge = RolloutEvaluator::of_simulator(&FieldSimulator::pendulum_swingup(Pendulum::default(), seed));
+    let mut gain = LinearPolicy::zeros(2, 1, false).unwrap();
+    gain.params_mut().copy_from_slice(judge.reference_gain().unwrap().as_slice());
+    assert_eq!(judge.evaluate(&ControlLaw::Feedback(Box::new(gain))).success_rate, Some(0.0));
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
