@@ -203,3 +203,71 @@ fn a_reference_trained_on_the_true_dynamics_improves_on_doing_nothing_and_the_be
     let ce = LearnerConfig { method: Method::Ce, ..config };
     assert!(train_on_true_dynamics(sim(0), &judge, &ce, 0, 1).is_err());
 }
+
+#[test]
+fn ce_on_a_neural_model_plans_with_its_linearisation_at_the_goal_and_resumes_exactly() {
+    use timeless_core::eval::rollout::RolloutEvaluator;
+    use timeless_core::learner::ModelKind;
+    use timeless_core::policy::ControlLaw;
+    use timeless_core::sim::plants::{FieldSimulator, Pendulum};
+    use timeless_core::sim::simulator::Simulator;
+    let seed = 4;
+    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
+    let judge = RolloutEvaluator::of_simulator(&sim);
+    let task = sim.spec().clone();
+    let mut env = Environment::from_simulator(Box::new(sim));
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
+    let mut config = LearnerConfig::for_task(Method::Ce, intervals, &task);
+    assert_eq!(config.model, ModelKind::Ensemble { members: 5, hidden: 32 }, "the swing-up's CE plans on the ensemble");
+    config.model = ModelKind::Ensemble { members: 2, hidden: 16 };
+    config.fit_steps = 200;
+    config.seed = seed;
+    let mut learner = Learner::new(config.clone(), task.clone()).unwrap();
+    for _ in 0..2 {
+        learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed)).unwrap();
+    }
+    let gains = |law: ControlLaw| match law {
+        ControlLaw::TimeVarying { gains, .. } => gains,
+        ControlLaw::Feedback(_) => panic!("CE publishes a time-varying gain"),
+    };
+    let planned = gains(learner.control_law());
+    // The gain is the model's linearisation's, not the affine regression's.
+    let snapshot = learner.snapshot();
+    let (a, _) = snapshot.ce_linearisation.clone().expect("CE on a neural model keeps its (A, B)");
+    assert_ne!(a, learner.model().wx().as_slice().to_vec());
+    assert!(planned.iter().all(|k| k.iter().all(|v| v.is_finite())) && planned[0].amax() > 0.0);
+    let mut resumed = Learner::new(config, task).unwrap();
+    resumed.resume(snapshot, learner.buffer().items().to_vec()).unwrap();
+    assert_eq!(gains(resumed.control_law()), planned);
+}
+
+#[test]
+fn one_step_dt_on_a_neural_model_fits_the_one_step_change_and_predicts_better_than_persistence() {
+    use timeless_core::eval::rollout::RolloutEvaluator;
+    use timeless_core::learner::{one_step_changes, transitions_with, Derivatives, ModelKind};
+    use timeless_core::sim::plants::{FieldSimulator, Pendulum};
+    use timeless_core::sim::simulator::Simulator;
+    let seed = 1;
+    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
+    let judge = RolloutEvaluator::of_simulator(&sim);
+    let task = sim.spec().clone();
+    let mut env = Environment::from_simulator(Box::new(sim));
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
+    let mut config = LearnerConfig::for_task(Method::Dt, intervals, &task);
+    assert_eq!(config.model, ModelKind::Ensemble { members: 5, hidden: 32 }, "one-step DT plans on the ensemble");
+    config.model = ModelKind::Ensemble { members: 2, hidden: 16 };
+    config.policy_steps = 20;
+    config.seed = seed;
+    let mut learner = Learner::new(config.clone(), task).unwrap();
+    let first = learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed)).unwrap();
+    assert!(first.eval_cost.is_finite() && first.model_spread.is_none(), "no fit before the first episode");
+    // New data, before the model has seen it: x_k + g(x_k, u_k) beats x_{k+1} ≈ x_k.
+    let law = learner.control_law();
+    let samples = env.rollout(EpisodeSeeds::all(seed + 1), 1, &config.intervals, &law, 1.0).unwrap();
+    let fresh = transitions_with(&samples, Method::Dt, Derivatives::Exact);
+    let error = learner.prediction_error(&fresh).unwrap();
+    assert!(error < 0.5, "relative one-step error {error}");
+    assert!(learner.model_spread(&fresh).is_some_and(|s| s > 0.0));
+    let changes = one_step_changes(&fresh[..1]);
+    assert_eq!(changes[0].xdot[0], fresh[0].x_next[0] - fresh[0].x[0]);
+}

@@ -84,13 +84,20 @@ fn cartpole_items(count: usize, speed: f64, seed: u64) -> Vec<Transition> {
         .collect()
 }
 
+/// Three members of 32 units on the cart-pole's (sin θ, cos θ), fitted on `train`.
+fn cartpole_ensemble(train: &[Transition]) -> (timeless_core::model::EnsembleFit, timeless_core::model::Ensemble) {
+    let periodic = [false, false, true, false];
+    let mut fit = timeless_core::model::EnsembleFit::new(3, 4, 1, &periodic, 32, 2000, 128, 0.01, 7).unwrap();
+    let ensemble = fit.fit(train, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+    (fit, ensemble)
+}
+
 #[test]
 fn an_ensemble_learns_the_cart_pole_and_disagrees_where_it_has_no_data() {
     use timeless_core::model::EnsembleFit;
     let periodic = [false, false, true, false];
-    let mut fit = EnsembleFit::new(3, 4, 1, &periodic, 32, 2000, 128, 0.01, 7).unwrap();
     let train = cartpole_items(1500, 1.0, 1);
-    let ensemble = fit.fit(&train, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
+    let (mut fit, ensemble) = cartpole_ensemble(&train);
     assert_eq!(ensemble.members().len(), 3);
     // Held-out states like the data: the mean prediction is close and the members agree.
     let near = cartpole_items(300, 1.0, 3);
@@ -117,4 +124,42 @@ fn an_ensemble_learns_the_cart_pole_and_disagrees_where_it_has_no_data() {
     let b = resumed.fit(&train[..200], &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
     assert_eq!(a.mean_predictions(&near[..3]), b.mean_predictions(&near[..3]));
     assert!(resumed.set_states(fit.states()[..2].to_vec()).is_err(), "one state per member");
+}
+
+#[test]
+fn a_neural_models_jacobians_match_central_differences_and_at_the_top_are_near_the_plants() {
+    use timeless_core::model::{jacobians, mean_jacobians, predictions_of, Dynamics};
+    use timeless_core::sim::plants::{linearise, CartPole};
+    let (_, ensemble) = cartpole_ensemble(&cartpole_items(1500, 1.0, 1));
+    let member = &ensemble.members()[0];
+    let f = |x: &[f64], u: &[f64]| {
+        let item = Transition { t: 0.0, h: 0.02, x: x.to_vec(), u: u.to_vec(), xdot: vec![0.0; 4], x_next: x.to_vec() };
+        predictions_of(member, &[item]).remove(0)
+    };
+    let (x, u) = ([0.3, -0.2, 0.7, 0.1], [1.5]);
+    let (a, b) = jacobians(member, &x, &u);
+    let eps = 1e-6;
+    for j in 0..5 {
+        let (mut xp, mut xm, mut up, mut um) = (x, x, u, u);
+        if j < 4 {
+            xp[j] += eps;
+            xm[j] -= eps;
+        } else {
+            up[0] += eps;
+            um[0] -= eps;
+        }
+        let (plus, minus) = (f(&xp, &up), f(&xm, &um));
+        for i in 0..4 {
+            let fd = (plus[i] - minus[i]) / (2.0 * eps);
+            let exact = if j < 4 { a[(i, j)] } else { b[(i, 0)] };
+            assert!((fd - exact).abs() <= 1e-6 * (1.0 + fd.abs()), "∂f{i}/∂z{j}: {exact} vs {fd}");
+        }
+    }
+    // At the top (data all around it) the members' mean linearisation is near the plant's:
+    // within 20 % (measured 0.116 here; predictions within 5 % do not give slopes within 5 %).
+    let members: Vec<&dyn Dynamics> = ensemble.members().iter().map(|m| m as &dyn Dynamics).collect();
+    let (am, bm) = mean_jacobians(&members, &[0.0; 4], &[0.0]);
+    let (at, bt) = linearise(&CartPole::default(), &[0.0; 4], &[0.0]);
+    let rel = ((&am - &at).norm() + (&bm - &bt).norm()) / (at.norm() + bt.norm());
+    assert!(rel < 0.2, "relative error of (A, B) at the top: {rel}\n{am}{at}{bm}{bt}");
 }

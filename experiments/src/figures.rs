@@ -129,7 +129,7 @@ fn learning_panel(
         .map_err(|e| anyhow!("{e}"))?
         .label(match (lqr, runs[0].simulator.as_str()) {
             (true, _) => "Riccati optimum J*",
-            (false, "pendulum-swingup") => "reference: trained on the true dynamics",
+            (false, "pendulum-swingup" | "cartpole-swingup") => "reference: trained on the true dynamics",
             (false, _) => "reference: LQR gain of the linearisation",
         })
         .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK));
@@ -376,8 +376,9 @@ fn swingup_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
         let runs: Vec<&RunResult> =
             results.runs.iter().filter(|r| (r.err * 1000.0).round() as u64 == errs[c]).collect();
         let e = errs[c] as f64 / 1000.0;
+        let task = if runs[0].simulator.starts_with("cartpole") { "cart-pole" } else { "pendulum" };
         match row {
-            0 => learning_panel(area, &format!("pendulum swing-up, e = {e}"), &runs, continuous_eval),
+            0 => learning_panel(area, &format!("{task} swing-up, e = {e}"), &runs, continuous_eval),
             _ => success_panel(area, &format!("swung up, e = {e}"), &runs),
         }
     })

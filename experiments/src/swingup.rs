@@ -1,6 +1,6 @@
-//! `timeless-exp swingup`: the learners on the pendulum swing-up, side by side on the same data
-//! budget, against the best policy of the learners' class trained on the true dynamics, in
-//! process.
+//! `timeless-exp swingup`: the learners on a swing-up (the pendulum, the cart-pole), side by
+//! side on the same data budget, against the best policy of the learners' class trained on the
+//! true dynamics, in process.
 
 use std::path::PathBuf;
 
@@ -12,7 +12,7 @@ use timeless_core::eval::Evaluate;
 use timeless_core::learner::{train_on_true_dynamics, Learner, LearnerConfig, Method, TrainedReference};
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
 use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
-use timeless_core::sim::plants::{FieldSimulator, Pendulum};
+use timeless_core::sim::plants::{CartPole, FieldSimulator, Pendulum};
 use timeless_core::sim::simulator::Simulator;
 use timeless_node::{LearnerArgs, UsageError};
 use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
@@ -20,6 +20,10 @@ use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
 /// Flags of `timeless-exp swingup`.
 #[derive(Debug, Args)]
 pub struct SwingupArgs {
+    /// The task: `pendulum` (torque-limited, from hanging) or `cartpole` (force-limited, from
+    /// hanging, on a ±2.4 m track).
+    #[arg(long, value_enum, default_value = "pendulum")]
+    task: SwingupTask,
     /// Seeds per cell (each: the x0 stream, the schedule, exploration and the learner's own
     /// randomness).
     #[arg(long, default_value_t = 5)]
@@ -30,8 +34,9 @@ pub struct SwingupArgs {
     /// Interval error rates e of U[dt/e, dt·e] (dt = 20 ms).
     #[arg(long, default_value = "1,2", value_delimiter = ',')]
     errs: Vec<f64>,
-    /// Methods (each with the swing-up defaults of `timeless-learner --help`; CT and DT-Euler on
-    /// the same model ensemble, one-step DT and CE on affine models).
+    /// Methods (each with the swing-up defaults of `timeless-learner --help`, all on the same
+    /// model ensemble: CT and DT-Euler as a model of ẋ, CE linearised at the goal, one-step DT
+    /// fitted to the one-step change).
     #[arg(long, default_value = "ct,dt-euler,dt,ce", value_delimiter = ',', value_parser = timeless_node::named::<Method>())]
     methods: Vec<Method>,
     /// Training runs of the reference on the true dynamics (seeds 100, 101, …): its cost is the
@@ -52,22 +57,36 @@ pub struct SwingupArgs {
     learner: LearnerArgs,
 }
 
+/// A swing-up task of core's plants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SwingupTask {
+    /// [`Pendulum::swingup_task`].
+    Pendulum,
+    /// [`CartPole::swingup_task`].
+    Cartpole,
+}
+
+impl SwingupTask {
+    /// Its simulator and evaluator (the evaluation set drawn from `seed`).
+    fn simulator(self, seed: u64) -> (FieldSimulator, RolloutEvaluator) {
+        let sim = match self {
+            Self::Pendulum => FieldSimulator::pendulum_swingup(Pendulum::default(), seed),
+            Self::Cartpole => FieldSimulator::cartpole_swingup(CartPole::default(), seed),
+        };
+        let judge = RolloutEvaluator::of_simulator(&sim);
+        (sim, judge)
+    }
+}
+
 struct Cell {
     method: Method,
     err: f64,
     seed: u64,
 }
 
-/// The pendulum, its evaluator (the evaluation set drawn from `seed`) and its task.
-fn pendulum(seed: u64) -> (FieldSimulator, RolloutEvaluator) {
-    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
-    let judge = RolloutEvaluator::of_simulator(&sim);
-    (sim, judge)
-}
-
 /// The learner settings of `method` at error rate `err`: the task's defaults, then the flags.
 fn config_for(args: &SwingupArgs, method: Method, err: f64, seed: u64) -> Result<LearnerConfig> {
-    let (sim, _) = pendulum(seed);
+    let (sim, _) = args.task.simulator(seed);
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, sim.spec().dt, err)?;
     let mut config = LearnerConfig::for_task(method, intervals, sim.spec());
     args.learner.apply(&mut config)?;
@@ -96,10 +115,10 @@ pub fn run(args: &SwingupArgs) -> Result<()> {
     // evaluation set like every run (the evaluation set is the plant's, drawn from its seed).
     eprintln!("reference: {reference_seeds} run(s) of {reference_episodes} episodes on the true dynamics");
     let template = config_for(args, Method::Ct, 1.0, 0)?;
-    let (_, judge) = pendulum(0);
+    let (_, judge) = args.task.simulator(0);
     let runs = (0..reference_seeds as u64)
         .into_par_iter()
-        .map(|i| train_on_true_dynamics(pendulum(100 + i).0, &judge, &template, 100 + i, reference_episodes))
+        .map(|i| train_on_true_dynamics(args.task.simulator(100 + i).0, &judge, &template, 100 + i, reference_episodes))
         .collect::<timeless_core::Result<Vec<_>>>()?;
     let reference = TrainedReference::best(&runs).context("no reference run")?;
     std::fs::write(args.out.join("reference.json"), serde_json::to_string_pretty(&runs)?)?;
@@ -140,17 +159,17 @@ fn run_one(
 ) -> Result<RunResult> {
     let config = config_for(args, cell.method, cell.err, cell.seed)?;
     // Every run is judged on the same evaluation set (seed 0's) as the reference.
-    let (sim, _) = pendulum(cell.seed);
-    let (_, judge) = pendulum(0);
+    let (sim, _) = args.task.simulator(cell.seed);
+    let (_, judge) = args.task.simulator(0);
     let task = sim.spec().clone();
     let zero = judge.references()?.zero_cost;
     let references = References { zero_cost: zero, reference_cost: Some(reference.cost), ..References::default() };
     let setup = RunSetup {
         method: cell.method.name().into(),
-        simulator: "pendulum-swingup".into(),
+        simulator: sim.name().into(),
         model: config.model.name(),
-        n: 2,
-        m: 1,
+        n: task.n(),
+        m: task.m(),
         dt: config.intervals.dt,
         err: cell.err,
         intervals: config.intervals.kind.to_string(),

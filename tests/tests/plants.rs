@@ -120,8 +120,8 @@ fn the_python_plant_spells_every_key_as_msgs_does() {
 fn the_pendulum_swings_up_over_the_stack_in_sim_time_bit_for_bit_as_in_process_where_its_linearisation_cannot() {
     use timeless_core::eval::rollout::RolloutEvaluator;
     use timeless_core::eval::Evaluate;
-    use timeless_core::policy::{ControlLaw, LinearPolicy, Policy};
     use timeless_core::learner::{Learner, LearnerConfig, Method, ModelKind};
+    use timeless_core::policy::{ControlLaw, LinearPolicy, Policy};
     use timeless_core::sim::environment::{Environment, EpisodeSeeds};
     use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
     use timeless_core::sim::plants::{FieldSimulator, Pendulum};

@@ -306,10 +306,6 @@ impl LearnerConfig {
         }
         let mut config = Self::swingup(intervals, ModelKind::Ensemble { members: 5, hidden: 32 });
         config.method = method;
-        if !matches!(method, Method::Ct | Method::DtEuler) {
-            // One-step DT and CE fit affine models.
-            config.model = ModelKind::Affine;
-        }
         config
     }
 
@@ -378,13 +374,6 @@ impl LearnerConfig {
                     field: "derivatives",
                     value: "none".into(),
                     expected: "exact or fd with a neural model (trajectory matching fits the affine model only)",
-                });
-            }
-            if !matches!(self.method, Method::Ct | Method::DtEuler) {
-                return Err(CoreError::UnknownName {
-                    field: "model",
-                    value: self.model.name(),
-                    expected: "affine (a neural model fits ẋ, so it needs --method ct or dt-euler)",
                 });
             }
         }

@@ -2,19 +2,20 @@
 
 use std::time::Instant;
 
+use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::transitions_with;
+use super::fitted::Fitted;
+use super::{one_step_changes, transitions_with};
 use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep, StepTally};
 use crate::error::Result;
 use crate::eval::Evaluate;
 use crate::gradient::{AdjointGradient, BackpropGradient, CostGradient, DiscreteBptt};
 use crate::lqr::CertaintyEquivalentGain;
-use crate::model::predictions_of;
 use crate::model::{
-    Dynamics, Ensemble, EnsembleFit, FitMethod, LinearRegression, MlpModel, MlpResidual, MlpResidualState, Prior,
-    RegressionState, ReplayBuffer, Transition,
+    Dynamics, EnsembleFit, FitMethod, LinearRegression, MlpResidual, MlpResidualState, Prior, RegressionState,
+    ReplayBuffer, Transition,
 };
 use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::optim::Adam;
@@ -75,6 +76,10 @@ pub struct LearnerSnapshot {
     pub ensemble: Vec<MlpResidualState>,
     /// The learner's own random stream.
     pub rng: RngState,
+    /// CE's neural model linearised at the goal (A, then B, column-major), from which its gain
+    /// is recomputed on resume (from the affine model otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ce_linearisation: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// An agent: buffer, model regression, policy and its optimiser.
@@ -92,6 +97,8 @@ pub struct Learner {
     policy: Box<dyn Policy>,
     step: Option<PolicyStep>,
     ce: Option<CertaintyEquivalentGain>,
+    /// The (A, B) CE planned with when its model is neural (its linearisation at the goal).
+    ce_linearisation: Option<(DMatrix<f64>, DMatrix<f64>)>,
     rng: ChaCha8Rng,
     episodes: usize,
     /// What the last trajectory-matching fit did (`--derivatives none`).
@@ -143,7 +150,8 @@ impl Learner {
         let angles = periodic.iter().any(|p| *p);
         let (residual, ensemble) = match config.model {
             ModelKind::Affine => (None, None),
-            ModelKind::Mlp { hidden } if !angles => {
+            // One-step DT's network fits the one-step change, which only the ensemble's fit takes.
+            ModelKind::Mlp { hidden } if !angles && config.method != Method::Dt => {
                 (Some(MlpResidual::new(n, m, hidden, config.fit_steps, 256, 0.01, config.seed)?), None)
             }
             ModelKind::Mlp { hidden } => {
@@ -182,6 +190,7 @@ impl Learner {
             policy,
             step,
             ce: None,
+            ce_linearisation: None,
             rng,
             episodes: 0,
             flow_fit: None,
@@ -233,6 +242,10 @@ impl Learner {
             residual: self.residual.as_ref().map(MlpResidual::state),
             ensemble: self.ensemble.as_ref().map_or_else(Vec::new, EnsembleFit::states),
             rng: RngState::of(&self.rng),
+            ce_linearisation: self
+                .ce_linearisation
+                .as_ref()
+                .map(|(a, b)| (a.as_slice().to_vec(), b.as_slice().to_vec())),
         }
     }
 
@@ -261,9 +274,26 @@ impl Learner {
         self.rng = snapshot.rng.rng();
         self.episodes = snapshot.episodes;
         self.ce = None;
+        self.ce_linearisation = None;
         if self.config.method == Method::Ce && self.episodes > 0 {
-            let model = self.regression.model();
-            self.ce = Some(self.certainty_equivalent_gain(&model)?);
+            let (n, m) = (self.task.n(), self.task.m());
+            let (a, b) = match snapshot.ce_linearisation {
+                Some((a, b)) if a.len() == n * n && b.len() == n * m => {
+                    (DMatrix::from_vec(n, n, a), DMatrix::from_vec(n, m, b))
+                }
+                Some(_) => {
+                    return Err(crate::CoreError::InvalidDimension {
+                        field: "checkpoint ce_linearisation",
+                        reason: format!("expected {n}×{n} and {n}×{m} entries"),
+                    })
+                }
+                None => {
+                    let model = self.regression.model();
+                    (model.wx().clone(), model.wu().clone())
+                }
+            };
+            self.ce = Some(self.certainty_equivalent_gain(&a, &b)?);
+            self.ce_linearisation = (self.config.model != ModelKind::Affine).then_some((a, b));
         }
         Ok(())
     }
@@ -308,33 +338,14 @@ impl Learner {
     /// them): ‖ŷ − y‖ / ‖y‖ over all of them, where y is ẋ (CT, CE), or for DT the one-step
     /// change x_{k+1} − x_k (its prior already predicts x_{k+1} ≈ x_k). `None` without data.
     pub fn prediction_error(&self, transitions: &[Transition]) -> Option<f64> {
-        let predicted = match &self.fitted {
-            Some(Fitted::Ensemble(ensemble)) => ensemble.mean_predictions(transitions),
-            Some(Fitted::Mlp(mlp)) => predictions_of(&**mlp, transitions),
-            None => predictions_of(&self.regression.model(), transitions),
-        };
-        let (mut err, mut norm) = (0.0, 0.0);
-        for (tr, predicted) in transitions.iter().zip(&predicted) {
-            let (target, base): (&[f64], Option<&[f64]>) = match self.config.method {
-                Method::Dt => (&tr.x_next, Some(&tr.x)),
-                _ => (&tr.xdot, None),
-            };
-            for i in 0..target.len() {
-                err += (predicted[i] - target[i]).powi(2);
-                norm += (target[i] - base.map_or(0.0, |b| b[i])).powi(2);
-            }
-        }
-        (norm > 0.0).then(|| (err / norm).sqrt())
+        super::fitted::prediction_error(self.fitted.as_ref(), &self.regression.model(), self.config.method, transitions)
     }
 
     /// How much the ensemble's members disagree on `transitions` (new data, before it is fitted
-    /// on them), relative to how much ẋ varies there ([`Ensemble::spread`]); `None` without an
-    /// ensemble of two or more members or before its first fit.
+    /// on them), relative to how much ẋ varies there ([`crate::model::Ensemble::spread`]); `None`
+    /// without an ensemble of two or more members or before its first fit.
     pub fn model_spread(&self, transitions: &[Transition]) -> Option<f64> {
-        match &self.fitted {
-            Some(Fitted::Ensemble(ensemble)) if ensemble.members().len() > 1 => ensemble.spread(transitions),
-            _ => None,
-        }
+        super::fitted::model_spread(self.fitted.as_ref(), self.config.method, transitions)
     }
 
     /// Adds externally collected transitions (e.g. from a real plant) to the buffer.
@@ -376,18 +387,35 @@ impl Learner {
         if let Some(residual) = &mut self.residual {
             self.fitted = Some(Fitted::Mlp(Box::new(residual.fit(model.clone(), items, &mut self.rng)?)));
         }
+        // One-step DT's neural model fits the one-step change (its map is x + g(x, u)).
+        let one_step = (self.config.method == Method::Dt && self.ensemble.is_some()).then(|| one_step_changes(items));
         if let Some(ensemble) = &mut self.ensemble {
-            self.fitted = Some(Fitted::Ensemble(ensemble.fit(items, &mut self.rng)?));
+            self.fitted = Some(Fitted::Ensemble(ensemble.fit(one_step.as_deref().unwrap_or(items), &mut self.rng)?));
         }
         if self.config.method == Method::Ce {
-            self.ce = Some(self.certainty_equivalent_gain(&model)?);
+            // A neural model is linearised at the goal (the origin: CE requires it there).
+            let (a, b) = match &self.fitted {
+                Some(fitted) => {
+                    let (x, u) = (vec![0.0; self.task.n()], vec![0.0; self.task.m()]);
+                    crate::model::mean_jacobians(&fitted.members(), &x, &u)
+                }
+                None => (model.wx().clone(), model.wu().clone()),
+            };
+            self.ce = Some(self.certainty_equivalent_gain(&a, &b)?);
+            self.ce_linearisation = self.fitted.is_some().then_some((a, b));
             return Ok(start.elapsed().as_secs_f64());
         }
         // An ensemble's members take equal shares of the steps in turn ([`crate::model::Ensemble`]).
         let fitted = self.fitted.take();
+        let maps: Vec<crate::model::EulerStep> = match (&fitted, self.config.method) {
+            (Some(fitted), Method::Dt) => {
+                fitted.members().into_iter().map(|g| crate::model::EulerStep::new(g, 1.0)).collect()
+            }
+            _ => Vec::new(),
+        };
         let members: Vec<&dyn Dynamics> = match &fitted {
-            Some(Fitted::Ensemble(ensemble)) => ensemble.members().iter().map(|m| m as &dyn Dynamics).collect(),
-            Some(Fitted::Mlp(mlp)) => vec![&**mlp],
+            Some(_) if !maps.is_empty() => maps.iter().map(|g| g as &dyn Dynamics).collect(),
+            Some(fitted) => fitted.members(),
             None => vec![&model],
         };
         let improved = self.improve_policy(&members);
@@ -481,9 +509,10 @@ impl Learner {
         &self.task
     }
 
-    fn certainty_equivalent_gain(&self, model: &crate::model::AffineModel) -> Result<CertaintyEquivalentGain> {
+    /// The Riccati gain over [0, T] of ẋ = Ax + Bu for the task's Q and R.
+    fn certainty_equivalent_gain(&self, a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<CertaintyEquivalentGain> {
         let (q, r) = (&self.task.cost.q, &self.task.cost.r);
-        CertaintyEquivalentGain::new(q, r, self.task.horizon, model.wx(), model.wu())
+        CertaintyEquivalentGain::new(q, r, self.task.horizon, a, b)
     }
 
     /// One full episode of Algorithm 1 on the simulated `env`, collected exactly as the stack
@@ -535,13 +564,6 @@ impl Learner {
         self.episodes += 1;
         Ok(outcome)
     }
-}
-
-/// A neural model as fitted: one network, or an ensemble.
-#[derive(Debug)]
-enum Fitted {
-    Mlp(Box<MlpModel>),
-    Ensemble(Ensemble),
 }
 
 /// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.

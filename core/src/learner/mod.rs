@@ -5,6 +5,7 @@
 
 mod config;
 mod episode;
+mod fitted;
 mod policy_step;
 mod reference;
 mod transitions;
@@ -13,4 +14,4 @@ pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, 
 pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
 pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
 pub use reference::{train_on_true_dynamics, TrainedReference};
-pub use transitions::{transitions, transitions_with};
+pub use transitions::{one_step_changes, transitions, transitions_with};

@@ -23,6 +23,16 @@ pub fn transitions_with(samples: &[Sample], method: Method, derivatives: Derivat
         .collect()
 }
 
+/// `items` relabelled with their one-step change x_{k+1} − x_k in place of ẋ: what one-step
+/// DT's neural model fits, planned with as the map x_{k+1} = x_k + g(x_k, u_k) (no interval in
+/// it: DT's model knows steps, not time).
+pub fn one_step_changes(items: &[Transition]) -> Vec<Transition> {
+    items
+        .iter()
+        .map(|tr| Transition { xdot: tr.x_next.iter().zip(&tr.x).map(|(b, a)| b - a).collect(), ..tr.clone() })
+        .collect()
+}
+
 /// The samples as transitions; u is what the method regresses on. CT and CE fit ẋ(t) = f(x, u)
 /// at the sample instant, so every sample is one (u: the control in effect then; the last one of
 /// an episode has no successor and gets h = 0 and x_next = x, which they never read). DT fits

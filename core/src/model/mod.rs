@@ -9,6 +9,7 @@ mod euler;
 mod feature_ridge;
 mod flow_fit;
 mod held_flow;
+mod linearise;
 mod mlp;
 mod regression;
 
@@ -19,5 +20,6 @@ pub use euler::EulerStep;
 pub use feature_ridge::ridge_on_features;
 pub use flow_fit::{FlowFit, FlowFitReport};
 pub use held_flow::{HeldFlow, HeldFlowStats};
+pub use linearise::{jacobians, mean_jacobians};
 pub use mlp::{MlpModel, MlpResidual, MlpResidualState};
 pub use regression::{FitMethod, LinearRegression, Prior, RegressionState};

@@ -97,10 +97,15 @@ pub struct LearnerReport {
     pub model_error: Option<f64>,
     /// Seconds of model fitting and policy learning.
     pub train_seconds: f64,
+    /// How much an ensemble's members disagreed on this episode's data before fitting on it
+    /// (relative to how much ẋ varies there); absent without an ensemble.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_spread: Option<f64>,
 }
 message!(LearnerReport, |self| {
     finite("train_seconds", &[self.train_seconds])?;
-    finite("model_error", &self.model_error.into_iter().collect::<Vec<_>>())
+    finite("model_error", &self.model_error.into_iter().collect::<Vec<_>>())?;
+    finite("model_spread", &self.model_spread.into_iter().collect::<Vec<_>>())
 });
 
 /// Reply of `learner/position`: where the run is (a node that restarts asks it).

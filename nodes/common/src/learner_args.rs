@@ -52,10 +52,12 @@ pub struct LearnerArgs {
     #[arg(long, default_value = "gcv", value_parser = parse_ridge_lambda)]
     pub ridge_lambda: RidgePenalty,
     /// Dynamics model: `affine` (ẋ = Âx + B̂u), `mlp:H` (affine plus a tanh residual of H units,
-    /// trained by minibatch Adam for --fit-steps steps; CT and DT-Euler) or `ensemble:K×mlp:H`
-    /// (also `ensemble:Kxmlp:H`: K of those, each on its own bootstrap resample; the policy step
-    /// gives each an equal share of its steps). Networks read a plant's angles as (sin, cos).
-    /// Default: affine; ensemble:5×mlp:32 on a swing-up task (bounds and angles declared).
+    /// trained by minibatch Adam for --fit-steps steps) or `ensemble:K×mlp:H` (also
+    /// `ensemble:Kxmlp:H`: K of those, each on its own bootstrap resample; the policy step gives
+    /// each an equal share of its steps). CE plans with the model linearised at the goal (the
+    /// members' mean); one-step DT fits it to the one-step change x_{k+1} − x_k and plans with
+    /// x + g(x, u). Networks read a plant's angles as (sin, cos). Default: affine;
+    /// ensemble:5×mlp:32 on a swing-up task (bounds and angles declared).
     #[arg(long, value_parser = parse_model)]
     pub model: Option<ModelKind>,
     /// Adam steps per model fit (with --fit adam, and for the mlp model's residual).

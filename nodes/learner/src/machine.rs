@@ -347,6 +347,7 @@ impl LearnerMachine {
             policy_version: self.version,
             model_error,
             train_seconds: self.train_seconds,
+            model_spread: row.model_spread,
         }));
         self.pending = Some((row, transitions));
         self.publish_policy(out);

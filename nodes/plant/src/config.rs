@@ -15,6 +15,9 @@ pub enum SimulatorArg {
     /// torque, |u| ≤ 2.5 N·m, less than it takes to hold the rod level); T = 5 s, dt = 20 ms,
     /// the angle periodic in the cost. Linear feedback cannot solve it.
     PendulumSwingup,
+    /// The cart-pole swung up from hanging (|u| ≤ 10 N: it must pump), the pole angle periodic
+    /// in the cost, the track ±2.4 m a cost rather than a wall; T = 5 s, dt = 20 ms.
+    CartpoleSwingup,
 }
 
 /// Flags of the plant node.

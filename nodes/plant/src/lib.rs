@@ -39,9 +39,10 @@ pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<(Box<dyn Simu
             // J* and the static optimum of a (64, 8) task take ≈ 35 s: computed once per task.
             (sim, Arc::new(timeless_node::CachedReferences(Arc::new(task))))
         }
-        SimulatorArg::Cartpole | SimulatorArg::PendulumSwingup => {
+        SimulatorArg::Cartpole | SimulatorArg::PendulumSwingup | SimulatorArg::CartpoleSwingup => {
             let mut sim = match config.simulator {
                 SimulatorArg::Cartpole => FieldSimulator::cartpole(CartPole::default(), config.seed),
+                SimulatorArg::CartpoleSwingup => FieldSimulator::cartpole_swingup(CartPole::default(), config.seed),
                 _ => FieldSimulator::pendulum_swingup(Pendulum::default(), config.seed),
             };
             if let Some(dt) = config.dt {

@@ -86,6 +86,15 @@ pub enum Record {
         /// Pole angle.
         angle: f64,
     },
+    /// The pendulum drawn in 2D: a 1 m rod from the pivot at `angle` (rad from upright).
+    Pendulum {
+        /// Entity path (one per episode).
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// Rod angle.
+        angle: f64,
+    },
     /// A line of text (policy versions, node events).
     Text {
         /// Entity path.
@@ -114,11 +123,33 @@ impl Record {
             | Self::Strip { path, .. }
             | Self::Bars { path, .. }
             | Self::CartPole { path, .. }
+            | Self::Pendulum { path, .. }
             | Self::Text { path, .. }
             | Self::Style { path, .. } => path,
         };
         *path = format!("{prefix}/{path}");
         self
+    }
+}
+
+/// How a plant is drawn, from its spec: a cart-pole (n = 4: cart, angle, …; Gymnasium's
+/// InvertedPendulum is one), a pendulum (n = 2: angle, rate), or not at all.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+enum Drawing {
+    #[default]
+    None,
+    CartPole,
+    Pendulum,
+}
+
+impl Drawing {
+    fn of(spec: &timeless_msgs::PlantSpec) -> Self {
+        let name = &spec.simulator;
+        match (spec.n, spec.m) {
+            (4, 1) if name.contains("cartpole") || name.contains("InvertedPendulum") => Self::CartPole,
+            (2, 1) if name.contains("pendulum") || name.contains("Pendulum") => Self::Pendulum,
+            _ => Self::None,
+        }
     }
 }
 
@@ -137,7 +168,7 @@ struct EpisodeTrace {
 pub struct VizMachine {
     state_names: Vec<String>,
     control_names: Vec<String>,
-    cart_pole: bool,
+    drawing: Drawing,
     styled: BTreeMap<String, ()>,
     traces: BTreeMap<u64, EpisodeTrace>,
     rejected: u64,
@@ -168,7 +199,7 @@ impl VizMachine {
         Self {
             state_names: spec.state_names.clone(),
             control_names: spec.control_names.clone(),
-            cart_pole: spec.simulator.contains("cartpole") && spec.n == 4 && spec.m == 1,
+            drawing: Drawing::of(spec),
             ..Self::default()
         }
     }
@@ -193,9 +224,11 @@ impl VizMachine {
             self.style(&path, &name, PALETTE[i % PALETTE.len()], out);
             out.push(Record::Scalar { path, stamp, value: *v });
         }
-        if self.cart_pole && s.x.len() == 4 {
-            let path = format!("cartpole/ep{:03}", s.episode);
-            out.push(Record::CartPole { path, stamp, cart: s.x[0], angle: s.x[1] });
+        let path = format!("drawing/ep{:03}", s.episode);
+        match (self.drawing, s.x.len()) {
+            (Drawing::CartPole, 4) => out.push(Record::CartPole { path, stamp, cart: s.x[0], angle: s.x[1] }),
+            (Drawing::Pendulum, 2) => out.push(Record::Pendulum { path, stamp, angle: s.x[0] }),
+            _ => {}
         }
         if s.x.len() >= 2 {
             let trace = self.traces.entry(s.episode).or_default();
@@ -311,7 +344,7 @@ impl Machine for VizMachine {
                     let labelled = Self {
                         state_names: self.state_names.clone(),
                         control_names: self.control_names.clone(),
-                        cart_pole: self.cart_pole,
+                        drawing: self.drawing,
                         ..Self::default()
                     };
                     self.robots.insert(i, labelled);
@@ -323,10 +356,13 @@ impl Machine for VizMachine {
                 out.extend(records.into_iter().map(|r| r.under(&prefix)));
             }
             Event::Input(VizIn::Report(r)) => {
-                if let Some(value) = r.model_error {
-                    let path = "model/prediction_error";
-                    self.style(path, "model prediction error (relative)", PALETTE[4], out);
-                    let stamp = Stamp { sim_time: None, episode: r.episode, wall_ns: r.header.wall_time_ns };
+                let stamp = Stamp { sim_time: None, episode: r.episode, wall_ns: r.header.wall_time_ns };
+                for (path, name, color, value) in [
+                    ("model/prediction_error", "model prediction error (relative)", PALETTE[4], r.model_error),
+                    ("model/ensemble_spread", "ensemble members' spread (relative)", PALETTE[5], r.model_spread),
+                ] {
+                    let Some(value) = value else { continue };
+                    self.style(path, name, color, out);
                     out.push(Record::Scalar { path: path.into(), stamp, value });
                 }
             }

@@ -117,13 +117,13 @@ pub fn blueprint() -> Blueprint {
     ]);
     let right = Vertical::new([
         Spatial2DView::new("phase portrait (x0, x1)").with_origin("/phase").into(),
-        Spatial2DView::new("cart-pole (cart-pole plants only)").with_origin("/cartpole").into(),
+        Spatial2DView::new("the plant (cart-pole, pendulum)").with_origin("/drawing").into(),
         BarChartView::new("control interval histogram").with_origin("/timing/interval_histogram").into(),
         TimeSeriesView::new("latency and interval").with_origin("/timing").into(),
     ]);
     let bottom = Horizontal::new([
         TimeSeriesView::new("eval cost and its references").with_origin("/cost").into(),
-        TimeSeriesView::new("model prediction error").with_origin("/model").into(),
+        TimeSeriesView::new("model error and ensemble spread").with_origin("/model").into(),
         TextLogView::new("events").with_origin("/log").into(),
     ])
     .with_column_shares([3.0, 1.5, 1.5]);
@@ -177,6 +177,13 @@ pub fn log(rec: &RecordingStream, record: &Record) -> Result<()> {
                         &rerun::LineStrips2D::new([[[-2.4f32, -0.1], [2.4, -0.1]]]),
                     )
                 })
+        }
+        Record::Pendulum { path, stamp: s, angle } => {
+            stamp(rec, s);
+            // A 1 m rod from the pivot (θ from upright), its bob a point.
+            let tip = [(*angle as f32).sin(), (*angle as f32).cos()];
+            rec.log(format!("{path}/rod").as_str(), &rerun::LineStrips2D::new([[[0.0f32, 0.0], tip]]))
+                .and_then(|()| rec.log(format!("{path}/bob").as_str(), &rerun::Points2D::new([tip]).with_radii([0.08])))
         }
         Record::Text { path, stamp: s, text } => {
             stamp(rec, s);

@@ -131,25 +131,28 @@ fn the_histogram_counts_every_interval_in_its_bins() {
 }
 
 #[test]
-fn the_learners_report_becomes_the_model_error_curve() {
+fn the_learners_report_becomes_the_model_error_and_ensemble_spread_curves() {
     let mut v = VizMachine::new();
-    let report = |model_error| {
+    let report = |model_error, model_spread| {
         VizIn::Report(LearnerReport {
             header: Header::new(0, 0.0),
             episode: 3,
             policy_version: 4,
             model_error,
             train_seconds: 0.01,
+            model_spread,
         })
     };
-    let out = feed(&mut v, report(Some(0.25)));
+    let out = feed(&mut v, report(Some(0.25), Some(0.04)));
     assert!(out.iter().any(|r| matches!(r, Record::Scalar { path, value, stamp }
         if path == "model/prediction_error" && *value == 0.25 && stamp.episode == 3)));
-    assert!(feed(&mut v, report(None)).is_empty(), "no error, nothing logged");
+    assert!(out.iter().any(|r| matches!(r, Record::Scalar { path, value, .. }
+        if path == "model/ensemble_spread" && *value == 0.04)));
+    assert!(feed(&mut v, report(None, None)).is_empty(), "no error, nothing logged");
 }
 
 #[test]
-fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
+fn a_cart_pole_and_a_pendulum_are_drawn_and_their_series_carry_the_plant_names() {
     let spec = PlantSpec {
         header: Header::new(0, 0.0),
         n: 4,
@@ -185,11 +188,20 @@ fn a_cart_pole_plant_is_drawn_and_its_series_carry_the_plant_names() {
     assert!(out.iter().any(|r| matches!(r, Record::Style { name, .. } if name == "theta")));
     assert!(out.iter().any(|r| matches!(r, Record::Style { name, .. } if name == "force")));
     assert!(out.iter().any(
-        |r| matches!(r, Record::CartPole { path, cart, angle, .. } if path == "cartpole/ep001" && *cart == 0.3 && *angle == -0.1)
+        |r| matches!(r, Record::CartPole { path, cart, angle, .. } if path == "drawing/ep001" && *cart == 0.3 && *angle == -0.1)
     ));
-    // Any other plant is not drawn as a cart-pole.
+    // A pendulum (n = 2) is drawn as one, from its angle.
+    let pendulum = PlantSpec { n: 2, simulator: "pendulum-swingup".into(), ..spec.clone() };
+    let swing = PlantState { x: vec![3.0, 0.5], xdot: vec![0.0; 2], ..s.clone() };
+    let out = feed(&mut VizMachine::for_plant(&pendulum), one(RobotIn::State(swing)));
+    assert!(out
+        .iter()
+        .any(|r| matches!(r, Record::Pendulum { path, angle, .. } if path == "drawing/ep001" && *angle == 3.0)));
+    // Any other plant is not drawn.
     let mut lqr = VizMachine::for_plant(&PlantSpec { simulator: "lqr".into(), ..spec });
-    assert!(!feed(&mut lqr, one(RobotIn::State(s))).iter().any(|r| matches!(r, Record::CartPole { .. })));
+    assert!(!feed(&mut lqr, one(RobotIn::State(s)))
+        .iter()
+        .any(|r| matches!(r, Record::CartPole { .. } | Record::Pendulum { .. })));
 }
 
 #[test]

@@ -1,10 +1,10 @@
 //! The classical cart-pole (Barto, Sutton & Anderson 1983; Florian 2007's corrected equations
-//! without friction), balancing upright, integrated by core's Dopri5.
+//! without friction), integrated by core's Dopri5: balancing upright, or swung up from hanging.
 
 use nalgebra::DMatrix;
 
 use super::VectorField;
-use crate::sim::task::{InitialDistribution, QuadraticCost, TaskSpec};
+use crate::sim::task::{InitialDistribution, QuadraticCost, SuccessCriterion, TaskSpec};
 
 /// Physical parameters. State x = (cart position p, pole angle θ from upright, ṗ, θ̇); control
 /// u = (horizontal force on the cart, N).
@@ -41,6 +41,31 @@ impl CartPole {
         spec.u_max = Some(vec![30.0]);
         // Upright: |θ| ≤ 0.5 rad (sin θ within 4 % of θ), the cart within ±2.4 m as in Gym.
         spec.region = Some(vec![2.4, 0.5, 5.0, 5.0]);
+        spec
+    }
+
+    /// The swing-up task: the pole starts hanging (θ = π ± 0.1, the rest ± 0.05), the force is
+    /// bounded by |u| ≤ 10 N (the cart's acceleration ≤ 9.1 m/s², so the pole must be pumped
+    /// up in swings), T = 5 s, dt = 20 ms, g = 2(1 − cos θ)·1 + xᵀ diag(0.5, ·, 0.01, 0.01) x
+    /// + 0.001 u², θ periodic in the cost. The track is a cost, not a wall: the cart may leave
+    /// ±2.4 m (nothing stops the episode), it pays 0.5 p² there, and a policy that does is not
+    /// a success. Swung up: |θ| < 0.2 rad and |p| < 2.4 m over the last 20 % of the horizon.
+    pub fn swingup_task(&self) -> TaskSpec {
+        let q = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.5, 1.0, 0.01, 0.01]));
+        let r = DMatrix::from_element(1, 1, 0.001);
+        let mut cost = QuadraticCost::at_origin(q, r);
+        cost.periodic = vec![false, true, false, false];
+        let pi = std::f64::consts::PI;
+        let x0 = InitialDistribution::Uniform {
+            low: vec![-0.05, pi - 0.1, -0.05, -0.05],
+            high: vec![0.05, pi + 0.1, 0.05, 0.05],
+        };
+        let mut spec = TaskSpec::new(5.0, cost, x0, 0.02).expect("a valid constant task");
+        spec.state_names =
+            ["cart_position", "pole_angle", "cart_velocity", "pole_angular_velocity"].map(String::from).to_vec();
+        spec.control_names = vec!["force".into()];
+        spec.u_max = Some(vec![10.0]);
+        spec.success = Some(SuccessCriterion { tolerance: vec![2.4, 0.2, f64::INFINITY, f64::INFINITY], tail: 0.2 });
         spec
     }
 }
@@ -108,6 +133,27 @@ mod tests {
         let period = 2.0 * std::f64::consts::PI / omega;
         sim.advance(period).unwrap();
         assert!((sim.state()[1] - std::f64::consts::PI - 1e-4).abs() < 1e-7, "{}", sim.state()[1]);
+    }
+
+    #[test]
+    fn the_swing_up_starts_hanging_with_its_angle_periodic_and_a_force_too_small_to_lift_it_at_once() {
+        let cp = CartPole::default();
+        let mut sim = FieldSimulator::cartpole_swingup(cp, 0);
+        let spec = sim.spec().clone();
+        assert_eq!(spec.cost.periodic, vec![false, true, false, false]);
+        let x0 = spec.x0.sample(&mut <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3));
+        assert!((x0[1] - std::f64::consts::PI).abs() <= 0.1, "{x0:?}");
+        // Full force one way for 1 s from hanging: the pole swings but does not come up.
+        sim.reset(&[0.0, std::f64::consts::PI, 0.0, 0.0]);
+        sim.set_control(&[100.0]);
+        assert_eq!(sim.control(), &[10.0]);
+        let mut closest = std::f64::consts::PI;
+        for _ in 0..50 {
+            sim.advance(0.02).unwrap();
+            let angle = sim.state()[1].rem_euclid(2.0 * std::f64::consts::PI);
+            closest = closest.min(angle.min(2.0 * std::f64::consts::PI - angle));
+        }
+        assert!(closest > 1.0, "one push brought the pole within {closest} rad of upright");
     }
 
     #[test]

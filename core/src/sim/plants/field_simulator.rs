@@ -48,6 +48,12 @@ impl FieldSimulator {
         Self::new(Arc::new(plant), "cartpole", CartPole::balancing_task(), eval_seed)
     }
 
+    /// The force-limited cart-pole swung up from hanging ([`CartPole::swingup_task`]).
+    pub fn cartpole_swingup(plant: CartPole, eval_seed: u64) -> Self {
+        let spec = plant.swingup_task();
+        Self::new(Arc::new(plant), "cartpole-swingup", spec, eval_seed)
+    }
+
     /// The torque-limited pendulum swung up from hanging ([`Pendulum::swingup_task`]).
     pub fn pendulum_swingup(plant: Pendulum, eval_seed: u64) -> Self {
         let spec = plant.swingup_task();
