@@ -204,20 +204,29 @@ fn a_reference_trained_on_the_true_dynamics_improves_on_doing_nothing_and_the_be
     assert!(train_on_true_dynamics(sim(0), &judge, &ce, 0, 1).is_err());
 }
 
-#[test]
-fn ce_on_a_neural_model_plans_with_its_linearisation_at_the_goal_and_resumes_exactly() {
-    use timeless_core::eval::rollout::RolloutEvaluator;
-    use timeless_core::learner::ModelKind;
-    use timeless_core::policy::ControlLaw;
+/// The pendulum swing-up at e = 2 (seed `seed`): its judge, environment, `method`'s swing-up
+/// defaults and the task.
+fn pendulum_swingup(
+    method: Method,
+    seed: u64,
+) -> (timeless_core::eval::rollout::RolloutEvaluator, Environment, LearnerConfig, timeless_core::sim::task::TaskSpec) {
     use timeless_core::sim::plants::{FieldSimulator, Pendulum};
     use timeless_core::sim::simulator::Simulator;
-    let seed = 4;
     let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
-    let judge = RolloutEvaluator::of_simulator(&sim);
+    let judge = timeless_core::eval::rollout::RolloutEvaluator::of_simulator(&sim);
     let task = sim.spec().clone();
-    let mut env = Environment::from_simulator(Box::new(sim));
+    let env = Environment::from_simulator(Box::new(sim));
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
-    let mut config = LearnerConfig::for_task(Method::Ce, intervals, &task);
+    let config = LearnerConfig::for_task(method, intervals, &task);
+    (judge, env, config, task)
+}
+
+#[test]
+fn ce_on_a_neural_model_plans_with_its_linearisation_at_the_goal_and_resumes_exactly() {
+    use timeless_core::learner::ModelKind;
+    use timeless_core::policy::ControlLaw;
+    let seed = 4;
+    let (judge, mut env, mut config, task) = pendulum_swingup(Method::Ce, seed);
     assert_eq!(config.model, ModelKind::Ensemble { members: 5, hidden: 32 }, "the swing-up's CE plans on the ensemble");
     config.model = ModelKind::Ensemble { members: 2, hidden: 16 };
     config.fit_steps = 200;
@@ -243,17 +252,9 @@ fn ce_on_a_neural_model_plans_with_its_linearisation_at_the_goal_and_resumes_exa
 
 #[test]
 fn one_step_dt_on_a_neural_model_fits_the_one_step_change_and_predicts_better_than_persistence() {
-    use timeless_core::eval::rollout::RolloutEvaluator;
     use timeless_core::learner::{one_step_changes, transitions_with, Derivatives, ModelKind};
-    use timeless_core::sim::plants::{FieldSimulator, Pendulum};
-    use timeless_core::sim::simulator::Simulator;
     let seed = 1;
-    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), seed);
-    let judge = RolloutEvaluator::of_simulator(&sim);
-    let task = sim.spec().clone();
-    let mut env = Environment::from_simulator(Box::new(sim));
-    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
-    let mut config = LearnerConfig::for_task(Method::Dt, intervals, &task);
+    let (judge, mut env, mut config, task) = pendulum_swingup(Method::Dt, seed);
     assert_eq!(config.model, ModelKind::Ensemble { members: 5, hidden: 32 }, "one-step DT plans on the ensemble");
     config.model = ModelKind::Ensemble { members: 2, hidden: 16 };
     config.policy_steps = 20;
