@@ -26,7 +26,8 @@ fn contiguous<S: RawStorage<f64, Dyn, Dyn>>(m: &Matrix<f64, Dyn, Dyn, S>) -> Opt
     }
 }
 
-fn contiguous_mut<S: RawStorageMut<f64, Dyn, Dyn>>(
+/// `m`'s entries as one column-major slice, when they are contiguous.
+pub(crate) fn contiguous_mut<S: RawStorageMut<f64, Dyn, Dyn>>(
     m: &mut Matrix<f64, Dyn, Dyn, S>,
 ) -> Option<(&mut [f64], usize, usize)> {
     let (rows, cols) = m.shape();

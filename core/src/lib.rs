@@ -4,6 +4,7 @@
 //! solver ([`ode`]), gradients through the solve ([`gradient`]), learned models ([`model`]),
 //! policies ([`policy`]) and the learners of Algorithm 1 ([`learner`]).
 
+pub mod activation;
 pub mod angles;
 pub mod cost;
 pub mod error;

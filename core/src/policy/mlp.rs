@@ -12,7 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use super::{add_row_sums, Policy};
 use crate::angles::AngleFeatures;
 use crate::error::{nonzero, Result};
-use crate::kernels;
+use crate::{activation, kernels};
 
 /// Parameters: W1 (h×dim φ(x)), b1 (h), W2 (m×h), b2 (m), each column-major, in that order, then
 /// w_t (h) when time is an input.
@@ -152,12 +152,21 @@ impl MlpPolicy {
             let phi = DMatrixView::from_slice(&phi[..len], self.inputs(), x.ncols());
             kernels::gemm(1.0, &w1, &phi, 0.0, h);
         }
-        for mut col in h.column_iter_mut() {
-            for (i, (z, b)) in col.iter_mut().zip(b1).enumerate() {
-                let time = wt.get(i).map_or(0.0, |w| w * tau);
-                *z = (*z + b + time).tanh();
+        match kernels::contiguous_mut(h) {
+            Some((values, _, _)) => {
+                for col in values.chunks_exact_mut(self.hidden) {
+                    col.iter_mut().zip(b1).for_each(|(z, b)| *z += b);
+                    col.iter_mut().zip(wt).for_each(|(z, w)| *z += w * tau);
+                }
+            }
+            None => {
+                for mut col in h.column_iter_mut() {
+                    col.iter_mut().zip(b1).for_each(|(z, b)| *z += b);
+                    col.iter_mut().zip(wt).for_each(|(z, w)| *z += w * tau);
+                }
             }
         }
+        activation::tanh_matrix(h);
     }
 }
 
@@ -199,7 +208,7 @@ impl Policy for MlpPolicy {
             }
             if let Some(u_max) = &self.u_max {
                 for (c, bound) in col.iter_mut().zip(u_max) {
-                    *c = bound * c.tanh();
+                    *c = bound * activation::tanh(*c);
                 }
             }
         }
@@ -237,7 +246,7 @@ impl Policy for MlpPolicy {
                 let mut vb = DMatrixViewMut::from_slice(vb_buf, m, batch);
                 for j in 0..batch {
                     for i in 0..m {
-                        let s = (v[(i, j)] + b2[i]).tanh();
+                        let s = activation::tanh(v[(i, j)] + b2[i]);
                         vb[(i, j)] = u_bar[(i, j)] * u_max[i] * (1.0 - s * s);
                     }
                 }
