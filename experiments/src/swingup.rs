@@ -1,5 +1,5 @@
-//! `timeless-exp swingup`: the learners on a swing-up (the pendulum, the cart-pole), side by
-//! side on the same data budget, against the best policy of the learners' class trained on the
+//! `timeless-exp swingup`: the learners on a swing-up (the pendulum, the cart-pole, the
+//! acrobot), side by side on the same data budget, against the best policy of the learners' class trained on the
 //! true dynamics, in process.
 
 use std::path::PathBuf;
@@ -12,7 +12,7 @@ use timeless_core::eval::Evaluate;
 use timeless_core::learner::{train_on_true_dynamics, Learner, LearnerConfig, Method, TrainedReference};
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
 use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
-use timeless_core::sim::plants::{CartPole, FieldSimulator, Pendulum};
+use timeless_core::sim::plants::{Acrobot, CartPole, FieldSimulator, Pendulum};
 use timeless_core::sim::simulator::Simulator;
 use timeless_node::{LearnerArgs, UsageError};
 use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
@@ -20,8 +20,8 @@ use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
 /// Flags of `timeless-exp swingup`.
 #[derive(Debug, Args)]
 pub struct SwingupArgs {
-    /// The task: `pendulum` (torque-limited, from hanging) or `cartpole` (force-limited, from
-    /// hanging, on a ±2.4 m track).
+    /// The task: `pendulum` (torque-limited, from hanging), `cartpole` (force-limited, from
+    /// hanging, on a ±2.4 m track) or `acrobot` (torque at the elbow only, from hanging).
     #[arg(long, value_enum, default_value = "pendulum")]
     task: SwingupTask,
     /// Seeds per cell (each: the x0 stream, the schedule, exploration and the learner's own
@@ -64,6 +64,8 @@ pub enum SwingupTask {
     Pendulum,
     /// [`CartPole::swingup_task`].
     Cartpole,
+    /// [`Acrobot::swingup_task`].
+    Acrobot,
 }
 
 impl SwingupTask {
@@ -72,6 +74,7 @@ impl SwingupTask {
         let sim = match self {
             Self::Pendulum => FieldSimulator::pendulum_swingup(Pendulum::default(), seed),
             Self::Cartpole => FieldSimulator::cartpole_swingup(CartPole::default(), seed),
+            Self::Acrobot => FieldSimulator::acrobot_swingup(Acrobot::default(), seed),
         };
         let judge = RolloutEvaluator::of_simulator(&sim);
         (sim, judge)

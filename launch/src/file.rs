@@ -544,7 +544,13 @@ mod tests {
         }
         assert!(names.len() >= 6, "{names:?}");
         let lqr = LaunchFile::read(&dir.join("lqr.toml")).unwrap();
-        for other in ["cartpole.toml", "mujoco-cartpole.toml"] {
+        for other in [
+            "cartpole.toml",
+            "mujoco-cartpole.toml",
+            "pendulum-swingup.toml",
+            "cartpole-swingup.toml",
+            "acrobot-swingup.toml",
+        ] {
             let file = LaunchFile::read(&dir.join(other)).unwrap();
             let rest = |f: &LaunchFile| {
                 f.nodes

@@ -10,7 +10,8 @@
 //! disagree, the data have not been: their spread on new data is reported each episode.
 
 use nalgebra::{DMatrix, DMatrixView};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use super::{ridge_on_features, Dynamics, MlpModel, MlpResidual, MlpResidualState, Transition};
 use crate::error::{nonzero, CoreError, Result};
@@ -116,22 +117,37 @@ impl EnsembleFit {
         Ok(Self { n, m, members })
     }
 
-    /// Fits every member on `items` and returns the ensemble.
+    /// Fits every member on `items` and returns the ensemble. The members fit on threads of
+    /// their own, each from its own seed drawn from `rng` in member order, so the result does
+    /// not depend on how the threads are scheduled.
     pub fn fit<R: Rng>(&mut self, items: &[Transition], rng: &mut R) -> Result<Ensemble> {
         if items.is_empty() {
             return Err(CoreError::NotEnoughData { reason: "the replay buffer is empty".into() });
         }
         let single = self.members.len() == 1;
-        let mut members = Vec::with_capacity(self.members.len());
-        for residual in &mut self.members {
-            let sample: Vec<Transition> = if single {
-                items.to_vec()
+        let seeds: Vec<u64> = self.members.iter().map(|_| rng.random()).collect();
+        let (n, m) = (self.n, self.m);
+        let fit_member = |residual: &mut MlpResidual, seed: u64| -> Result<MlpModel> {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let resampled: Vec<Transition>;
+            let sample = if single {
+                items
             } else {
-                (0..items.len()).map(|_| items[rng.random_range(0..items.len())].clone()).collect()
+                resampled = (0..items.len()).map(|_| items[rng.random_range(0..items.len())].clone()).collect();
+                &resampled
             };
-            let affine = ridge_on_features(&sample, residual.features(), self.n, self.m)?;
-            members.push(residual.fit(affine, &sample, rng)?);
-        }
+            let affine = ridge_on_features(sample, residual.features(), n, m)?;
+            residual.fit(affine, sample, &mut rng)
+        };
+        let members = std::thread::scope(|scope| {
+            let handles: Vec<_> = self
+                .members
+                .iter_mut()
+                .zip(seeds)
+                .map(|(residual, seed)| scope.spawn(move || fit_member(residual, seed)))
+                .collect();
+            handles.into_iter().map(|h| h.join().expect("a member's fit panicked")).collect::<Result<Vec<_>>>()
+        })?;
         Ok(Ensemble { members })
     }
 

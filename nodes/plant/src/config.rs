@@ -18,6 +18,10 @@ pub enum SimulatorArg {
     /// The cart-pole swung up from hanging (|u| ≤ 10 N: it must pump), the pole angle periodic
     /// in the cost, the track ±2.4 m a cost rather than a wall; T = 5 s, dt = 20 ms.
     CartpoleSwingup,
+    /// Two links hanging from a passive shoulder, swung up to both upright by a torque at the
+    /// elbow (|u| ≤ 4 N·m, less than it takes to hold the second link level), both angles
+    /// periodic in the cost; T = 5 s, dt = 20 ms.
+    AcrobotSwingup,
 }
 
 /// Flags of the plant node.

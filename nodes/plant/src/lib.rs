@@ -14,7 +14,7 @@ pub use machine::{Job, PlantIn, PlantMachine, PlantOut};
 use anyhow::Result;
 use std::sync::Arc;
 use timeless_core::lqr::LqrTask;
-use timeless_core::sim::plants::{CartPole, FieldSimulator, Pendulum};
+use timeless_core::sim::plants::{Acrobot, CartPole, FieldSimulator, Pendulum};
 
 use timeless_core::eval::rollout::RolloutEvaluator;
 use timeless_core::eval::Evaluate;
@@ -39,10 +39,14 @@ pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<(Box<dyn Simu
             // J* and the static optimum of a (64, 8) task take ≈ 35 s: computed once per task.
             (sim, Arc::new(timeless_node::CachedReferences(Arc::new(task))))
         }
-        SimulatorArg::Cartpole | SimulatorArg::PendulumSwingup | SimulatorArg::CartpoleSwingup => {
+        SimulatorArg::Cartpole
+        | SimulatorArg::PendulumSwingup
+        | SimulatorArg::CartpoleSwingup
+        | SimulatorArg::AcrobotSwingup => {
             let mut sim = match config.simulator {
                 SimulatorArg::Cartpole => FieldSimulator::cartpole(CartPole::default(), config.seed),
                 SimulatorArg::CartpoleSwingup => FieldSimulator::cartpole_swingup(CartPole::default(), config.seed),
+                SimulatorArg::AcrobotSwingup => FieldSimulator::acrobot_swingup(Acrobot::default(), config.seed),
                 _ => FieldSimulator::pendulum_swingup(Pendulum::default(), config.seed),
             };
             if let Some(dt) = config.dt {

@@ -95,6 +95,18 @@ pub enum Record {
         /// Rod angle.
         angle: f64,
     },
+    /// The acrobot drawn in 2D: two 1 m links from the shoulder, the first at `shoulder` (rad
+    /// from upright), the second at `elbow` relative to it.
+    Acrobot {
+        /// Entity path (one per episode).
+        path: String,
+        /// When.
+        stamp: Stamp,
+        /// First link's angle.
+        shoulder: f64,
+        /// Second link's angle relative to the first.
+        elbow: f64,
+    },
     /// A line of text (policy versions, node events).
     Text {
         /// Entity path.
@@ -124,6 +136,7 @@ impl Record {
             | Self::Bars { path, .. }
             | Self::CartPole { path, .. }
             | Self::Pendulum { path, .. }
+            | Self::Acrobot { path, .. }
             | Self::Text { path, .. }
             | Self::Style { path, .. } => path,
         };
@@ -133,13 +146,15 @@ impl Record {
 }
 
 /// How a plant is drawn, from its spec: a cart-pole (n = 4: cart, angle, …; Gymnasium's
-/// InvertedPendulum is one), a pendulum (n = 2: angle, rate), or not at all.
+/// InvertedPendulum is one), a pendulum (n = 2: angle, rate), an acrobot (n = 4: shoulder and
+/// elbow angles, their rates), or not at all.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 enum Drawing {
     #[default]
     None,
     CartPole,
     Pendulum,
+    Acrobot,
 }
 
 impl Drawing {
@@ -147,6 +162,7 @@ impl Drawing {
         let name = &spec.simulator;
         match (spec.n, spec.m) {
             (4, 1) if name.contains("cartpole") || name.contains("InvertedPendulum") => Self::CartPole,
+            (4, 1) if name.contains("acrobot") || name.contains("Acrobot") => Self::Acrobot,
             (2, 1) if name.contains("pendulum") || name.contains("Pendulum") => Self::Pendulum,
             _ => Self::None,
         }
@@ -228,6 +244,7 @@ impl VizMachine {
         match (self.drawing, s.x.len()) {
             (Drawing::CartPole, 4) => out.push(Record::CartPole { path, stamp, cart: s.x[0], angle: s.x[1] }),
             (Drawing::Pendulum, 2) => out.push(Record::Pendulum { path, stamp, angle: s.x[0] }),
+            (Drawing::Acrobot, 4) => out.push(Record::Acrobot { path, stamp, shoulder: s.x[0], elbow: s.x[1] }),
             _ => {}
         }
         if s.x.len() >= 2 {

@@ -185,6 +185,16 @@ pub fn log(rec: &RecordingStream, record: &Record) -> Result<()> {
             rec.log(format!("{path}/rod").as_str(), &rerun::LineStrips2D::new([[[0.0f32, 0.0], tip]]))
                 .and_then(|()| rec.log(format!("{path}/bob").as_str(), &rerun::Points2D::new([tip]).with_radii([0.08])))
         }
+        Record::Acrobot { path, stamp: s, shoulder, elbow } => {
+            stamp(rec, s);
+            // Two 1 m links from the shoulder (angles from upright, the elbow's relative).
+            let (a, b) = (*shoulder as f32, (*shoulder + *elbow) as f32);
+            let knee = [a.sin(), a.cos()];
+            let tip = [knee[0] + b.sin(), knee[1] + b.cos()];
+            rec.log(format!("{path}/links").as_str(), &rerun::LineStrips2D::new([[[0.0f32, 0.0], knee, tip]])).and_then(
+                |()| rec.log(format!("{path}/joints").as_str(), &rerun::Points2D::new([knee, tip]).with_radii([0.05])),
+            )
+        }
         Record::Text { path, stamp: s, text } => {
             stamp(rec, s);
             rec.log(path.as_str(), &rerun::TextLog::new(text.as_str()))

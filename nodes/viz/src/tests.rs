@@ -152,7 +152,7 @@ fn the_learners_report_becomes_the_model_error_and_ensemble_spread_curves() {
 }
 
 #[test]
-fn a_cart_pole_and_a_pendulum_are_drawn_and_their_series_carry_the_plant_names() {
+fn a_cart_pole_a_pendulum_and_an_acrobot_are_drawn_and_their_series_carry_the_plant_names() {
     let spec = PlantSpec {
         header: Header::new(0, 0.0),
         n: 4,
@@ -197,11 +197,18 @@ fn a_cart_pole_and_a_pendulum_are_drawn_and_their_series_carry_the_plant_names()
     assert!(out
         .iter()
         .any(|r| matches!(r, Record::Pendulum { path, angle, .. } if path == "drawing/ep001" && *angle == 3.0)));
+    // An acrobot (n = 4, named so) as two links, from its two angles.
+    let acrobot = PlantSpec { n: 4, simulator: "acrobot-swingup".into(), ..spec.clone() };
+    let swing = PlantState { x: vec![3.0, 0.5, 0.0, 0.0], xdot: vec![0.0; 4], ..s.clone() };
+    let out = feed(&mut VizMachine::for_plant(&acrobot), one(RobotIn::State(swing)));
+    assert!(out.iter().any(
+        |r| matches!(r, Record::Acrobot { path, shoulder, elbow, .. } if path == "drawing/ep001" && *shoulder == 3.0 && *elbow == 0.5)
+    ));
     // Any other plant is not drawn.
     let mut lqr = VizMachine::for_plant(&PlantSpec { simulator: "lqr".into(), ..spec });
     assert!(!feed(&mut lqr, one(RobotIn::State(s)))
         .iter()
-        .any(|r| matches!(r, Record::CartPole { .. } | Record::Pendulum { .. })));
+        .any(|r| matches!(r, Record::CartPole { .. } | Record::Pendulum { .. } | Record::Acrobot { .. })));
 }
 
 #[test]

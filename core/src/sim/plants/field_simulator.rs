@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use super::{CartPole, Pendulum, VectorField};
+use super::{Acrobot, CartPole, Pendulum, VectorField};
 use crate::error::Result;
 use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
 use crate::sim::simulator::Simulator;
@@ -58,6 +58,12 @@ impl FieldSimulator {
     pub fn pendulum_swingup(plant: Pendulum, eval_seed: u64) -> Self {
         let spec = plant.swingup_task();
         Self::new(Arc::new(plant), "pendulum-swingup", spec, eval_seed)
+    }
+
+    /// The torque-limited acrobot swung up from hanging ([`Acrobot::swingup_task`]).
+    pub fn acrobot_swingup(plant: Acrobot, eval_seed: u64) -> Self {
+        let spec = plant.swingup_task();
+        Self::new(Arc::new(plant), "acrobot-swingup", spec, eval_seed)
     }
 
     /// The true dynamics (what an evaluator rolls out).

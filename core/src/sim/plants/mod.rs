@@ -1,12 +1,14 @@
 //! Plants other than the LQR task: their true dynamics and simulators (their evaluators are
 //! in `eval::rollout`).
 
+mod acrobot;
 mod cartpole;
 mod field_dynamics;
 mod field_simulator;
 mod linearise;
 mod pendulum;
 
+pub use acrobot::Acrobot;
 pub use cartpole::CartPole;
 pub use field_dynamics::FieldDynamics;
 pub use field_simulator::FieldSimulator;
