@@ -270,7 +270,7 @@ fn one_step_dt_on_a_neural_model_fits_the_one_step_change_and_predicts_better_th
         // New data, before the model has seen it: x_k + g(x_k, u_k) against x_{k+1} ≈ x_k.
         let law = learner.control_law();
         let samples = env.rollout(EpisodeSeeds::all(seed + 1), 1, &config.intervals, &law, 1.0).unwrap();
-        let fresh = transitions_with(&samples, Method::Dt, Derivatives::Exact);
+        let fresh = transitions_with(&samples, Method::Dt, Derivatives::Exact, &[]);
         errors.push(learner.prediction_error(&fresh).unwrap());
         assert!(learner.model_spread(&fresh).is_some_and(|s| s > 0.0));
         let changes = one_step_changes(&fresh[..1]);

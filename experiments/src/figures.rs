@@ -390,7 +390,7 @@ pub fn draw_all(results: &ExperimentResults, out: &Path) -> Result<()> {
     match results.experiment.as_str() {
         "exp1" => exp1_figures(results, out),
         e if e.starts_with("plants") => plants_figure(results, out),
-        "swingup" => swingup_figure(results, out),
+        e if e.starts_with("swingup") => swingup_figure(results, out),
         _ => exp2_figure(results, out),
     }
 }

@@ -17,6 +17,8 @@ use timeless_core::sim::simulator::Simulator;
 use timeless_node::{LearnerArgs, UsageError};
 use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
 
+mod stack;
+
 /// Flags of `timeless-exp swingup`.
 #[derive(Debug, Args)]
 pub struct SwingupArgs {
@@ -49,6 +51,10 @@ pub struct SwingupArgs {
     /// A reduced grid (2 seeds, 8 episodes, e = 2, one reference run of 12 episodes): minutes.
     #[arg(long)]
     quick: bool,
+    /// Run every cell over the real processes in sim time (`timeless-launch`, one cell after
+    /// the other; the learner flags given here go to the learner's table), not in process.
+    #[arg(long)]
+    stack: bool,
     /// Output folder (results.json, results.csv, reference.json, the figures).
     #[arg(long, default_value = "out/swingup")]
     out: PathBuf,
@@ -136,6 +142,21 @@ pub fn run(args: &SwingupArgs) -> Result<()> {
                 cells.push(Cell { method, err, seed });
             }
         }
+    }
+    if args.stack {
+        let mut runs = Vec::with_capacity(cells.len());
+        for (i, cell) in cells.iter().enumerate() {
+            eprintln!("[{}/{}] {} e={} seed {}", i + 1, cells.len(), cell.method.name(), cell.err, cell.seed);
+            runs.push(
+                stack::run_cell(args, cell, episodes, &reference)
+                    .with_context(|| format!("{} e={} seed {} over the stack", cell.method.name(), cell.err, cell.seed))?,
+            );
+        }
+        let results = ExperimentResults { experiment: "swingup-stack".into(), runs };
+        crate::results::write_all(&results, &args.out)?;
+        crate::figures::draw_all(&results, &args.out)?;
+        print_summary(&results, episodes);
+        return Ok(());
     }
     let bar = crate::grid::bar((cells.len() * episodes) as u64, "episodes");
     let runs = cells

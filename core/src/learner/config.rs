@@ -100,13 +100,18 @@ pub enum Derivatives {
     /// Only timestamped states: ẋ ≈ (x_{k+1} − x_k)/h_k with the true interval, paired with the
     /// command held over it (the naive baseline).
     Fd,
+    /// Only timestamped states: the same difference quotient, taken as ẋ at the interval's
+    /// midpoint state (x_k + x_{k+1})/2. With the command held over the interval it is
+    /// second-order in h_k where `fd`'s is first-order (the midpoint rule), which matters where
+    /// the intervals vary (the bias of `fd` changes with h_k; measured on the swing-up, e = 2).
+    Midpoint,
     /// Only timestamped states, fitted by matching the model's exact flow over each observed
     /// interval (command held, true h_k) to the next state; the finite-difference fit starts it.
     #[serde(rename = "none")]
     StatesOnly,
 }
 
-crate::named_enum!(Derivatives, "derivatives" { Exact => "exact", Fd => "fd", StatesOnly => "none" });
+crate::named_enum!(Derivatives, "derivatives" { Exact => "exact", Fd => "fd", Midpoint => "midpoint", StatesOnly => "none" });
 
 /// The horizon H of a discrete-time policy step.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -544,7 +544,12 @@ impl Learner {
                 env.rollout(seeds.robot(robot), episode, &self.config.intervals, &law, self.config.exploration_std)?;
             hs.extend(collected.windows(2).map(|w| w[1].t - w[0].t));
             samples += collected.len();
-            transitions.extend(transitions_with(&collected, self.config.method, self.config.derivatives));
+            transitions.extend(transitions_with(
+                &collected,
+                self.config.method,
+                self.config.derivatives,
+                &self.task.cost.periodic,
+            ));
         }
         let model_spread = self.model_spread(&transitions);
         self.observe(transitions)?;

@@ -8,16 +8,34 @@ use crate::sim::environment::Sample;
 /// [`transitions`] for a learner whose models of ẋ take their labels from `derivatives`. Without
 /// exact derivatives a model of ẋ sees what DT sees, (x_k, the command for x_k, x_{k+1}, h_k),
 /// and its label is (x_{k+1} − x_k)/h_k (the finite-difference fit, and the start of trajectory
-/// matching, which reads only x_next and h); the last sample has no successor and is dropped.
-pub fn transitions_with(samples: &[Sample], method: Method, derivatives: Derivatives) -> Vec<Transition> {
+/// matching, which reads only x_next and h), at x_k or, for [`Derivatives::Midpoint`], at the
+/// midpoint state; the last sample has no successor and is dropped. The coordinates `periodic`
+/// marks are differenced the short way round, so a plant that reports wrapped angles gives the
+/// same labels as one that does not.
+pub fn transitions_with(
+    samples: &[Sample],
+    method: Method,
+    derivatives: Derivatives,
+    periodic: &[bool],
+) -> Vec<Transition> {
     if derivatives == Derivatives::Exact || !method.fits_derivative() {
         return transitions(samples, method);
     }
+    let pi = std::f64::consts::PI;
+    let short_way = |i: usize, d: f64| match periodic.get(i) {
+        Some(true) if d > pi => d - 2.0 * pi,
+        Some(true) if d < -pi => d + 2.0 * pi,
+        _ => d,
+    };
     transitions(samples, Method::Dt)
         .into_iter()
         .filter(|tr| tr.h > 0.0)
         .map(|mut tr| {
-            tr.xdot = tr.x_next.iter().zip(&tr.x).map(|(b, a)| (b - a) / tr.h).collect();
+            let change: Vec<f64> = tr.x_next.iter().zip(&tr.x).enumerate().map(|(i, (b, a))| short_way(i, b - a)).collect();
+            tr.xdot = change.iter().map(|d| d / tr.h).collect();
+            if derivatives == Derivatives::Midpoint {
+                tr.x.iter_mut().zip(&change).for_each(|(x, d)| *x += 0.5 * d);
+            }
             tr
         })
         .collect()
@@ -69,13 +87,35 @@ mod tests {
             command: Some(vec![command]),
         };
         let samples = [sample(0.0, 1.0, 0.5), sample(0.02, 1.1, -0.5), sample(0.025, 1.0, 0.0)];
-        let exact = transitions_with(&samples, Method::Ct, Derivatives::Exact);
+        let exact = transitions_with(&samples, Method::Ct, Derivatives::Exact, &[]);
         assert_eq!((exact.len(), exact[0].xdot[0], exact[0].u[0]), (3, 99.0, 9.0));
-        let fd = transitions_with(&samples, Method::Ct, Derivatives::Fd);
+        let fd = transitions_with(&samples, Method::Ct, Derivatives::Fd, &[]);
         assert_eq!(fd.len(), 2, "the last sample has no successor");
         assert!((fd[0].xdot[0] - 0.1 / 0.02).abs() < 1e-12 && fd[0].u[0] == 0.5);
         assert!((fd[1].xdot[0] + 0.1 / 0.005).abs() < 1e-9 && fd[1].u[0] == -0.5);
         // One-step DT has no ẋ labels to replace.
-        assert_eq!(transitions_with(&samples, Method::Dt, Derivatives::Fd), transitions(&samples, Method::Dt));
+        assert_eq!(transitions_with(&samples, Method::Dt, Derivatives::Fd, &[]), transitions(&samples, Method::Dt));
+        // The midpoint label is the same quotient at (x_k + x_{k+1})/2.
+        let mid = transitions_with(&samples, Method::Ct, Derivatives::Midpoint, &[]);
+        assert_eq!((mid[0].xdot[0], mid[0].u[0], &mid[0].x_next), (fd[0].xdot[0], 0.5, &fd[0].x_next));
+        assert!((mid[0].x[0] - 1.05).abs() < 1e-12 && (mid[1].x[0] - 1.05).abs() < 1e-12, "{mid:?}");
+    }
+
+    /// A wrapped angle crossing ±π is differenced the short way round: the labels are those of
+    /// the unwrapped angle.
+    #[test]
+    fn periodic_coordinates_are_differenced_the_short_way_round() {
+        let pi = std::f64::consts::PI;
+        let sample = |t: f64, x: f64| Sample { index: 0, t, x: vec![x], u_applied: vec![0.0], xdot: vec![0.0], command: Some(vec![0.0]) };
+        let wrapped = [sample(0.0, pi - 0.05), sample(0.02, -pi + 0.05)];
+        let unwrapped = [sample(0.0, pi - 0.05), sample(0.02, pi + 0.05)];
+        for derivatives in [Derivatives::Fd, Derivatives::Midpoint] {
+            let a = transitions_with(&wrapped, Method::Ct, derivatives, &[true]);
+            let b = transitions_with(&unwrapped, Method::Ct, derivatives, &[true]);
+            assert!((a[0].xdot[0] - 5.0).abs() < 1e-9 && (a[0].xdot[0] - b[0].xdot[0]).abs() < 1e-9, "{a:?}");
+            assert!((a[0].x[0] - b[0].x[0]).abs() < 1e-12);
+        }
+        // Not marked periodic: the raw difference.
+        assert!(transitions_with(&wrapped, Method::Ct, Derivatives::Fd, &[false])[0].xdot[0] < -300.0);
     }
 }

@@ -114,6 +114,37 @@ pub struct LearnerArgs {
 }
 
 impl LearnerArgs {
+    /// These settings as a launch file's learner table would give them back (key with
+    /// underscores, value as the flag reads it): the flags given, and every defaulted one.
+    pub fn flags(&self) -> Vec<(&'static str, String)> {
+        let fit = match self.fit {
+            FitArg::Ridge => "ridge",
+            FitArg::Adam => "adam",
+        };
+        let mut flags = vec![
+            ("fit", fit.to_string()),
+            ("ridge_lambda", self.ridge_lambda.0.map_or("gcv".into(), |v| v.to_string())),
+            ("fit_steps", self.fit_steps.to_string()),
+            ("batch", self.batch.to_string()),
+            ("lr_decay_episodes", self.lr_decay_episodes.to_string()),
+            ("exploration_std", self.exploration_std.to_string()),
+            ("gradient", self.gradient.name().to_string()),
+            ("dt_horizon", self.dt_horizon.name().to_string()),
+            ("atol", self.atol.to_string()),
+        ];
+        let given = [
+            ("model", self.model.map(|m| m.name())),
+            ("policy_steps", self.policy_steps.map(|v| v.to_string())),
+            ("policy_lr", self.policy_lr.map(|v| v.to_string())),
+            ("policy", self.policy.map(|p| p.name())),
+            ("derivatives", self.derivatives.map(|d| d.name().to_string())),
+            ("visited_starts", self.visited_starts.map(|v| v.to_string())),
+            ("rtol", self.rtol.map(|v| v.to_string())),
+        ];
+        flags.extend(given.into_iter().filter_map(|(key, value)| value.map(|v| (key, v))));
+        flags
+    }
+
     /// Applies these settings to a learner configuration (the flags given override it), validating
     /// each.
     pub fn apply(&self, config: &mut LearnerConfig) -> Result<()> {
@@ -142,5 +173,46 @@ impl LearnerArgs {
             timeless_core::error::nonzero("fit_steps", steps)?;
         }
         config.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        learner: LearnerArgs,
+    }
+
+    /// A launch file written from [`LearnerArgs::flags`] gives the learner node the same settings.
+    #[test]
+    fn flags_read_back_as_the_same_settings() {
+        let given = [
+            "x",
+            "--policy-steps",
+            "250",
+            "--derivatives",
+            "midpoint",
+            "--model",
+            "ensemble:3×mlp:16",
+            "--ridge-lambda",
+            "1e-6",
+            "--policy",
+            "mlp-bounded:16",
+            "--fit",
+            "adam",
+        ];
+        let first = Flags::parse_from(given).learner;
+        let again: Vec<String> = std::iter::once("x".to_string())
+            .chain(first.flags().into_iter().map(|(k, v)| format!("--{}={v}", k.replace('_', "-"))))
+            .collect();
+        let second = Flags::parse_from(again).learner;
+        assert_eq!(format!("{first:?}"), format!("{second:?}"));
+        assert!(first.flags().contains(&("derivatives", "midpoint".into())));
+        let defaults = Flags::parse_from(["x"]).learner;
+        assert!(defaults.flags().iter().all(|(k, _)| *k != "policy_steps"), "a task default is not pinned");
     }
 }

@@ -314,7 +314,8 @@ impl LearnerMachine {
             }
             samples += c.obs.len() as u64;
             let obs: Vec<&Observation> = c.obs.values().collect();
-            merged.extend(transitions(&obs, &c.cmds, config.method, config.derivatives));
+            let periodic = &self.learner.task().cost.periodic;
+            merged.extend(transitions(&obs, &c.cmds, config.method, config.derivatives, periodic));
             hs.extend(obs.windows(2).map(|w| w[1].t_delivered - w[0].t_delivered));
         }
         let started_at = self.collections[0].started_at;
@@ -448,6 +449,7 @@ pub fn transitions(
     cmds: &HashMap<u64, Command>,
     method: Method,
     derivatives: timeless_core::learner::Derivatives,
+    periodic: &[bool],
 ) -> Vec<Transition> {
     let samples: Vec<Sample> = obs
         .iter()
@@ -460,7 +462,7 @@ pub fn transitions(
             command: cmds.get(&o.header.seq).map(|c| c.u.clone()),
         })
         .collect();
-    timeless_core::learner::transitions_with(&samples, method, derivatives)
+    timeless_core::learner::transitions_with(&samples, method, derivatives, periodic)
 }
 
 impl Machine for LearnerMachine {
