@@ -22,6 +22,10 @@ pub struct StepTally {
     pub solver_accepted: usize,
     /// Solver steps rejected.
     pub solver_rejected: usize,
+    /// Episodes whose new policy the model predicted worse than the one it replaced, which was
+    /// kept (model-based policy selection, a swing-up default).
+    #[serde(default)]
+    pub kept_previous: usize,
 }
 
 impl StepTally {
@@ -34,6 +38,7 @@ impl StepTally {
         self.damped += other.damped;
         self.solver_accepted += other.solver_accepted;
         self.solver_rejected += other.solver_rejected;
+        self.kept_previous += other.kept_previous;
     }
 }
 

@@ -275,6 +275,10 @@ pub struct LearnerConfig {
     /// x0 ([`super::StartStates`]; 0: the task's x0 only).
     #[serde(default)]
     pub visited_starts: f64,
+    /// CT: after each episode's policy steps, keep the deployed policy if the model predicts
+    /// the new one worse ([`super::PolicySelection`]).
+    #[serde(default)]
+    pub select_policy: bool,
 }
 
 impl LearnerConfig {
@@ -299,6 +303,7 @@ impl LearnerConfig {
             dt_horizon: DtHorizon::Nominal,
             derivatives: Derivatives::Exact,
             visited_starts: 0.0,
+            select_policy: false,
         }
     }
 
@@ -324,6 +329,7 @@ impl LearnerConfig {
         config.model = model;
         config.derivatives = Derivatives::Fd;
         config.visited_starts = 0.5;
+        config.select_policy = true;
         config.policy_steps = 150;
         config.policy_lr = 0.01;
         config.tolerances.rtol = 1e-4;

@@ -96,6 +96,8 @@ pub struct Learner {
     fitted: Option<Fitted>,
     policy: Box<dyn Policy>,
     step: Option<PolicyStep>,
+    /// CT with `select_policy`: keeps the deployed policy when the model predicts the new one worse.
+    selection: Option<super::PolicySelection>,
     ce: Option<CertaintyEquivalentGain>,
     /// The (A, B) CE planned with when its model is neural (its linearisation at the goal).
     ce_linearisation: Option<(DMatrix<f64>, DMatrix<f64>)>,
@@ -178,6 +180,8 @@ impl Learner {
             step.discrete_dt = config.method.plans_in_steps().then_some(config.intervals.dt);
             step
         });
+        let selection = (config.select_policy && config.method == Method::Ct)
+            .then(|| super::PolicySelection::new(&task, opts, config.seed));
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {
             buffer: ReplayBuffer::new(n, m),
@@ -189,6 +193,7 @@ impl Learner {
             fitted: None,
             policy,
             step,
+            selection,
             ce: None,
             ce_linearisation: None,
             rng,
@@ -418,7 +423,18 @@ impl Learner {
             Some(fitted) => fitted.members(),
             None => vec![&model],
         };
+        let previous = self.selection.as_ref().and(fitted.as_ref()).map(|_| self.policy.clone_box());
         let improved = self.improve_policy(&members);
+        if let (Ok(()), Some(previous), Some(selection)) = (&improved, previous, &self.selection) {
+            let new = selection.predicted_cost(&members, &*self.policy, &self.task);
+            if new > selection.predicted_cost(&members, &*previous, &self.task) {
+                self.policy = previous;
+                if let Some(step) = &mut self.step {
+                    step.last.kept_previous = 1;
+                }
+            }
+        }
+        drop(members);
         self.fitted = fitted;
         improved?;
         Ok(start.elapsed().as_secs_f64())

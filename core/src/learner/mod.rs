@@ -8,10 +8,12 @@ mod episode;
 mod fitted;
 mod policy_step;
 mod reference;
+mod selection;
 mod transitions;
 
 pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
 pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
 pub use reference::{train_on_true_dynamics, TrainedReference};
+pub use selection::{PolicySelection, SELECTION_STARTS};
 pub use transitions::{one_step_changes, transitions, transitions_with};

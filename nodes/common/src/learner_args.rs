@@ -95,9 +95,10 @@ pub struct LearnerArgs {
     pub dt_horizon: DtHorizon,
     /// Models of ẋ (CT, DT-Euler, CE): `exact` labels from the plant, or `fd`, finite differences
     /// (x_{k+1} − x_k)/h_k of timestamped states with the true interval, paired with the command
-    /// held over it, or `none`: timestamped states only, fitted by matching the model's exact
-    /// ZOH flow over each observed interval to the next state (the affine model only).
-    /// Default: exact; fd on a swing-up task.
+    /// held over it, or `midpoint`: the same quotient as ẋ at the midpoint state (x_k + x_{k+1})/2
+    /// (second order in h_k), or `none`: timestamped states only, fitted by matching the model's
+    /// exact ZOH flow over each observed interval to the next state (the affine model only).
+    /// Angles are differenced the short way round. Default: exact; fd on a swing-up task.
     #[arg(long, value_parser = named::<Derivatives>())]
     pub derivatives: Option<Derivatives>,
     /// The fraction of each policy-step batch started at states the plant has visited (drawn
@@ -105,6 +106,11 @@ pub struct LearnerArgs {
     /// swing-up task.
     #[arg(long)]
     pub visited_starts: Option<f64>,
+    /// CT: after each episode's policy steps keep the deployed policy when the fitted neural
+    /// model predicts the new one worse (16 fixed starts of the task, the mean over the
+    /// ensemble's members). Default: false; true on a swing-up task.
+    #[arg(long)]
+    pub select_policy: Option<bool>,
     /// CT solver relative tolerance. Default: 1e-6; 1e-4 on a swing-up task.
     #[arg(long)]
     pub rtol: Option<f64>,
@@ -140,6 +146,7 @@ impl LearnerArgs {
             ("derivatives", self.derivatives.map(|d| d.name().to_string())),
             ("visited_starts", self.visited_starts.map(|v| v.to_string())),
             ("rtol", self.rtol.map(|v| v.to_string())),
+            ("select_policy", self.select_policy.map(|v| v.to_string())),
         ];
         flags.extend(given.into_iter().filter_map(|(key, value)| value.map(|v| (key, v))));
         flags
@@ -168,6 +175,7 @@ impl LearnerArgs {
         config.policy_steps = self.policy_steps.unwrap_or(config.policy_steps);
         config.policy_lr = self.policy_lr.unwrap_or(config.policy_lr);
         config.visited_starts = self.visited_starts.unwrap_or(config.visited_starts);
+        config.select_policy = self.select_policy.unwrap_or(config.select_policy);
         config.tolerances = Tolerances { rtol: self.rtol.unwrap_or(config.tolerances.rtol), atol: self.atol };
         if let FitMethod::Adam { steps, .. } = config.fit {
             timeless_core::error::nonzero("fit_steps", steps)?;
@@ -204,6 +212,8 @@ mod tests {
             "mlp-bounded:16",
             "--fit",
             "adam",
+            "--select-policy",
+            "false",
         ];
         let first = Flags::parse_from(given).learner;
         let again: Vec<String> = std::iter::once("x".to_string())
