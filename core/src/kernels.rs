@@ -112,15 +112,33 @@ fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
                 block::<FMA, 8, 1>(alpha, a, b, beta, c, rows, inner, (i, j));
                 8
             } else {
+                // Fewer than 8 rows left (a network's 1–3 outputs): each column's dot products
+                // in four independent chains over k, so they are not one FMA latency per term.
                 for cc in j..j + width {
-                    let mut acc = 0.0;
-                    for k in 0..inner {
-                        acc = madd::<FMA>(a[k * rows + i], b[cc * inner + k], acc);
+                    let bcol = &b[cc * inner..(cc + 1) * inner];
+                    let mut acc = [[0.0f64; 8]; 4];
+                    let mut k = 0;
+                    while k + 4 <= inner {
+                        for (q, lane) in acc.iter_mut().enumerate() {
+                            let (acol, bv) = (&a[(k + q) * rows + i..(k + q) * rows + rows], bcol[k + q]);
+                            for (r, v) in acol.iter().enumerate() {
+                                lane[r] = madd::<FMA>(*v, bv, lane[r]);
+                            }
+                        }
+                        k += 4;
                     }
-                    let out = &mut c[cc * rows + i];
-                    *out = if beta == 0.0 { alpha * acc } else { alpha * acc + beta * *out };
+                    for kk in k..inner {
+                        for (r, v) in a[kk * rows + i..kk * rows + rows].iter().enumerate() {
+                            acc[0][r] = madd::<FMA>(*v, bcol[kk], acc[0][r]);
+                        }
+                    }
+                    for r in 0..left {
+                        let sum = (acc[0][r] + acc[1][r]) + (acc[2][r] + acc[3][r]);
+                        let out = &mut c[cc * rows + i + r];
+                        *out = if beta == 0.0 { alpha * sum } else { alpha * sum + beta * *out };
+                    }
                 }
-                1
+                left
             };
             i += height;
         }

@@ -14,15 +14,15 @@ use timeless_core::sim::simulator::Simulator;
 
 use crate::results::median;
 
-/// A swing-up learner with `steps` policy steps per episode and an ensemble of `members` ×
-/// `hidden`, after `warm` episodes of data.
-fn warmed_learner(members: usize, hidden: usize, steps: usize, warm: usize) -> Result<Learner> {
+/// A swing-up learner with `steps` policy steps per episode (the swing-up default without) and
+/// an ensemble of `members` × `hidden`, after `warm` episodes of data.
+fn warmed_learner(members: usize, hidden: usize, steps: Option<usize>, warm: usize) -> Result<Learner> {
     let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), 0);
     let judge = RolloutEvaluator::of_simulator(&sim);
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, sim.spec().dt, 2.0)?;
     let mut config = LearnerConfig::for_task(Method::Ct, intervals, sim.spec());
     config.model = ModelKind::Ensemble { members, hidden };
-    config.policy_steps = steps;
+    config.policy_steps = steps.unwrap_or(config.policy_steps);
     let mut learner = Learner::new(config, sim.spec().clone())?;
     let mut env = Environment::from_simulator(Box::new(sim));
     for _ in 0..warm {
@@ -46,16 +46,22 @@ fn train_seconds(learner: &mut Learner, reps: usize) -> Result<f64> {
 /// Prints the table: per ensemble, a gradient step (batch 8) and an episode's training.
 pub fn table(reps: usize) -> Result<()> {
     let warm = 3;
+    let steps = {
+        let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), 0);
+        let intervals = IntervalDistribution::new(IntervalKind::Uniform, sim.spec().dt, 2.0)?;
+        LearnerConfig::for_task(Method::Ct, intervals, sim.spec()).policy_steps
+    };
     println!("## The pendulum swing-up's policy learning (batch 8, mlp-bounded:32 policy, Dopri5 rtol 1e-4, adjoint), after {warm} episodes of data, median of {reps}\n");
     println!(
-        "| model | members × hidden | fit (ms) | one gradient step (ms) | an episode's training: fit + 150 steps (s) |"
+        "| model | members × hidden | fit (ms) | one gradient step (ms) | an episode's training: fit + {steps} steps + selection (s) |"
     );
     println!("|---|---|---|---|---|");
     for (members, hidden) in [(1, 32), (5, 32), (5, 64)] {
-        // The fit alone is the training with one policy step; a step is what 150 add to it.
-        let fit = train_seconds(&mut warmed_learner(members, hidden, 1, warm)?, reps)?;
-        let episode = train_seconds(&mut warmed_learner(members, hidden, 150, warm)?, reps)?;
-        let step = (episode - fit) / 149.0;
+        // The fit alone is the training with one policy step (and the selection's two
+        // predictions); a step is what the others add to it.
+        let fit = train_seconds(&mut warmed_learner(members, hidden, Some(1), warm)?, reps)?;
+        let episode = train_seconds(&mut warmed_learner(members, hidden, None, warm)?, reps)?;
+        let step = (episode - fit) / (steps - 1) as f64;
         println!(
             "| {} | {members} × {hidden} | {:.0} | {:.2} | {:.2} |",
             ModelKind::Ensemble { members, hidden }.name(),

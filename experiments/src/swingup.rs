@@ -148,8 +148,9 @@ pub fn run(args: &SwingupArgs) -> Result<()> {
         for (i, cell) in cells.iter().enumerate() {
             eprintln!("[{}/{}] {} e={} seed {}", i + 1, cells.len(), cell.method.name(), cell.err, cell.seed);
             runs.push(
-                stack::run_cell(args, cell, episodes, &reference)
-                    .with_context(|| format!("{} e={} seed {} over the stack", cell.method.name(), cell.err, cell.seed))?,
+                stack::run_cell(args, cell, episodes, &reference).with_context(|| {
+                    format!("{} e={} seed {} over the stack", cell.method.name(), cell.err, cell.seed)
+                })?,
             );
         }
         let results = ExperimentResults { experiment: "swingup-stack".into(), runs };

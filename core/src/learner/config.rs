@@ -279,6 +279,13 @@ pub struct LearnerConfig {
     /// the new one worse ([`super::PolicySelection`]).
     #[serde(default)]
     pub select_policy: bool,
+    /// CT: threads a policy step's batch is split over (1: one solve of the whole batch).
+    #[serde(default = "one")]
+    pub policy_threads: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl LearnerConfig {
@@ -304,6 +311,7 @@ impl LearnerConfig {
             derivatives: Derivatives::Exact,
             visited_starts: 0.0,
             select_policy: false,
+            policy_threads: 1,
         }
     }
 
@@ -320,18 +328,24 @@ impl LearnerConfig {
     }
 
     /// The continuous-time learner of a swing-up: a bounded network policy (32 units), a neural
-    /// model of ẋ on finite differences of the states (no ẋ labels), half of each batch started
-    /// at visited states, 150 policy steps at rate 0.01 per episode with solver rtol 1e-4 (the
-    /// swing's rollouts need no more; it halves the solver's steps against 1e-6).
+    /// model of ẋ on midpoint finite differences of the states (no ẋ labels), half of each batch
+    /// started at visited states, 250 policy steps at rate 0.01 per episode without decay
+    /// (1000 episodes), the model-based policy selection, and solver rtol 1e-4 (the swing's
+    /// rollouts need no more; it halves the solver's steps against 1e-6). Measured on the
+    /// pendulum (5 seeds × 20 episodes, e = 1 and 2, docs/plants.md): 150 steps with decay over
+    /// 30 episodes and left-point labels left 2–3 seeds of 5 in a slower swing (≈ 1.35 of the
+    /// reference) at episode 20; rate 0.02 stuck 3 runs of 10 holding the rod off the bottom.
     pub fn swingup(intervals: IntervalDistribution, model: ModelKind) -> Self {
         let mut config = Self::new(Method::Ct, intervals);
         config.policy = PolicyKind::MlpBounded { hidden: 32 };
         config.model = model;
-        config.derivatives = Derivatives::Fd;
+        config.derivatives = Derivatives::Midpoint;
         config.visited_starts = 0.5;
         config.select_policy = true;
-        config.policy_steps = 150;
+        config.policy_threads = 2;
+        config.policy_steps = 250;
         config.policy_lr = 0.01;
+        config.lr_decay_episodes = 1000.0;
         config.tolerances.rtol = 1e-4;
         config
     }
@@ -366,6 +380,7 @@ impl LearnerConfig {
         }
         nonzero("policy_steps", self.policy_steps)?;
         nonzero("batch", self.batch)?;
+        nonzero("policy_threads", self.policy_threads)?;
         positive("policy_lr", self.policy_lr)?;
         positive("lr_decay_episodes", self.lr_decay_episodes)?;
         positive("rtol", self.tolerances.rtol)?;

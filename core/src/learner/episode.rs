@@ -167,14 +167,23 @@ impl Learner {
         let mut pi = PiController::new(config.tolerances.rtol, config.tolerances.atol);
         pi.max_steps = 10_000;
         let opts = SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(pi) };
-        let gradient: Option<Box<dyn CostGradient + Send>> = match (config.method, config.gradient) {
-            (Method::Ct, GradientMethod::Adjoint) => Some(Box::new(AdjointGradient::new(opts))),
-            (Method::Ct, GradientMethod::Backprop) => Some(Box::new(BackpropGradient::new(opts))),
-            (Method::Dt | Method::DtEuler, _) => Some(Box::new(DiscreteBptt::new(config.intervals.dt)?)),
-            (Method::Ce, _) => None,
+        let gradient = || -> Result<Option<Box<dyn CostGradient + Send>>> {
+            Ok(match (config.method, config.gradient) {
+                (Method::Ct, GradientMethod::Adjoint) => Some(Box::new(AdjointGradient::new(opts))),
+                (Method::Ct, GradientMethod::Backprop) => Some(Box::new(BackpropGradient::new(opts))),
+                (Method::Dt | Method::DtEuler, _) => Some(Box::new(DiscreteBptt::new(config.intervals.dt)?)),
+                (Method::Ce, _) => None,
+            })
         };
-        let step = gradient.map(|g| {
+        let extra = match config.method {
+            Method::Ct => {
+                (1..config.policy_threads).filter_map(|_| gradient().transpose()).collect::<Result<Vec<_>>>()?
+            }
+            _ => Vec::new(),
+        };
+        let step = gradient()?.map(|g| {
             let mut step = PolicyStep::new(g, policy.params().len(), config.policy_lr);
+            step.split_batch(extra);
             // One safeguard for every method (damping a model that blows up under the policy).
             step.anneal = true;
             step.discrete_dt = config.method.plans_in_steps().then_some(config.intervals.dt);

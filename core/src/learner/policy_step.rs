@@ -70,6 +70,10 @@ pub struct PolicyStep {
     grad_scale: Option<f64>,
     /// What the last call did.
     pub last: StepTally,
+    /// Further gradient evaluators with their gradient buffers: with k of them a CT batch is
+    /// split into k + 1 blocks of starts, each solved on a thread of its own (its own step
+    /// control), and the gradients summed ([`PolicyStep::split_batch`]).
+    splits: Vec<(Box<dyn CostGradient + Send>, Vec<f64>)>,
 }
 
 impl std::fmt::Debug for PolicyStep {
@@ -96,7 +100,17 @@ impl PolicyStep {
             discrete_dt: None,
             grad_scale: None,
             last: StepTally::default(),
+            splits: Vec::new(),
         }
+    }
+
+    /// Splits every CT gradient's batch into `extra.len() + 1` blocks of starts, the first on
+    /// the calling thread and one on a thread per evaluator in `extra`. The blocks' rollouts
+    /// are independent, so the result does not depend on the threads' timing (it does differ
+    /// from one solve of the whole batch, whose step control is shared).
+    pub fn split_batch(&mut self, extra: Vec<Box<dyn CostGradient + Send>>) {
+        let n = self.grad.len();
+        self.splits = extra.into_iter().map(|g| (g, vec![0.0; n])).collect();
     }
 
     /// Plans discrete steps of `dt` from now on (DT's horizon H = round(T/dt)).
@@ -152,10 +166,47 @@ impl PolicyStep {
     ) -> Result<crate::gradient::GradientReport> {
         let batch = x0.ncols();
         match self.discrete_dt {
-            None => {
+            None if self.splits.is_empty() || batch < 2 => {
                 let damped = DampedDynamics { inner: model, sigma };
                 let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, batch, 1.0 / batch as f64);
                 self.gradient.gradient(&mut closed, x0, task.horizon, &mut self.grad)
+            }
+            None => {
+                let damped = DampedDynamics { inner: model, sigma };
+                let parts = (self.splits.len() + 1).min(batch);
+                let block = |p: usize| (p * batch / parts, (p + 1) * batch / parts);
+                // Each block weighs its starts 1/batch, so the blocks' costs and gradients sum
+                // to the whole batch's mean.
+                let solve = |gradient: &mut Box<dyn CostGradient + Send>, (a, b): (usize, usize), grad: &mut [f64]| {
+                    let x = x0.columns(a, b - a).into_owned();
+                    let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, b - a, 1.0 / batch as f64);
+                    gradient.gradient(&mut closed, &x, task.horizon, grad)
+                };
+                let (first, others) = std::thread::scope(|scope| {
+                    let handles: Vec<_> = self.splits[..parts - 1]
+                        .iter_mut()
+                        .enumerate()
+                        .map(|(p, (gradient, grad))| scope.spawn(move || solve(gradient, block(p + 1), grad)))
+                        .collect();
+                    let first = solve(&mut self.gradient, block(0), &mut self.grad);
+                    let others: Vec<_> =
+                        handles.into_iter().map(|h| h.join().expect("a batch block's gradient panicked")).collect();
+                    (first, others)
+                });
+                let mut report = first?;
+                for (other, (_, grad)) in others.into_iter().zip(&self.splits) {
+                    let other = other?;
+                    report.cost += other.cost;
+                    report.stored_bytes += other.stored_bytes;
+                    for (total, part) in [(&mut report.forward, other.forward), (&mut report.backward, other.backward)]
+                    {
+                        total.accepted += part.accepted;
+                        total.rejected += part.rejected;
+                        total.rhs_evals += part.rhs_evals;
+                    }
+                    self.grad.iter_mut().zip(grad).for_each(|(g, v)| *g += v);
+                }
+                Ok(report)
             }
             Some(dt) => {
                 let damped = DiscountedStep { inner: model, factor: (-sigma * dt).exp() };
@@ -304,7 +355,7 @@ fn eigenvalue_bound(m: nalgebra::DMatrix<f64>, of: fn(&nalgebra::Complex<f64>) -
 
 #[cfg(test)]
 mod tests {
-    use super::{spectral_abscissa, StartStates};
+    use super::{spectral_abscissa, CostGradient, PolicyStep, StartStates};
     use crate::model::Transition;
     use crate::sim::task::InitialDistribution;
     use nalgebra::DMatrix;
@@ -356,5 +407,37 @@ mod tests {
         }
         j[(63, 0)] = 1e-300;
         assert!(spectral_abscissa(j).is_finite());
+    }
+
+    /// A batch split over threads gives the whole batch's cost and gradient to the solver's
+    /// tolerance (each block has its own step control), the same bits on every run.
+    #[test]
+    fn a_split_batch_gives_the_whole_batchs_gradient() {
+        use crate::gradient::AdjointGradient;
+        use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
+        use crate::policy::{MlpPolicy, Policy};
+        use crate::sim::plants::{FieldDynamics, Pendulum};
+        use rand::SeedableRng;
+        let plant = Pendulum::default();
+        let task = plant.swingup_task();
+        let dynamics = FieldDynamics::new(std::sync::Arc::new(plant));
+        let policy = MlpPolicy::on_angles(2, 1, 8, &[true, false], 1).unwrap().bounded(vec![plant.u_max]).unwrap();
+        let opts =
+            || SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(PiController::new(1e-10, 1e-12)) };
+        let gradient = || -> Box<dyn CostGradient + Send> { Box::new(AdjointGradient::new(opts())) };
+        let mut x0 = DMatrix::zeros(2, 8);
+        task.x0.fill_columns(&mut x0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));
+        let mut whole = PolicyStep::new(gradient(), policy.params().len(), 0.01);
+        let one = whole.model_gradient(&dynamics, &policy, &task, &x0, 0.0).unwrap();
+        let mut split = PolicyStep::new(gradient(), policy.params().len(), 0.01);
+        split.split_batch(vec![gradient(), gradient()]);
+        let three = split.model_gradient(&dynamics, &policy, &task, &x0, 0.0).unwrap();
+        assert!((one.cost - three.cost).abs() < 1e-7 * one.cost, "{} vs {}", one.cost, three.cost);
+        let norm = whole.grad.iter().map(|g| g * g).sum::<f64>().sqrt();
+        let gap = whole.grad.iter().zip(&split.grad).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        assert!(gap < 1e-6 * norm, "gap {gap:e} of {norm:e}");
+        let again = split.grad.clone();
+        split.model_gradient(&dynamics, &policy, &task, &x0, 0.0).unwrap();
+        assert_eq!(again, split.grad);
     }
 }

@@ -31,7 +31,8 @@ pub fn transitions_with(
         .into_iter()
         .filter(|tr| tr.h > 0.0)
         .map(|mut tr| {
-            let change: Vec<f64> = tr.x_next.iter().zip(&tr.x).enumerate().map(|(i, (b, a))| short_way(i, b - a)).collect();
+            let change: Vec<f64> =
+                tr.x_next.iter().zip(&tr.x).enumerate().map(|(i, (b, a))| short_way(i, b - a)).collect();
             tr.xdot = change.iter().map(|d| d / tr.h).collect();
             if derivatives == Derivatives::Midpoint {
                 tr.x.iter_mut().zip(&change).for_each(|(x, d)| *x += 0.5 * d);
@@ -106,7 +107,14 @@ mod tests {
     #[test]
     fn periodic_coordinates_are_differenced_the_short_way_round() {
         let pi = std::f64::consts::PI;
-        let sample = |t: f64, x: f64| Sample { index: 0, t, x: vec![x], u_applied: vec![0.0], xdot: vec![0.0], command: Some(vec![0.0]) };
+        let sample = |t: f64, x: f64| Sample {
+            index: 0,
+            t,
+            x: vec![x],
+            u_applied: vec![0.0],
+            xdot: vec![0.0],
+            command: Some(vec![0.0]),
+        };
         let wrapped = [sample(0.0, pi - 0.05), sample(0.02, -pi + 0.05)];
         let unwrapped = [sample(0.0, pi - 0.05), sample(0.02, pi + 0.05)];
         for derivatives in [Derivatives::Fd, Derivatives::Midpoint] {

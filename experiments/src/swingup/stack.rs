@@ -8,8 +8,8 @@ use timeless_core::learner::TrainedReference;
 use timeless_launch::{Clock, LaunchSpec};
 
 use super::{Cell, SwingupArgs};
-use timeless_record::RunResult;
 use timeless_core::sim::simulator::Simulator;
+use timeless_record::RunResult;
 
 /// One cell as a sim-time stack; its runs under `out/stack`. The eval costs are the plant's own
 /// (its evaluation set drawn from the cell's seed, where in process every run is judged on seed

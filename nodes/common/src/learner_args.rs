@@ -63,7 +63,7 @@ pub struct LearnerArgs {
     /// Adam steps per model fit (with --fit adam, and for the mlp model's residual).
     #[arg(long, default_value_t = 500)]
     pub fit_steps: usize,
-    /// Policy gradient steps per episode (N_steps of Algorithm 3). Default: 50; 150 on a
+    /// Policy gradient steps per episode (N_steps of Algorithm 3). Default: 50; 250 on a
     /// swing-up task.
     #[arg(long)]
     pub policy_steps: Option<usize>,
@@ -74,8 +74,9 @@ pub struct LearnerArgs {
     #[arg(long)]
     pub policy_lr: Option<f64>,
     /// Policy learning rate after e episodes: policy_lr / (1 + e / lr_decay_episodes).
-    #[arg(long, default_value_t = 30.0)]
-    pub lr_decay_episodes: f64,
+    /// Default: 30; 1000 on a swing-up task (no decay within its budgets).
+    #[arg(long)]
+    pub lr_decay_episodes: Option<f64>,
     /// Standard deviation of the exploration noise added to every control while collecting.
     #[arg(long, default_value_t = 1.0)]
     pub exploration_std: f64,
@@ -98,7 +99,7 @@ pub struct LearnerArgs {
     /// held over it, or `midpoint`: the same quotient as ẋ at the midpoint state (x_k + x_{k+1})/2
     /// (second order in h_k), or `none`: timestamped states only, fitted by matching the model's
     /// exact ZOH flow over each observed interval to the next state (the affine model only).
-    /// Angles are differenced the short way round. Default: exact; fd on a swing-up task.
+    /// Angles are differenced the short way round. Default: exact; midpoint on a swing-up task.
     #[arg(long, value_parser = named::<Derivatives>())]
     pub derivatives: Option<Derivatives>,
     /// The fraction of each policy-step batch started at states the plant has visited (drawn
@@ -111,6 +112,10 @@ pub struct LearnerArgs {
     /// ensemble's members). Default: false; true on a swing-up task.
     #[arg(long)]
     pub select_policy: Option<bool>,
+    /// CT: threads each policy step's batch is split over (each block of starts solved on its
+    /// own, the gradients summed). Default: 1; 2 on a swing-up task.
+    #[arg(long)]
+    pub policy_threads: Option<usize>,
     /// CT solver relative tolerance. Default: 1e-6; 1e-4 on a swing-up task.
     #[arg(long)]
     pub rtol: Option<f64>,
@@ -132,7 +137,6 @@ impl LearnerArgs {
             ("ridge_lambda", self.ridge_lambda.0.map_or("gcv".into(), |v| v.to_string())),
             ("fit_steps", self.fit_steps.to_string()),
             ("batch", self.batch.to_string()),
-            ("lr_decay_episodes", self.lr_decay_episodes.to_string()),
             ("exploration_std", self.exploration_std.to_string()),
             ("gradient", self.gradient.name().to_string()),
             ("dt_horizon", self.dt_horizon.name().to_string()),
@@ -142,11 +146,13 @@ impl LearnerArgs {
             ("model", self.model.map(|m| m.name())),
             ("policy_steps", self.policy_steps.map(|v| v.to_string())),
             ("policy_lr", self.policy_lr.map(|v| v.to_string())),
+            ("lr_decay_episodes", self.lr_decay_episodes.map(|v| v.to_string())),
             ("policy", self.policy.map(|p| p.name())),
             ("derivatives", self.derivatives.map(|d| d.name().to_string())),
             ("visited_starts", self.visited_starts.map(|v| v.to_string())),
             ("rtol", self.rtol.map(|v| v.to_string())),
             ("select_policy", self.select_policy.map(|v| v.to_string())),
+            ("policy_threads", self.policy_threads.map(|v| v.to_string())),
         ];
         flags.extend(given.into_iter().filter_map(|(key, value)| value.map(|v| (key, v))));
         flags
@@ -166,7 +172,6 @@ impl LearnerArgs {
         config.dt_horizon = self.dt_horizon;
         config.fit_steps = self.fit_steps;
         config.batch = self.batch;
-        config.lr_decay_episodes = self.lr_decay_episodes;
         config.exploration_std = self.exploration_std;
         // The task's defaults (LearnerConfig::for_task) stand unless a flag is given.
         config.derivatives = self.derivatives.unwrap_or(config.derivatives);
@@ -174,8 +179,10 @@ impl LearnerArgs {
         config.policy = self.policy.unwrap_or(config.policy);
         config.policy_steps = self.policy_steps.unwrap_or(config.policy_steps);
         config.policy_lr = self.policy_lr.unwrap_or(config.policy_lr);
+        config.lr_decay_episodes = self.lr_decay_episodes.unwrap_or(config.lr_decay_episodes);
         config.visited_starts = self.visited_starts.unwrap_or(config.visited_starts);
         config.select_policy = self.select_policy.unwrap_or(config.select_policy);
+        config.policy_threads = self.policy_threads.unwrap_or(config.policy_threads);
         config.tolerances = Tolerances { rtol: self.rtol.unwrap_or(config.tolerances.rtol), atol: self.atol };
         if let FitMethod::Adam { steps, .. } = config.fit {
             timeless_core::error::nonzero("fit_steps", steps)?;
