@@ -82,8 +82,8 @@ pub const RECIPES: &[Recipe] = &[
     Recipe::new("swingup-cartpole", "swingup --task cartpole --errs 2 --methods ct")
         .full("--episodes 40 --policy-steps 300 --reference-seeds 1 --reference-episodes 30")
         .quick("--seeds 1 --episodes 2 --reference-seeds 1 --reference-episodes 1"),
-    Recipe::new("swingup-baselines", "swingup --methods dt,ce")
-        .quick("--seeds 1 --episodes 2 --errs 2 --reference-seeds 1 --reference-episodes 1 --methods ce"),
+    Recipe::new("swingup-stack", "swingup --stack --methods ct --errs 2")
+        .quick("--seeds 1 --episodes 2 --reference-seeds 1 --reference-episodes 1"),
     Recipe::new("fleet", "fleet").quick("--n 8 --single-episodes 2 --fleet-episodes 1"),
 ];
 

@@ -66,11 +66,11 @@ pub struct SwingupArgs {
 /// A swing-up task of core's plants.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SwingupTask {
-    /// [`Pendulum::swingup_task`].
+    /// The torque-limited pendulum from hanging (core's Pendulum::swingup_task).
     Pendulum,
-    /// [`CartPole::swingup_task`].
+    /// The force-limited cart-pole from hanging (CartPole::swingup_task).
     Cartpole,
-    /// [`Acrobot::swingup_task`].
+    /// The acrobot from hanging, torque at the elbow (Acrobot::swingup_task).
     Acrobot,
 }
 

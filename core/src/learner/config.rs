@@ -275,8 +275,8 @@ pub struct LearnerConfig {
     /// x0 ([`super::StartStates`]; 0: the task's x0 only).
     #[serde(default)]
     pub visited_starts: f64,
-    /// CT: after each episode's policy steps, keep the deployed policy if the model predicts
-    /// the new one worse ([`super::PolicySelection`]).
+    /// Every method with a policy step: after each episode's steps, keep the deployed policy if
+    /// the fitted neural model predicts the new one worse ([`super::PolicySelection`]).
     #[serde(default)]
     pub select_policy: bool,
     /// CT: threads a policy step's batch is split over (1: one solve of the whole batch).
@@ -334,7 +334,7 @@ impl LearnerConfig {
     /// rollouts need no more; it halves the solver's steps against 1e-6). Measured on the
     /// pendulum (5 seeds × 20 episodes, e = 1 and 2, docs/plants.md): 150 steps with decay over
     /// 30 episodes and left-point labels left 2–3 seeds of 5 in a slower swing (≈ 1.35 of the
-    /// reference) at episode 20; rate 0.02 stuck 3 runs of 10 holding the rod off the bottom.
+    /// reference) at episode 20; rate 0.02 stuck 2 runs of 10 holding the rod off the bottom.
     pub fn swingup(intervals: IntervalDistribution, model: ModelKind) -> Self {
         let mut config = Self::new(Method::Ct, intervals);
         config.policy = PolicyKind::MlpBounded { hidden: 32 };

@@ -96,7 +96,7 @@ pub struct Learner {
     fitted: Option<Fitted>,
     policy: Box<dyn Policy>,
     step: Option<PolicyStep>,
-    /// CT with `select_policy`: keeps the deployed policy when the model predicts the new one worse.
+    /// With `select_policy`: keeps the deployed policy when the model predicts the new one worse.
     selection: Option<super::PolicySelection>,
     ce: Option<CertaintyEquivalentGain>,
     /// The (A, B) CE planned with when its model is neural (its linearisation at the goal).
@@ -189,8 +189,8 @@ impl Learner {
             step.discrete_dt = config.method.plans_in_steps().then_some(config.intervals.dt);
             step
         });
-        let selection = (config.select_policy && config.method == Method::Ct)
-            .then(|| super::PolicySelection::new(&task, opts, config.seed));
+        let selection = (config.select_policy && config.method != Method::Ce)
+            .then(|| super::PolicySelection::new(&task, config.seed));
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {
             buffer: ReplayBuffer::new(n, m),
@@ -434,9 +434,10 @@ impl Learner {
         };
         let previous = self.selection.as_ref().and(fitted.as_ref()).map(|_| self.policy.clone_box());
         let improved = self.improve_policy(&members);
-        if let (Ok(()), Some(previous), Some(selection)) = (&improved, previous, &self.selection) {
-            let new = selection.predicted_cost(&members, &*self.policy, &self.task);
-            if new > selection.predicted_cost(&members, &*previous, &self.task) {
+        if let (Ok(()), Some(previous)) = (&improved, previous) {
+            let candidate = self.policy.clone_box();
+            let new = self.predicted_cost(&members, &*candidate);
+            if new > self.predicted_cost(&members, &*previous) {
                 self.policy = previous;
                 if let Some(step) = &mut self.step {
                     step.last.kept_previous = 1;
@@ -449,18 +450,46 @@ impl Learner {
         Ok(start.elapsed().as_secs_f64())
     }
 
+    /// The interval a discrete-time method plans with (`None` for CT).
+    fn step_dt(&self) -> Option<f64> {
+        match (self.config.method.plans_in_steps(), self.config.dt_horizon) {
+            (false, _) => None,
+            (true, super::DtHorizon::Nominal) => Some(self.config.intervals.dt),
+            (true, super::DtHorizon::Observed) => {
+                Some(observed_interval(self.buffer.items(), self.config.intervals.dt))
+            }
+        }
+    }
+
+    /// The selection's prediction of `policy`'s cost: the mean over `members` of the model
+    /// cost the method's own policy step descends (DT-Euler's through Euler steps of each).
+    fn predicted_cost(&mut self, members: &[&dyn Dynamics], policy: &dyn Policy) -> f64 {
+        let step_dt = self.step_dt();
+        let (Some(selection), Some(step)) = (&self.selection, &mut self.step) else { return f64::NAN };
+        let costs: f64 = members
+            .iter()
+            .map(|&member| {
+                let euler = match (self.config.method, step_dt) {
+                    (Method::DtEuler, Some(dt)) => Some(crate::model::EulerStep::new(member, dt)),
+                    _ => None,
+                };
+                let dynamics: &dyn Dynamics = euler.as_ref().map_or(member, |e| e as &dyn Dynamics);
+                step.model_cost(dynamics, policy, &self.task, selection.starts())
+            })
+            .sum();
+        if costs.is_nan() {
+            f64::INFINITY
+        } else {
+            costs / members.len().max(1) as f64
+        }
+    }
+
     /// The policy step on `members` (one model, or an ensemble's members in turn).
     fn improve_policy(&mut self, members: &[&dyn Dynamics]) -> Result<()> {
+        let step_dt = self.step_dt();
         match (&mut self.step, self.config.method) {
             (Some(step), method) => {
                 let lr = self.config.policy_lr / (1.0 + self.episodes as f64 / self.config.lr_decay_episodes);
-                let step_dt = match (method.plans_in_steps(), self.config.dt_horizon) {
-                    (false, _) => None,
-                    (true, super::DtHorizon::Nominal) => Some(self.config.intervals.dt),
-                    (true, super::DtHorizon::Observed) => {
-                        Some(observed_interval(self.buffer.items(), self.config.intervals.dt))
-                    }
-                };
                 if let Some(dt) = step_dt {
                     step.plan_with_step(dt)?;
                 }

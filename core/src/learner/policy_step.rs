@@ -216,6 +216,15 @@ impl PolicyStep {
         }
     }
 
+    /// The model cost of `policy` from `x0` (the mean over its columns) by the step's own
+    /// gradient evaluator, undamped; ∞ where the rollout fails. Leaves the policy as it is.
+    pub fn model_cost(&mut self, model: &dyn Dynamics, policy: &dyn Policy, task: &TaskSpec, x0: &DMatrix<f64>) -> f64 {
+        match self.model_gradient(model, policy, task, x0, 0.0) {
+            Ok(report) if report.cost.is_finite() => report.cost,
+            _ => f64::INFINITY,
+        }
+    }
+
     /// One Adam step of rate `lr` along `self.grad`, clipped to [`CLIP_FACTOR`] times the
     /// running scale of accepted norms; returns whether it was clipped.
     fn clipped_step(&mut self, policy: &mut dyn Policy, lr: f64) -> bool {
@@ -439,5 +448,29 @@ mod tests {
         let again = split.grad.clone();
         split.model_gradient(&dynamics, &policy, &task, &x0, 0.0).unwrap();
         assert_eq!(again, split.grad);
+    }
+
+    /// On the pendulum's true dynamics from hanging: doing nothing costs about 4·T (the chord's
+    /// square is 4 at the bottom: 19.99 measured by the evaluator), and a constant full push,
+    /// which holds the rod 0.5 rad off the bottom, is predicted cheaper.
+    #[test]
+    fn the_model_cost_is_the_closed_loop_cost_and_ranks_policies() {
+        use crate::gradient::AdjointGradient;
+        use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
+        use crate::policy::{LinearPolicy, Policy};
+        use crate::sim::plants::{FieldDynamics, Pendulum};
+        let plant = Pendulum::default();
+        let task = plant.swingup_task();
+        let dynamics = FieldDynamics::new(std::sync::Arc::new(plant));
+        let opts = SolveOptions { tableau: &DOPRI5, control: StepControl::Adaptive(PiController::new(1e-6, 1e-9)) };
+        let idle = LinearPolicy::zeros(2, 1, true).unwrap();
+        let mut step = PolicyStep::new(Box::new(AdjointGradient::new(opts)), idle.params().len(), 0.01);
+        let starts = crate::learner::PolicySelection::new(&task, 0);
+        let idle_cost = step.model_cost(&dynamics, &idle, &task, starts.starts());
+        assert!((idle_cost - 4.0 * task.horizon).abs() < 0.05 * 4.0 * task.horizon, "{idle_cost}");
+        let mut push = idle.clone();
+        *push.params_mut().last_mut().unwrap() = plant.u_max;
+        let push_cost = step.model_cost(&dynamics, &push, &task, starts.starts());
+        assert!(push_cost < idle_cost - 0.5, "{push_cost} vs {idle_cost}");
     }
 }

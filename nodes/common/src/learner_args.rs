@@ -107,9 +107,10 @@ pub struct LearnerArgs {
     /// swing-up task.
     #[arg(long)]
     pub visited_starts: Option<f64>,
-    /// CT: after each episode's policy steps keep the deployed policy when the fitted neural
-    /// model predicts the new one worse (16 fixed starts of the task, the mean over the
-    /// ensemble's members). Default: false; true on a swing-up task.
+    /// CT, DT-Euler, one-step DT: after each episode's policy steps keep the deployed policy
+    /// when the fitted neural model predicts the new one worse (by the model cost the method's
+    /// own step descends, from 16 fixed starts of the task, the mean over the ensemble's
+    /// members). Default: false; true on a swing-up task.
     #[arg(long)]
     pub select_policy: Option<bool>,
     /// CT: threads each policy step's batch is split over (each block of starts solved on its
