@@ -9,11 +9,13 @@ mod fitted;
 mod policy_step;
 mod reference;
 mod selection;
+mod snapshot;
 mod transitions;
 
 pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
-pub use episode::{Learner, LearnerSnapshot, RngState, CE_KNOTS};
+pub use episode::{Learner, CE_KNOTS};
 pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
 pub use reference::{train_on_true_dynamics, TrainedReference};
 pub use selection::{PolicySelection, SELECTION_STARTS};
+pub use snapshot::{LearnerSnapshot, RngState};
 pub use transitions::{one_step_changes, transitions, transitions_with};
