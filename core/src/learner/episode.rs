@@ -376,14 +376,15 @@ impl Learner {
         };
         let previous = self.selection.as_ref().and(fitted.as_ref()).map(|_| self.policy.clone_box());
         let improved = self.improve_policy(&members);
-        if let (Ok(()), Some(previous)) = (&improved, previous) {
-            let candidate = self.policy.clone_box();
-            let new = self.predicted_cost(&members, &*candidate);
-            if new > self.predicted_cost(&members, &*previous) {
+        let euler_dt = self.step_dt().filter(|_| self.config.method == Method::DtEuler);
+        if let (Ok(()), Some(previous), Some(selection), Some(step)) =
+            (&improved, previous, &self.selection, &mut self.step)
+        {
+            let starts = selection.starts();
+            let new = predicted_cost(step, starts, &self.task, euler_dt, &members, &*self.policy);
+            if new > predicted_cost(step, starts, &self.task, euler_dt, &members, &*previous) {
                 self.policy = previous;
-                if let Some(step) = &mut self.step {
-                    step.last.kept_previous = 1;
-                }
+                step.last.kept_previous = 1;
             }
         }
         drop(members);
@@ -400,29 +401,6 @@ impl Learner {
             (true, super::DtHorizon::Observed) => {
                 Some(observed_interval(self.buffer.items(), self.config.intervals.dt))
             }
-        }
-    }
-
-    /// The selection's prediction of `policy`'s cost: the mean over `members` of the model
-    /// cost the method's own policy step descends (DT-Euler's through Euler steps of each).
-    fn predicted_cost(&mut self, members: &[&dyn Dynamics], policy: &dyn Policy) -> f64 {
-        let step_dt = self.step_dt();
-        let (Some(selection), Some(step)) = (&self.selection, &mut self.step) else { return f64::NAN };
-        let costs: f64 = members
-            .iter()
-            .map(|&member| {
-                let euler = match (self.config.method, step_dt) {
-                    (Method::DtEuler, Some(dt)) => Some(crate::model::EulerStep::new(member, dt)),
-                    _ => None,
-                };
-                let dynamics: &dyn Dynamics = euler.as_ref().map_or(member, |e| e as &dyn Dynamics);
-                step.model_cost(dynamics, policy, &self.task, selection.starts())
-            })
-            .sum();
-        if costs.is_nan() {
-            f64::INFINITY
-        } else {
-            costs / members.len().max(1) as f64
         }
     }
 
@@ -565,6 +543,26 @@ impl Learner {
         self.episodes += 1;
         Ok(outcome)
     }
+}
+
+/// The selection's prediction of `policy`'s cost: the mean over `members` of the model cost
+/// `step` descends from `starts`, through Euler steps of `euler_dt` for DT-Euler.
+fn predicted_cost(
+    step: &mut PolicyStep,
+    starts: &DMatrix<f64>,
+    task: &TaskSpec,
+    euler_dt: Option<f64>,
+    members: &[&dyn Dynamics],
+    policy: &dyn Policy,
+) -> f64 {
+    let total: f64 = members
+        .iter()
+        .map(|&member| match euler_dt {
+            Some(dt) => step.model_cost(&crate::model::EulerStep::new(member, dt), policy, task, starts),
+            None => step.model_cost(member, policy, task, starts),
+        })
+        .sum();
+    total / members.len().max(1) as f64
 }
 
 /// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.
