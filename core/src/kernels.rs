@@ -14,7 +14,8 @@ use nalgebra::{Dyn, Matrix, RawStorage, RawStorageMut};
 /// A column-major matrix operand read in place.
 type Operand<'a> = (&'a [f64], usize, usize);
 
-fn contiguous<S: RawStorage<f64, Dyn, Dyn>>(m: &Matrix<f64, Dyn, Dyn, S>) -> Option<Operand<'_>> {
+/// `m`'s entries as one column-major slice, when they are contiguous.
+pub(crate) fn contiguous<S: RawStorage<f64, Dyn, Dyn>>(m: &Matrix<f64, Dyn, Dyn, S>) -> Option<Operand<'_>> {
     let (rows, cols) = m.shape();
     let (rs, cs) = m.strides();
     if rs == 1 && (cs == rows || cols <= 1) {

@@ -193,6 +193,39 @@ fn check_policy_vjp<P: Policy + Clone>(policy: &P, batch: usize) {
         .collect();
     assert!(relative_error(&p_bar, &fd_p) < 1e-5, "params: {}", relative_error(&p_bar, &fd_p));
     assert!(relative_error(x_bar.as_slice(), &fd_x) < 1e-5, "input: {}", relative_error(x_bar.as_slice(), &fd_x));
+    check_forward_vjp(policy, &x, &w);
+}
+
+/// `forward_vjp` gives the bits of `forward`, a pullback that reads U, then `vjp`.
+fn check_forward_vjp<P: Policy>(policy: &P, x: &DMatrix<f64>, w: &DMatrix<f64>) {
+    let (n, batch) = x.shape();
+    let mut scratch = vec![0.0; policy.scratch_len(batch)];
+    let u_bar_of = |u: &DMatrix<f64>| w + u * 0.1;
+    let mut u = DMatrix::zeros(w.nrows(), batch);
+    policy.forward(T_CHECK, x.as_view(), u.as_view_mut(), &mut scratch);
+    let (mut x_bar, mut p_bar) = (DMatrix::from_element(n, batch, 0.5), vec![0.0; policy.params().len()]);
+    policy.vjp(T_CHECK, x.as_view(), u_bar_of(&u).as_view(), x_bar.as_view_mut(), &mut p_bar, &mut scratch);
+    let (mut u_fused, mut u_bar) = (DMatrix::zeros(w.nrows(), batch), DMatrix::zeros(w.nrows(), batch));
+    let (mut x_fused, mut p_fused) = (DMatrix::zeros(n, batch), vec![0.0; policy.params().len()]);
+    let mut pullback = |u: nalgebra::DMatrixView<f64>,
+                        mut u_bar: nalgebra::DMatrixViewMut<f64>,
+                        mut x_bar: nalgebra::DMatrixViewMut<f64>| {
+        u_bar.copy_from(&u_bar_of(&u.into_owned()));
+        x_bar.add_scalar_mut(0.5);
+    };
+    scratch.fill(f64::NAN);
+    policy.forward_vjp(
+        T_CHECK,
+        x.as_view(),
+        u_fused.as_view_mut(),
+        u_bar.as_view_mut(),
+        &mut pullback,
+        x_fused.as_view_mut(),
+        &mut p_fused,
+        &mut scratch,
+    );
+    assert_eq!(u_fused, u, "the forward pass");
+    assert_eq!((x_fused, p_fused), (x_bar, p_bar), "the cotangents");
 }
 
 #[test]

@@ -89,10 +89,10 @@ impl<'a> ClosedLoopCost<'a> {
     }
 
     /// X − x* and U − u* into the scratch (the cost's arguments; an angle's chord), and with
-    /// `slopes` the chords' derivatives (the VJP's; the right-hand side needs none).
+    /// `slopes` the chords' derivatives (the VJP's; the right-hand side needs none). `du`
+    /// holds U on entry.
     fn deviations(&mut self, x: &DMatrixView<f64>, slopes: bool) {
         self.dx.copy_from(x);
-        self.du.copy_from(&self.u);
         if let Some((xs, us)) = self.set_point {
             for mut c in self.dx.column_iter_mut() {
                 c -= xs;
@@ -158,33 +158,34 @@ impl<'a> ClosedLoopCost<'a> {
         let (n, b) = (self.n(), self.batch);
         let nb = n * b;
         let x = DMatrixView::from_slice(&y[..nb], n, b);
-        self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let xdot_bar = DMatrixView::from_slice(&cot[..nb], n, b);
         let c_bar = &cot[nb..];
         let (x_bar_s, c_bar_out) = y_bar.split_at_mut(nb);
         c_bar_out.fill(0.0);
-        let mut x_bar = DMatrixViewMut::from_slice(x_bar_s, n, b);
-        // Stage cost: ∂g/∂x = 2Q(x − x*), ∂g/∂u = 2R(u − u*), scaled by each column's cotangent.
-        self.deviations(&x, true);
-        kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
-        kernels::gemm(2.0, self.r, &self.du, 0.0, &mut self.u_bar);
-        if self.angles.is_some() {
-            // ∂g/∂x = (∂e/∂x)ᵀ 2Qe, ∂e/∂x diagonal.
-            x_bar.component_mul_assign(&self.slope);
-        }
-        for (j, &cb) in c_bar.iter().enumerate() {
-            x_bar.column_mut(j).scale_mut(cb);
-            self.u_bar.column_mut(j).scale_mut(cb);
-        }
-        self.model.vjp(
-            x,
-            self.u.as_view(),
-            xdot_bar,
-            x_bar.as_view_mut(),
-            self.u_bar.as_view_mut(),
-            &mut self.model_scratch,
-        );
-        self.policy.vjp(t, x, self.u_bar.as_view(), x_bar, p_bar, &mut self.scratch);
+        let x_bar = DMatrixViewMut::from_slice(x_bar_s, n, b);
+        // The policy's buffers leave `self` for the call, so the pullback can borrow the rest.
+        let mut u = std::mem::replace(&mut self.u, DMatrix::zeros(0, 0));
+        let mut u_bar = std::mem::replace(&mut self.u_bar, DMatrix::zeros(0, 0));
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let policy = self.policy;
+        let mut pullback = |u: DMatrixView<f64>, mut u_bar: DMatrixViewMut<f64>, mut x_bar: DMatrixViewMut<f64>| {
+            // Stage cost: ∂g/∂x = 2Q(x − x*), ∂g/∂u = 2R(u − u*), scaled by each column's cotangent.
+            self.du.copy_from(&u);
+            self.deviations(&x, true);
+            kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
+            kernels::gemm(2.0, self.r, &self.du, 0.0, &mut u_bar);
+            if self.angles.is_some() {
+                // ∂g/∂x = (∂e/∂x)ᵀ 2Qe, ∂e/∂x diagonal.
+                x_bar.component_mul_assign(&self.slope);
+            }
+            for (j, &cb) in c_bar.iter().enumerate() {
+                x_bar.column_mut(j).scale_mut(cb);
+                u_bar.column_mut(j).scale_mut(cb);
+            }
+            self.model.vjp(x, u, xdot_bar, x_bar, u_bar, &mut self.model_scratch);
+        };
+        policy.forward_vjp(t, x, u.as_view_mut(), u_bar.as_view_mut(), &mut pullback, x_bar, p_bar, &mut scratch);
+        (self.u, self.u_bar, self.scratch) = (u, u_bar, scratch);
     }
 }
 
@@ -200,6 +201,7 @@ impl OdeSystem for ClosedLoopCost<'_> {
         self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
         self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
+        self.du.copy_from(&self.u);
         self.deviations(&x, false);
         kernels::gemm(1.0, self.q, &self.dx, 0.0, &mut self.qx);
         kernels::gemm(1.0, self.r, &self.du, 0.0, &mut self.ru);

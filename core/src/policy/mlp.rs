@@ -168,6 +168,121 @@ impl MlpPolicy {
         }
         activation::tanh_matrix(h);
     }
+
+    /// The scratch of a batch: the network's layers, and the output layer's 2·m·B entries.
+    fn split_scratch<'s>(&self, batch: usize, scratch: &'s mut [f64]) -> (Layers<'s>, &'s mut [f64]) {
+        let hb = self.hidden * batch;
+        let (h, rest) = scratch.split_at_mut(hb);
+        let (z_bar, rest) = rest.split_at_mut(hb);
+        let (out, phi) = rest.split_at_mut(2 * self.m * batch);
+        let (phi, phi_bar) = phi.split_at_mut(phi.len() / 2);
+        (Layers { h, z_bar, phi, phi_bar }, out)
+    }
+
+    /// U = W2 H + b2.
+    fn output_layer(&self, h: &DMatrixView<f64>, u: &mut DMatrixViewMut<f64>) {
+        let (_, o2, o3) = self.offsets();
+        let w2 = DMatrixView::from_slice(&self.params[o2..o3], self.m, self.hidden);
+        kernels::gemm(1.0, &w2, h, 0.0, u);
+        let b2 = &self.params[o3..o3 + self.m];
+        for col in u.column_iter_mut() {
+            col.into_iter().zip(b2).for_each(|(c, b)| *c += b);
+        }
+    }
+
+    /// The squashed output layer: 1 − tanh²(W2 H + b2) into the first m·B entries of `out`,
+    /// and u_max ⊙ tanh(W2 H + b2) into `u` when given.
+    fn squash(&self, layers: &Layers<'_>, batch: usize, out: &mut [f64], mut u: Option<&mut DMatrixViewMut<f64>>) {
+        let (m, (_, o2, o3)) = (self.m, self.offsets());
+        let u_max = self.u_max.as_deref().unwrap_or_default();
+        let (slope, _) = out.split_at_mut(m * batch);
+        let mut v = DMatrixViewMut::from_slice(slope, m, batch);
+        let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, self.hidden);
+        kernels::gemm(1.0, &w2, &DMatrixView::from_slice(layers.h, self.hidden, batch), 0.0, &mut v);
+        let b2 = &self.params[o3..o3 + m];
+        for j in 0..batch {
+            for i in 0..m {
+                let s = activation::tanh(v[(i, j)] + b2[i]);
+                v[(i, j)] = 1.0 - s * s;
+                if let Some(u) = u.as_deref_mut() {
+                    u[(i, j)] = u_max[i] * s;
+                }
+            }
+        }
+    }
+
+    /// The cotangent of v = W2 H + b2 from Ū: Ū ⊙ u_max ⊙ (1 − tanh² v), into the second half
+    /// of `out` (its first half holds the slopes [`MlpPolicy::squash`] wrote).
+    fn squashed_cotangent<'o>(&self, u_bar: &DMatrixView<f64>, out: &'o mut [f64]) -> DMatrixView<'o, f64> {
+        let u_max = self.u_max.as_deref().unwrap_or_default();
+        let (m, batch) = u_bar.shape();
+        let (slope, v_bar) = out.split_at_mut(m * batch);
+        for (k, (vb, d)) in v_bar.iter_mut().zip(slope.iter()).enumerate() {
+            *vb = u_bar[k] * u_max[k % m] * d;
+        }
+        DMatrixView::from_slice(&out[m * batch..2 * m * batch], m, batch)
+    }
+
+    /// Given V̄ = ∂L/∂(W2 H + b2), adds the parameters' cotangent to `p_bar` and the states' to
+    /// `x_bar`; `layers` holds H and φ(X) of the same X.
+    fn backward(
+        &self,
+        t: f64,
+        x: &DMatrixView<f64>,
+        layers: &mut Layers<'_>,
+        v_bar: &DMatrixView<f64>,
+        mut x_bar: DMatrixViewMut<f64>,
+        p_bar: &mut [f64],
+    ) {
+        let batch = x.ncols();
+        let (hd, m) = (self.hidden, self.m);
+        let (o1, o2, o3) = self.offsets();
+        let inputs = self.inputs();
+        let h = DMatrixView::from_slice(layers.h, hd, batch);
+        let (w1_bar, rest) = p_bar.split_at_mut(o1);
+        let (b1_bar, rest) = rest.split_at_mut(o2 - o1);
+        let (w2_bar, rest) = rest.split_at_mut(o3 - o2);
+        let (b2_bar, wt_bar) = rest.split_at_mut(m);
+        // Output layer: W̄2 += V̄ Hᵀ, b̄2 += Σ V̄.
+        let mut w2_bar = DMatrixViewMut::from_slice(w2_bar, m, hd);
+        kernels::gemm_nt(1.0, v_bar, &h, 1.0, &mut w2_bar);
+        add_row_sums(v_bar, b2_bar);
+        // Z̄ = (W2ᵀV̄) ⊙ (1 − H²), on the slices: the views' iterators do not vectorise.
+        let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, hd);
+        kernels::gemm_tn(1.0, &w2, v_bar, 0.0, &mut DMatrixViewMut::from_slice(layers.z_bar, hd, batch));
+        layers.z_bar.iter_mut().zip(layers.h.iter()).for_each(|(zb, hv)| *zb *= 1.0 - hv * hv);
+        let z_bar = DMatrixView::from_slice(layers.z_bar, hd, batch);
+        let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, inputs);
+        if self.features.is_identity() {
+            kernels::gemm_nt(1.0, &z_bar, x, 1.0, &mut w1_bar);
+        } else {
+            let phi = DMatrixView::from_slice(&layers.phi[..inputs * batch], inputs, batch);
+            kernels::gemm_nt(1.0, &z_bar, &phi, 1.0, &mut w1_bar);
+        }
+        add_row_sums(&z_bar, b1_bar);
+        if !wt_bar.is_empty() {
+            let tau = self.time_input(t).1;
+            for (i, w) in wt_bar.iter_mut().enumerate() {
+                *w += tau * z_bar.row(i).sum();
+            }
+        }
+        let w1 = DMatrixView::from_slice(&self.params[..o1], hd, inputs);
+        if self.features.is_identity() {
+            kernels::gemm_tn(1.0, &w1, &z_bar, 1.0, &mut x_bar);
+        } else {
+            let mut phi_bar = DMatrixViewMut::from_slice(&mut layers.phi_bar[..inputs * batch], inputs, batch);
+            kernels::gemm_tn(1.0, &w1, &z_bar, 0.0, &mut phi_bar);
+            self.features.pullback(x, &phi_bar.as_view(), &mut x_bar);
+        }
+    }
+}
+
+/// A batch's scratch for the network: H (hidden×B), Z̄ (hidden×B), φ(X) and φ̄ (dim φ × B).
+struct Layers<'s> {
+    h: &'s mut [f64],
+    z_bar: &'s mut [f64],
+    phi: &'s mut [f64],
+    phi_bar: &'s mut [f64],
 }
 
 impl Policy for MlpPolicy {
@@ -194,20 +309,13 @@ impl Policy for MlpPolicy {
 
     fn forward(&self, t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
         let batch = x.ncols();
-        let (_, o2, o3) = self.offsets();
-        let (h_buf, rest) = scratch.split_at_mut(self.hidden * batch);
-        let mut h = DMatrixViewMut::from_slice(h_buf, self.hidden, batch);
-        let phi = &mut rest[self.hidden * batch + 2 * self.m * batch..];
-        self.hidden_layer(t, &x, &mut h, phi);
-        let w2 = DMatrixView::from_slice(&self.params[o2..o3], self.m, self.hidden);
-        kernels::gemm(1.0, &w2, &h, 0.0, &mut u);
-        let b2 = &self.params[o3..o3 + self.m];
-        for mut col in u.column_iter_mut() {
-            for (c, b) in col.iter_mut().zip(b2) {
-                *c += b;
-            }
-            if let Some(u_max) = &self.u_max {
-                for (c, bound) in col.iter_mut().zip(u_max) {
+        let (layers, _) = self.split_scratch(batch, scratch);
+        let mut h = DMatrixViewMut::from_slice(layers.h, self.hidden, batch);
+        self.hidden_layer(t, &x, &mut h, layers.phi);
+        self.output_layer(&h.as_view(), &mut u);
+        if let Some(u_max) = &self.u_max {
+            for col in u.column_iter_mut() {
+                for (c, bound) in col.into_iter().zip(u_max) {
                     *c = bound * activation::tanh(*c);
                 }
             }
@@ -219,78 +327,47 @@ impl Policy for MlpPolicy {
         t: f64,
         x: DMatrixView<f64>,
         u_bar: DMatrixView<f64>,
-        mut x_bar: DMatrixViewMut<f64>,
+        x_bar: DMatrixViewMut<f64>,
         p_bar: &mut [f64],
         scratch: &mut [f64],
     ) {
         let batch = x.ncols();
-        let (hd, m) = (self.hidden, self.m);
-        let (o1, o2, o3) = self.offsets();
-        let inputs = self.inputs();
-        let (layers, rest) = scratch.split_at_mut(2 * hd * batch);
-        let (out, phi) = rest.split_at_mut(2 * m * batch);
-        let (phi, phi_bar) = phi.split_at_mut(phi.len() / 2);
-        let (h_buf, z_buf) = layers.split_at_mut(hd * batch);
-        let mut h = DMatrixViewMut::from_slice(h_buf, hd, batch);
-        self.hidden_layer(t, &x, &mut h, phi);
-        // Squashed: the cotangent of v = W2 H + b2 is Ū ⊙ u_max ⊙ (1 − tanh² v).
-        let squashed;
-        let u_bar = match &self.u_max {
-            None => u_bar,
-            Some(u_max) => {
-                let (v_buf, vb_buf) = out[..2 * m * batch].split_at_mut(m * batch);
-                let mut v = DMatrixViewMut::from_slice(v_buf, m, batch);
-                let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, hd);
-                kernels::gemm(1.0, &w2, &h, 0.0, &mut v);
-                let b2 = &self.params[o3..o3 + m];
-                let mut vb = DMatrixViewMut::from_slice(vb_buf, m, batch);
-                for j in 0..batch {
-                    for i in 0..m {
-                        let s = activation::tanh(v[(i, j)] + b2[i]);
-                        vb[(i, j)] = u_bar[(i, j)] * u_max[i] * (1.0 - s * s);
-                    }
-                }
-                squashed = vb;
-                squashed.as_view()
-            }
-        };
-        let (w1_bar, rest) = p_bar.split_at_mut(o1);
-        let (b1_bar, rest) = rest.split_at_mut(o2 - o1);
-        let (w2_bar, rest) = rest.split_at_mut(o3 - o2);
-        let (b2_bar, wt_bar) = rest.split_at_mut(m);
-        // Output layer: W̄2 += Ū Hᵀ, b̄2 += Σ Ū.
-        let mut w2_bar = DMatrixViewMut::from_slice(w2_bar, m, hd);
-        kernels::gemm_nt(1.0, &u_bar, &h, 1.0, &mut w2_bar);
-        add_row_sums(&u_bar, b2_bar);
-        // Z̄ = (W2ᵀŪ) ⊙ (1 − H²).
-        let w2 = DMatrixView::from_slice(&self.params[o2..o3], m, hd);
-        let mut z_bar = DMatrixViewMut::from_slice(z_buf, hd, batch);
-        kernels::gemm_tn(1.0, &w2, &u_bar, 0.0, &mut z_bar);
-        for (zb, hv) in z_bar.iter_mut().zip(h.iter()) {
-            *zb *= 1.0 - hv * hv;
+        let (mut layers, out) = self.split_scratch(batch, scratch);
+        let mut h = DMatrixViewMut::from_slice(&mut *layers.h, self.hidden, batch);
+        self.hidden_layer(t, &x, &mut h, layers.phi);
+        if self.u_max.is_none() {
+            return self.backward(t, &x, &mut layers, &u_bar, x_bar, p_bar);
         }
-        let mut w1_bar = DMatrixViewMut::from_slice(w1_bar, hd, inputs);
-        if self.features.is_identity() {
-            kernels::gemm_nt(1.0, &z_bar, &x, 1.0, &mut w1_bar);
-        } else {
-            let phi = DMatrixView::from_slice(&phi[..inputs * batch], inputs, batch);
-            kernels::gemm_nt(1.0, &z_bar, &phi, 1.0, &mut w1_bar);
+        self.squash(&layers, batch, out, None);
+        let v_bar = self.squashed_cotangent(&u_bar, out);
+        self.backward(t, &x, &mut layers, &v_bar, x_bar, p_bar);
+    }
+
+    fn forward_vjp(
+        &self,
+        t: f64,
+        x: DMatrixView<f64>,
+        mut u: DMatrixViewMut<f64>,
+        mut u_bar: DMatrixViewMut<f64>,
+        pullback: &mut dyn FnMut(DMatrixView<f64>, DMatrixViewMut<f64>, DMatrixViewMut<f64>),
+        mut x_bar: DMatrixViewMut<f64>,
+        p_bar: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        // The hidden layer once for both passes: `vjp` alone has to recompute it.
+        let batch = x.ncols();
+        let (mut layers, out) = self.split_scratch(batch, scratch);
+        let mut h = DMatrixViewMut::from_slice(&mut *layers.h, self.hidden, batch);
+        self.hidden_layer(t, &x, &mut h, layers.phi);
+        if self.u_max.is_none() {
+            self.output_layer(&h.as_view(), &mut u);
+            pullback(u.as_view(), u_bar.as_view_mut(), x_bar.as_view_mut());
+            return self.backward(t, &x, &mut layers, &u_bar.as_view(), x_bar, p_bar);
         }
-        add_row_sums(&z_bar, b1_bar);
-        if !wt_bar.is_empty() {
-            let tau = self.time_input(t).1;
-            for (i, w) in wt_bar.iter_mut().enumerate() {
-                *w += tau * z_bar.row(i).sum();
-            }
-        }
-        let w1 = DMatrixView::from_slice(&self.params[..o1], hd, inputs);
-        if self.features.is_identity() {
-            kernels::gemm_tn(1.0, &w1, &z_bar, 1.0, &mut x_bar);
-        } else {
-            let mut phi_bar = DMatrixViewMut::from_slice(&mut phi_bar[..inputs * batch], inputs, batch);
-            kernels::gemm_tn(1.0, &w1, &z_bar, 0.0, &mut phi_bar);
-            self.features.pullback(&x, &phi_bar.as_view(), &mut x_bar);
-        }
+        self.squash(&layers, batch, out, Some(&mut u));
+        pullback(u.as_view(), u_bar.as_view_mut(), x_bar.as_view_mut());
+        let v_bar = self.squashed_cotangent(&u_bar.as_view(), out);
+        self.backward(t, &x, &mut layers, &v_bar, x_bar, p_bar);
     }
 
     fn clone_box(&self) -> Box<dyn Policy> {

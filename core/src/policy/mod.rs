@@ -39,6 +39,26 @@ pub trait Policy: Send + Sync + std::fmt::Debug {
         p_bar: &mut [f64],
         scratch: &mut [f64],
     );
+    /// `forward`, then `pullback` (given U, it writes Ū and adds to X̄ what flows to X around
+    /// the policy), then `vjp` with that Ū, in one call: the adjoint needs all three at every
+    /// stage, and a network can keep its forward pass for the backward one instead of
+    /// recomputing it. Same results as the three calls.
+    #[allow(clippy::too_many_arguments)]
+    fn forward_vjp(
+        &self,
+        t: f64,
+        x: DMatrixView<f64>,
+        mut u: DMatrixViewMut<f64>,
+        mut u_bar: DMatrixViewMut<f64>,
+        pullback: &mut dyn FnMut(DMatrixView<f64>, DMatrixViewMut<f64>, DMatrixViewMut<f64>),
+        mut x_bar: DMatrixViewMut<f64>,
+        p_bar: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        self.forward(t, x, u.as_view_mut(), scratch);
+        pullback(u.as_view(), u_bar.as_view_mut(), x_bar.as_view_mut());
+        self.vjp(t, x, u_bar.as_view(), x_bar, p_bar, scratch);
+    }
     /// A boxed copy (policies are published and swapped as values).
     fn clone_box(&self) -> Box<dyn Policy>;
     /// The linear gain and bias if this policy is affine in x (enables closed-form evaluation).
@@ -66,9 +86,18 @@ pub(crate) fn add_row_sums<S: nalgebra::Storage<f64, nalgebra::Dyn, nalgebra::Dy
     m: &nalgebra::Matrix<f64, nalgebra::Dyn, nalgebra::Dyn, S>,
     out: &mut [f64],
 ) {
-    for j in 0..m.ncols() {
-        for (o, v) in out.iter_mut().zip(m.column(j).iter()) {
-            *o += v;
+    // Column slices when contiguous: nalgebra's strided view iterators do not vectorise, and
+    // this runs on every backward stage of the adjoint.
+    match crate::kernels::contiguous(m) {
+        Some((values, rows, _)) if rows > 0 => {
+            for col in values.chunks_exact(rows) {
+                out.iter_mut().zip(col).for_each(|(o, v)| *o += v);
+            }
+        }
+        _ => {
+            for j in 0..m.ncols() {
+                out.iter_mut().zip(m.column(j).iter()).for_each(|(o, v)| *o += v);
+            }
         }
     }
 }
