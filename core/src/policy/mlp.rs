@@ -9,7 +9,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::{add_row_sums, Policy};
+use super::{add_row_sums, Policy, Pullback};
 use crate::angles::AngleFeatures;
 use crate::error::{nonzero, Result};
 use crate::{activation, kernels};
@@ -349,7 +349,7 @@ impl Policy for MlpPolicy {
         x: DMatrixView<f64>,
         mut u: DMatrixViewMut<f64>,
         mut u_bar: DMatrixViewMut<f64>,
-        pullback: &mut dyn FnMut(DMatrixView<f64>, DMatrixViewMut<f64>, DMatrixViewMut<f64>),
+        pullback: &mut Pullback<'_>,
         mut x_bar: DMatrixViewMut<f64>,
         p_bar: &mut [f64],
         scratch: &mut [f64],

@@ -15,6 +15,9 @@ pub use time_varying::TvLinearPolicy;
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
 
+/// What [`Policy::forward_vjp`] calls between its passes: given U, write Ū and add to X̄.
+pub type Pullback<'f> = dyn FnMut(DMatrixView<f64>, DMatrixViewMut<f64>, DMatrixViewMut<f64>) + 'f;
+
 /// A differentiable state-feedback policy acting on a batch of states (columns).
 pub trait Policy: Send + Sync + std::fmt::Debug {
     /// State dimension n.
@@ -50,7 +53,7 @@ pub trait Policy: Send + Sync + std::fmt::Debug {
         x: DMatrixView<f64>,
         mut u: DMatrixViewMut<f64>,
         mut u_bar: DMatrixViewMut<f64>,
-        pullback: &mut dyn FnMut(DMatrixView<f64>, DMatrixViewMut<f64>, DMatrixViewMut<f64>),
+        pullback: &mut Pullback<'_>,
         mut x_bar: DMatrixViewMut<f64>,
         p_bar: &mut [f64],
         scratch: &mut [f64],
