@@ -280,3 +280,45 @@ fn one_step_dt_on_a_neural_model_fits_the_one_step_change_and_predicts_better_th
     sorted.sort_by(f64::total_cmp);
     assert!(sorted[1] < 0.5, "relative one-step errors {errors:?}");
 }
+
+/// When the selection keeps the deployed policy, the policy the steps trained stays the
+/// candidate the next episode's steps go on from, and a snapshot carries it (and the clip's
+/// running norm): a resumed learner continues bit for bit.
+#[test]
+fn a_policy_the_selection_rejected_stays_the_candidate_and_resumes_exactly() {
+    use timeless_core::learner::ModelKind;
+    let seed = 2;
+    let (judge, mut env, mut config, task) = pendulum_swingup(Method::Ct, seed);
+    assert!(config.select_policy, "the swing-up selects its policy");
+    config.model = ModelKind::Ensemble { members: 2, hidden: 16 };
+    config.fit_steps = 200;
+    config.policy_steps = 20;
+    config.policy_threads = 1;
+    config.seed = seed;
+    let mut learner = Learner::new(config.clone(), task.clone()).unwrap();
+    let mut kept = None;
+    for episode in 0..12 {
+        let before = learner.policy().params().to_vec();
+        learner.run_episode(&mut env, &judge, EpisodeSeeds::all(seed + episode)).unwrap();
+        if learner.last_tally().is_some_and(|t| t.kept_previous == 1) {
+            kept = Some((episode, before));
+            break;
+        }
+        assert!(learner.snapshot().candidate.is_none(), "accepted: no candidate");
+    }
+    let (episode, before) = kept.expect("a rejection within 12 episodes");
+    let snapshot = learner.snapshot();
+    assert_eq!(snapshot.params, before, "the deployed policy is the one before the episode");
+    let candidate = snapshot.candidate.clone().expect("the rejected policy is kept");
+    assert_ne!(candidate, before);
+    let mut resumed = Learner::new(config, task).unwrap();
+    resumed.resume(snapshot, learner.buffer().items().to_vec()).unwrap();
+    let (_, mut env_resumed, _, _) = pendulum_swingup(Method::Ct, seed);
+    let next = EpisodeSeeds::all(seed + episode + 1);
+    let (a, b) = (
+        learner.run_episode(&mut env, &judge, next).unwrap(),
+        resumed.run_episode(&mut env_resumed, &judge, next).unwrap(),
+    );
+    assert_eq!(a.eval_cost, b.eval_cost);
+    assert_eq!(learner.snapshot(), resumed.snapshot());
+}

@@ -40,6 +40,9 @@ pub struct Learner {
     step: Option<PolicyStep>,
     /// With `select_policy`: keeps the deployed policy when the model predicts the new one worse.
     selection: Option<super::PolicySelection>,
+    /// The policy the steps train when the selection kept the deployed one instead: training
+    /// goes on from it (with its optimiser's moments) rather than from the deployed policy again.
+    candidate: Option<Box<dyn Policy>>,
     ce: Option<CertaintyEquivalentGain>,
     /// The (A, B) CE planned with when its model is neural (its linearisation at the goal).
     ce_linearisation: Option<(DMatrix<f64>, DMatrix<f64>)>,
@@ -145,6 +148,7 @@ impl Learner {
             policy,
             step,
             selection,
+            candidate: None,
             ce: None,
             ce_linearisation: None,
             rng,
@@ -192,8 +196,10 @@ impl Learner {
         LearnerSnapshot {
             episodes: self.episodes,
             params: self.policy.params().to_vec(),
+            candidate: self.candidate.as_ref().map(|c| c.params().to_vec()),
             optimizer: self.step.as_ref().map(|s| s.optimizer().clone()),
             skipped: self.step.as_ref().map_or(0, |s| s.skipped),
+            grad_scale: self.step.as_ref().and_then(PolicyStep::grad_scale),
             regression: self.regression.state(),
             residual: self.residual.as_ref().map(MlpResidual::state),
             ensemble: self.ensemble.as_ref().map_or_else(Vec::new, EnsembleFit::states),
@@ -213,11 +219,25 @@ impl Learner {
                 reason: format!("expected {} entries, got {}", self.policy.params().len(), snapshot.params.len()),
             });
         }
+        if let Some(candidate) = snapshot.candidate.as_ref().filter(|c| c.len() != snapshot.params.len()) {
+            return Err(crate::CoreError::InvalidDimension {
+                field: "checkpoint candidate",
+                reason: format!("expected {} entries, got {}", snapshot.params.len(), candidate.len()),
+            });
+        }
         self.buffer = ReplayBuffer::new(self.buffer.n(), self.buffer.m());
         self.observe(transitions)?;
         self.policy.params_mut().copy_from_slice(&snapshot.params);
+        self.candidate = match snapshot.candidate {
+            Some(params) => {
+                let mut candidate = self.policy.clone_box();
+                candidate.params_mut().copy_from_slice(&params);
+                Some(candidate)
+            }
+            None => None,
+        };
         if let (Some(step), Some(adam)) = (&mut self.step, snapshot.optimizer) {
-            step.restore(adam, snapshot.skipped)?;
+            step.restore(adam, snapshot.skipped, snapshot.grad_scale)?;
         }
         self.regression.set_state(snapshot.regression)?;
         if let (Some(residual), Some(state)) = (&mut self.residual, snapshot.residual) {
@@ -374,16 +394,21 @@ impl Learner {
             Some(fitted) => fitted.members(),
             None => vec![&model],
         };
-        let previous = self.selection.as_ref().and(fitted.as_ref()).map(|_| self.policy.clone_box());
+        // Under selection the steps train the candidate kept last time, if any.
+        let previous = self.selection.as_ref().and(fitted.as_ref()).map(|_| match self.candidate.take() {
+            Some(candidate) => std::mem::replace(&mut self.policy, candidate),
+            None => self.policy.clone_box(),
+        });
         let improved = self.improve_policy(&members);
         let euler_dt = self.step_dt().filter(|_| self.config.method == Method::DtEuler);
-        if let (Ok(()), Some(previous), Some(selection), Some(step)) =
-            (&improved, previous, &self.selection, &mut self.step)
-        {
+        if let (Some(previous), Some(selection), Some(step)) = (previous, &self.selection, &mut self.step) {
             let starts = selection.starts();
-            let new = predicted_cost(step, starts, &self.task, euler_dt, &members, &*self.policy);
-            if new > predicted_cost(step, starts, &self.task, euler_dt, &members, &*previous) {
+            if improved.is_err() {
                 self.policy = previous;
+            } else if predicted_cost(step, starts, &self.task, euler_dt, &members, &*self.policy)
+                > predicted_cost(step, starts, &self.task, euler_dt, &members, &*previous)
+            {
+                self.candidate = Some(std::mem::replace(&mut self.policy, previous));
                 step.last.kept_previous = 1;
             }
         }

@@ -127,8 +127,13 @@ impl PolicyStep {
         &self.adam
     }
 
-    /// Restores the optimiser's state and the skipped count.
-    pub fn restore(&mut self, adam: Adam, skipped: usize) -> Result<()> {
+    /// The running gradient norm the clip is relative to (`None` before the first step).
+    pub fn grad_scale(&self) -> Option<f64> {
+        self.grad_scale
+    }
+
+    /// Restores the optimiser's state, the skipped count and the clip's running norm.
+    pub fn restore(&mut self, adam: Adam, skipped: usize, grad_scale: Option<f64>) -> Result<()> {
         if adam.len() != self.grad.len() {
             return Err(CoreError::InvalidDimension {
                 field: "checkpoint optimiser",
@@ -137,6 +142,7 @@ impl PolicyStep {
         }
         self.adam = adam;
         self.skipped = skipped;
+        self.grad_scale = grad_scale;
         Ok(())
     }
 

@@ -42,10 +42,17 @@ pub struct LearnerSnapshot {
     pub episodes: usize,
     /// Policy parameters.
     pub params: Vec<f64>,
+    /// The parameters the policy steps go on training when the selection kept the deployed
+    /// policy (same shape as `params`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidate: Option<Vec<f64>>,
     /// The policy optimiser's moments (CT and DT).
     pub optimizer: Option<Adam>,
     /// Policy steps skipped so far.
     pub skipped: usize,
+    /// The policy step's running gradient norm, which its clip is relative to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grad_scale: Option<f64>,
     /// The model regression.
     pub regression: RegressionState,
     /// The mlp model's residual network.
