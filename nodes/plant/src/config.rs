@@ -19,8 +19,8 @@ pub enum SimulatorArg {
     /// in the cost, the track ±2.4 m a cost rather than a wall; T = 5 s, dt = 20 ms.
     CartpoleSwingup,
     /// Two links hanging from a passive shoulder, swung up to both upright by a torque at the
-    /// elbow (|u| ≤ 4 N·m, less than it takes to hold the second link level), both angles
-    /// periodic in the cost; T = 5 s, dt = 20 ms.
+    /// elbow (|u| ≤ 4 N·m, less than it takes to hold the second link level), each link's
+    /// angle from upright periodic in the cost; T = 5 s, dt = 20 ms.
     AcrobotSwingup,
 }
 

@@ -95,17 +95,17 @@ pub enum Record {
         /// Rod angle.
         angle: f64,
     },
-    /// The acrobot drawn in 2D: two 1 m links from the shoulder, the first at `shoulder` (rad
-    /// from upright), the second at `elbow` relative to it.
+    /// The acrobot drawn in 2D: two 1 m links from the shoulder, each at its own angle from
+    /// upright (`link1`, `link2`, rad).
     Acrobot {
         /// Entity path (one per episode).
         path: String,
         /// When.
         stamp: Stamp,
-        /// First link's angle.
-        shoulder: f64,
-        /// Second link's angle relative to the first.
-        elbow: f64,
+        /// First link's angle from upright.
+        link1: f64,
+        /// Second link's angle from upright (not relative to the first).
+        link2: f64,
     },
     /// A line of text (policy versions, node events).
     Text {
@@ -146,8 +146,8 @@ impl Record {
 }
 
 /// How a plant is drawn, from its spec: a cart-pole (n = 4: cart, angle, …; Gymnasium's
-/// InvertedPendulum is one), a pendulum (n = 2: angle, rate), an acrobot (n = 4: shoulder and
-/// elbow angles, their rates), or not at all.
+/// InvertedPendulum is one), a pendulum (n = 2: angle, rate), an acrobot (n = 4: the two links'
+/// angles from upright, their rates), or not at all.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 enum Drawing {
     #[default]
@@ -244,7 +244,7 @@ impl VizMachine {
         match (self.drawing, s.x.len()) {
             (Drawing::CartPole, 4) => out.push(Record::CartPole { path, stamp, cart: s.x[0], angle: s.x[1] }),
             (Drawing::Pendulum, 2) => out.push(Record::Pendulum { path, stamp, angle: s.x[0] }),
-            (Drawing::Acrobot, 4) => out.push(Record::Acrobot { path, stamp, shoulder: s.x[0], elbow: s.x[1] }),
+            (Drawing::Acrobot, 4) => out.push(Record::Acrobot { path, stamp, link1: s.x[0], link2: s.x[1] }),
             _ => {}
         }
         if s.x.len() >= 2 {

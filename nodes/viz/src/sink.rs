@@ -185,10 +185,10 @@ pub fn log(rec: &RecordingStream, record: &Record) -> Result<()> {
             rec.log(format!("{path}/rod").as_str(), &rerun::LineStrips2D::new([[[0.0f32, 0.0], tip]]))
                 .and_then(|()| rec.log(format!("{path}/bob").as_str(), &rerun::Points2D::new([tip]).with_radii([0.08])))
         }
-        Record::Acrobot { path, stamp: s, shoulder, elbow } => {
+        Record::Acrobot { path, stamp: s, link1, link2 } => {
             stamp(rec, s);
-            // Two 1 m links from the shoulder (angles from upright, the elbow's relative).
-            let (a, b) = (*shoulder as f32, (*shoulder + *elbow) as f32);
+            // Two 1 m links from the shoulder, each at its angle from upright.
+            let (a, b) = (*link1 as f32, *link2 as f32);
             let knee = [a.sin(), a.cos()];
             let tip = [knee[0] + b.sin(), knee[1] + b.cos()];
             rec.log(format!("{path}/links").as_str(), &rerun::LineStrips2D::new([[[0.0f32, 0.0], knee, tip]])).and_then(

@@ -202,7 +202,7 @@ fn a_cart_pole_a_pendulum_and_an_acrobot_are_drawn_and_their_series_carry_the_pl
     let swing = PlantState { x: vec![3.0, 0.5, 0.0, 0.0], xdot: vec![0.0; 4], ..s.clone() };
     let out = feed(&mut VizMachine::for_plant(&acrobot), one(RobotIn::State(swing)));
     assert!(out.iter().any(
-        |r| matches!(r, Record::Acrobot { path, shoulder, elbow, .. } if path == "drawing/ep001" && *shoulder == 3.0 && *elbow == 0.5)
+        |r| matches!(r, Record::Acrobot { path, link1, link2, .. } if path == "drawing/ep001" && *link1 == 3.0 && *link2 == 0.5)
     ));
     // Any other plant is not drawn.
     let mut lqr = VizMachine::for_plant(&PlantSpec { simulator: "lqr".into(), ..spec });
