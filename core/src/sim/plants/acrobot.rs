@@ -60,8 +60,10 @@ impl Acrobot {
         let mut cost = QuadraticCost::at_origin(q, r);
         cost.periodic = vec![true, true, false, false];
         let pi = std::f64::consts::PI;
-        let x0 =
-            InitialDistribution::Uniform { low: vec![pi - 0.1, pi - 0.1, -0.1, -0.1], high: vec![pi + 0.1, pi + 0.1, 0.1, 0.1] };
+        let x0 = InitialDistribution::Uniform {
+            low: vec![pi - 0.1, pi - 0.1, -0.1, -0.1],
+            high: vec![pi + 0.1, pi + 0.1, 0.1, 0.1],
+        };
         let mut spec = TaskSpec::new(5.0, cost, x0, 0.02).expect("a valid constant task");
         spec.state_names = ["link1_angle", "link2_angle", "link1_rate", "link2_rate"].map(String::from).to_vec();
         spec.control_names = vec!["elbow_torque".into()];
@@ -163,7 +165,13 @@ mod tests {
         let (gravity, torque) = (&p * &minv * stiffness * p_inv, &p * minv.column(1));
         for i in 0..2 {
             for j in 0..2 {
-                assert!((a[(2 + i, j)] - gravity[(i, j)]).abs() < 1e-5, "A[{}, {j}] = {} vs {}", 2 + i, a[(2 + i, j)], gravity[(i, j)]);
+                assert!(
+                    (a[(2 + i, j)] - gravity[(i, j)]).abs() < 1e-5,
+                    "A[{}, {j}] = {} vs {}",
+                    2 + i,
+                    a[(2 + i, j)],
+                    gravity[(i, j)]
+                );
                 assert_eq!(a[(i, 2 + j)], if i == j { 1.0 } else { 0.0 }, "the angles' rates");
             }
             assert!((b[(2 + i, 0)] - torque[i]).abs() < 1e-6, "{b}");
