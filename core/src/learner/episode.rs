@@ -7,6 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::fitted::Fitted;
+use super::selection::predicted_cost;
 use super::{one_step_changes, transitions_with};
 use super::{GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind, PolicyStep, StepTally};
 use super::{LearnerSnapshot, RngState};
@@ -67,23 +68,7 @@ impl Learner {
                 reason: "ce's gain u = K(t)x needs the set point at the origin".into(),
             });
         }
-        // Networks read the plant's angles as (sin θ, cos θ).
-        let periodic = &task.cost.periodic;
-        let policy: Box<dyn Policy> = match config.policy {
-            PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
-            PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::with_inputs(n, m, hidden, None, periodic, config.seed)?),
-            PolicyKind::MlpTime { hidden } => {
-                Box::new(MlpPolicy::with_inputs(n, m, hidden, Some(task.horizon), periodic, config.seed)?)
-            }
-            PolicyKind::MlpBounded { hidden } => {
-                let u_max = task.u_max.clone().ok_or_else(|| crate::CoreError::InvalidDimension {
-                    field: "policy",
-                    reason: "mlp-bounded:H needs a plant that declares u_max".into(),
-                })?;
-                Box::new(MlpPolicy::with_inputs(n, m, hidden, None, periodic, config.seed)?.bounded(u_max)?)
-            }
-            PolicyKind::TvLinear { knots } => Box::new(TvLinearPolicy::zeros(n, m, knots, task.horizon)?),
-        };
+        let policy = initial_policy(&config, &task)?;
         // CE needs least squares; it takes the configured ridge penalty (GCV by default).
         let fit = match (config.method, config.fit) {
             (Method::Ce, FitMethod::Adam { .. }) => FitMethod::RidgeGcv,
@@ -570,26 +555,6 @@ impl Learner {
     }
 }
 
-/// The selection's prediction of `policy`'s cost: the mean over `members` of the model cost
-/// `step` descends from `starts`, through Euler steps of `euler_dt` for DT-Euler.
-fn predicted_cost(
-    step: &mut PolicyStep,
-    starts: &DMatrix<f64>,
-    task: &TaskSpec,
-    euler_dt: Option<f64>,
-    members: &[&dyn Dynamics],
-    policy: &dyn Policy,
-) -> f64 {
-    let total: f64 = members
-        .iter()
-        .map(|&member| match euler_dt {
-            Some(dt) => step.model_cost(&crate::model::EulerStep::new(member, dt), policy, task, starts),
-            None => step.model_cost(member, policy, task, starts),
-        })
-        .sum();
-    total / members.len().max(1) as f64
-}
-
 /// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.
 fn observed_interval(items: &[Transition], nominal: f64) -> f64 {
     let (sum, count) = items.iter().filter(|t| t.h > 0.0).fold((0.0, 0usize), |(s, c), t| (s + t.h, c + 1));
@@ -598,4 +563,25 @@ fn observed_interval(items: &[Transition], nominal: f64) -> f64 {
     } else {
         nominal
     }
+}
+
+/// The policy a fresh learner deploys, of the configured class (zero output: u = 0 like K = 0).
+fn initial_policy(config: &LearnerConfig, task: &TaskSpec) -> Result<Box<dyn Policy>> {
+    // Networks read the plant's angles as (sin θ, cos θ).
+    let (n, m, periodic) = (task.n(), task.m(), &task.cost.periodic);
+    Ok(match config.policy {
+        PolicyKind::Linear { bias } => Box::new(LinearPolicy::zeros(n, m, bias)?),
+        PolicyKind::Mlp { hidden } => Box::new(MlpPolicy::with_inputs(n, m, hidden, None, periodic, config.seed)?),
+        PolicyKind::MlpTime { hidden } => {
+            Box::new(MlpPolicy::with_inputs(n, m, hidden, Some(task.horizon), periodic, config.seed)?)
+        }
+        PolicyKind::MlpBounded { hidden } => {
+            let u_max = task.u_max.clone().ok_or_else(|| crate::CoreError::InvalidDimension {
+                field: "policy",
+                reason: "mlp-bounded:H needs a plant that declares u_max".into(),
+            })?;
+            Box::new(MlpPolicy::with_inputs(n, m, hidden, None, periodic, config.seed)?.bounded(u_max)?)
+        }
+        PolicyKind::TvLinear { knots } => Box::new(TvLinearPolicy::zeros(n, m, knots, task.horizon)?),
+    })
 }

@@ -12,6 +12,9 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::learner::PolicyStep;
+use crate::model::Dynamics;
+use crate::policy::Policy;
 use crate::sim::task::TaskSpec;
 
 /// Starts the selection judges on.
@@ -35,6 +38,26 @@ impl PolicySelection {
     pub fn starts(&self) -> &DMatrix<f64> {
         &self.starts
     }
+}
+
+/// The selection's prediction of `policy`'s cost: the mean over `members` of the model cost
+/// `step` descends from `starts`, through Euler steps of `euler_dt` for DT-Euler.
+pub(crate) fn predicted_cost(
+    step: &mut PolicyStep,
+    starts: &DMatrix<f64>,
+    task: &TaskSpec,
+    euler_dt: Option<f64>,
+    members: &[&dyn Dynamics],
+    policy: &dyn Policy,
+) -> f64 {
+    let total: f64 = members
+        .iter()
+        .map(|&member| match euler_dt {
+            Some(dt) => step.model_cost(&crate::model::EulerStep::new(member, dt), policy, task, starts),
+            None => step.model_cost(member, policy, task, starts),
+        })
+        .sum();
+    total / members.len().max(1) as f64
 }
 
 #[cfg(test)]
