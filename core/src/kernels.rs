@@ -180,19 +180,101 @@ unsafe fn gemm_avx512(
     gemm_body::<true, 16, 4>(alpha, a, b, beta, c, rows, inner, cols);
 }
 
+/// A copy of the GEMM kernel this build contains, chosen at run time by the CPU's features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelPath {
+    /// Portable code, 8×4 register blocks, no FMA.
+    Generic,
+    /// AVX2 + FMA, 8×4 blocks (x86-64 only).
+    Avx2Fma,
+    /// AVX-512F + FMA, 16×4 blocks (x86-64 only).
+    Avx512Fma,
+}
+
+impl KernelPath {
+    /// Every path compiled into this build, the generic one first.
+    pub fn compiled() -> &'static [KernelPath] {
+        if cfg!(target_arch = "x86_64") {
+            &[Self::Generic, Self::Avx2Fma, Self::Avx512Fma]
+        } else {
+            &[Self::Generic]
+        }
+    }
+
+    /// Whether this CPU can run the path.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Self::Generic => true,
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2Fma => std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512Fma => std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The path every product takes on this CPU: the widest it supports.
+    pub fn detected() -> Self {
+        static DETECTED: std::sync::OnceLock<KernelPath> = std::sync::OnceLock::new();
+        *DETECTED.get_or_init(|| {
+            [Self::Avx512Fma, Self::Avx2Fma].into_iter().find(|p| p.is_supported()).unwrap_or(Self::Generic)
+        })
+    }
+
+    /// Its name in the bench's output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Generic => "generic",
+            Self::Avx2Fma => "avx2+fma",
+            Self::Avx512Fma => "avx512f+fma",
+        }
+    }
+}
+
+thread_local! {
+    /// Multiply-adds done by this thread's products (the bench's count of a gradient's work).
+    static MULTIPLY_ADDS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// The multiply-adds this thread's products have done so far (rows·inner·cols per product).
+pub fn multiply_adds() -> u64 {
+    MULTIPLY_ADDS.with(|c| c.get())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn gemm_slices(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: usize, inner: usize, cols: usize) {
+    MULTIPLY_ADDS.with(|n| n.set(n.get() + (rows * inner * cols) as u64));
+    gemm_on(KernelPath::detected(), alpha, a, b, beta, c, rows, inner, cols);
+}
+
+/// The product on `path` (which the CPU must support; else the generic one runs).
+#[allow(clippy::too_many_arguments)]
+fn gemm_on(
+    path: KernelPath,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: usize,
+    inner: usize,
+    cols: usize,
+) {
     debug_assert!(a.len() >= rows * inner && b.len() >= inner * cols && c.len() >= rows * cols);
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { gemm_avx512(alpha, a, b, beta, c, rows, inner, cols) };
+    match path {
+        // SAFETY: the CPU supports the features the function was compiled for (checked).
+        KernelPath::Avx512Fma if path.is_supported() => {
+            return unsafe { gemm_avx512(alpha, a, b, beta, c, rows, inner, cols) }
+        }
+        // SAFETY: as above.
+        KernelPath::Avx2Fma if path.is_supported() => {
+            return unsafe { gemm_avx2(alpha, a, b, beta, c, rows, inner, cols) }
+        }
+        _ => {}
     }
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { gemm_avx2(alpha, a, b, beta, c, rows, inner, cols) };
-    }
+    let _ = path;
     gemm_body::<false, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
@@ -323,6 +405,35 @@ mod tests {
             gemm_nt(-1.0, &a, &bt, 0.0, &mut c);
             assert!((&c + &a * &b).amax() < 1e-12);
         }
+    }
+
+    /// Every path this build contains against the generic one, on every block remainder; a
+    /// path this CPU lacks cannot run here and is named in the output (this machine: AVX2 only).
+    #[test]
+    fn every_kernel_path_the_cpu_supports_matches_the_generic_one() {
+        let mut ran = Vec::new();
+        for &path in KernelPath::compiled() {
+            if !path.is_supported() {
+                println!("kernel path {} not supported by this CPU: not checked", path.name());
+                continue;
+            }
+            ran.push(path.name());
+            for &(rows, inner, cols) in
+                &[(64, 64, 8), (8, 64, 8), (9, 5, 7), (1, 1, 1), (17, 3, 5), (33, 17, 6), (40, 7, 9)]
+            {
+                let (a, b, c0) = (sample(rows, inner, 1), sample(inner, cols, 2), sample(rows, cols, 3));
+                let (mut generic, mut ours) = (c0.clone(), c0.clone());
+                let run = |p: KernelPath, c: &mut DMatrix<f64>| {
+                    gemm_on(p, 0.7, a.as_slice(), b.as_slice(), -0.3, c.as_mut_slice(), rows, inner, cols)
+                };
+                run(KernelPath::Generic, &mut generic);
+                run(path, &mut ours);
+                // FMA rounds once where the generic path rounds twice.
+                assert!((&ours - &generic).amax() <= 1e-13 * inner as f64, "{} at {rows}×{inner}×{cols}", path.name());
+            }
+        }
+        assert!(ran.contains(&KernelPath::detected().name()), "the detected path is checked");
+        println!("kernel paths checked against the generic one: {ran:?}");
     }
 
     #[test]

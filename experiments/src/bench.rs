@@ -186,6 +186,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             );
         }
     }
+    crate::bench_split::table(&sizes, opts, args.reps)?;
     println!("\n## Peak heap of one gradient vs dt (the adjoint never sees dt; DT's tape is H = T/dt steps)\n");
     println!("| (n, m) | dt | CT adjoint peak KiB | DT BPTT peak KiB | DT tape KiB |");
     println!("|---|---|---|---|---|");

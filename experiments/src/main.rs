@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_problem;
+mod bench_split;
 mod bench_swingup;
 mod cli;
 mod exp3;
