@@ -117,6 +117,7 @@ fn main() {
             eval_latency_compensated: None,
             eval_no_latency: None,
             method: String::new(),
+            references_seconds: None,
         },
     );
     show(

@@ -99,6 +99,10 @@ pub struct RunResult {
     /// A fleet's size: this many robots fed the one learner (absent: one robot).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robots: Option<u64>,
+    /// Over the stack: the wall seconds the plant took to compute the references recorded here
+    /// (absent in process).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub references_seconds: Option<f64>,
     /// Per-episode evaluation.
     pub episodes: Vec<EpisodeResult>,
 }
@@ -131,6 +135,7 @@ impl RunResult {
             obs_noise: None,
             compensate: None,
             robots: None,
+            references_seconds: None,
             episodes: Vec::new(),
         }
     }

@@ -93,6 +93,7 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
         eval_latency_compensated: None,
         eval_no_latency: None,
         method: String::new(),
+        references_seconds: None,
     };
     let schedule = |at: f64, episode| Schedule {
         header: header(),

@@ -23,8 +23,17 @@ pub struct Evaluation {
 pub trait Evaluate: Send + Sync {
     /// The true expected cost of `law` applied continuously.
     fn evaluate(&self, law: &ControlLaw) -> Evaluation;
-    /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 15 s).
+    /// The references (may take seconds: J* and the best static gain of (64, 8) take ≈ 20 s).
     fn references(&self) -> Result<References>;
+    /// Whether [`Evaluate::quick_references`] is a cheaper subset worth computing first.
+    fn has_quick_references(&self) -> bool {
+        false
+    }
+    /// The references cheap enough for a run's first evaluation (LQR: J* and J(0), not the
+    /// best static gain's search); [`Evaluate::references`] completes them.
+    fn quick_references(&self) -> Result<References> {
+        self.references()
+    }
     /// The bytes that determine `references()`, for a cache keyed by content; None where they
     /// are not worth caching.
     fn reference_key(&self) -> Option<Vec<u8>> {
@@ -52,6 +61,18 @@ impl Evaluate for LqrTask {
         Ok(References {
             optimum: Some(ric.cost),
             static_optimum: Some(st.cost),
+            zero_cost: Some(self.zero_cost()),
+            reference_cost: Some(ric.cost),
+        })
+    }
+    fn has_quick_references(&self) -> bool {
+        true
+    }
+    fn quick_references(&self) -> Result<References> {
+        let ric = RiccatiOptimum::solve(self)?;
+        Ok(References {
+            optimum: Some(ric.cost),
+            static_optimum: None,
             zero_cost: Some(self.zero_cost()),
             reference_cost: Some(ric.cost),
         })

@@ -73,9 +73,13 @@ pub struct Eval {
     pub eval_no_latency: Option<f64>,
     /// The learner's method (`ct`, `dt`, `ce`); empty when the plant sends it.
     pub method: String,
+    /// Wall seconds the plant took to compute the references in this message (its quick ones
+    /// first, then the complete ones: `static_optimum` absent until those are known).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub references_seconds: Option<f64>,
 }
 message!(Eval, |self| {
-    let refs = [self.optimum, self.static_optimum, self.zero_cost, self.reference_cost];
+    let refs = [self.optimum, self.static_optimum, self.zero_cost, self.reference_cost, self.references_seconds];
     finite("eval references", &refs.into_iter().flatten().collect::<Vec<_>>())?;
     finite("max_deviation", self.max_deviation.as_deref().unwrap_or(&[]))?;
     if self.eval_cost.is_nan() {

@@ -27,16 +27,28 @@ pub fn cache_dir() -> Option<PathBuf> {
     Some(base.join("timeless").join("references"))
 }
 
-/// `evaluator.references()`, read from the cache when an earlier run computed them.
-pub fn references(evaluator: &dyn Evaluate) -> timeless_core::Result<References> {
-    let Some(path) = evaluator.reference_key().zip(cache_dir()).map(|(key, dir)| {
+/// The cache file of `evaluator`'s references, if it has a key and a cache folder is set.
+fn entry(evaluator: &dyn Evaluate) -> Option<PathBuf> {
+    evaluator.reference_key().zip(cache_dir()).map(|(key, dir)| {
         let digest = Sha3_256::digest(&key);
         dir.join(format!("{}.json", digest.iter().map(|b| format!("{b:02x}")).collect::<String>()))
-    }) else {
+    })
+}
+
+/// The cached references of `evaluator`, if an earlier run wrote them.
+fn cached(evaluator: &dyn Evaluate) -> Option<References> {
+    let path = entry(evaluator)?;
+    let refs = std::fs::read(&path).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok())?;
+    tracing::debug!(path = %path.display(), "references from the cache");
+    Some(refs)
+}
+
+/// `evaluator.references()`, read from the cache when an earlier run computed them.
+pub fn references(evaluator: &dyn Evaluate) -> timeless_core::Result<References> {
+    let Some(path) = entry(evaluator) else {
         return evaluator.references();
     };
-    if let Some(cached) = std::fs::read(&path).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok()) {
-        tracing::debug!(path = %path.display(), "references from the cache");
+    if let Some(cached) = cached(evaluator) {
         return Ok(cached);
     }
     let computed = evaluator.references()?;
@@ -65,6 +77,13 @@ impl Evaluate for CachedReferences {
     }
     fn references(&self) -> timeless_core::Result<References> {
         references(self.0.as_ref())
+    }
+    fn has_quick_references(&self) -> bool {
+        self.0.has_quick_references()
+    }
+    /// The complete references when the cache has them, else the inner quick ones.
+    fn quick_references(&self) -> timeless_core::Result<References> {
+        cached(self.0.as_ref()).map_or_else(|| self.0.quick_references(), Ok)
     }
     fn reference_key(&self) -> Option<Vec<u8>> {
         self.0.reference_key()

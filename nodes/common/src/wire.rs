@@ -264,6 +264,7 @@ pub fn eval_msg(
         eval_latency_compensated: latency.and_then(|l| l.compensated),
         eval_no_latency: latency.and_then(|l| l.no_latency),
         method: String::new(),
+        references_seconds: None,
     }
 }
 

@@ -23,6 +23,9 @@ pub struct State {
     pub rows: Vec<EpisodeResult>,
     /// The plant's references, once known.
     pub references: Option<References>,
+    /// The seconds the plant took to compute them.
+    #[serde(default)]
+    pub references_seconds: Option<f64>,
     /// Transitions in the buffer file that belong to this state.
     pub buffer_len: u64,
     /// Bytes of the buffer file that belong to this state (a torn append beyond is cut off).
@@ -150,6 +153,7 @@ mod tests {
             learner: learner.snapshot(),
             rows: vec![],
             references: None,
+            references_seconds: None,
             buffer_len: 0,
             buffer_bytes: 0,
         };

@@ -78,6 +78,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
         learner: learner.snapshot(),
         rows: vec![],
         references: None,
+        references_seconds: None,
         buffer_len: 0,
         buffer_bytes: 0,
     };
@@ -132,6 +133,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
                 state.version = done.version;
                 state.learner = done.snapshot;
                 state.references = Some(done.references);
+                state.references_seconds = done.references_seconds;
                 checkpoint.save(&mut state, &done.transitions)?;
                 let specs = report::Specs { plant: &spec, perception: &perception, controller: &controller };
                 report::write(&config, &resolved, &specs, &state)?;

@@ -51,6 +51,8 @@ pub struct Completed {
     pub snapshot: timeless_core::learner::LearnerSnapshot,
     /// The plant's references.
     pub references: References,
+    /// The seconds the plant took to compute them.
+    pub references_seconds: Option<f64>,
 }
 
 /// What the learner emits.
@@ -435,7 +437,15 @@ impl LearnerMachine {
         row.model_fit = self.learner.flow_fit();
         let snapshot = self.learner.snapshot();
         let version = self.version;
-        out.push(LearnerOut::Completed(Box::new(Completed { row, transitions, version, snapshot, references })));
+        let references_seconds = eval.references_seconds;
+        out.push(LearnerOut::Completed(Box::new(Completed {
+            row,
+            transitions,
+            version,
+            snapshot,
+            references,
+            references_seconds,
+        })));
         self.episode += 1;
         self.attempts = 0;
         self.begin(now, out);

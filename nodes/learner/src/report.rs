@@ -54,6 +54,7 @@ pub fn run_record(config: &LearnerNodeConfig, learner: &LearnerConfig, specs: &S
         seed: config.seed,
     };
     let mut run = RunResult::new(setup, state.references.unwrap_or_default());
+    run.references_seconds = state.references_seconds;
     run.latency_dist = perception.latency_dist.clone();
     run.obs_noise = perception.obs_noise;
     run.derivatives = (learner.derivatives != timeless_core::learner::Derivatives::Exact)

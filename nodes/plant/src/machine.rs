@@ -45,12 +45,26 @@ pub enum PlantIn {
     },
     /// Perception's spec (`perception/info`): the pipeline policies are also scored through.
     Perception(timeless_msgs::PerceptionSpec),
-    /// A job finished: the references (or why not).
-    References(Result<References, String>),
+    /// A job finished: the references (or why not), and the seconds it took.
+    References {
+        /// The references, complete or the quick ones ([`Evaluate::quick_references`]).
+        refs: Result<References, String>,
+        /// Wall seconds of the job.
+        seconds: f64,
+    },
 }
 
 /// Work the plant hands to a thread, so evaluation never stalls the simulation.
 pub struct Job(pub Box<dyn FnOnce() -> PlantIn + Send>);
+
+/// A job computing references with `compute`, timed.
+fn references_job(compute: impl FnOnce() -> timeless_core::Result<References> + Send + 'static) -> PlantOut {
+    PlantOut::Job(Job(Box::new(move || {
+        let start = std::time::Instant::now();
+        let refs = compute().map_err(|e| e.to_string());
+        PlantIn::References { refs, seconds: start.elapsed().as_secs_f64() }
+    })))
+}
 
 impl std::fmt::Debug for Job {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -102,6 +116,10 @@ pub struct PlantMachine {
     run: Option<Attempt>,
     early_schedule: Option<Schedule>,
     references: Option<References>,
+    /// The seconds the job that found `references` took.
+    references_seconds: Option<f64>,
+    /// Versions whose evaluation has been published.
+    published: std::collections::BTreeSet<u64>,
     evaluated: BTreeMap<u64, (Evaluation, Option<LatencyScore>)>,
     pipeline: Option<Pipeline>,
     evaluating: BTreeMap<u64, ()>,
@@ -134,6 +152,8 @@ impl PlantMachine {
             run: None,
             early_schedule: None,
             references: None,
+            references_seconds: None,
+            published: std::collections::BTreeSet::new(),
             evaluated: BTreeMap::new(),
             pipeline: None,
             evaluating: BTreeMap::new(),
@@ -352,8 +372,27 @@ impl PlantMachine {
         let (Some(refs), Some((evaluation, latency))) = (self.references, self.evaluated.get(&version).cloned()) else {
             return;
         };
+        self.published.insert(version);
         let header = self.header(0.0);
-        out.push(PlantOut::Eval(wire::eval_msg(header, version, &evaluation, &refs, latency.as_ref())));
+        let mut msg = wire::eval_msg(header, version, &evaluation, &refs, latency.as_ref());
+        msg.references_seconds = self.references_seconds;
+        out.push(PlantOut::Eval(msg));
+    }
+
+    /// References from a job: the quick ones never replace complete ones that came first.
+    fn references_known(&mut self, refs: References, seconds: f64, out: &mut Vec<PlantOut>) {
+        if self.references.is_some_and(|known| known.static_optimum.is_some() && refs.static_optimum.is_none()) {
+            return;
+        }
+        tracing::info!(seconds, static_optimum = refs.static_optimum.is_some(), "the task's references are known");
+        self.references = Some(refs);
+        self.references_seconds = Some(seconds);
+        // Those held back for want of references; a version already answered is re-sent
+        // only when its policy is (the learner asks again for one it missed).
+        let versions: Vec<u64> = self.evaluated.keys().filter(|v| !self.published.contains(v)).copied().collect();
+        for v in versions {
+            self.publish_eval(v, out);
+        }
     }
 
     /// A plant that never evaluates (a fleet's robots other than 0): no references are
@@ -382,10 +421,14 @@ impl Machine for PlantMachine {
     fn handle(&mut self, now: f64, event: Event<PlantIn>, out: &mut Vec<PlantOut>) {
         match event {
             Event::Start => {
+                // The quick references first, so the first evaluation need not wait for the
+                // slow ones (the (64, 8) task's best static gain: ≈ 20 s).
                 if let Some(evaluator) = self.evaluator.clone() {
-                    out.push(PlantOut::Job(Job(Box::new(move || {
-                        PlantIn::References(evaluator.references().map_err(|e| e.to_string()))
-                    }))));
+                    if evaluator.has_quick_references() {
+                        let quick = evaluator.clone();
+                        out.push(references_job(move || quick.quick_references()));
+                    }
+                    out.push(references_job(move || evaluator.references()));
                 }
             }
             Event::Tick => self.tick(now, out),
@@ -421,14 +464,10 @@ impl Machine for PlantMachine {
                     }
                     self.publish_eval(version, out);
                 }
-                PlantIn::References(Ok(refs)) => {
-                    self.references = Some(refs);
-                    let versions: Vec<u64> = self.evaluated.keys().copied().collect();
-                    for v in versions {
-                        self.publish_eval(v, out);
-                    }
+                PlantIn::References { refs: Ok(refs), seconds } => self.references_known(refs, seconds, out),
+                PlantIn::References { refs: Err(e), .. } => {
+                    tracing::error!("computing the task's references failed: {e}")
                 }
-                PlantIn::References(Err(e)) => tracing::error!("computing the task's references failed: {e}"),
             },
         }
     }

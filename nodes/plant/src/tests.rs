@@ -5,7 +5,7 @@ use timeless_core::sim::simulator::{LqrSimulator, Simulator};
 use timeless_msgs::*;
 use timeless_node::{Event, Machine, QueryId};
 
-use crate::{PlantIn, PlantMachine, PlantOut};
+use crate::{Job, PlantIn, PlantMachine, PlantOut};
 
 fn sim_plant() -> PlantMachine {
     let task = LqrTask::random(2, 1, 3).unwrap();
@@ -143,21 +143,25 @@ fn foreign_starts_and_shutdowns_are_rejected_and_a_real_shutdown_finishes() {
     assert!(p.finished());
 }
 
+/// A linear policy u = −0.5·Σx of version `version` for a state of dimension `n`.
+fn linear_policy(version: u64, n: usize) -> PlantIn {
+    PlantIn::Policy(PolicyMsg {
+        header: Header::new(0, 0.0),
+        version,
+        kind: PolicyKind::Linear { n, m: 1, bias: false },
+        params: vec![-0.5; n],
+        exploration_std: 0.0,
+        model: None,
+    })
+}
+
 #[test]
 fn a_plant_without_evaluation_computes_no_references_and_scores_nothing() {
     let mut p = sim_plant().without_evaluation();
     let mut out = Vec::new();
     p.handle(0.0, Event::Start, &mut out);
     assert!(out.is_empty(), "no references job: {out:?}");
-    let policy = PlantIn::Policy(PolicyMsg {
-        header: Header::new(0, 0.0),
-        version: 0,
-        kind: PolicyKind::Linear { n: 2, m: 1, bias: false },
-        params: vec![-0.5; 2],
-        exploration_std: 0.0,
-        model: None,
-    });
-    assert!(feed(&mut p, 0.0, policy).is_empty(), "no evaluation job");
+    assert!(feed(&mut p, 0.0, linear_policy(0, 2)).is_empty(), "no evaluation job");
 }
 
 #[test]
@@ -169,16 +173,7 @@ fn policies_are_evaluated_off_the_loop_cached_and_checked() {
         Some(PlantOut::Job(job)) => job,
         other => panic!("expected the references job, got {other:?}"),
     };
-    let policy = |version, n| {
-        PlantIn::Policy(PolicyMsg {
-            header: Header::new(0, 0.0),
-            version,
-            kind: PolicyKind::Linear { n, m: 1, bias: false },
-            params: vec![-0.5; n],
-            exploration_std: 0.0,
-            model: None,
-        })
-    };
+    let policy = linear_policy;
     let out = feed(&mut p, 0.0, policy(0, 2));
     let PlantOut::Job(job) = out.into_iter().next().expect("an evaluation job") else { panic!() };
     let evaluated = (job.0)();
@@ -221,4 +216,39 @@ fn wall_clock_ticks_publish_the_state_until_t_and_commands_apply_on_arrival() {
     assert_eq!(s[0].t, 1.0, "clamped at T");
     assert_eq!(s[0].u, vec![1.0]);
     assert_eq!(p.deadline(), None, "the episode is over");
+}
+
+/// The quick references (J*, J(0)) come from their own job, so a policy's evaluation is
+/// published before the best static gain is known; the complete ones then neither re-send it nor
+/// give way to a quick answer that comes late.
+#[test]
+fn the_first_evaluation_waits_only_for_the_quick_references() {
+    let mut p = sim_plant();
+    let mut out = Vec::new();
+    p.handle(0.0, Event::Start, &mut out);
+    let jobs: Vec<Job> = out
+        .into_iter()
+        .map(|o| match o {
+            PlantOut::Job(job) => job,
+            other => panic!("expected the references jobs, got {other:?}"),
+        })
+        .collect();
+    let [quick, complete]: [Job; 2] = jobs.try_into().expect("a quick and a complete references job");
+    let (quick, complete) = ((quick.0)(), (complete.0)());
+    let PlantIn::References { refs: Ok(quick_refs), seconds } = quick else { panic!("{quick:?}") };
+    assert!(quick_refs.static_optimum.is_none() && quick_refs.optimum.is_some() && seconds >= 0.0);
+    let quick = || PlantIn::References { refs: Ok(quick_refs), seconds };
+    let policy = || linear_policy(0, 2);
+    let out = feed(&mut p, 0.0, policy());
+    let PlantOut::Job(job) = out.into_iter().next().expect("an evaluation job") else { panic!() };
+    assert!(feed(&mut p, 0.0, (job.0)()).is_empty(), "no references yet");
+    let out = feed(&mut p, 0.0, quick());
+    let [PlantOut::Eval(first)] = out.as_slice() else { panic!("{out:?}") };
+    assert!(first.optimum.is_some() && first.static_optimum.is_none() && first.references_seconds.is_some());
+    assert!(feed(&mut p, 0.0, complete).is_empty(), "the evaluation is not sent twice");
+    assert!(feed(&mut p, 0.0, quick()).is_empty(), "a late quick answer changes nothing");
+    let out = feed(&mut p, 0.0, policy());
+    let [PlantOut::Eval(again)] = out.as_slice() else { panic!("{out:?}") };
+    assert_eq!(again.optimum, first.optimum);
+    assert!(again.static_optimum.is_some(), "asked again, it carries the complete references");
 }

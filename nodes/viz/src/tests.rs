@@ -110,6 +110,7 @@ fn evaluations_policies_and_node_events_are_logged() {
         eval_latency_compensated: None,
         eval_no_latency: None,
         method: String::new(),
+        references_seconds: None,
     };
     let out = feed(&mut v, VizIn::Eval(eval));
     let costs: Vec<(&str, f64)> = out
