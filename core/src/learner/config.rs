@@ -276,7 +276,8 @@ pub struct LearnerConfig {
     #[serde(default)]
     pub visited_starts: f64,
     /// Every method with a policy step: after each episode's steps, keep the deployed policy if
-    /// the fitted neural model predicts the new one worse ([`super::PolicySelection`]).
+    /// the fitted neural model predicts the new one worse ([`super::PolicySelection`]), and go
+    /// on training the rejected one next episode.
     #[serde(default)]
     pub select_policy: bool,
     /// CT: threads a policy step's batch is split over (1: one solve of the whole batch).

@@ -6,7 +6,9 @@
 //! Why: on the pendulum swing-up with midpoint labels, CT swung up within 3–8 episodes in every
 //! seed but 4 of 10 runs ended at 2.0–2.6 of the reference (measured): a minibatch of 8 starts
 //! and Adam can step a swinging-up policy into a basin that falls back. The selection asks the
-//! model, never the plant, so it uses nothing a learner on a real robot would not have.
+//! model, never the plant, so it uses nothing a learner on a real robot would not have. A
+//! rejected policy is kept as the candidate the next episode's steps go on from (`Learner`):
+//! retraining from the deployed one repeated the same rejected steps (docs/design.md).
 
 use nalgebra::DMatrix;
 use rand::SeedableRng;

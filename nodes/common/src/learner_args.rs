@@ -110,7 +110,8 @@ pub struct LearnerArgs {
     /// CT, DT-Euler, one-step DT: after each episode's policy steps keep the deployed policy
     /// when the fitted neural model predicts the new one worse (by the model cost the method's
     /// own step descends, from 16 fixed starts of the task, the mean over the ensemble's
-    /// members). Default: false; true on a swing-up task.
+    /// members); the rejected policy stays the candidate the next episode's steps go on from.
+    /// Default: false; true on a swing-up task.
     #[arg(long)]
     pub select_policy: Option<bool>,
     /// CT: threads each policy step's batch is split over (each block of starts solved on its
