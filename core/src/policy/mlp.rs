@@ -179,6 +179,15 @@ impl MlpPolicy {
         (Layers { h, z_bar, phi, phi_bar }, out)
     }
 
+    /// The scratch of a batch with H and φ(X) of `x` computed into it.
+    fn hidden_pass<'s>(&self, t: f64, x: &DMatrixView<f64>, scratch: &'s mut [f64]) -> (Layers<'s>, &'s mut [f64]) {
+        let batch = x.ncols();
+        let (layers, out) = self.split_scratch(batch, scratch);
+        let mut h = DMatrixViewMut::from_slice(&mut *layers.h, self.hidden, batch);
+        self.hidden_layer(t, x, &mut h, &mut *layers.phi);
+        (layers, out)
+    }
+
     /// U = W2 H + b2.
     fn output_layer(&self, h: &DMatrixView<f64>, u: &mut DMatrixViewMut<f64>) {
         let (_, o2, o3) = self.offsets();
@@ -308,11 +317,8 @@ impl Policy for MlpPolicy {
     }
 
     fn forward(&self, t: f64, x: DMatrixView<f64>, mut u: DMatrixViewMut<f64>, scratch: &mut [f64]) {
-        let batch = x.ncols();
-        let (layers, _) = self.split_scratch(batch, scratch);
-        let mut h = DMatrixViewMut::from_slice(layers.h, self.hidden, batch);
-        self.hidden_layer(t, &x, &mut h, layers.phi);
-        self.output_layer(&h.as_view(), &mut u);
+        let (layers, _) = self.hidden_pass(t, &x, scratch);
+        self.output_layer(&DMatrixView::from_slice(layers.h, self.hidden, x.ncols()), &mut u);
         if let Some(u_max) = &self.u_max {
             for col in u.column_iter_mut() {
                 for (c, bound) in col.into_iter().zip(u_max) {
@@ -331,14 +337,11 @@ impl Policy for MlpPolicy {
         p_bar: &mut [f64],
         scratch: &mut [f64],
     ) {
-        let batch = x.ncols();
-        let (mut layers, out) = self.split_scratch(batch, scratch);
-        let mut h = DMatrixViewMut::from_slice(&mut *layers.h, self.hidden, batch);
-        self.hidden_layer(t, &x, &mut h, layers.phi);
+        let (mut layers, out) = self.hidden_pass(t, &x, scratch);
         if self.u_max.is_none() {
             return self.backward(t, &x, &mut layers, &u_bar, x_bar, p_bar);
         }
-        self.squash(&layers, batch, out, None);
+        self.squash(&layers, x.ncols(), out, None);
         let v_bar = self.squashed_cotangent(&u_bar, out);
         self.backward(t, &x, &mut layers, &v_bar, x_bar, p_bar);
     }
@@ -356,11 +359,9 @@ impl Policy for MlpPolicy {
     ) {
         // The hidden layer once for both passes: `vjp` alone has to recompute it.
         let batch = x.ncols();
-        let (mut layers, out) = self.split_scratch(batch, scratch);
-        let mut h = DMatrixViewMut::from_slice(&mut *layers.h, self.hidden, batch);
-        self.hidden_layer(t, &x, &mut h, layers.phi);
+        let (mut layers, out) = self.hidden_pass(t, &x, scratch);
         if self.u_max.is_none() {
-            self.output_layer(&h.as_view(), &mut u);
+            self.output_layer(&DMatrixView::from_slice(layers.h, self.hidden, batch), &mut u);
             pullback(u.as_view(), u_bar.as_view_mut(), x_bar.as_view_mut());
             return self.backward(t, &x, &mut layers, &u_bar.as_view(), x_bar, p_bar);
         }
