@@ -172,7 +172,7 @@ pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
     Ok(ExperimentResults { experiment: spec.experiment.name().into(), runs: results })
 }
 
-fn run_one(
+pub(crate) fn run_one(
     run: &RunSpec,
     template: &LearnerConfig,
     task: &LqrTask,

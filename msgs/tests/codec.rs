@@ -127,6 +127,19 @@ fn schema_mismatch_and_non_finite_values_are_rejected() {
     let mut p = policy();
     p.params.push(1.0);
     assert!(matches!(decode::<PolicyMsg>(&encode(&p)), Err(DecodeError::Malformed(_))));
+    let phases = TrainPhases { prepare: 0.01, fit: 0.2, policy: 1.5, selection: 0.0, policy_steps: 250 };
+    let mut r = LearnerReport {
+        header: Header::new(1, 2.0),
+        episode: 3,
+        policy_version: 4,
+        model_error: Some(0.1),
+        train_seconds: 1.7,
+        model_spread: None,
+        phases: Some(phases),
+    };
+    assert_eq!(decode::<LearnerReport>(&encode(&r)).unwrap(), r);
+    r.phases = Some(TrainPhases { policy: f64::INFINITY, ..phases });
+    assert!(matches!(decode::<LearnerReport>(&encode(&r)), Err(DecodeError::NonFinite("phases"))));
 }
 
 #[test]

@@ -80,6 +80,9 @@ pub struct EpisodeResult {
     /// gradients, damped steps, accepted and rejected solver steps (CT and DT).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy_steps: Option<StepTally>,
+    /// Where this update's seconds went (prepare, fit, policy steps, selection).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phases: Option<crate::TrainPhases>,
     /// The ridge penalty of this episode's model fit (relative to the features' scale; GCV's
     /// choice by default).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -20,7 +20,7 @@ use crate::ode::{PiController, SolveOptions, StepControl, DOPRI5};
 use crate::policy::{ControlLaw, LinearPolicy, MlpPolicy, Policy, TvLinearPolicy};
 use crate::sim::environment::{Environment, EpisodeSeeds};
 use crate::sim::task::TaskSpec;
-use timeless_record::{EpisodeResult, IntervalStats};
+use timeless_record::{EpisodeResult, IntervalStats, TrainPhases};
 
 /// Knots of certainty equivalence's published time-varying gain, over [0, T].
 pub const CE_KNOTS: usize = 101;
@@ -53,6 +53,8 @@ pub struct Learner {
     flow_fit: Option<crate::model::FlowFitReport>,
     /// Dynamics given instead of learned (a reference trained on the true model).
     known: Option<std::sync::Arc<dyn Dynamics>>,
+    /// Where the last training's seconds went (its `prepare` is the caller's to fill).
+    phases: TrainPhases,
 }
 
 impl Learner {
@@ -140,6 +142,7 @@ impl Learner {
             episodes: 0,
             flow_fit: None,
             known: None,
+            phases: TrainPhases::default(),
         })
     }
 
@@ -320,9 +323,12 @@ impl Learner {
     /// Fits the model and improves the policy on the buffer; returns the seconds it took.
     pub fn train(&mut self) -> Result<f64> {
         let start = Instant::now();
+        self.phases = TrainPhases::default();
         if let Some(known) = self.known.clone() {
             self.improve_policy(&[&*known])?;
-            return Ok(start.elapsed().as_secs_f64());
+            self.phases.policy = start.elapsed().as_secs_f64();
+            self.phases.policy_steps = self.last_tally().map_or(0, |t| t.steps as u64);
+            return Ok(self.phases.policy);
         }
         let target: fn(&Transition) -> &[f64] = match self.config.method {
             Method::Dt => |tr| &tr.x_next,
@@ -364,7 +370,8 @@ impl Learner {
             };
             self.ce = Some(self.certainty_equivalent_gain(&a, &b)?);
             self.ce_linearisation = self.fitted.is_some().then_some((a, b));
-            return Ok(start.elapsed().as_secs_f64());
+            self.phases.fit = start.elapsed().as_secs_f64();
+            return Ok(self.phases.fit);
         }
         // An ensemble's members take equal shares of the steps in turn ([`crate::model::Ensemble`]).
         let fitted = self.fitted.take();
@@ -384,7 +391,12 @@ impl Learner {
             Some(candidate) => std::mem::replace(&mut self.policy, candidate),
             None => self.policy.clone_box(),
         });
+        let fitted_at = Instant::now();
+        self.phases.fit = (fitted_at - start).as_secs_f64();
         let improved = self.improve_policy(&members);
+        let improved_at = Instant::now();
+        self.phases.policy = (improved_at - fitted_at).as_secs_f64();
+        self.phases.policy_steps = self.last_tally().map_or(0, |t| t.steps as u64);
         let euler_dt = self.step_dt().filter(|_| self.config.method == Method::DtEuler);
         if let (Some(previous), Some(selection), Some(step)) = (previous, &self.selection, &mut self.step) {
             let starts = selection.starts();
@@ -397,10 +409,16 @@ impl Learner {
                 step.last.kept_previous = 1;
             }
         }
+        self.phases.selection = improved_at.elapsed().as_secs_f64();
         drop(members);
         self.fitted = fitted;
         improved?;
         Ok(start.elapsed().as_secs_f64())
+    }
+
+    /// Where the last [`Learner::train`]'s seconds went (`prepare` is 0: the caller's part).
+    pub fn last_phases(&self) -> TrainPhases {
+        self.phases
     }
 
     /// The interval a discrete-time method plans with (`None` for CT).
@@ -535,9 +553,12 @@ impl Learner {
                 &self.task.cost.periodic,
             ));
         }
+        let prepared = Instant::now();
         let model_spread = self.model_spread(&transitions);
         self.observe(transitions)?;
+        let prepare = prepared.elapsed().as_secs_f64();
         let train_seconds = self.train()?;
+        let phases = TrainPhases { prepare, ..self.phases };
         let eval_cost = self.evaluate(judge);
         let outcome = EpisodeResult {
             eval_cost,
@@ -545,6 +566,7 @@ impl Learner {
             samples: Some(samples as u64),
             intervals: Some(IntervalStats::of(&hs)),
             policy_steps: self.last_tally(),
+            phases: Some(phases),
             ridge_lambda: self.regression.chosen_lambda(),
             model_fit: self.flow_fit,
             model_spread,

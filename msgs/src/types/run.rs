@@ -88,6 +88,21 @@ message!(Eval, |self| {
     Ok(())
 });
 
+/// Where one update's seconds went: `train_seconds` is fit + policy + selection.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainPhases {
+    /// Turning the episode into transitions, scoring the old model on them, buffering them.
+    pub prepare: f64,
+    /// Fitting the model (ridge and its GCV, an ensemble's members, a residual network).
+    pub fit: f64,
+    /// The policy's gradient steps.
+    pub policy: f64,
+    /// The model's predictions that choose between the new policy and the old one.
+    pub selection: f64,
+    /// Gradient steps the policy phase took (its rate: `policy_steps / policy`).
+    pub policy_steps: u64,
+}
+
 /// `learner/report`: what the learner saw of an episode, published after training on it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LearnerReport {
@@ -105,9 +120,15 @@ pub struct LearnerReport {
     /// (relative to how much ẋ varies there); absent without an ensemble.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model_spread: Option<f64>,
+    /// Where the update's time went (absent from learners that do not time it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phases: Option<TrainPhases>,
 }
 message!(LearnerReport, |self| {
     finite("train_seconds", &[self.train_seconds])?;
+    if let Some(p) = self.phases {
+        finite("phases", &[p.prepare, p.fit, p.policy, p.selection])?;
+    }
     finite("model_error", &self.model_error.into_iter().collect::<Vec<_>>())?;
     finite("model_spread", &self.model_spread.into_iter().collect::<Vec<_>>())
 });

@@ -301,6 +301,8 @@ impl LearnerMachine {
         if self.collections.iter().any(|c| c.obs.len() < 2) {
             return self.retry(now, "fewer than two observations arrived", out);
         }
+        // The machine's own compute, timed like the learner's phases (not the run's clock).
+        let prepared = std::time::Instant::now();
         let config = self.learner.config();
         let (mut merged, mut hs, mut samples) = (Vec::new(), Vec::new(), 0u64);
         for (robot, c) in self.collections.iter().enumerate() {
@@ -332,8 +334,9 @@ impl LearnerMachine {
         let transitions = merged;
         let model_error = self.learner.prediction_error(&transitions);
         let row = EpisodeResult { model_spread: self.learner.model_spread(&transitions), ..row };
-        let trained = self.learner.observe(transitions.clone()).and_then(|()| self.learner.train());
-        match trained {
+        let observed = self.learner.observe(transitions.clone());
+        let prepare = prepared.elapsed().as_secs_f64();
+        match observed.and_then(|()| self.learner.train()) {
             Ok(seconds) => self.train_seconds = seconds,
             Err(e) => {
                 self.failure = Some(format!("episode {}: training failed: {e}", self.episode));
@@ -341,6 +344,8 @@ impl LearnerMachine {
                 return;
             }
         }
+        let phases = timeless_msgs::TrainPhases { prepare, ..self.learner.last_phases() };
+        let row = EpisodeResult { phases: Some(phases), ..row };
         self.learner.finish_episode();
         self.version += 1;
         let header = self.header(0.0);
@@ -351,6 +356,7 @@ impl LearnerMachine {
             model_error,
             train_seconds: self.train_seconds,
             model_spread: row.model_spread,
+            phases: Some(phases),
         }));
         self.pending = Some((row, transitions));
         self.publish_policy(out);

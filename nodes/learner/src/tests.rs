@@ -138,6 +138,10 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     assert_eq!((report.episode, report.policy_version), (0, 1));
     let error = report.model_error.expect("a model error");
     assert!((error - 1.0).abs() < 1e-12, "the zero prior predicts nothing of ẋ: {error}");
+    let phases = report.phases.expect("the report says where the update's time went");
+    let parts = phases.fit + phases.policy + phases.selection;
+    assert!(parts <= report.train_seconds && parts > 0.9 * report.train_seconds, "{phases:?} of {}", report.train_seconds);
+    assert!(phases.prepare > 0.0 && phases.policy > 0.0, "{phases:?}");
     let out: Vec<LearnerOut> = all.into_iter().skip(1).collect();
     let [LearnerOut::Policy(p)] = out.as_slice() else { panic!("{out:?}") };
     assert_eq!(p.version, 1);
@@ -148,6 +152,8 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     assert_eq!((done.row.episode, done.row.samples, done.row.attempts, done.version), (0, Some(8), Some(1), 1));
     assert_eq!(done.row.eval_cost, 2.0);
     assert_eq!(done.transitions.len(), 8, "CT keeps every sample");
+    let steps = done.row.policy_steps.expect("a tally").steps as u64;
+    assert_eq!((done.row.phases, phases.policy_steps), (Some(phases), steps), "the row records the report's phases");
     assert_eq!(done.snapshot.episodes, 1);
     let (e, a2, v) = started(rest);
     assert_eq!((e, v), (1, 1));

@@ -142,6 +142,7 @@ fn the_learners_report_becomes_the_model_error_and_ensemble_spread_curves() {
             model_error,
             train_seconds: 0.01,
             model_spread,
+            phases: None,
         })
     };
     let out = feed(&mut v, report(Some(0.25), Some(0.04)));
