@@ -37,6 +37,8 @@ enum Command {
     Swingup(crate::swingup::SwingupArgs),
     /// The fleet's throughput over the real stack: one robot, then a fleet on the same task; when the fleet reaches the single robot's final eval/J*, in wall seconds.
     Fleet(crate::fleet::FleetArgs),
+    /// The stack's learner against the same learner in process (same task, seeds, data), in pairs run back to back: where each update's time goes and the ratio of their policy steps per second.
+    LearnerSpeed(crate::learner_speed::LearnerSpeedArgs),
     /// Redraw the figures and print the summary table of an existing results.json.
     Plot(PlotArgs),
     /// Regenerate every committed figure and table under docs/figures by the command that wrote it (`--quick`: a reduced form of each, minutes in all).
@@ -155,6 +157,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Swingup(args) => crate::swingup::run(&args),
         Command::Exp3(args) => crate::exp3::run(&args),
         Command::Fleet(args) => crate::fleet::run(&args),
+        Command::LearnerSpeed(args) => crate::learner_speed::run(&args),
         Command::Reproduce(args) => crate::reproduce::run(&args),
         Command::Tasks(args) => crate::references::print_tasks(args.n, args.m, args.seeds),
         Command::Plot(args) => {

@@ -12,7 +12,7 @@ use clap::Args;
 use timeless_launch::{Clock, LaunchSpec};
 
 use crate::results::{ExperimentResults, RunResult};
-use timeless_record::TrainPhases;
+use crate::learner_speed::{in_process, Phases};
 use crate::stack::{launch_one, launcher};
 
 /// Flags of `timeless-exp fleet`.
@@ -82,15 +82,19 @@ impl Measured {
     }
 }
 
-fn launch(args: &FleetArgs, n: usize, robots: Option<u64>, episodes: u64) -> Result<(RunResult, f64)> {
-    let seed = args.seed as i64;
-    let name = match robots {
-        None => format!("single-n{n}"),
-        Some(r) => format!("fleet{r}-n{n}"),
-    };
-    let dir = args.out.join(&name);
+/// Runs the (n, 8) task's stack in sim time (a fleet of `robots`, or one robot) under `out/name`;
+/// returns the learner's run and the seconds the processes ran.
+pub(crate) fn launch(
+    out: &std::path::Path,
+    name: &str,
+    (n, seed): (usize, u64),
+    robots: Option<u64>,
+    episodes: u64,
+) -> Result<(RunResult, f64)> {
+    let seed = seed as i64;
+    let dir = out.join(name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut spec = LaunchSpec::new(&name, Clock::Sim)
+    let mut spec = LaunchSpec::new(name, Clock::Sim)
         .with_viz(false)
         .dt(0.01)
         .set("plant", "n", n as i64)
@@ -110,49 +114,8 @@ fn launch(args: &FleetArgs, n: usize, robots: Option<u64>, episodes: u64) -> Res
     eprintln!("[fleet] {name}: {episodes} episodes");
     let started = Instant::now();
     let ns = format!("exp-{}-{name}", std::process::id());
-    let run = launch_one(&launcher()?, &file, &ns, &dir, &name)?;
+    let run = launch_one(&launcher()?, &file, &ns, &dir, name)?;
     Ok((run, started.elapsed().as_secs_f64()))
-}
-
-/// The single robot's learner in process on the same task and seeds (its own environment, the
-/// stack learner's settings): the baseline of the stack learner's speed, measured in this run.
-fn in_process(args: &FleetArgs, n: usize) -> Result<RunResult> {
-    use timeless_core::learner::{LearnerConfig, Method};
-    use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
-    let task = timeless_core::lqr::LqrTask::random(n, 8, args.seed)?;
-    let refs = timeless_node::reference_cache::references(&task)?;
-    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0)?;
-    let template = LearnerConfig::for_task(Method::Ct, intervals, &task.task_spec(0.01)?);
-    let run = crate::grid::RunSpec { method: Method::Ct, n, m: 8, intervals, seed: args.seed };
-    let bar = crate::grid::bar(args.single_episodes, &format!("in process n = {n}"));
-    let episodes = usize::try_from(args.single_episodes)?;
-    let result = crate::grid::run_one(&run, &template, &task, &refs, (episodes, 0.0), &bar)?;
-    bar.finish();
-    Ok(result)
-}
-
-/// One line of the phases table: each phase's median seconds per update and the policy steps'
-/// rate (Σ steps / Σ policy seconds).
-fn phases_line(what: &str, n: usize, run: &RunResult) -> (String, f64) {
-    let phases: Vec<TrainPhases> = run.episodes.iter().filter_map(|e| e.phases).collect();
-    let median = |f: fn(&TrainPhases) -> f64| {
-        let mut v: Vec<f64> = phases.iter().map(f).collect();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-    };
-    let steps: u64 = phases.iter().map(|p| p.policy_steps).sum();
-    let rate = steps as f64 / phases.iter().map(|p| p.policy).sum::<f64>();
-    let ms = |f| median(f) * 1e3;
-    let line = format!(
-        "{n:>3} {what:<12} {:>8} {:>12.2} {:>10.2} {:>10.2} {:>12.2} {:>10} {rate:>10.1}",
-        phases.len(),
-        ms(|p| p.prepare),
-        ms(|p| p.fit),
-        ms(|p| p.policy),
-        ms(|p| p.selection),
-        steps,
-    );
-    (line, rate)
 }
 
 /// Runs the single robot and the fleet on each task and prints the table.
@@ -179,14 +142,13 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         "1: step/s",
         "F: step/s"
     )];
-    let mut phase_lines = vec![format!(
-        "{:>3} {:<12} {:>8} {:>12} {:>10} {:>10} {:>12} {:>10} {:>10} {:>13}",
-        "n", "learner", "updates", "prepare ms", "fit ms", "policy ms", "selection ms", "steps", "step/s", "/ in process"
-    )];
+    let mut phase_lines = vec![format!("{:>3} {:<12} {} {:>13}", "n", "learner", Phases::HEADER, "/ in process")];
     for &n in &args.n {
-        let baseline = in_process(args, n)?;
-        let (single_run, single_process) = launch(args, n, None, args.single_episodes)?;
-        let (fleet_run, fleet_process) = launch(args, n, Some(args.robots), args.fleet_episodes)?;
+        let baseline = in_process((n, args.seed), args.single_episodes)?;
+        let task = (n, args.seed);
+        let (single_run, single_process) = launch(&args.out, &format!("single-n{n}"), task, None, args.single_episodes)?;
+        let fleet_name = format!("fleet{}-n{n}", args.robots);
+        let (fleet_run, fleet_process) = launch(&args.out, &fleet_name, task, Some(args.robots), args.fleet_episodes)?;
         let single = Measured::of(&single_run, single_process)?;
         let fleet = Measured::of(&fleet_run, fleet_process)?;
         let target = *single.ratios.last().context("the single robot ran no episode")?;
@@ -231,11 +193,10 @@ pub fn run(args: &FleetArgs) -> Result<()> {
             fleet.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>(),
             fleet.walls.iter().map(|w| format!("{w:.2}")).collect::<Vec<_>>(),
         );
-        let (line, in_rate) = phases_line("in process", n, &baseline);
-        phase_lines.push(format!("{line} {:>13}", "1"));
-        for (what, run) in [("single", &single_run), ("fleet", &fleet_run)] {
-            let (line, rate) = phases_line(what, n, run);
-            phase_lines.push(format!("{line} {:>13.2}", rate / in_rate));
+        let in_rate = Phases::of(&baseline).rate();
+        for (what, run) in [("in process", &baseline), ("single", &single_run), ("fleet", &fleet_run)] {
+            let phases = Phases::of(run);
+            phase_lines.push(format!("{n:>3} {what:<12} {} {:>13.2}", phases.columns(), phases.rate() / in_rate));
         }
         all.push(baseline);
         all.push(single_run);

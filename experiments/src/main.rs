@@ -9,6 +9,7 @@ mod exp3;
 mod figures;
 mod fleet;
 mod grid;
+mod learner_speed;
 mod peak_alloc;
 mod peer;
 mod plants;
