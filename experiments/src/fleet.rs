@@ -11,9 +11,11 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use timeless_launch::{Clock, LaunchSpec};
 
-use crate::results::{ExperimentResults, RunResult};
 use crate::learner_speed::{in_process, Phases};
+use crate::results::{ExperimentResults, RunResult};
 use crate::stack::{launch_one, launcher};
+use timeless_core::learner::{FleetSteps, LearnerConfig, Method};
+use timeless_core::sim::intervals::IntervalDistribution;
 
 /// Flags of `timeless-exp fleet`.
 #[derive(Debug, Args)]
@@ -33,6 +35,10 @@ pub struct FleetArgs {
     /// Task seed (also every node's and the learner's seed).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The fleet learner's policy steps per update: per-update (one robot episode's) or
+    /// per-robot (one robot episode's per robot).
+    #[arg(long, default_value = "per-update", value_parser = timeless_node::named::<FleetSteps>())]
+    fleet_steps: FleetSteps,
     /// Output folder: results.json (every run), the launch files, logs and run folders.
     #[arg(long, default_value = "out/fleet")]
     out: PathBuf,
@@ -90,11 +96,12 @@ pub(crate) fn launch(
     (n, seed): (usize, u64),
     robots: Option<u64>,
     episodes: u64,
+    learner: impl FnOnce(LaunchSpec) -> LaunchSpec,
 ) -> Result<(RunResult, f64)> {
     let seed = seed as i64;
     let dir = out.join(name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut spec = LaunchSpec::new(name, Clock::Sim)
+    let spec = LaunchSpec::new(name, Clock::Sim)
         .with_viz(false)
         .dt(0.01)
         .set("plant", "n", n as i64)
@@ -108,6 +115,7 @@ pub(crate) fn launch(
         .set("learner", "episodes", episodes as i64)
         .set("learner", "seed", seed)
         .set("learner", "nice", 10);
+    let mut spec = learner(spec);
     spec.fleet = robots;
     let file = dir.join(format!("{name}.toml"));
     spec.write(&file)?;
@@ -118,12 +126,34 @@ pub(crate) fn launch(
     Ok((run, started.elapsed().as_secs_f64()))
 }
 
+/// When `run` first reaches `target`: the update, its eval/J*, its wall seconds, their ratio to
+/// `single_wall`, the same from the first evaluation on, and the samples until then (or "never",
+/// the best eval/J*, and dashes).
+fn reaching(run: &Measured, target: f64, single_wall: f64, single_after: f64) -> [String; 7] {
+    match run.ratios.iter().position(|r| *r <= target) {
+        Some(k) => [
+            k.to_string(),
+            format!("{:.5}", run.ratios[k]),
+            format!("{:.2}", run.walls[k]),
+            format!("{:.2}", run.walls[k] / single_wall),
+            format!("{:.2}", run.walls[k] - run.walls[0]),
+            format!("{:.2}", (run.walls[k] - run.walls[0]) / single_after),
+            run.samples[..=k].iter().sum::<u64>().to_string(),
+        ],
+        None => {
+            let best = run.ratios.iter().copied().fold(f64::INFINITY, f64::min);
+            let none = || "-".to_string();
+            ["never".into(), format!("{best:.5}"), none(), none(), none(), none(), none()]
+        }
+    }
+}
+
 /// Runs the single robot and the fleet on each task and prints the table.
 pub fn run(args: &FleetArgs) -> Result<()> {
     args.validate()?;
     let mut all = Vec::new();
     let mut lines = vec![format!(
-        "{:>3} {:>9} {:>9} {:>8} {:>8} | {:>6} {:>9} {:>8} {:>7} {:>8} {:>7} {:>9} {:>7} | {:>10} {:>10} | {:>10} {:>10}",
+        "{:>3} {:>9} {:>9} {:>8} {:>8} | {:>6} {:>9} {:>8} {:>7} {:>8} {:>7} {:>9} {:>7} | {:>7} {:>8} {:>7} | {:>10} {:>10} | {:>10} {:>10}",
         "n",
         "single",
         "wall s",
@@ -137,6 +167,9 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         "ratio",
         "samples",
         "updates",
+        "control",
+        "wall s",
+        "ratio",
         "1: smp/s",
         "F: smp/s",
         "1: step/s",
@@ -146,14 +179,22 @@ pub fn run(args: &FleetArgs) -> Result<()> {
     for &n in &args.n {
         let baseline = in_process((n, args.seed), args.single_episodes)?;
         let task = (n, args.seed);
-        let (single_run, single_process) = launch(&args.out, &format!("single-n{n}"), task, None, args.single_episodes)?;
+        let single_name = format!("single-n{n}");
+        let (single_run, single_process) = launch(&args.out, &single_name, task, None, args.single_episodes, |s| s)?;
         let fleet_name = format!("fleet{}-n{n}", args.robots);
-        let (fleet_run, fleet_process) = launch(&args.out, &fleet_name, task, Some(args.robots), args.fleet_episodes)?;
+        let steps = |s: LaunchSpec| s.set("learner", "fleet_steps", args.fleet_steps.name());
+        let (fleet_run, fleet_process) =
+            launch(&args.out, &fleet_name, task, Some(args.robots), args.fleet_episodes, steps)?;
+        // The control: one robot whose learning rate decays per episode as the fleet's does per
+        // update, so the table can tell the fleet's data from its schedule.
+        let decay = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01)?).lr_decay_episodes;
+        let schedule = |s: LaunchSpec| s.set("learner", "lr_decay_episodes", decay / args.robots as f64);
+        let control_name = format!("single-schedule-n{n}");
+        let (control_run, _) = launch(&args.out, &control_name, task, None, args.single_episodes, schedule)?;
         let single = Measured::of(&single_run, single_process)?;
         let fleet = Measured::of(&fleet_run, fleet_process)?;
         let target = *single.ratios.last().context("the single robot ran no episode")?;
         let single_wall = *single.walls.last().expect("as many walls as ratios");
-        let reached = fleet.ratios.iter().position(|r| *r <= target);
         let per_second = |m: &Measured| {
             let samples: u64 = m.samples.iter().sum();
             let wall = *m.walls.last().expect("episodes");
@@ -165,24 +206,12 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         // From the first evaluation on: without the plant's one-off references (J*, the best
         // static gain), which it computes before it can score the first policy.
         let single_after = single_wall - single.walls[0];
-        let (update, ratio, wall, speed, after, speed_after, samples) = match reached {
-            Some(k) => (
-                k.to_string(),
-                format!("{:.5}", fleet.ratios[k]),
-                format!("{:.2}", fleet.walls[k]),
-                format!("{:.2}", fleet.walls[k] / single_wall),
-                format!("{:.2}", fleet.walls[k] - fleet.walls[0]),
-                format!("{:.2}", (fleet.walls[k] - fleet.walls[0]) / single_after),
-                fleet.samples[..=k].iter().sum::<u64>().to_string(),
-            ),
-            None => {
-                let best = fleet.ratios.iter().copied().fold(f64::INFINITY, f64::min);
-                let none = || "-".to_string();
-                ("never".into(), format!("{best:.5}"), none(), none(), none(), none(), none())
-            }
-        };
+        let [update, ratio, wall, speed, after, speed_after, samples] =
+            reaching(&fleet, target, single_wall, single_after);
+        let control = Measured::of(&control_run, 0.0)?;
+        let [c_episode, _, c_wall, c_speed, ..] = reaching(&control, target, single_wall, single_after);
         lines.push(format!(
-            "{n:>3} {target:>9.5} {single_wall:>9.2} {single_after:>8.2} {single_samples:>8} | {update:>6} {ratio:>9} {wall:>8} {speed:>7} {after:>8} {speed_after:>7} {samples:>9} {:>7} | {single_sps:>10.0} {fleet_sps:>10.0} | {single_steps:>10.0} {fleet_steps:>10.0}",
+            "{n:>3} {target:>9.5} {single_wall:>9.2} {single_after:>8.2} {single_samples:>8} | {update:>6} {ratio:>9} {wall:>8} {speed:>7} {after:>8} {speed_after:>7} {samples:>9} {:>7} | {c_episode:>7} {c_wall:>8} {c_speed:>7} | {single_sps:>10.0} {fleet_sps:>10.0} | {single_steps:>10.0} {fleet_steps:>10.0}",
             fleet.ratios.len()
         ));
         eprintln!(
@@ -201,6 +230,7 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         all.push(baseline);
         all.push(single_run);
         all.push(fleet_run);
+        all.push(control_run);
     }
     let results = ExperimentResults { experiment: "fleet".into(), runs: all };
     std::fs::write(args.out.join("results.json"), serde_json::to_vec_pretty(&results)?)?;
@@ -214,7 +244,7 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         "Where each update's time went (medians per update): prepare (the episode into transitions, buffered), the model fit, the policy's gradient steps, the selection; step/s is Σ steps / Σ policy seconds, against the same learner run in process on the same task in this run (the goal: ≥ 0.9)."
     );
     println!(
-        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); fleet: the first update whose eval/J* is at or below it, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; smp/s: samples per wall second; step/s: policy gradient steps per training second."
+        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); fleet: the first update whose eval/J* is at or below it, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; control: the first episode of one robot whose learning rate decays per episode as the fleet's per update (lr_decay_episodes / robots) at or below the single robot's final, its wall seconds and their ratio (what the schedule alone gives); smp/s: samples per wall second; step/s: policy gradient steps per training second."
     );
     Ok(())
 }

@@ -126,6 +126,21 @@ pub enum DtHorizon {
 
 crate::named_enum!(DtHorizon, "dt-horizon" { Nominal => "nominal", Observed => "observed" });
 
+/// A fleet update's policy-learning work.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FleetSteps {
+    /// `policy_steps` per update, as one robot's episode: fewer, better updates (each learns
+    /// from every robot's data). On (64, 8) it reached the single robot's final cost in 0.17×
+    /// its wall time, against 0.84× per robot (docs/benchmarks.md).
+    #[default]
+    PerUpdate,
+    /// `policy_steps` per robot episode: the policy work of that many single-robot episodes.
+    PerRobot,
+}
+
+crate::named_enum!(FleetSteps, "fleet-steps" { PerUpdate => "per-update", PerRobot => "per-robot" });
+
 /// How the continuous-time learner differentiates through the solve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -283,6 +298,9 @@ pub struct LearnerConfig {
     /// CT: threads a policy step's batch is split over (1: one solve of the whole batch).
     #[serde(default = "one")]
     pub policy_threads: usize,
+    /// A fleet's policy steps per update ([`LearnerConfig::for_fleet`]).
+    #[serde(default)]
+    pub fleet_steps: FleetSteps,
 }
 
 fn one() -> usize {
@@ -313,6 +331,7 @@ impl LearnerConfig {
             visited_starts: 0.0,
             select_policy: false,
             policy_threads: 1,
+            fleet_steps: FleetSteps::PerUpdate,
         }
     }
 
@@ -351,13 +370,15 @@ impl LearnerConfig {
         config
     }
 
-    /// The learner of a fleet of `robots`: each update learns from `robots` episodes, so it
-    /// does the policy-learning work of that many single-robot episodes (`policy_steps` per
-    /// robot episode) and its learning rate decays with robot episodes, not with updates.
-    /// A fleet of one is the single robot's learner.
+    /// The learner of a fleet of `robots`: each update learns from `robots` episodes, and its
+    /// learning rate decays with robot episodes (the data seen), not with updates. Its policy
+    /// steps per update are `policy_steps` ([`FleetSteps::PerUpdate`]) or that times `robots`
+    /// ([`FleetSteps::PerRobot`]). A fleet of one is the single robot's learner.
     pub fn for_fleet(mut self, robots: u64) -> Self {
         let robots = robots.max(1);
-        self.policy_steps *= robots as usize;
+        if self.fleet_steps == FleetSteps::PerRobot {
+            self.policy_steps *= robots as usize;
+        }
         self.lr_decay_episodes /= robots as f64;
         self
     }

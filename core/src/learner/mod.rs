@@ -12,7 +12,7 @@ mod selection;
 mod snapshot;
 mod transitions;
 
-pub use config::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
+pub use config::{Derivatives, DtHorizon, FleetSteps, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
 pub use episode::{Learner, CE_KNOTS};
 pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
 pub use reference::{train_on_true_dynamics, TrainedReference};

@@ -1,7 +1,9 @@
 //! The learner's settings as command-line flags, shared by `timeless-exp` and the learner node
 //! so every setting has one name everywhere.
 
-use timeless_core::learner::{Derivatives, DtHorizon, GradientMethod, LearnerConfig, ModelKind, PolicyKind};
+use timeless_core::learner::{
+    Derivatives, DtHorizon, FleetSteps, GradientMethod, LearnerConfig, ModelKind, PolicyKind,
+};
 use timeless_core::model::FitMethod;
 use timeless_core::ode::Tolerances;
 use timeless_core::Result;
@@ -118,6 +120,11 @@ pub struct LearnerArgs {
     /// own, the gradients summed). Default: 1; 2 on a swing-up task.
     #[arg(long)]
     pub policy_threads: Option<usize>,
+    /// A fleet's policy steps per update (`--robots`): per-update (`--policy-steps` per update,
+    /// as one robot's episode: fewer, better updates, each on every robot's data) or per-robot
+    /// (`--policy-steps` per robot episode: that many single-robot episodes' policy work).
+    #[arg(long, default_value = "per-update", value_parser = named::<FleetSteps>())]
+    pub fleet_steps: FleetSteps,
     /// CT solver relative tolerance. Default: 1e-6; 1e-4 on a swing-up task.
     #[arg(long)]
     pub rtol: Option<f64>,
@@ -142,6 +149,7 @@ impl LearnerArgs {
             ("exploration_std", self.exploration_std.to_string()),
             ("gradient", self.gradient.name().to_string()),
             ("dt_horizon", self.dt_horizon.name().to_string()),
+            ("fleet_steps", self.fleet_steps.name().to_string()),
             ("atol", self.atol.to_string()),
         ];
         let given = [
@@ -185,6 +193,7 @@ impl LearnerArgs {
         config.visited_starts = self.visited_starts.unwrap_or(config.visited_starts);
         config.select_policy = self.select_policy.unwrap_or(config.select_policy);
         config.policy_threads = self.policy_threads.unwrap_or(config.policy_threads);
+        config.fleet_steps = self.fleet_steps;
         config.tolerances = Tolerances { rtol: self.rtol.unwrap_or(config.tolerances.rtol), atol: self.atol };
         if let FitMethod::Adam { steps, .. } = config.fit {
             timeless_core::error::nonzero("fit_steps", steps)?;

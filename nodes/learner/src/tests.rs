@@ -140,7 +140,11 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     assert!((error - 1.0).abs() < 1e-12, "the zero prior predicts nothing of ẋ: {error}");
     let phases = report.phases.expect("the report says where the update's time went");
     let parts = phases.fit + phases.policy + phases.selection;
-    assert!(parts <= report.train_seconds && parts > 0.9 * report.train_seconds, "{phases:?} of {}", report.train_seconds);
+    assert!(
+        parts <= report.train_seconds && parts > 0.9 * report.train_seconds,
+        "{phases:?} of {}",
+        report.train_seconds
+    );
     assert!(phases.prepare > 0.0 && phases.policy > 0.0, "{phases:?}");
     let out: Vec<LearnerOut> = all.into_iter().skip(1).collect();
     let [LearnerOut::Policy(p)] = out.as_slice() else { panic!("{out:?}") };
