@@ -327,10 +327,10 @@ fn a_policy_the_selection_rejected_stays_the_candidate_and_resumes_exactly() {
 fn a_fleet_update_takes_one_episodes_policy_steps_or_one_per_robot_and_decays_with_robot_episodes() {
     use timeless_core::learner::FleetSteps;
     let single = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01).unwrap());
-    let per_update = single.clone().for_fleet(4);
+    let per_update = LearnerConfig { fleet_steps: FleetSteps::PerUpdate, ..single.clone() }.for_fleet(4);
     assert_eq!(per_update.policy_steps, single.policy_steps);
     assert_eq!(per_update.lr_decay_episodes, single.lr_decay_episodes / 4.0);
-    let per_robot = LearnerConfig { fleet_steps: FleetSteps::PerRobot, ..single.clone() }.for_fleet(4);
+    let per_robot = single.clone().for_fleet(4);
     assert_eq!(per_robot.policy_steps, 4 * single.policy_steps);
     assert_eq!(per_robot.lr_decay_episodes, single.lr_decay_episodes / 4.0);
     assert_eq!(single.clone().for_fleet(1), single, "a fleet of one is the single robot's learner");

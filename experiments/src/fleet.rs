@@ -35,10 +35,10 @@ pub struct FleetArgs {
     /// Task seed (also every node's and the learner's seed).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The fleet learner's policy steps per update: per-update (one robot episode's) or
-    /// per-robot (one robot episode's per robot).
-    #[arg(long, default_value = "per-update", value_parser = timeless_node::named::<FleetSteps>())]
-    fleet_steps: FleetSteps,
+    /// The fleet learner's policy steps per update, one fleet run each: per-robot (one robot
+    /// episode's per robot) and/or per-update (one robot episode's).
+    #[arg(long, default_value = "per-robot,per-update", value_delimiter = ',', value_parser = timeless_node::named::<FleetSteps>())]
+    fleet_steps: Vec<FleetSteps>,
     /// Output folder: results.json (every run), the launch files, logs and run folders.
     #[arg(long, default_value = "out/fleet")]
     out: PathBuf,
@@ -148,43 +148,50 @@ fn reaching(run: &Measured, target: f64, single_wall: f64, single_after: f64) ->
     }
 }
 
-/// Runs the single robot and the fleet on each task and prints the table.
+/// The table's header line.
+fn header() -> String {
+    format!(
+        "{:>3} {:>9} {:>9} {:>8} {:>8} | {:>10} {:>6} {:>9} {:>8} {:>7} {:>8} {:>7} {:>9} {:>7} | {:>7} {:>8} {:>7} | {:>10} {:>10} | {:>10} {:>10}",
+        "n", "single", "wall s", "after 0", "samples", "steps", "update", "fleet", "wall s", "ratio", "after 0",
+        "ratio", "samples", "updates", "control", "wall s", "ratio", "1: smp/s", "F: smp/s", "1: step/s", "F: step/s"
+    )
+}
+
+/// Samples per wall second and policy steps per training second.
+fn per_second(m: &Measured) -> (f64, f64) {
+    let samples: u64 = m.samples.iter().sum();
+    let wall = *m.walls.last().expect("episodes");
+    (samples as f64 / wall, m.policy_steps as f64 / m.train_seconds)
+}
+
+/// One row: the single robot's target, a fleet's first update at or below it, the control's.
+fn row(n: usize, steps: FleetSteps, single: &Measured, fleet: &Measured, control: &Measured) -> Result<String> {
+    let target = *single.ratios.last().context("the single robot ran no episode")?;
+    let single_wall = *single.walls.last().expect("as many walls as ratios");
+    // From the first evaluation on: without the plant's one-off references (J*, the best
+    // static gain), which it computes before it can score the first policy.
+    let single_after = single_wall - single.walls[0];
+    let [update, ratio, wall, speed, after, speed_after, samples] = reaching(fleet, target, single_wall, single_after);
+    let [c_episode, _, c_wall, c_speed, ..] = reaching(control, target, single_wall, single_after);
+    let ((single_sps, single_steps), (fleet_sps, fleet_steps)) = (per_second(single), per_second(fleet));
+    let single_samples: u64 = single.samples.iter().sum();
+    Ok(format!(
+        "{n:>3} {target:>9.5} {single_wall:>9.2} {single_after:>8.2} {single_samples:>8} | {:>10} {update:>6} {ratio:>9} {wall:>8} {speed:>7} {after:>8} {speed_after:>7} {samples:>9} {:>7} | {c_episode:>7} {c_wall:>8} {c_speed:>7} | {single_sps:>10.0} {fleet_sps:>10.0} | {single_steps:>10.0} {fleet_steps:>10.0}",
+        steps.name(),
+        fleet.ratios.len()
+    ))
+}
+
+/// Runs the single robot, its control and a fleet per step mode on each task; prints the tables.
 pub fn run(args: &FleetArgs) -> Result<()> {
     args.validate()?;
-    let mut all = Vec::new();
-    let mut lines = vec![format!(
-        "{:>3} {:>9} {:>9} {:>8} {:>8} | {:>6} {:>9} {:>8} {:>7} {:>8} {:>7} {:>9} {:>7} | {:>7} {:>8} {:>7} | {:>10} {:>10} | {:>10} {:>10}",
-        "n",
-        "single",
-        "wall s",
-        "after 0",
-        "samples",
-        "update",
-        "fleet",
-        "wall s",
-        "ratio",
-        "after 0",
-        "ratio",
-        "samples",
-        "updates",
-        "control",
-        "wall s",
-        "ratio",
-        "1: smp/s",
-        "F: smp/s",
-        "1: step/s",
-        "F: step/s"
-    )];
-    let mut phase_lines = vec![format!("{:>3} {:<12} {} {:>13}", "n", "learner", Phases::HEADER, "/ in process")];
+    let (mut all, mut lines) = (Vec::new(), vec![header()]);
+    let mut phase_lines = vec![format!("{:>3} {:<20} {} {:>13}", "n", "learner", Phases::HEADER, "/ in process")];
     for &n in &args.n {
-        let baseline = in_process((n, args.seed), args.single_episodes)?;
         let task = (n, args.seed);
+        let baseline = in_process(task, args.single_episodes)?;
         let single_name = format!("single-n{n}");
         let (single_run, single_process) = launch(&args.out, &single_name, task, None, args.single_episodes, |s| s)?;
-        let fleet_name = format!("fleet{}-n{n}", args.robots);
-        let steps = |s: LaunchSpec| s.set("learner", "fleet_steps", args.fleet_steps.name());
-        let (fleet_run, fleet_process) =
-            launch(&args.out, &fleet_name, task, Some(args.robots), args.fleet_episodes, steps)?;
         // The control: one robot whose learning rate decays per episode as the fleet's does per
         // update, so the table can tell the fleet's data from its schedule.
         let decay = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01)?).lr_decay_episodes;
@@ -192,59 +199,50 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         let control_name = format!("single-schedule-n{n}");
         let (control_run, _) = launch(&args.out, &control_name, task, None, args.single_episodes, schedule)?;
         let single = Measured::of(&single_run, single_process)?;
-        let fleet = Measured::of(&fleet_run, fleet_process)?;
-        let target = *single.ratios.last().context("the single robot ran no episode")?;
-        let single_wall = *single.walls.last().expect("as many walls as ratios");
-        let per_second = |m: &Measured| {
-            let samples: u64 = m.samples.iter().sum();
-            let wall = *m.walls.last().expect("episodes");
-            (samples as f64 / wall, m.policy_steps as f64 / m.train_seconds)
-        };
-        let (single_sps, single_steps) = per_second(&single);
-        let (fleet_sps, fleet_steps) = per_second(&fleet);
-        let single_samples: u64 = single.samples.iter().sum();
-        // From the first evaluation on: without the plant's one-off references (J*, the best
-        // static gain), which it computes before it can score the first policy.
-        let single_after = single_wall - single.walls[0];
-        let [update, ratio, wall, speed, after, speed_after, samples] =
-            reaching(&fleet, target, single_wall, single_after);
         let control = Measured::of(&control_run, 0.0)?;
-        let [c_episode, _, c_wall, c_speed, ..] = reaching(&control, target, single_wall, single_after);
-        lines.push(format!(
-            "{n:>3} {target:>9.5} {single_wall:>9.2} {single_after:>8.2} {single_samples:>8} | {update:>6} {ratio:>9} {wall:>8} {speed:>7} {after:>8} {speed_after:>7} {samples:>9} {:>7} | {c_episode:>7} {c_wall:>8} {c_speed:>7} | {single_sps:>10.0} {fleet_sps:>10.0} | {single_steps:>10.0} {fleet_steps:>10.0}",
-            fleet.ratios.len()
-        ));
-        eprintln!(
-            "[fleet] n = {n}: processes ran {:.1} s (single) and {:.1} s (fleet); single curve {:?}; fleet curve {:?}; fleet walls {:?}",
-            single.process_seconds,
-            fleet.process_seconds,
-            single.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>(),
-            fleet.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>(),
-            fleet.walls.iter().map(|w| format!("{w:.2}")).collect::<Vec<_>>(),
-        );
         let in_rate = Phases::of(&baseline).rate();
-        for (what, run) in [("in process", &baseline), ("single", &single_run), ("fleet", &fleet_run)] {
-            let phases = Phases::of(run);
-            phase_lines.push(format!("{n:>3} {what:<12} {} {:>13.2}", phases.columns(), phases.rate() / in_rate));
+        let mut phases = |what: &str, run: &RunResult| {
+            let p = Phases::of(run);
+            phase_lines.push(format!("{n:>3} {what:<20} {} {:>13.2}", p.columns(), p.rate() / in_rate));
+        };
+        phases("in process", &baseline);
+        phases("single", &single_run);
+        for &steps in &args.fleet_steps {
+            let name = format!("fleet{}-{}-n{n}", args.robots, steps.name());
+            let with_steps = |s: LaunchSpec| s.set("learner", "fleet_steps", steps.name());
+            let (fleet_run, fleet_process) =
+                launch(&args.out, &name, task, Some(args.robots), args.fleet_episodes, with_steps)?;
+            let fleet = Measured::of(&fleet_run, fleet_process)?;
+            lines.push(row(n, steps, &single, &fleet, &control)?);
+            eprintln!(
+                "[fleet] n = {n}, {}: processes ran {:.1} s (single) and {:.1} s (fleet); fleet curve {:?}; walls {:?}",
+                steps.name(),
+                single.process_seconds,
+                fleet.process_seconds,
+                fleet.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>(),
+                fleet.walls.iter().map(|w| format!("{w:.2}")).collect::<Vec<_>>(),
+            );
+            phases(&format!("fleet {}", steps.name()), &fleet_run);
+            all.push(fleet_run);
         }
-        all.push(baseline);
-        all.push(single_run);
-        all.push(fleet_run);
-        all.push(control_run);
+        eprintln!(
+            "[fleet] n = {n}: single curve {:?}",
+            single.ratios.iter().map(|r| format!("{r:.5}")).collect::<Vec<_>>()
+        );
+        all.extend([baseline, single_run, control_run]);
     }
     let results = ExperimentResults { experiment: "fleet".into(), runs: all };
     std::fs::write(args.out.join("results.json"), serde_json::to_vec_pretty(&results)?)?;
-    let table = lines.join("\n");
+    let (table, phases) = (lines.join("\n"), phase_lines.join("\n"));
     std::fs::write(args.out.join("table.txt"), format!("{table}\n"))?;
-    println!("{table}");
-    let phases = phase_lines.join("\n");
     std::fs::write(args.out.join("phases.txt"), format!("{phases}\n"))?;
+    println!("{table}");
+    println!(
+        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); steps: the fleet's policy steps per update (per-robot: one robot episode's per robot; per-update: one robot episode's); fleet: the first update whose eval/J* is at or below the single robot's final, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; control: the first episode of one robot whose learning rate decays per episode as the fleet's per update (lr_decay_episodes / robots) at or below the single robot's final, its wall seconds and their ratio (what the schedule alone gives); smp/s: samples per wall second; step/s: policy gradient steps per training second."
+    );
     println!("{phases}");
     println!(
         "Where each update's time went (medians per update): prepare (the episode into transitions, buffered), the model fit, the policy's gradient steps, the selection; step/s is Σ steps / Σ policy seconds, against the same learner run in process on the same task in this run (the goal: ≥ 0.9)."
-    );
-    println!(
-        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); fleet: the first update whose eval/J* is at or below it, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; control: the first episode of one robot whose learning rate decays per episode as the fleet's per update (lr_decay_episodes / robots) at or below the single robot's final, its wall seconds and their ratio (what the schedule alone gives); smp/s: samples per wall second; step/s: policy gradient steps per training second."
     );
     Ok(())
 }

@@ -130,13 +130,13 @@ crate::named_enum!(DtHorizon, "dt-horizon" { Nominal => "nominal", Observed => "
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FleetSteps {
-    /// `policy_steps` per update, as one robot's episode: fewer, better updates (each learns
-    /// from every robot's data). On (64, 8) it reached the single robot's final cost in 0.17×
-    /// its wall time, against 0.84× per robot (docs/benchmarks.md).
-    #[default]
-    PerUpdate,
     /// `policy_steps` per robot episode: the policy work of that many single-robot episodes.
+    #[default]
     PerRobot,
+    /// `policy_steps` per update, as one robot's episode: fewer, cheaper updates, each on every
+    /// robot's data; pays off where the policy steps, not the collection, take the time
+    /// ((64, 8): docs/fleet.md).
+    PerUpdate,
 }
 
 crate::named_enum!(FleetSteps, "fleet-steps" { PerUpdate => "per-update", PerRobot => "per-robot" });
@@ -331,7 +331,7 @@ impl LearnerConfig {
             visited_starts: 0.0,
             select_policy: false,
             policy_threads: 1,
-            fleet_steps: FleetSteps::PerUpdate,
+            fleet_steps: FleetSteps::PerRobot,
         }
     }
 

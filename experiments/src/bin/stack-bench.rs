@@ -37,6 +37,10 @@ struct Cli {
     /// Episodes of each sim-time throughput run; 0 skips it.
     #[arg(long, default_value_t = 30)]
     sim_episodes: u64,
+    /// Consecutive 1 kHz runs with the launch files' knobs, each beside raw Zenoh's floor at the
+    /// same rate and priority; 0 skips them.
+    #[arg(long, default_value_t = 5)]
+    khz_runs: usize,
 }
 
 #[derive(Debug, Subcommand)]
@@ -52,6 +56,16 @@ enum Role {
         /// The endpoint to connect to.
         #[arg(long)]
         connect: String,
+    },
+    /// (internal) Raw Zenoh's two hops at 1 kHz (this process → a raw pong → back), peer links:
+    /// the machine's floor for the stack's command delay.
+    Floor {
+        /// Seconds of 1 kHz sends.
+        #[arg(long)]
+        seconds: u64,
+        /// SCHED_FIFO priority of both processes, as the stack's control path; unset: default.
+        #[arg(long)]
+        rt_priority: Option<i32>,
     },
 }
 
@@ -261,10 +275,134 @@ fn steps_per_second(run: &Path) -> Result<f64> {
     Ok(steps / seconds)
 }
 
+/// The floor's sends: a sequence number, padded to the size of the stack's observation.
+fn numbered(seq: u64, size: usize) -> Vec<u8> {
+    let mut bytes = seq.to_le_bytes().to_vec();
+    bytes.resize(size.max(8), 0);
+    bytes
+}
+
+/// Raw Zenoh at 1 kHz for `seconds`: each message's round trip through a raw pong (two hops,
+/// as a command's perception → controller → plant), sent on an absolute 1 ms schedule. Prints
+/// one `floor` line in the plant's `command delay` format (lost messages count as late).
+fn floor(seconds: u64, rt_priority: Option<i32>) -> Result<()> {
+    if let Some(priority) = rt_priority {
+        // Before Zenoh starts its threads and the pong process starts: both inherit it.
+        timeless_node::scheduling::set_realtime(priority).context("SCHED_FIFO for the floor (root?)")?;
+    }
+    let endpoint = format!("tcp/127.0.0.1:{}", timeless_node::free_port()?);
+    let session = SessionConfig::peer(&[&endpoint], &[]).open()?;
+    let mut child = Command::new(std::env::current_exe()?)
+        .args(["pong", "--path", "raw", "--mode", "peer", "--connect", &endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("starting the pong process")?;
+    let result = (|| {
+        let publisher = session
+            .declare_publisher(keys().obs().key().to_string())
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow!("{e}"))?;
+        let (tx, rx) = flume::unbounded::<(u64, Instant)>();
+        let _sub = session
+            .declare_subscriber(pong_topic().key().to_string())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                if let Some(seq) = bytes.get(..8).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes) {
+                    let _ = tx.send((seq, Instant::now()));
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("{e}"))?;
+        let size = encode(&observation()).len();
+        let warm = Instant::now();
+        loop {
+            publisher.put(numbered(u64::MAX, size)).wait().map_err(|e| anyhow!("{e}"))?;
+            if rx.recv_timeout(Duration::from_millis(20)).is_ok() {
+                break;
+            }
+            if warm.elapsed() > Duration::from_secs(20) {
+                bail!("the pong process never answered");
+            }
+        }
+        let count = (seconds * 1000) as usize;
+        let mut sent = vec![None; count];
+        let start = Instant::now() + Duration::from_millis(10);
+        for (k, slot) in sent.iter_mut().enumerate() {
+            let due = start + Duration::from_millis(k as u64);
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+            *slot = Some(Instant::now());
+            publisher.put(numbered(k as u64, size)).wait().map_err(|e| anyhow!("{e}"))?;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        let mut delays = vec![f64::INFINITY; count];
+        for (seq, at) in rx.try_iter() {
+            if let Some(Some(t)) = sent.get(seq as usize) {
+                delays[seq as usize] = (at - *t).as_secs_f64();
+            }
+        }
+        let lost = delays.iter().filter(|d| d.is_infinite()).count();
+        delays.sort_by(f64::total_cmp);
+        let q = |p: f64| timeless_core::stats::percentile(&delays, p) * 1e3;
+        let late = delays.iter().filter(|&&d| d > 1e-3).count();
+        println!(
+            "floor n={count} p50={:.3}ms p99={:.3}ms max={:.3}ms late(>1ms)={late} lost={lost}",
+            q(0.5),
+            q(0.99),
+            q(1.0)
+        );
+        Ok(())
+    })();
+    let _ = child.kill();
+    let _ = child.wait();
+    result
+}
+
+/// Runs the floor in a process of its own (its priority must not reach the launcher's nodes).
+fn run_floor(seconds: u64, rt_priority: Option<i32>) -> Result<String> {
+    let mut cmd = Command::new(std::env::current_exe()?);
+    cmd.args(["floor", "--seconds", &seconds.to_string()]);
+    if let Some(p) = rt_priority {
+        cmd.args(["--rt-priority", &p.to_string()]);
+    }
+    let out = cmd.output().context("running the floor")?;
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    if !out.status.success() {
+        bail!("the floor failed: {text}{}", String::from_utf8_lossy(&out.stderr));
+    }
+    text.lines().find(|l| l.starts_with("floor ")).map(str::to_string).ok_or_else(|| anyhow!("no floor line: {text}"))
+}
+
+/// A value of a `key=value` line (the plant's `command delay` and the floor's).
+fn field(line: &str, key: &str) -> String {
+    line.split(&format!("{key}=")).nth(1).and_then(|v| v.split_whitespace().next()).unwrap_or("?").to_string()
+}
+
+/// Late commands as a share (%) of a delay line's n.
+fn late_share(line: &str) -> f64 {
+    field(line, "late(>1ms)").parse::<f64>().unwrap_or(f64::NAN) / field(line, "n").parse::<f64>().unwrap_or(f64::NAN)
+        * 100.0
+}
+
+/// The plant's command-delay line of a 1 kHz stack run.
+fn khz_run(dir: &Path, name: &str, seconds: u64, links: Links, plain: bool, viz: bool) -> Result<String> {
+    let mut spec =
+        stack_spec(name, Clock::Wall, 0.001, 64, 8, seconds as i64, plain).set("perception", "err", 1.0).with_viz(viz);
+    spec.links = links;
+    let (out, _) = launch(dir, &spec)?;
+    out.lines()
+        .find(|l| l.contains("command delay"))
+        .map(str::to_string)
+        .ok_or_else(|| anyhow!("no delay line:\n{out}"))
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    if let Some(Role::Pong { path, mode, connect }) = cli.role {
-        return pong(path, mode, &connect);
+    match cli.role {
+        Some(Role::Pong { path, mode, connect }) => return pong(path, mode, &connect),
+        Some(Role::Floor { seconds, rt_priority }) => return floor(seconds, rt_priority),
+        None => {}
     }
     println!(
         "## Hop latency, one-way (RTT/2), ping-pong between two processes, 64-dim observation (CBOR, {} B), {} round trips\n",
@@ -315,28 +453,32 @@ fn main() -> Result<()> {
             ("the same with viz recording an .rrd (the launch files' default)", Links::Peer, false, true),
         ];
         for (i, (name, links, plain, viz)) in knobs.into_iter().enumerate() {
-            let mut spec = stack_spec(&format!("khz{i}"), Clock::Wall, 0.001, 64, 8, cli.seconds as i64, plain)
-                .set("perception", "err", 1.0)
-                .with_viz(viz);
-            spec.links = links;
-            let (out, _) = launch(&dir, &spec)?;
-            let line =
-                out.lines().find(|l| l.contains("command delay")).ok_or_else(|| anyhow!("no delay line:\n{out}"))?;
-            let field = |key: &str| -> String {
-                line.split(&format!("{key}="))
-                    .nth(1)
-                    .and_then(|v| v.split_whitespace().next())
-                    .unwrap_or("?")
-                    .to_string()
-            };
-            let (n, late) = (field("n"), field("late(>1ms)"));
-            let share = late.parse::<f64>().unwrap_or(f64::NAN) / n.parse::<f64>().unwrap_or(f64::NAN) * 100.0;
+            let line = khz_run(&dir, &format!("khz{i}"), cli.seconds, links, plain, viz)?;
+            let ms = |key| field(&line, key).trim_end_matches("ms").to_string();
             println!(
-                "| {name} | {n} | {} | {} | {} | {late} ({share:.2} %) |",
-                field("p50").trim_end_matches("ms"),
-                field("p99").trim_end_matches("ms"),
-                field("max").trim_end_matches("ms")
+                "| {name} | {} | {} | {} | {} | {} ({:.2} %) |",
+                field(&line, "n"),
+                ms("p50"),
+                ms("p99"),
+                ms("max"),
+                field(&line, "late(>1ms)"),
+                late_share(&line)
             );
+        }
+    }
+    if cli.seconds > 0 && cli.khz_runs > 0 {
+        println!(
+            "\n## 1 kHz, (64, 8), the launch files' knobs (peer links, SCHED_FIFO 10 control path, learner at nice 10, viz recording), {} consecutive runs, each beside raw Zenoh's floor: two raw hops at 1 kHz, SCHED_FIFO 10, measured just before it\n",
+            cli.khz_runs
+        );
+        println!("| run | raw late (> 1 ms) | raw p99 ms | stack late (> 1 ms) | stack p99 ms | stack / raw late |");
+        println!("|---|---|---|---|---|---|");
+        for run in 0..cli.khz_runs {
+            let raw = run_floor(cli.seconds, Some(10))?;
+            let stack = khz_run(&dir, &format!("khz-run{run}"), cli.seconds, Links::Peer, false, true)?;
+            let (r, s) = (late_share(&raw), late_share(&stack));
+            let p99 = |l: &str| field(l, "p99").trim_end_matches("ms").to_string();
+            println!("| {run} | {r:.2} % | {} | {s:.2} % | {} | {:.2} |", p99(&raw), p99(&stack), s / r);
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -120,10 +120,10 @@ pub struct LearnerArgs {
     /// own, the gradients summed). Default: 1; 2 on a swing-up task.
     #[arg(long)]
     pub policy_threads: Option<usize>,
-    /// A fleet's policy steps per update (`--robots`): per-update (`--policy-steps` per update,
-    /// as one robot's episode: fewer, better updates, each on every robot's data) or per-robot
-    /// (`--policy-steps` per robot episode: that many single-robot episodes' policy work).
-    #[arg(long, default_value = "per-update", value_parser = named::<FleetSteps>())]
+    /// A fleet's policy steps per update (`--robots`): per-robot (`--policy-steps` per robot
+    /// episode: that many single-robot episodes' policy work) or per-update (`--policy-steps`
+    /// per update, as one robot's episode: fewer, cheaper updates, each on every robot's data).
+    #[arg(long, default_value = "per-robot", value_parser = named::<FleetSteps>())]
     pub fleet_steps: FleetSteps,
     /// CT solver relative tolerance. Default: 1e-6; 1e-4 on a swing-up task.
     #[arg(long)]

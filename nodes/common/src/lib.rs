@@ -12,6 +12,7 @@ mod gate;
 mod learner_args;
 mod machine;
 pub mod reference_cache;
+pub mod scheduling;
 mod shell;
 pub mod wire;
 

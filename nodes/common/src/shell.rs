@@ -144,9 +144,7 @@ impl<I: Send + 'static> Io<'_, I> {
     pub fn spawn(&mut self, job: impl FnOnce() -> I + Send + 'static) {
         let tx = self.tx.clone();
         std::thread::spawn(move || {
-            let param = libc::sched_param { sched_priority: 0 };
-            // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid parameter.
-            unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+            crate::scheduling::set_idle();
             let _ = tx.send(Queued::In(job()));
         });
     }
@@ -173,11 +171,16 @@ impl<I: Send + 'static> Shell<I> {
             Some(robot) => stack.robot(robot),
             None => stack,
         };
+        // Before Zenoh starts its threads, so they all inherit it.
         if let Some(nice) = args.nice {
-            set_niceness(nice);
+            if let Err(e) = crate::scheduling::set_niceness(nice) {
+                tracing::warn!(nice, "could not set the niceness: {e}");
+            }
         }
         if let Some(priority) = args.rt_priority {
-            set_realtime(priority);
+            if let Err(e) = crate::scheduling::set_realtime(priority) {
+                tracing::warn!(priority, "could not set real-time priority: {e}");
+            }
         }
         let session = args.session().open()?;
         let (tx, rx) = flume::bounded(QUEUE);
@@ -525,25 +528,6 @@ impl<I> Queued<I> {
             Self::Peer(n, up) => Queued::Peer(n, up),
             Self::Stop => Queued::Stop,
         }
-    }
-}
-
-/// Sets this thread's niceness before Zenoh starts its threads, so they all inherit it.
-fn set_niceness(nice: i32) {
-    // SAFETY: setpriority on the calling thread; no memory is touched.
-    let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::id_t;
-    // SAFETY: as above.
-    if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, nice) } != 0 {
-        tracing::warn!(nice, "could not set the niceness: {}", std::io::Error::last_os_error());
-    }
-}
-
-/// Makes this thread SCHED_FIFO before Zenoh starts its threads, so they all inherit it.
-fn set_realtime(priority: i32) {
-    let param = libc::sched_param { sched_priority: priority };
-    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid parameter.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-        tracing::warn!(priority, "could not set real-time priority: {}", std::io::Error::last_os_error());
     }
 }
 
