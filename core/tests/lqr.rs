@@ -158,6 +158,15 @@ fn riccati_optimum_is_below_every_static_gain_including_the_best() {
         assert!(riccati.cost <= cost + 1e-9, "{} > {cost}", riccati.cost);
         assert!(best.cost <= cost + 1e-7 * cost, "best static {} > {cost}", best.cost);
     }
+    // A minimum, not a point the staged search stopped at early: no small step lowers the
+    // closed-form cost beyond its own rounding.
+    for _ in 0..10 {
+        let d = DMatrix::from_fn(3, 5, |_, _| StandardNormal.sample(&mut rng)) * 1e-4;
+        for k in [&best.gain + &d, &best.gain - &d] {
+            let cost = linear_policy_cost(&task, &k);
+            assert!(cost >= best.cost * (1.0 - 1e-10), "{cost} < {}", best.cost);
+        }
+    }
 }
 
 #[test]

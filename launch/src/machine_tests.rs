@@ -62,6 +62,7 @@ fn beat(node: &str, pid: u32, busy_ms: u64) -> LaunchIn {
         rejected: 0,
         busy_ms,
         max_busy_ms: Some(1000),
+        work_us: 0,
     })
 }
 

@@ -82,6 +82,7 @@ mod tests {
             rejected: 0,
             busy_ms,
             max_busy_ms,
+            work_us: 0,
         }
     }
 

@@ -132,6 +132,7 @@ fn main() {
             rejected: 0,
             busy_ms: 0,
             max_busy_ms: Some(700),
+            work_us: 54_000,
         },
     );
 }

@@ -63,6 +63,7 @@ fn every_message_round_trips() {
         rejected: 3,
         busy_ms: 0,
         max_busy_ms: Some(1000),
+        work_us: 0,
     };
     assert_eq!(decode::<Heartbeat>(&encode(&h)).unwrap(), h);
 }

@@ -42,7 +42,7 @@ fn every_message_and_field_of_msgs_is_in_the_contracts_tables() {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/plant-contract.md")).unwrap();
     let (structs, enums) = wire_types();
     assert!(structs.len() >= 15 && structs.contains_key("PlantSpec"), "read too few types: {structs:?}");
-    assert_eq!(structs["Heartbeat"].len(), 9, "{structs:?}");
+    assert_eq!(structs["Heartbeat"].len(), 10, "{structs:?}");
     assert_eq!(enums["EpisodeKind"], ["Start", "End", "Shutdown"]);
     assert_eq!(enums["PolicyKind"], ["Linear", "Mlp", "TimeVaryingLinear"]);
     let mut missing = Vec::new();

@@ -137,6 +137,7 @@ fn messages(key: &str, i: u64) -> [Vec<u8>; 3] {
                 rejected: 0,
                 busy_ms: busy,
                 max_busy_ms: Some(1),
+                work_us: 0,
             };
             [encode(&beat(0)), encode(&beat(u64::MAX)), encode(&beat(10_000))]
         }

@@ -24,35 +24,44 @@ impl StaticOptimum {
     /// Minimises J(K) by L-BFGS from the Riccati gain K(0).
     ///
     /// E[x0ᵀPx0] = Σ_i e_iᵀPe_i for x0 ~ N(0, I), so the expected cost and its exact gradient
-    /// come from one closed-loop solve with X0 = I and its adjoint (rtol 1e-10): no sampling.
+    /// come from one closed-loop solve with X0 = I and its adjoint: no sampling. The search
+    /// tightens the solver's tolerance in stages as its steps shrink ([`STAGES`]: rtol 1e-6,
+    /// 1e-8, then 1e-9 until an iteration improves by less than 1e-10; the same L-BFGS memory
+    /// throughout): Dopri5's steps grow as rtol^(−1/5), so a loose iteration costs ≈ 4× less.
     pub fn solve(task: &LqrTask, riccati: &RiccatiOptimum) -> Result<Self> {
         let n = task.n();
         let model = AffineModel::new(task.a.clone(), task.b.clone());
         let x0 = DMatrix::identity(n, n);
-        let mut adjoint = AdjointGradient::new(SolveOptions::dopri5(1e-9, 1e-11));
-        let mut eval = |k: &[f64], grad: &mut [f64]| -> Result<f64> {
+        let mut adjoints: Vec<AdjointGradient> =
+            STAGES.iter().map(|&(rtol, _)| AdjointGradient::new(SolveOptions::dopri5(rtol, rtol * 1e-2))).collect();
+        let mut eval = |k: &[f64], grad: &mut [f64], stage: usize| -> Result<f64> {
             let mut policy = LinearPolicy::zeros(n, task.m(), false)?;
             policy.params_mut().copy_from_slice(k);
             let mut closed = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, n, 1.0);
-            Ok(adjoint.gradient(&mut closed, &x0, task.horizon, grad)?.cost)
+            Ok(adjoints[stage].gradient(&mut closed, &x0, task.horizon, grad)?.cost)
         };
-        let k0 = riccati.gain(0.0);
-        let (k, iterations) = lbfgs(k0.as_slice().to_vec(), &mut eval, 400)?;
+        let (k, iterations) = lbfgs(riccati.gain(0.0).as_slice().to_vec(), &mut eval, 400)?;
         let gain = DMatrix::from_column_slice(task.m(), n, &k);
         let cost = linear_policy_cost(task, &gain);
         Ok(Self { gain, cost, iterations })
     }
 }
 
-/// Limited-memory BFGS with Armijo backtracking; returns the minimiser and iterations used.
+/// The search's stages: the solver's rtol, and the relative improvement of one iteration below
+/// which the next stage begins (the last: the search ends).
+const STAGES: [(f64, f64); 3] = [(1e-6, 1e-8), (1e-8, 1e-9), (1e-9, 1e-10)];
+
+/// Limited-memory BFGS with Armijo backtracking on `f(x, grad, stage)`, through [`STAGES`];
+/// returns the minimiser and iterations used.
 fn lbfgs<F>(mut x: Vec<f64>, f: &mut F, max_iter: usize) -> Result<(Vec<f64>, usize)>
 where
-    F: FnMut(&[f64], &mut [f64]) -> Result<f64>,
+    F: FnMut(&[f64], &mut [f64], usize) -> Result<f64>,
 {
     const MEMORY: usize = 10;
     let d = x.len();
     let mut g = vec![0.0; d];
-    let mut fx = f(&x, &mut g)?;
+    let mut stage = 0;
+    let mut fx = f(&x, &mut g, stage)?;
     let mut history: Vec<(DVector<f64>, DVector<f64>, f64)> = Vec::new();
     let mut g_new = vec![0.0; d];
     for iter in 0..max_iter {
@@ -79,7 +88,7 @@ where
         let mut accepted = None;
         for _ in 0..40 {
             let trial: Vec<f64> = x.iter().zip(dir.iter()).map(|(xi, di)| xi + step * di).collect();
-            if let Ok(ft) = f(&trial, &mut g_new) {
+            if let Ok(ft) = f(&trial, &mut g_new, stage) {
                 if ft.is_finite() && ft <= fx + 1e-4 * step * gd {
                     accepted = Some((trial, ft));
                     break;
@@ -102,8 +111,13 @@ where
         fx = f_new;
         g.copy_from_slice(&g_new);
         let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if improvement < 1e-10 || gmax < 1e-9 * fx.abs().max(1.0) {
-            return Ok((x, iter + 1));
+        let converged = gmax < 1e-9 * fx.abs().max(1.0);
+        if improvement < STAGES[stage].1 || converged {
+            if stage + 1 == STAGES.len() {
+                return Ok((x, iter + 1));
+            }
+            stage += 1;
+            fx = f(&x, &mut g, stage)?;
         }
     }
     Ok((x, max_iter))

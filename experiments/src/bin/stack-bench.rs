@@ -263,8 +263,8 @@ fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64, 
         .set("learner", "policy_steps", 10)
 }
 
-/// Steps per second of a sim-time run: delivered observations over collection seconds.
-fn steps_per_second(run: &Path) -> Result<f64> {
+/// Steps of a sim-time run and their rate: delivered observations over collection seconds.
+fn steps_per_second(run: &Path) -> Result<(f64, f64)> {
     let csv = std::fs::read_to_string(run.join("eval.csv"))?;
     let (mut steps, mut seconds) = (0.0, 0.0);
     for line in csv.lines().skip(1) {
@@ -272,7 +272,26 @@ fn steps_per_second(run: &Path) -> Result<f64> {
         steps += f[5];
         seconds += f[9];
     }
-    Ok(steps / seconds)
+    Ok((steps, steps / seconds))
+}
+
+/// A node's `work_us` (its shell's time in events and their outputs) from its log's last line.
+fn work_seconds(run: &Path, node: &str) -> Result<f64> {
+    let log = std::fs::read_to_string(run.join(format!("{node}.log"))).with_context(|| format!("{node}.log"))?;
+    let line =
+        log.lines().rev().find(|l| l.contains("shutting down")).ok_or_else(|| anyhow!("{node}: no exit line"))?;
+    Ok(field(line, "work_us").parse::<f64>().with_context(|| format!("{node}: work_us"))? * 1e-6)
+}
+
+/// Seconds the learner spent training (its phases, from results.json): not per-message work.
+fn training_seconds(run: &Path) -> Result<f64> {
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(run.join("results.json"))?)?;
+    let episodes = json["runs"][0]["episodes"].as_array().ok_or_else(|| anyhow!("results.json: no episodes"))?;
+    let phase = |e: &serde_json::Value, k: &str| e["phases"][k].as_f64().unwrap_or(0.0);
+    Ok(episodes
+        .iter()
+        .map(|e| ["prepare", "fit", "policy", "selection"].iter().map(|k| phase(e, k)).sum::<f64>())
+        .sum())
 }
 
 /// The floor's sends: a sequence number, padded to the size of the stack's observation.
@@ -433,13 +452,29 @@ fn main() -> Result<()> {
         println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
         println!("|---|---|---|---|");
         let episodes = cli.sim_episodes as i64;
+        let mut split = Vec::new();
         for (name, links, p50) in [("router", Links::Router, raw_client_p50), ("peer", Links::Peer, raw_peer_p50)] {
             let mut spec = stack_spec(&format!("sim-{name}"), Clock::Sim, 0.01, 8, 8, episodes, false);
             spec.links = links;
             let (_, run) = launch(&dir, &spec)?;
-            let rate = steps_per_second(&run)?;
+            let (steps, rate) = steps_per_second(&run)?;
             let ceiling = 1e6 / (3.0 * p50);
             println!("| {name} | {rate:.0} | {ceiling:.0} | {:.2} |", rate / ceiling);
+            let per_step = |seconds: f64| seconds / steps * 1e6;
+            let mut nodes = Vec::new();
+            for node in ["plant", "perception", "controller"] {
+                nodes.push(per_step(work_seconds(&run, node)?));
+            }
+            nodes.push(per_step(work_seconds(&run, "learner")? - training_seconds(&run)?));
+            split.push((name, 1e6 / rate, 3.0 * p50, nodes));
+        }
+        println!("\n### Where a sim-time control step goes (µs per step; each node's own time from its shell's `work_us`: the control path's three in series with the hops, the learner's copies, without its training, on the other core beside them)\n");
+        println!("| links | step | 3 raw hops | plant | perception | controller | rest | learner (beside) |");
+        println!("|---|---|---|---|---|---|---|---|");
+        for (name, step, hops, nodes) in split {
+            let rest = step - hops - nodes[..3].iter().sum::<f64>();
+            let cells: Vec<String> = nodes[..3].iter().map(|v| format!("{v:.1}")).collect();
+            println!("| {name} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} |", cells.join(" | "), nodes[3]);
         }
     }
     if cli.seconds > 0 {
@@ -478,7 +513,9 @@ fn main() -> Result<()> {
             let stack = khz_run(&dir, &format!("khz-run{run}"), cli.seconds, Links::Peer, false, true)?;
             let (r, s) = (late_share(&raw), late_share(&stack));
             let p99 = |l: &str| field(l, "p99").trim_end_matches("ms").to_string();
-            println!("| {run} | {r:.2} % | {} | {s:.2} % | {} | {:.2} |", p99(&raw), p99(&stack), s / r);
+            let ratio =
+                if r > 0.0 { format!("{:.2}", s / r) } else { format!("– (raw: none late of {})", field(&raw, "n")) };
+            println!("| {run} | {r:.2} % | {} | {s:.2} % | {} | {ratio} |", p99(&raw), p99(&stack));
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -168,5 +168,9 @@ pub struct Heartbeat {
     pub busy_ms: u64,
     /// Above this, the node counts as stuck (`None`: it may legitimately work for long).
     pub max_busy_ms: Option<u64>,
+    /// Microseconds the node has spent handling events and publishing their outputs since it
+    /// started: its own time per message is the difference over `handled`'s.
+    #[serde(default)]
+    pub work_us: u64,
 }
 message!(Heartbeat);

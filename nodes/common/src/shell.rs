@@ -88,6 +88,8 @@ struct Counters {
     rejected: AtomicU64,
     /// Microseconds since the shell started at which the current event began (0: idle).
     busy_since_us: AtomicU64,
+    /// Microseconds spent in events and their outputs so far.
+    work_us: AtomicU64,
 }
 
 /// A node's shell, generic over its machine's input type.
@@ -427,6 +429,7 @@ impl<I: Send + 'static> Shell<I> {
             let now = self.started.elapsed().as_secs_f64();
             let ticked = matches!(event, Some(Event::Tick));
             if let Some(ev) = event.take() {
+                let began = Instant::now();
                 self.counters.busy_since_us.store(((now * 1e6) as u64).max(1), Ordering::Relaxed);
                 machine.handle(now, ev, &mut outs);
                 self.counters.busy_since_us.store(0, Ordering::Relaxed);
@@ -438,6 +441,7 @@ impl<I: Send + 'static> Shell<I> {
                         break 'run;
                     }
                 }
+                self.counters.work_us.fetch_add(began.elapsed().as_micros() as u64, Ordering::Relaxed);
             }
             if machine.finished() || stop.load(Ordering::Relaxed) {
                 break;
@@ -475,6 +479,7 @@ impl<I: Send + 'static> Shell<I> {
             malformed = self.counters.malformed.load(Ordering::Relaxed),
             rejected = machine.rejected(),
             handled = self.counters.handled.load(Ordering::Relaxed),
+            work_us = self.counters.work_us.load(Ordering::Relaxed),
             dropped = self.counters.dropped.load(Ordering::Relaxed),
             "shutting down"
         );
@@ -512,6 +517,7 @@ impl<I: Send + 'static> Shell<I> {
                     rejected: counters.rejected.load(Ordering::Relaxed),
                     busy_ms: if since == 0 { 0 } else { now_us.saturating_sub(since) / 1000 },
                     max_busy_ms,
+                    work_us: counters.work_us.load(Ordering::Relaxed),
                 };
                 let _ = publisher.put(encode(&beat)).wait();
                 seq += 1;

@@ -57,7 +57,7 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
     jobs, results = spawn.Queue(), spawn.Queue()
     evaluator = spawn.Process(target=worker.evaluator, args=(factory, a.seed, jobs, results), daemon=True)
     evaluator.start()
-    counters = {"handled": 0, "malformed": 0, "busy_since": 0.0}
+    counters = {"handled": 0, "malformed": 0, "busy_since": 0.0, "work_us": 0}
     stop = threading.Event()
     started = time.monotonic()
 
@@ -126,6 +126,7 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
                         "rejected": machine.rejected,
                         "busy_ms": int((time.monotonic() - busy) * 1000) if busy else 0,
                         "max_busy_ms": MAX_BUSY_MS,
+                        "work_us": counters["work_us"],
                     }
                 )
             )
@@ -182,8 +183,12 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
             counters["handled"] += 1
         machine.tick(now())
         flush()
+        counters["work_us"] += int((time.monotonic() - counters["busy_since"]) * 1e6)
         counters["busy_since"] = 0.0
-    log(f"shutting down: malformed={counters['malformed']} rejected={machine.rejected} handled={counters['handled']}")
+    log(
+        f"shutting down: malformed={counters['malformed']} rejected={machine.rejected} "
+        f"handled={counters['handled']} work_us={counters['work_us']}"
+    )
     stop.set()
     stop_worker(jobs, results, evaluator)
     token.undeclare()
