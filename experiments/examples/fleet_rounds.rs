@@ -2,12 +2,12 @@
 //! of 1 and of N on one exp2 cell (the learner of `LearnerConfig::for_fleet`, as the stack's
 //! fleet runs it), with the seconds the updates took.
 //!
-//! cargo run --release -p timeless-exp --example fleet_rounds -- [SEED] [N] [E] [EPISODES] [ROBOTS]
-//! (defaults: 0 8 2 30 4; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E], CT).
+//! cargo run --release -p timeless-exp --example fleet_rounds -- [SEED] [N] [E] [EPISODES] [ROBOTS] [FLEET_STEPS]
+//! (defaults: 0 8 2 30 4 per-robot; m = 8, dt = 0.01, uniform intervals U[dt/E, dt·E], CT).
 
 use anyhow::{Context, Result};
 use timeless_core::eval::Evaluate;
-use timeless_core::learner::{Learner, LearnerConfig, Method};
+use timeless_core::learner::{FleetSteps, Learner, LearnerConfig, Method};
 use timeless_core::lqr::LqrTask;
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
 use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
@@ -28,12 +28,18 @@ fn main() -> Result<()> {
         arg(&args, 4, 30usize)?,
         arg(&args, 5, 4u64)?,
     );
+    let steps = match args.get(6).map(String::as_str) {
+        None | Some("per-robot") => FleetSteps::PerRobot,
+        Some("per-update") => FleetSteps::PerUpdate,
+        Some(other) => anyhow::bail!("argument 6 ({other:?}): per-robot or per-update"),
+    };
     let task = LqrTask::random(n, 8, seed)?;
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, e)?;
     let mut env = Environment::new(task.clone());
     let optimum = task.references()?.optimum.context("LQR has J*")?;
     for fleet in [1, robots] {
-        let mut config = LearnerConfig::new(Method::Ct, intervals).for_fleet(fleet);
+        let mut config =
+            LearnerConfig { fleet_steps: steps, ..LearnerConfig::new(Method::Ct, intervals) }.for_fleet(fleet);
         config.seed = seed;
         let mut learner = Learner::new(config, task.task_spec(0.01)?)?;
         let mut line = format!("robots {fleet}:");

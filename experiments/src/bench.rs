@@ -42,6 +42,10 @@ pub struct BenchArgs {
     /// ensemble (batch 8; K × H = 1 × 32, 5 × 32, 5 × 64).
     #[arg(long)]
     swingup: bool,
+    /// Only the static-gain table: the best static gain's search on each size, staged (the
+    /// plant's) against one stage at the final tolerance, both timed in this run.
+    #[arg(long)]
+    static_gain: bool,
     /// Only the peer table: the same gradient step in JAX + diffrax (experiments/peers), both
     /// timed in this run, with the largest gap between the two gradients.
     #[arg(long)]
@@ -50,6 +54,35 @@ pub struct BenchArgs {
     /// .venv-peers/bin/pip install -r experiments/peers/requirements.txt).
     #[arg(long, default_value = ".venv-peers/bin/python")]
     peer_python: std::path::PathBuf,
+}
+
+/// The best static gain's L-BFGS (a reference the plant computes): the staged tolerances
+/// against one stage at the final one, on the same task in this run.
+fn static_gain_table(sizes: &[(usize, usize)]) -> Result<()> {
+    use timeless_core::lqr::{LqrTask, RiccatiOptimum, StaticOptimum, ONE_STAGE, STAGES};
+    println!("## The best static gain (L-BFGS over the adjoint, X0 = I), seed 0: (rtol, atol, improvement that ends the stage) in stages {STAGES:?} against one stage {ONE_STAGE:?}\n");
+    println!("| (n, m) | one stage s | iterations | staged s | iterations | speed-up | J_static one stage | staged − one stage (rel.) |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for &(n, m) in sizes {
+        let task = LqrTask::random(n, m, 0)?;
+        let riccati = RiccatiOptimum::solve(&task)?;
+        let timed = |stages: &[timeless_core::lqr::Stage]| -> Result<(f64, StaticOptimum)> {
+            let start = std::time::Instant::now();
+            let found = StaticOptimum::solve_in_stages(&task, &riccati, stages)?;
+            Ok((start.elapsed().as_secs_f64(), found))
+        };
+        let (one_s, one) = timed(&ONE_STAGE)?;
+        let (staged_s, staged) = timed(&STAGES)?;
+        println!(
+            "| ({n}, {m}) | {one_s:.2} | {} | {staged_s:.2} | {} | {:.2} | {:.10} | {:.1e} |",
+            one.iterations,
+            staged.iterations,
+            one_s / staged_s,
+            one.cost,
+            (staged.cost - one.cost) / one.cost
+        );
+    }
+    Ok(())
 }
 
 /// The controller's latency compensation: x̂(t + 5 ms) from x(t) by the model over two held
@@ -149,6 +182,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.swingup {
         return crate::bench_swingup::table(args.episode_reps);
+    }
+    if args.static_gain {
+        return static_gain_table(&sizes);
     }
     compensation_table(&sizes, 1001)?;
     if args.compensation {

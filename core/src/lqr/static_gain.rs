@@ -29,31 +29,43 @@ impl StaticOptimum {
     /// 1e-8, then 1e-9 until an iteration improves by less than 1e-10; the same L-BFGS memory
     /// throughout): Dopri5's steps grow as rtol^(−1/5), so a loose iteration costs ≈ 4× less.
     pub fn solve(task: &LqrTask, riccati: &RiccatiOptimum) -> Result<Self> {
+        Self::solve_in_stages(task, riccati, &STAGES)
+    }
+
+    /// [`StaticOptimum::solve`] through `stages`:
+    /// how the bench times the staged search against one stage at the final tolerance.
+    pub fn solve_in_stages(task: &LqrTask, riccati: &RiccatiOptimum, stages: &[Stage]) -> Result<Self> {
         let n = task.n();
         let model = AffineModel::new(task.a.clone(), task.b.clone());
         let x0 = DMatrix::identity(n, n);
         let mut adjoints: Vec<AdjointGradient> =
-            STAGES.iter().map(|&(rtol, _)| AdjointGradient::new(SolveOptions::dopri5(rtol, rtol * 1e-2))).collect();
+            stages.iter().map(|&(rtol, atol, _)| AdjointGradient::new(SolveOptions::dopri5(rtol, atol))).collect();
         let mut eval = |k: &[f64], grad: &mut [f64], stage: usize| -> Result<f64> {
             let mut policy = LinearPolicy::zeros(n, task.m(), false)?;
             policy.params_mut().copy_from_slice(k);
             let mut closed = ClosedLoopCost::new(&model, &policy, &task.q, &task.r, n, 1.0);
             Ok(adjoints[stage].gradient(&mut closed, &x0, task.horizon, grad)?.cost)
         };
-        let (k, iterations) = lbfgs(riccati.gain(0.0).as_slice().to_vec(), &mut eval, 400)?;
+        let (k, iterations) = lbfgs(riccati.gain(0.0).as_slice().to_vec(), &mut eval, 400, stages)?;
         let gain = DMatrix::from_column_slice(task.m(), n, &k);
         let cost = linear_policy_cost(task, &gain);
         Ok(Self { gain, cost, iterations })
     }
 }
 
-/// The search's stages: the solver's rtol, and the relative improvement of one iteration below
-/// which the next stage begins (the last: the search ends).
-const STAGES: [(f64, f64); 3] = [(1e-6, 1e-8), (1e-8, 1e-9), (1e-9, 1e-10)];
+/// A stage of the search: the solver's rtol and atol, and the relative improvement of one
+/// iteration below which the next stage begins (the last stage's: the search ends).
+pub type Stage = (f64, f64, f64);
 
-/// Limited-memory BFGS with Armijo backtracking on `f(x, grad, stage)`, through [`STAGES`];
+/// The plant's stages.
+pub const STAGES: [Stage; 3] = [(1e-6, 1e-8, 1e-8), (1e-8, 1e-10, 1e-9), (1e-9, 1e-11, 1e-10)];
+
+/// One stage at the final tolerance: the search before the stages.
+pub const ONE_STAGE: [Stage; 1] = [(1e-9, 1e-11, 1e-10)];
+
+/// Limited-memory BFGS with Armijo backtracking on `f(x, grad, stage)`, through `stages`;
 /// returns the minimiser and iterations used.
-fn lbfgs<F>(mut x: Vec<f64>, f: &mut F, max_iter: usize) -> Result<(Vec<f64>, usize)>
+fn lbfgs<F>(mut x: Vec<f64>, f: &mut F, max_iter: usize, stages: &[Stage]) -> Result<(Vec<f64>, usize)>
 where
     F: FnMut(&[f64], &mut [f64], usize) -> Result<f64>,
 {
@@ -112,8 +124,8 @@ where
         g.copy_from_slice(&g_new);
         let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let converged = gmax < 1e-9 * fx.abs().max(1.0);
-        if improvement < STAGES[stage].1 || converged {
-            if stage + 1 == STAGES.len() {
+        if improvement < stages[stage].2 || converged {
+            if stage + 1 == stages.len() {
                 return Ok((x, iter + 1));
             }
             stage += 1;
