@@ -101,8 +101,10 @@ impl Phases {
 
 /// Runs the pairs and prints the table.
 pub fn run(args: &LearnerSpeedArgs) -> Result<()> {
-    if args.n == 0 || args.episodes == 0 || args.pairs == 0 {
-        bail!(timeless_node::UsageError::new("n / episodes / pairs", "each at least 1"));
+    for (field, value) in [("n", args.n as u64), ("episodes", args.episodes), ("pairs", args.pairs as u64)] {
+        if value == 0 {
+            bail!(timeless_node::UsageError::new(field, "at least 1"));
+        }
     }
     std::fs::create_dir_all(&args.out)?;
     let mut lines = vec![format!("{:>4} {:<10} {} {:>13}", "pair", "learner", Phases::HEADER, "stack / in")];

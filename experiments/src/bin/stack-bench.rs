@@ -8,8 +8,12 @@
 //!    client and peer → peer.
 //! 2. Sim time, (8, 8): control steps per second of the whole stack (three messages per
 //!    step), with the ceiling three raw hops allow.
+//!    Where a step goes: each node's own time per step from its shell's `work_us`.
 //! 3. Wall clock at 1 kHz, (64, 8): the plant's observation-to-application delay of every
-//!    command and the fraction later than 1 ms.
+//!    command and the fraction later than 1 ms, per set of knobs.
+//! 4. `--khz-runs` consecutive 1 kHz runs with the launch files' knobs, each right after raw
+//!    Zenoh's floor: two raw hops at 1 kHz at the same priority (this process → a raw pong →
+//!    back), so a late share can be told the machine's or the stack's.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -305,10 +309,16 @@ fn numbered(seq: u64, size: usize) -> Vec<u8> {
 /// as a command's perception → controller → plant), sent on an absolute 1 ms schedule. Prints
 /// one `floor` line in the plant's `command delay` format (lost messages count as late).
 fn floor(seconds: u64, rt_priority: Option<i32>) -> Result<()> {
-    if let Some(priority) = rt_priority {
-        // Before Zenoh starts its threads and the pong process starts: both inherit it.
-        timeless_node::scheduling::set_realtime(priority).context("SCHED_FIFO for the floor (root?)")?;
-    }
+    // Before Zenoh starts its threads and the pong process starts: both inherit it. Without the
+    // privilege the floor runs at default priority, as the stack's nodes then do, and says so.
+    let fifo = match rt_priority.map(timeless_node::scheduling::set_realtime) {
+        Some(Ok(())) => "yes",
+        Some(Err(e)) => {
+            eprintln!("stack-bench floor: no SCHED_FIFO ({e}); measuring at default priority");
+            "no"
+        }
+        None => "no",
+    };
     let endpoint = format!("tcp/127.0.0.1:{}", timeless_node::free_port()?);
     let session = SessionConfig::peer(&[&endpoint], &[]).open()?;
     let mut child = Command::new(std::env::current_exe()?)
@@ -366,7 +376,7 @@ fn floor(seconds: u64, rt_priority: Option<i32>) -> Result<()> {
         let q = |p: f64| timeless_core::stats::percentile(&delays, p) * 1e3;
         let late = delays.iter().filter(|&&d| d > 1e-3).count();
         println!(
-            "floor n={count} p50={:.3}ms p99={:.3}ms max={:.3}ms late(>1ms)={late} lost={lost}",
+            "floor n={count} p50={:.3}ms p99={:.3}ms max={:.3}ms late(>1ms)={late} lost={lost} fifo={fifo}",
             q(0.5),
             q(0.99),
             q(1.0)
@@ -506,8 +516,8 @@ fn main() -> Result<()> {
             "\n## 1 kHz, (64, 8), the launch files' knobs (peer links, SCHED_FIFO 10 control path, learner at nice 10, viz recording), {} consecutive runs, each beside raw Zenoh's floor: two raw hops at 1 kHz, SCHED_FIFO 10, measured just before it\n",
             cli.khz_runs
         );
-        println!("| run | raw late (> 1 ms) | raw p99 ms | stack late (> 1 ms) | stack p99 ms | stack / raw late |");
-        println!("|---|---|---|---|---|---|");
+        println!("| run | raw late (> 1 ms) | raw p99 ms | raw at SCHED_FIFO | stack late (> 1 ms) | stack p99 ms | stack / raw late |");
+        println!("|---|---|---|---|---|---|---|");
         for run in 0..cli.khz_runs {
             let raw = run_floor(cli.seconds, Some(10))?;
             let stack = khz_run(&dir, &format!("khz-run{run}"), cli.seconds, Links::Peer, false, true)?;
@@ -515,7 +525,12 @@ fn main() -> Result<()> {
             let p99 = |l: &str| field(l, "p99").trim_end_matches("ms").to_string();
             let ratio =
                 if r > 0.0 { format!("{:.2}", s / r) } else { format!("– (raw: none late of {})", field(&raw, "n")) };
-            println!("| {run} | {r:.2} % | {} | {s:.2} % | {} | {ratio} |", p99(&raw), p99(&stack));
+            println!(
+                "| {run} | {r:.2} % | {} | {} | {s:.2} % | {} | {ratio} |",
+                p99(&raw),
+                field(&raw, "fifo"),
+                p99(&stack)
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
