@@ -443,5 +443,15 @@ mod tests {
         let mut c = DMatrix::from_element(8, 4, f64::NAN);
         gemm(1.0, &a, &b, 0.0, &mut c);
         assert!(c.iter().all(|v| v.is_finite()));
+        for inner in [4, 40] {
+            let (at, b) = (sample(inner, 8, 1), sample(inner, 4, 2));
+            let mut c = DMatrix::from_element(8, 4, f64::NAN);
+            gemm_tn(1.0, &at, &b, 0.0, &mut c);
+            assert!(c.iter().all(|v| v.is_finite()), "tn, inner {inner}");
+            let (a, bt) = (sample(8, inner, 1), sample(4, inner, 2));
+            let mut c = DMatrix::from_element(8, 4, f64::NAN);
+            gemm_nt(1.0, &a, &bt, 0.0, &mut c);
+            assert!(c.iter().all(|v| v.is_finite()), "nt, inner {inner}");
+        }
     }
 }

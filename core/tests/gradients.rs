@@ -553,3 +553,54 @@ fn an_mlp_with_time_as_an_input_has_exact_vjps_and_adjoint() {
     assert_eq!(n_params, 5 * 3 + 5 + 2 * 5 + 2 + 5);
     assert!(grad[n_params - 5..].iter().any(|g| g.abs() > 1e-6), "t/T changed nothing: {grad:?}");
 }
+
+/// The whitened problem's cost and pulled-back gradient against the plain closed loop's:
+/// a model with a bias, damped, a biased linear policy, a dense Q.
+#[test]
+fn a_whitened_closed_loop_gives_the_plain_cost_and_gradient() {
+    use timeless_core::cost::QuadraticCost;
+    use timeless_core::gradient::WhitenedProblem;
+    use timeless_core::model::DampedDynamics;
+    let (task, model, x0) = problem(5, 2, 3);
+    let policy = linear_policy(5, 2, 4);
+    let cost = QuadraticCost::at_origin(task.q.clone(), task.r.clone());
+    let sigma = 0.7;
+    let opts = SolveOptions::dopri5(1e-12, 1e-14);
+    let batch = x0.ncols();
+    let damped = DampedDynamics { inner: &model, sigma };
+    let mut plain = vec![0.0; policy.params().len()];
+    let mut closed = ClosedLoopCost::for_cost(&damped, &policy, &cost, batch, 1.0 / batch as f64);
+    let plain_cost = AdjointGradient::new(opts).gradient(&mut closed, &x0, task.horizon, &mut plain).unwrap().cost;
+    let w = WhitenedProblem::new(&model, sigma, &policy, &cost, &x0).expect("applies").unwrap();
+    assert!(w.cost.q == DMatrix::identity(5, 5) && w.x0 != x0, "the problem moved to z = Lᵀx");
+    let mut white = vec![0.0; policy.params().len()];
+    let mut closed = ClosedLoopCost::for_cost(&w.model, &w.policy, &w.cost, batch, 1.0 / batch as f64);
+    let white_cost = AdjointGradient::new(opts).gradient(&mut closed, &w.x0, task.horizon, &mut white).unwrap().cost;
+    w.pull_back(&mut white);
+    assert!((white_cost - plain_cost).abs() < 1e-9 * plain_cost, "{white_cost} vs {plain_cost}");
+    let err = relative_error(&white, &plain);
+    assert!(err < 1e-8, "relative error {err}");
+}
+
+/// Where whitening does not apply it says so: a network policy, angles, a set point, Q not
+/// positive definite.
+#[test]
+fn whitening_applies_only_to_a_linear_policy_and_a_positive_definite_cost_at_the_origin() {
+    use timeless_core::cost::QuadraticCost;
+    use timeless_core::gradient::WhitenedProblem;
+    let (task, model, x0) = problem(4, 2, 5);
+    let linear = linear_policy(4, 2, 6);
+    let cost = QuadraticCost::at_origin(task.q.clone(), task.r.clone());
+    assert!(WhitenedProblem::new(&model, 0.0, &linear, &cost, &x0).is_some());
+    assert!(WhitenedProblem::new(&model, 0.0, &mlp_policy(4, 2, 7), &cost, &x0).is_none());
+    let angles = QuadraticCost { periodic: vec![true, false, false, false], ..cost.clone() };
+    assert!(WhitenedProblem::new(&model, 0.0, &linear, &angles, &x0).is_none());
+    let mut away = cost.clone();
+    away.x_star[0] = 1.0;
+    assert!(WhitenedProblem::new(&model, 0.0, &linear, &away, &x0).is_none());
+    let mut singular = cost.clone();
+    singular.q[(0, 0)] = 0.0;
+    singular.q.row_mut(0).fill(0.0);
+    singular.q.column_mut(0).fill(0.0);
+    assert!(WhitenedProblem::new(&model, 0.0, &linear, &singular, &x0).is_none());
+}

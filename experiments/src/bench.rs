@@ -222,6 +222,27 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             );
         }
     }
+    println!("\n## The same adjoint step as the learner takes it for an affine model and a linear policy: in whitened coordinates z = Lᵀx (Q = LLᵀ; the transform and the pull-back of the gradient timed too), median of {}\n", args.reps);
+    println!("| (n, m) | plain ms | whitened ms | plain / whitened | RHS evals plain · whitened | largest gradient gap (rel. to the largest entry) | cost gap (rel.) |");
+    println!("|---|---|---|---|---|---|---|");
+    for &(n, m) in &sizes {
+        let s = setup(n, m)?;
+        let plain = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), args.reps)?;
+        let white = crate::bench_problem::time_whitened_gradient(&s, &mut AdjointGradient::new(opts), args.reps)?;
+        let scale = plain.gradient.iter().fold(0.0f64, |a, g| a.max(g.abs()));
+        let gap = plain.gradient.iter().zip(&white.gradient).fold(0.0f64, |a, (p, w)| a.max((p - w).abs()));
+        let rhs = |r: &timeless_core::gradient::GradientReport| r.forward.rhs_evals + r.backward.rhs_evals;
+        println!(
+            "| ({n}, {m}) | {:.3} | {:.3} | {:.2} | {} · {} | {:.1e} | {:.1e} |",
+            plain.seconds * 1e3,
+            white.seconds * 1e3,
+            plain.seconds / white.seconds,
+            rhs(&plain.report),
+            rhs(&white.report),
+            gap / scale,
+            (white.report.cost - plain.report.cost).abs() / plain.report.cost.abs()
+        );
+    }
     crate::bench_split::table(&sizes, opts, args.reps)?;
     println!("\n## Peak heap of one gradient vs dt (the adjoint never sees dt; DT's tape is H = T/dt steps)\n");
     println!("| (n, m) | dt | CT adjoint peak KiB | DT BPTT peak KiB | DT tape KiB |");

@@ -18,6 +18,8 @@ pub struct ClosedLoopCost<'a> {
     model: &'a dyn Dynamics,
     policy: &'a dyn Policy,
     q: &'a DMatrix<f64>,
+    /// Q is the identity (a whitened problem's): Q·e is e itself, no product.
+    q_identity: bool,
     r: &'a DMatrix<f64>,
     set_point: Option<(&'a DVector<f64>, &'a DVector<f64>)>,
     /// The cost, where some coordinates are angles (their chords enter the cost).
@@ -52,6 +54,7 @@ impl<'a> ClosedLoopCost<'a> {
             model,
             policy,
             q,
+            q_identity: q.is_square() && q.iter().enumerate().all(|(k, v)| *v == f64::from(k % (q.nrows() + 1) == 0)),
             r,
             set_point: None,
             angles: None,
@@ -172,7 +175,11 @@ impl<'a> ClosedLoopCost<'a> {
             // Stage cost: ∂g/∂x = 2Q(x − x*), ∂g/∂u = 2R(u − u*), scaled by each column's cotangent.
             self.du.copy_from(&u);
             self.deviations(&x, true);
-            kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
+            if self.q_identity {
+                x_bar.zip_apply(&self.dx, |g, e| *g = 2.0 * e);
+            } else {
+                kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
+            }
             kernels::gemm(2.0, self.r, &self.du, 0.0, &mut u_bar);
             if self.angles.is_some() {
                 // ∂g/∂x = (∂e/∂x)ᵀ 2Qe, ∂e/∂x diagonal.
@@ -203,7 +210,11 @@ impl OdeSystem for ClosedLoopCost<'_> {
         self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
         self.du.copy_from(&self.u);
         self.deviations(&x, false);
-        kernels::gemm(1.0, self.q, &self.dx, 0.0, &mut self.qx);
+        if self.q_identity {
+            self.qx.copy_from(&self.dx);
+        } else {
+            kernels::gemm(1.0, self.q, &self.dx, 0.0, &mut self.qx);
+        }
         kernels::gemm(1.0, self.r, &self.du, 0.0, &mut self.ru);
         for (j, c) in dc.iter_mut().enumerate() {
             *c = self.dx.column(j).dot(&self.qx.column(j)) + self.du.column(j).dot(&self.ru.column(j));

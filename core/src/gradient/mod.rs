@@ -8,11 +8,13 @@ mod adjoint;
 mod backprop;
 mod bptt;
 mod closed_loop;
+mod whitened;
 
 pub use adjoint::AdjointGradient;
 pub use backprop::BackpropGradient;
 pub use bptt::DiscreteBptt;
 pub use closed_loop::ClosedLoopCost;
+pub use whitened::WhitenedProblem;
 
 use crate::error::Result;
 use crate::ode::SolveStats;

@@ -3,8 +3,9 @@
 use nalgebra::DMatrix;
 use rand::Rng;
 
+use crate::cost::QuadraticCost;
 use crate::error::{CoreError, Result};
-use crate::gradient::{ClosedLoopCost, CostGradient};
+use crate::gradient::{ClosedLoopCost, CostGradient, WhitenedProblem};
 use crate::model::{DampedDynamics, DiscountedStep, Dynamics, Transition};
 use crate::optim::Adam;
 use crate::policy::Policy;
@@ -170,56 +171,82 @@ impl PolicyStep {
         x0: &DMatrix<f64>,
         sigma: f64,
     ) -> Result<crate::gradient::GradientReport> {
-        let batch = x0.ncols();
-        match self.discrete_dt {
-            None if self.splits.is_empty() || batch < 2 => {
-                let damped = DampedDynamics { inner: model, sigma };
-                let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, batch, 1.0 / batch as f64);
-                self.gradient.gradient(&mut closed, x0, task.horizon, &mut self.grad)
-            }
-            None => {
-                let damped = DampedDynamics { inner: model, sigma };
-                let parts = (self.splits.len() + 1).min(batch);
-                let block = |p: usize| (p * batch / parts, (p + 1) * batch / parts);
-                // Each block weighs its starts 1/batch, so the blocks' costs and gradients sum
-                // to the whole batch's mean.
-                let solve = |gradient: &mut Box<dyn CostGradient + Send>, (a, b): (usize, usize), grad: &mut [f64]| {
-                    let x = x0.columns(a, b - a).into_owned();
-                    let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, b - a, 1.0 / batch as f64);
-                    gradient.gradient(&mut closed, &x, task.horizon, grad)
-                };
-                let (first, others) = std::thread::scope(|scope| {
-                    let handles: Vec<_> = self.splits[..parts - 1]
-                        .iter_mut()
-                        .enumerate()
-                        .map(|(p, (gradient, grad))| scope.spawn(move || solve(gradient, block(p + 1), grad)))
-                        .collect();
-                    let first = solve(&mut self.gradient, block(0), &mut self.grad);
-                    let others: Vec<_> =
-                        handles.into_iter().map(|h| h.join().expect("a batch block's gradient panicked")).collect();
-                    (first, others)
-                });
-                let mut report = first?;
-                for (other, (_, grad)) in others.into_iter().zip(&self.splits) {
-                    let other = other?;
-                    report.cost += other.cost;
-                    report.stored_bytes += other.stored_bytes;
-                    for (total, part) in [(&mut report.forward, other.forward), (&mut report.backward, other.backward)]
-                    {
-                        total.accepted += part.accepted;
-                        total.rejected += part.rejected;
-                        total.rhs_evals += part.rhs_evals;
-                    }
-                    self.grad.iter_mut().zip(grad).for_each(|(g, v)| *g += v);
-                }
-                Ok(report)
-            }
-            Some(dt) => {
-                let damped = DiscountedStep { inner: model, factor: (-sigma * dt).exp() };
-                let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, batch, 1.0 / batch as f64);
-                self.gradient.gradient(&mut closed, x0, task.horizon, &mut self.grad)
-            }
+        if let Some(dt) = self.discrete_dt {
+            let batch = x0.ncols();
+            let damped = DiscountedStep { inner: model, factor: (-sigma * dt).exp() };
+            let mut closed = ClosedLoopCost::for_cost(&damped, policy, &task.cost, batch, 1.0 / batch as f64);
+            return self.gradient.gradient(&mut closed, x0, task.horizon, &mut self.grad);
         }
+        // An affine model under a linear policy is solved in whitened coordinates (no products
+        // with Q); the gradient comes back in the policy's own parameters.
+        if let Some(problem) =
+            model.as_affine_model().and_then(|a| WhitenedProblem::new(a, sigma, policy, &task.cost, x0))
+        {
+            let problem = problem?;
+            let report = self.continuous_gradient(
+                &problem.model,
+                0.0,
+                &problem.policy,
+                &problem.cost,
+                &problem.x0,
+                task.horizon,
+            )?;
+            problem.pull_back(&mut self.grad);
+            return Ok(report);
+        }
+        self.continuous_gradient(model, sigma, policy, &task.cost, x0, task.horizon)
+    }
+
+    /// The continuous-time gradient of `cost` from `x0` under `model` damped by `sigma`, the
+    /// batch split over the step's threads, into `self.grad`.
+    fn continuous_gradient(
+        &mut self,
+        model: &dyn Dynamics,
+        sigma: f64,
+        policy: &dyn Policy,
+        cost: &QuadraticCost,
+        x0: &DMatrix<f64>,
+        horizon: f64,
+    ) -> Result<crate::gradient::GradientReport> {
+        let batch = x0.ncols();
+        let damped = DampedDynamics { inner: model, sigma };
+        if self.splits.is_empty() || batch < 2 {
+            let mut closed = ClosedLoopCost::for_cost(&damped, policy, cost, batch, 1.0 / batch as f64);
+            return self.gradient.gradient(&mut closed, x0, horizon, &mut self.grad);
+        }
+        let parts = (self.splits.len() + 1).min(batch);
+        let block = |p: usize| (p * batch / parts, (p + 1) * batch / parts);
+        // Each block weighs its starts 1/batch, so the blocks' costs and gradients sum
+        // to the whole batch's mean.
+        let solve = |gradient: &mut Box<dyn CostGradient + Send>, (a, b): (usize, usize), grad: &mut [f64]| {
+            let x = x0.columns(a, b - a).into_owned();
+            let mut closed = ClosedLoopCost::for_cost(&damped, policy, cost, b - a, 1.0 / batch as f64);
+            gradient.gradient(&mut closed, &x, horizon, grad)
+        };
+        let (first, others) = std::thread::scope(|scope| {
+            let handles: Vec<_> = self.splits[..parts - 1]
+                .iter_mut()
+                .enumerate()
+                .map(|(p, (gradient, grad))| scope.spawn(move || solve(gradient, block(p + 1), grad)))
+                .collect();
+            let first = solve(&mut self.gradient, block(0), &mut self.grad);
+            let others: Vec<_> =
+                handles.into_iter().map(|h| h.join().expect("a batch block's gradient panicked")).collect();
+            (first, others)
+        });
+        let mut report = first?;
+        for (other, (_, grad)) in others.into_iter().zip(&self.splits) {
+            let other = other?;
+            report.cost += other.cost;
+            report.stored_bytes += other.stored_bytes;
+            for (total, part) in [(&mut report.forward, other.forward), (&mut report.backward, other.backward)] {
+                total.accepted += part.accepted;
+                total.rejected += part.rejected;
+                total.rhs_evals += part.rhs_evals;
+            }
+            self.grad.iter_mut().zip(grad).for_each(|(g, v)| *g += v);
+        }
+        Ok(report)
     }
 
     /// The model cost of `policy` from `x0` (the mean over its columns) by the step's own

@@ -14,6 +14,10 @@ pub trait Dynamics: Send + Sync + std::fmt::Debug {
     fn linear_part(&self) -> Option<(&DMatrix<f64>, &DMatrix<f64>)> {
         None
     }
+    /// The model itself, if it is exactly affine (so its closed loop can be whitened).
+    fn as_affine_model(&self) -> Option<&AffineModel> {
+        None
+    }
     /// Scratch entries `forward` and `vjp` need for a batch of `batch` columns.
     fn scratch_len(&self, _batch: usize) -> usize {
         0
@@ -175,6 +179,10 @@ impl Dynamics for AffineModel {
 
     fn linear_part(&self) -> Option<(&DMatrix<f64>, &DMatrix<f64>)> {
         Some((&self.wx, &self.wu))
+    }
+
+    fn as_affine_model(&self) -> Option<&AffineModel> {
+        Some(self)
     }
 
     fn m(&self) -> usize {
