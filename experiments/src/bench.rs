@@ -56,6 +56,57 @@ pub struct BenchArgs {
     peer_python: std::path::PathBuf,
 }
 
+/// Peak heap of one gradient per dt: the adjoint's, and DT's BPTT with its tape.
+fn peak_table(sizes: &[(usize, usize)], dts: &[f64], opts: SolveOptions) -> Result<()> {
+    println!("\n## Peak heap of one gradient vs dt (the adjoint never sees dt; DT's tape is H = T/dt steps)\n");
+    println!("| (n, m) | dt | CT adjoint peak KiB | DT BPTT peak KiB | DT tape KiB |");
+    println!("|---|---|---|---|---|");
+    for &(n, m) in sizes {
+        let s = setup(n, m)?;
+        for &dt in dts {
+            let ct_peak = first_call_peak(&s, &s.model, || Ok(Box::new(AdjointGradient::new(opts))))?;
+            let zoh = ZohStep::new(&s.task, dt)?;
+            let one_step = AffineModel::new(zoh.phi, zoh.gamma);
+            let dt_peak = first_call_peak(&s, &one_step, || Ok(Box::new(DiscreteBptt::new(dt)?)))?;
+            let r = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?.report;
+            println!(
+                "| ({n}, {m}) | {dt} | {:.1} | {:.1} | {:.1} |",
+                ct_peak as f64 / 1024.0,
+                dt_peak as f64 / 1024.0,
+                r.stored_bytes as f64 / 1024.0
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The adjoint step as the learner takes it for an affine model and a linear policy
+/// (whitened), against the plain one, both timed in this run.
+fn whitened_table(sizes: &[(usize, usize)], opts: SolveOptions, reps: usize) -> Result<()> {
+    println!("\n## The same adjoint step as the learner takes it for an affine model and a linear policy: in whitened coordinates z = Lᵀx (Q = LLᵀ; the transform and the pull-back of the gradient timed too), median of {}\n", reps);
+    println!("| (n, m) | plain ms | whitened ms | plain / whitened | RHS evals plain · whitened | largest gradient gap (rel. to the largest entry) | cost gap (rel.) |");
+    println!("|---|---|---|---|---|---|---|");
+    for &(n, m) in sizes {
+        let s = setup(n, m)?;
+        let plain = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), reps)?;
+        let white = crate::bench_problem::time_whitened_gradient(&s, &mut AdjointGradient::new(opts), reps)?;
+        let scale = plain.gradient.iter().fold(0.0f64, |a, g| a.max(g.abs()));
+        let gap = plain.gradient.iter().zip(&white.gradient).fold(0.0f64, |a, (p, w)| a.max((p - w).abs()));
+        let rhs = |r: &timeless_core::gradient::GradientReport| r.forward.rhs_evals + r.backward.rhs_evals;
+        println!(
+            "| ({n}, {m}) | {:.3} | {:.3} | {:.2} | {} · {} | {:.1e} | {:.1e} |",
+            plain.seconds * 1e3,
+            white.seconds * 1e3,
+            plain.seconds / white.seconds,
+            rhs(&plain.report),
+            rhs(&white.report),
+            gap / scale,
+            (white.report.cost - plain.report.cost).abs() / plain.report.cost.abs()
+        );
+    }
+    Ok(())
+}
+
 /// The best static gain's L-BFGS (a reference the plant computes): the staged tolerances
 /// against one stage at the final one, on the same task in this run.
 fn static_gain_table(sizes: &[(usize, usize)]) -> Result<()> {
@@ -222,47 +273,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             );
         }
     }
-    println!("\n## The same adjoint step as the learner takes it for an affine model and a linear policy: in whitened coordinates z = Lᵀx (Q = LLᵀ; the transform and the pull-back of the gradient timed too), median of {}\n", args.reps);
-    println!("| (n, m) | plain ms | whitened ms | plain / whitened | RHS evals plain · whitened | largest gradient gap (rel. to the largest entry) | cost gap (rel.) |");
-    println!("|---|---|---|---|---|---|---|");
-    for &(n, m) in &sizes {
-        let s = setup(n, m)?;
-        let plain = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), args.reps)?;
-        let white = crate::bench_problem::time_whitened_gradient(&s, &mut AdjointGradient::new(opts), args.reps)?;
-        let scale = plain.gradient.iter().fold(0.0f64, |a, g| a.max(g.abs()));
-        let gap = plain.gradient.iter().zip(&white.gradient).fold(0.0f64, |a, (p, w)| a.max((p - w).abs()));
-        let rhs = |r: &timeless_core::gradient::GradientReport| r.forward.rhs_evals + r.backward.rhs_evals;
-        println!(
-            "| ({n}, {m}) | {:.3} | {:.3} | {:.2} | {} · {} | {:.1e} | {:.1e} |",
-            plain.seconds * 1e3,
-            white.seconds * 1e3,
-            plain.seconds / white.seconds,
-            rhs(&plain.report),
-            rhs(&white.report),
-            gap / scale,
-            (white.report.cost - plain.report.cost).abs() / plain.report.cost.abs()
-        );
-    }
+    whitened_table(&sizes, opts, args.reps)?;
     crate::bench_split::table(&sizes, opts, args.reps)?;
-    println!("\n## Peak heap of one gradient vs dt (the adjoint never sees dt; DT's tape is H = T/dt steps)\n");
-    println!("| (n, m) | dt | CT adjoint peak KiB | DT BPTT peak KiB | DT tape KiB |");
-    println!("|---|---|---|---|---|");
-    for &(n, m) in &sizes {
-        let s = setup(n, m)?;
-        for &dt in &args.dts {
-            let ct_peak = first_call_peak(&s, &s.model, || Ok(Box::new(AdjointGradient::new(opts))))?;
-            let zoh = ZohStep::new(&s.task, dt)?;
-            let one_step = AffineModel::new(zoh.phi, zoh.gamma);
-            let dt_peak = first_call_peak(&s, &one_step, || Ok(Box::new(DiscreteBptt::new(dt)?)))?;
-            let r = time_gradient(&s, &one_step, &mut DiscreteBptt::new(dt)?, 1)?.report;
-            println!(
-                "| ({n}, {m}) | {dt} | {:.1} | {:.1} | {:.1} |",
-                ct_peak as f64 / 1024.0,
-                dt_peak as f64 / 1024.0,
-                r.stored_bytes as f64 / 1024.0
-            );
-        }
-    }
+    peak_table(&sizes, &args.dts, opts)?;
     println!(
         "\n## One episode of policy learning ({} steps, batch 8), median of {} runs\n",
         args.steps, args.episode_reps

@@ -5,15 +5,14 @@
 //! what each learner did per second.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use timeless_launch::{Clock, LaunchSpec};
+use timeless_launch::LaunchSpec;
 
 use crate::learner_speed::{in_process, Phases};
 use crate::results::{ExperimentResults, RunResult};
-use crate::stack::{launch_one, launcher};
+use crate::stack::launch_task;
 use timeless_core::learner::{FleetSteps, LearnerConfig, Method};
 use timeless_core::sim::intervals::IntervalDistribution;
 
@@ -88,44 +87,6 @@ impl Measured {
     }
 }
 
-/// Runs the (n, 8) task's stack in sim time (a fleet of `robots`, or one robot) under `out/name`;
-/// returns the learner's run and the seconds the processes ran.
-pub(crate) fn launch(
-    out: &std::path::Path,
-    name: &str,
-    (n, seed): (usize, u64),
-    robots: Option<u64>,
-    episodes: u64,
-    learner: impl FnOnce(LaunchSpec) -> LaunchSpec,
-) -> Result<(RunResult, f64)> {
-    let seed = seed as i64;
-    let dir = out.join(name);
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let spec = LaunchSpec::new(name, Clock::Sim)
-        .with_viz(false)
-        .dt(0.01)
-        .set("plant", "n", n as i64)
-        .set("plant", "m", 8)
-        .set("plant", "seed", seed)
-        .set("perception", "intervals", "uniform")
-        .set("perception", "err", 2.0)
-        .set("perception", "seed", seed)
-        .set("controller", "seed", seed)
-        .set("learner", "method", "ct")
-        .set("learner", "episodes", episodes as i64)
-        .set("learner", "seed", seed)
-        .set("learner", "nice", 10);
-    let mut spec = learner(spec);
-    spec.fleet = robots;
-    let file = dir.join(format!("{name}.toml"));
-    spec.write(&file)?;
-    eprintln!("[fleet] {name}: {episodes} episodes");
-    let started = Instant::now();
-    let ns = format!("exp-{}-{name}", std::process::id());
-    let run = launch_one(&launcher()?, &file, &ns, &dir, name)?;
-    Ok((run, started.elapsed().as_secs_f64()))
-}
-
 /// When `run` first reaches `target`: the update, its eval/J*, its wall seconds, their ratio to
 /// `single_wall`, the same from the first evaluation on, and the samples until then (or "never",
 /// the best eval/J*, and dashes).
@@ -191,13 +152,14 @@ pub fn run(args: &FleetArgs) -> Result<()> {
         let task = (n, args.seed);
         let baseline = in_process(task, args.single_episodes)?;
         let single_name = format!("single-n{n}");
-        let (single_run, single_process) = launch(&args.out, &single_name, task, None, args.single_episodes, |s| s)?;
+        let (single_run, single_process) =
+            launch_task(&args.out, &single_name, task, None, args.single_episodes, |s| s)?;
         // The control: one robot whose learning rate decays per episode as the fleet's does per
         // update, so the table can tell the fleet's data from its schedule.
         let decay = LearnerConfig::new(Method::Ct, IntervalDistribution::consistent(0.01)?).lr_decay_episodes;
         let schedule = |s: LaunchSpec| s.set("learner", "lr_decay_episodes", decay / args.robots as f64);
         let control_name = format!("single-schedule-n{n}");
-        let (control_run, _) = launch(&args.out, &control_name, task, None, args.single_episodes, schedule)?;
+        let (control_run, _) = launch_task(&args.out, &control_name, task, None, args.single_episodes, schedule)?;
         let single = Measured::of(&single_run, single_process)?;
         let control = Measured::of(&control_run, 0.0)?;
         let in_rate = Phases::of(&baseline).rate();
@@ -211,7 +173,7 @@ pub fn run(args: &FleetArgs) -> Result<()> {
             let name = format!("fleet{}-{}-n{n}", args.robots, steps.name());
             let with_steps = |s: LaunchSpec| s.set("learner", "fleet_steps", steps.name());
             let (fleet_run, fleet_process) =
-                launch(&args.out, &name, task, Some(args.robots), args.fleet_episodes, with_steps)?;
+                launch_task(&args.out, &name, task, Some(args.robots), args.fleet_episodes, with_steps)?;
             let fleet = Measured::of(&fleet_run, fleet_process)?;
             lines.push(row(n, steps, &single, &fleet, &control)?);
             eprintln!(

@@ -112,7 +112,7 @@ pub fn run(args: &LearnerSpeedArgs) -> Result<()> {
     for pair in 0..args.pairs {
         let inside = in_process((args.n, args.seed), args.episodes)?;
         let name = format!("stack-n{}-{pair}", args.n);
-        let (stack, _) = crate::fleet::launch(&args.out, &name, (args.n, args.seed), None, args.episodes, |s| s)?;
+        let (stack, _) = crate::stack::launch_task(&args.out, &name, (args.n, args.seed), None, args.episodes, |s| s)?;
         let (a, b) = (Phases::of(&inside), Phases::of(&stack));
         let ratio = b.rate() / a.rate();
         lines.push(format!("{pair:>4} {:<10} {} {:>13}", "in process", a.columns(), ""));

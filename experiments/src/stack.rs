@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 
@@ -46,6 +47,44 @@ pub(crate) fn launch_one(launcher: &Path, file: &Path, ns: &str, dir: &Path, nam
     }
     let one = crate::results::read(&dir.join("runs/latest/results.json"))?;
     one.runs.into_iter().next().ok_or_else(|| anyhow!("{name}: empty results"))
+}
+
+/// Runs the (n, 8) task's stack in sim time (a fleet of `robots`, or one robot) under `out/name`;
+/// returns the learner's run and the seconds the processes ran.
+pub(crate) fn launch_task(
+    out: &std::path::Path,
+    name: &str,
+    (n, seed): (usize, u64),
+    robots: Option<u64>,
+    episodes: u64,
+    learner: impl FnOnce(LaunchSpec) -> LaunchSpec,
+) -> Result<(RunResult, f64)> {
+    let seed = seed as i64;
+    let dir = out.join(name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let spec = LaunchSpec::new(name, Clock::Sim)
+        .with_viz(false)
+        .dt(0.01)
+        .set("plant", "n", n as i64)
+        .set("plant", "m", 8)
+        .set("plant", "seed", seed)
+        .set("perception", "intervals", "uniform")
+        .set("perception", "err", 2.0)
+        .set("perception", "seed", seed)
+        .set("controller", "seed", seed)
+        .set("learner", "method", "ct")
+        .set("learner", "episodes", episodes as i64)
+        .set("learner", "seed", seed)
+        .set("learner", "nice", 10);
+    let mut spec = learner(spec);
+    spec.fleet = robots;
+    let file = dir.join(format!("{name}.toml"));
+    spec.write(&file)?;
+    eprintln!("[stack] {name}: {episodes} episodes");
+    let started = Instant::now();
+    let ns = format!("exp-{}-{name}", std::process::id());
+    let run = launch_one(&launcher()?, &file, &ns, &dir, name)?;
+    Ok((run, started.elapsed().as_secs_f64()))
 }
 
 /// Runs every cell of the grid as a sim-time stack, one after the other.

@@ -427,7 +427,7 @@ impl Learner {
             (false, _) => None,
             (true, super::DtHorizon::Nominal) => Some(self.config.intervals.dt),
             (true, super::DtHorizon::Observed) => {
-                Some(observed_interval(self.buffer.items(), self.config.intervals.dt))
+                Some(super::transitions::observed_interval(self.buffer.items(), self.config.intervals.dt))
             }
         }
     }
@@ -574,16 +574,6 @@ impl Learner {
         };
         self.episodes += 1;
         Ok(outcome)
-    }
-}
-
-/// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.
-fn observed_interval(items: &[Transition], nominal: f64) -> f64 {
-    let (sum, count) = items.iter().filter(|t| t.h > 0.0).fold((0.0, 0usize), |(s, c), t| (s + t.h, c + 1));
-    if count > 0 {
-        sum / count as f64
-    } else {
-        nominal
     }
 }
 

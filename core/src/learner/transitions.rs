@@ -127,3 +127,13 @@ mod tests {
         assert!(transitions_with(&wrapped, Method::Ct, Derivatives::Fd, &[false])[0].xdot[0] < -300.0);
     }
 }
+
+/// The mean of the positive intervals h in `items` (DT's observed step), else `nominal`.
+pub(crate) fn observed_interval(items: &[Transition], nominal: f64) -> f64 {
+    let (sum, count) = items.iter().filter(|t| t.h > 0.0).fold((0.0, 0usize), |(s, c), t| (s + t.h, c + 1));
+    if count > 0 {
+        sum / count as f64
+    } else {
+        nominal
+    }
+}

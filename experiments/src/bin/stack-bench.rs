@@ -426,6 +426,40 @@ fn khz_run(dir: &Path, name: &str, seconds: u64, links: Links, plain: bool, viz:
         .ok_or_else(|| anyhow!("no delay line:\n{out}"))
 }
 
+/// Sim time, (8, 8): the stack's control steps per second against three raw hops, and where a
+/// step goes, node by node.
+fn sim_time(dir: &Path, sim_episodes: u64, raw_client_p50: f64, raw_peer_p50: f64) -> Result<()> {
+    println!("\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n", sim_episodes);
+    println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
+    println!("|---|---|---|---|");
+    let episodes = sim_episodes as i64;
+    let mut split = Vec::new();
+    for (name, links, p50) in [("router", Links::Router, raw_client_p50), ("peer", Links::Peer, raw_peer_p50)] {
+        let mut spec = stack_spec(&format!("sim-{name}"), Clock::Sim, 0.01, 8, 8, episodes, false);
+        spec.links = links;
+        let (_, run) = launch(dir, &spec)?;
+        let (steps, rate) = steps_per_second(&run)?;
+        let ceiling = 1e6 / (3.0 * p50);
+        println!("| {name} | {rate:.0} | {ceiling:.0} | {:.2} |", rate / ceiling);
+        let per_step = |seconds: f64| seconds / steps * 1e6;
+        let mut nodes = Vec::new();
+        for node in ["plant", "perception", "controller"] {
+            nodes.push(per_step(work_seconds(&run, node)?));
+        }
+        nodes.push(per_step(work_seconds(&run, "learner")? - training_seconds(&run)?));
+        split.push((name, 1e6 / rate, 3.0 * p50, nodes));
+    }
+    println!("\n### Where a sim-time control step goes (µs per step; each node's own time from its shell's `work_us`: the control path's three in series with the hops, the learner's copies, without its training, on the other core beside them)\n");
+    println!("| links | step | 3 raw hops | plant | perception | controller | rest | learner (beside) |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (name, step, hops, nodes) in split {
+        let rest = step - hops - nodes[..3].iter().sum::<f64>();
+        let cells: Vec<String> = nodes[..3].iter().map(|v| format!("{v:.1}")).collect();
+        println!("| {name} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} |", cells.join(" | "), nodes[3]);
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.role {
@@ -455,37 +489,7 @@ fn main() -> Result<()> {
     let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     if cli.sim_episodes > 0 {
-        println!(
-            "\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n",
-            cli.sim_episodes
-        );
-        println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
-        println!("|---|---|---|---|");
-        let episodes = cli.sim_episodes as i64;
-        let mut split = Vec::new();
-        for (name, links, p50) in [("router", Links::Router, raw_client_p50), ("peer", Links::Peer, raw_peer_p50)] {
-            let mut spec = stack_spec(&format!("sim-{name}"), Clock::Sim, 0.01, 8, 8, episodes, false);
-            spec.links = links;
-            let (_, run) = launch(&dir, &spec)?;
-            let (steps, rate) = steps_per_second(&run)?;
-            let ceiling = 1e6 / (3.0 * p50);
-            println!("| {name} | {rate:.0} | {ceiling:.0} | {:.2} |", rate / ceiling);
-            let per_step = |seconds: f64| seconds / steps * 1e6;
-            let mut nodes = Vec::new();
-            for node in ["plant", "perception", "controller"] {
-                nodes.push(per_step(work_seconds(&run, node)?));
-            }
-            nodes.push(per_step(work_seconds(&run, "learner")? - training_seconds(&run)?));
-            split.push((name, 1e6 / rate, 3.0 * p50, nodes));
-        }
-        println!("\n### Where a sim-time control step goes (µs per step; each node's own time from its shell's `work_us`: the control path's three in series with the hops, the learner's copies, without its training, on the other core beside them)\n");
-        println!("| links | step | 3 raw hops | plant | perception | controller | rest | learner (beside) |");
-        println!("|---|---|---|---|---|---|---|---|");
-        for (name, step, hops, nodes) in split {
-            let rest = step - hops - nodes[..3].iter().sum::<f64>();
-            let cells: Vec<String> = nodes[..3].iter().map(|v| format!("{v:.1}")).collect();
-            println!("| {name} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} |", cells.join(" | "), nodes[3]);
-        }
+        sim_time(&dir, cli.sim_episodes, raw_client_p50, raw_peer_p50)?;
     }
     if cli.seconds > 0 {
         println!("\n## Wall clock at 1 kHz, (64, 8), {} s of control: delivery-to-application delay\n", cli.seconds);
