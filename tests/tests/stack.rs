@@ -19,7 +19,22 @@ fn sim_time_ct_learns_and_sees_the_configured_intervals() {
     // U[dt/2, 2dt]: max/min → e² = 4.
     assert!(lo >= 0.005 - 1e-9 && hi <= 0.02 + 1e-9, "{lo} {hi}");
     assert!(hi / lo > 3.5, "intervals span only {lo}..{hi}");
+    // Every update says where its time went, and its policy phase counts the steps it took.
+    for e in &run.episodes {
+        let phases = e.phases.unwrap_or_else(|| panic!("episode {} has no phases", e.episode));
+        let steps = e.policy_steps.map_or(0, |t| t.steps as u64);
+        assert_eq!(phases.policy_steps, steps, "episode {}", e.episode);
+        assert!(phases.policy > 0.0 && phases.fit + phases.policy + phases.selection <= e.train_seconds + 1e-9);
+    }
     assert!(dir.join("runs/latest/results.json").exists());
+    // Each node's shell counts the time its events took (heartbeat and exit line: `work_us`).
+    for node in ["plant", "perception", "controller", "learner"] {
+        let log = std::fs::read_to_string(dir.join(format!("runs/latest/{node}.log"))).unwrap();
+        let exit = log.lines().rev().find(|l| l.contains("shutting down")).expect("an exit line");
+        let work: u64 =
+            exit.split("work_us=").nth(1).and_then(|v| v.split_whitespace().next()).unwrap().parse().unwrap();
+        assert!(work > 0, "{node}: {exit}");
+    }
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
 
