@@ -604,3 +604,22 @@ fn whitening_applies_only_to_a_linear_policy_and_a_positive_definite_cost_at_the
     singular.q.column_mut(0).fill(0.0);
     assert!(WhitenedProblem::new(&model, 0.0, &linear, &singular, &x0).is_none());
 }
+
+/// The linear policy's VJP reads Kᵀ from a cache: a change of the parameters must reach it.
+#[test]
+fn a_linear_policys_vjp_follows_its_parameters_after_they_change() {
+    let mut policy = linear_policy(4, 2, 8);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (x, u_bar) = (random_matrix(4, 3, &mut rng, 1.0), random_matrix(2, 3, &mut rng, 1.0));
+    let vjp = |p: &LinearPolicy| {
+        let (mut x_bar, mut p_bar) = (DMatrix::zeros(4, 3), vec![0.0; p.params().len()]);
+        p.vjp(0.0, x.as_view(), u_bar.as_view(), x_bar.as_view_mut(), &mut p_bar, &mut []);
+        x_bar
+    };
+    let before = vjp(&policy);
+    policy.params_mut()[0] += 1.0;
+    let fresh = LinearPolicy::from_gain(&DMatrix::from_column_slice(2, 4, &policy.params()[..8])).unwrap();
+    let after = vjp(&policy);
+    assert_ne!(after, before, "the VJP still used the old K");
+    assert_eq!(after, vjp(&fresh), "the VJP uses the new K");
+}

@@ -7,12 +7,21 @@ use crate::error::{nonzero, Result};
 use crate::kernels;
 
 /// u = Kx (+ k0); parameters are K (column-major, m×n) followed by k0 when biased.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct LinearPolicy {
     n: usize,
     m: usize,
     bias: bool,
     params: Vec<f64>,
+    /// Kᵀ, made by the first VJP after the parameters last changed: a solve's backward stages
+    /// all read it, and transposing K at each one cost as much as the product.
+    gain_t: std::sync::OnceLock<DMatrix<f64>>,
+}
+
+impl PartialEq for LinearPolicy {
+    fn eq(&self, other: &Self) -> bool {
+        (self.n, self.m, self.bias, &self.params) == (other.n, other.m, other.bias, &other.params)
+    }
 }
 
 impl LinearPolicy {
@@ -20,7 +29,8 @@ impl LinearPolicy {
     pub fn zeros(n: usize, m: usize, bias: bool) -> Result<Self> {
         nonzero("n", n)?;
         nonzero("m", m)?;
-        Ok(Self { n, m, bias, params: vec![0.0; m * n + if bias { m } else { 0 }] })
+        let params = vec![0.0; m * n + if bias { m } else { 0 }];
+        Ok(Self { n, m, bias, params, gain_t: std::sync::OnceLock::new() })
     }
 
     /// A policy with the given gain and no bias.
@@ -50,6 +60,7 @@ impl Policy for LinearPolicy {
     }
 
     fn params_mut(&mut self) -> &mut [f64] {
+        self.gain_t = std::sync::OnceLock::new();
         &mut self.params
     }
 
@@ -79,7 +90,8 @@ impl Policy for LinearPolicy {
         _scratch: &mut [f64],
     ) {
         let (m, n) = (self.m, self.n);
-        kernels::gemm_tn(1.0, &self.gain(), &u_bar, 1.0, &mut x_bar);
+        let gain_t = self.gain_t.get_or_init(|| self.gain().transpose());
+        kernels::gemm(1.0, gain_t, &u_bar, 1.0, &mut x_bar);
         let (k_bar, k0_bar) = p_bar.split_at_mut(m * n);
         let mut k_bar = DMatrixViewMut::from_slice(k_bar, m, n);
         kernels::gemm_nt(1.0, &u_bar, &x, 1.0, &mut k_bar);
