@@ -44,55 +44,51 @@ pub(crate) struct GradientTiming {
     pub(crate) gradient: Vec<f64>,
 }
 
-/// Times `reps` gradients as the learner takes them for an affine model and a linear policy:
-/// whitened (z = Lᵀx), the transform and the gradient's pull-back included.
-pub(crate) fn time_whitened_gradient(s: &Setup, method: &mut dyn CostGradient, reps: usize) -> Result<GradientTiming> {
-    let cost = timeless_core::cost::QuadraticCost::at_origin(s.task.q.clone(), s.task.r.clone());
+/// The median of `reps` timed runs of `gradient` (after two warm-up runs), with the last run's
+/// report and gradient.
+fn timed(
+    s: &Setup,
+    reps: usize,
+    mut gradient: impl FnMut(&mut [f64]) -> Result<GradientReport>,
+) -> Result<GradientTiming> {
     let mut grad = vec![0.0; s.policy.params().len()];
     let mut times = Vec::with_capacity(reps);
     let mut report = GradientReport::default();
-    let batch = s.x0.ncols();
     for rep in 0..reps + 2 {
         let start = Instant::now();
-        let problem = timeless_core::gradient::WhitenedProblem::new(&s.model, 0.0, &s.policy, &cost, &s.x0)
-            .ok_or_else(|| anyhow::anyhow!("the benchmark's Q is positive definite"))??;
-        let mut closed = ClosedLoopCost::new(
-            &problem.model,
-            &problem.policy,
-            &problem.cost.q,
-            &problem.cost.r,
-            batch,
-            1.0 / batch as f64,
-        );
-        report = method.gradient(&mut closed, &problem.x0, s.task.horizon, &mut grad)?;
-        problem.pull_back(&mut grad);
-        let elapsed = start.elapsed().as_secs_f64();
+        report = gradient(&mut grad)?;
         if rep >= 2 {
-            times.push(elapsed);
+            times.push(start.elapsed().as_secs_f64());
         }
     }
     Ok(GradientTiming { seconds: median(times), report, gradient: grad })
 }
 
-/// Times `reps` gradients of J = (1/B) Σ_b cost_b over the batch (after two warm-up runs).
+/// Times `reps` gradients as the learner takes them for an affine model and a linear policy:
+/// whitened (z = Lᵀx), the transform and the gradient's pull-back included.
+pub(crate) fn time_whitened_gradient(s: &Setup, method: &mut dyn CostGradient, reps: usize) -> Result<GradientTiming> {
+    let cost = timeless_core::cost::QuadraticCost::at_origin(s.task.q.clone(), s.task.r.clone());
+    let batch = s.x0.ncols();
+    timed(s, reps, |grad| {
+        let problem = timeless_core::gradient::WhitenedProblem::new(&s.model, 0.0, &s.policy, &cost, &s.x0)
+            .ok_or_else(|| anyhow::anyhow!("the benchmark's Q is positive definite"))??;
+        let (model, policy, q, r) = (&problem.model, &problem.policy, &problem.cost.q, &problem.cost.r);
+        let mut closed = ClosedLoopCost::new(model, policy, q, r, batch, 1.0 / batch as f64);
+        let report = method.gradient(&mut closed, &problem.x0, s.task.horizon, grad)?;
+        problem.pull_back(grad);
+        Ok(report)
+    })
+}
+
+/// Times `reps` gradients of J = (1/B) Σ_b cost_b over the batch (after two warm-up runs); the
+/// closed loop's setup is not timed.
 pub(crate) fn time_gradient(
     s: &Setup,
     model: &AffineModel,
     method: &mut dyn CostGradient,
     reps: usize,
 ) -> Result<GradientTiming> {
-    let mut grad = vec![0.0; s.policy.params().len()];
-    let mut times = Vec::with_capacity(reps);
-    let mut report = GradientReport::default();
     let batch = s.x0.ncols();
-    for rep in 0..reps + 2 {
-        let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, batch, 1.0 / batch as f64);
-        let start = Instant::now();
-        report = method.gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
-        let elapsed = start.elapsed().as_secs_f64();
-        if rep >= 2 {
-            times.push(elapsed);
-        }
-    }
-    Ok(GradientTiming { seconds: median(times), report, gradient: grad })
+    let mut closed = ClosedLoopCost::new(model, &s.policy, &s.task.q, &s.task.r, batch, 1.0 / batch as f64);
+    timed(s, reps, |grad| Ok(method.gradient(&mut closed, &s.x0, s.task.horizon, grad)?))
 }

@@ -63,8 +63,8 @@ struct Measured {
     ratios: Vec<f64>,
     walls: Vec<f64>,
     samples: Vec<u64>,
-    train_seconds: f64,
-    policy_steps: usize,
+    /// Policy gradient steps per second of the policy phase ([`Phases::rate`]).
+    step_rate: f64,
     process_seconds: f64,
 }
 
@@ -80,8 +80,7 @@ impl Measured {
             ratios: run.episodes.iter().map(|e| e.eval_cost / reference).collect(),
             walls,
             samples: run.episodes.iter().map(|e| e.samples.unwrap_or(0)).collect(),
-            train_seconds: run.episodes.iter().map(|e| e.train_seconds).sum(),
-            policy_steps: run.episodes.iter().filter_map(|e| e.policy_steps.map(|s| s.steps)).sum(),
+            step_rate: Phases::of(run).rate(),
             process_seconds,
         })
     }
@@ -118,11 +117,11 @@ fn header() -> String {
     )
 }
 
-/// Samples per wall second and policy steps per training second.
+/// Samples per wall second and policy steps per second of the policy phase.
 fn per_second(m: &Measured) -> (f64, f64) {
     let samples: u64 = m.samples.iter().sum();
     let wall = *m.walls.last().expect("episodes");
-    (samples as f64 / wall, m.policy_steps as f64 / m.train_seconds)
+    (samples as f64 / wall, m.step_rate)
 }
 
 /// One row: the single robot's target, a fleet's first update at or below it, the control's.
@@ -200,7 +199,7 @@ pub fn run(args: &FleetArgs) -> Result<()> {
     std::fs::write(args.out.join("phases.txt"), format!("{phases}\n"))?;
     println!("{table}");
     println!(
-        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); steps: the fleet's policy steps per update (per-robot: one robot episode's per robot; per-update: one robot episode's); fleet: the first update whose eval/J* is at or below the single robot's final, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; control: the first episode of one robot whose learning rate decays per episode as the fleet's per update (lr_decay_episodes / robots) at or below the single robot's final, its wall seconds and their ratio (what the schedule alone gives); smp/s: samples per wall second; step/s: policy gradient steps per training second."
+        "single: one robot's final eval/J* and its wall seconds from the first Start to the last evaluation (and from the first evaluation on, `after 0`: without the plant's one-off references); steps: the fleet's policy steps per update (per-robot: one robot episode's per robot; per-update: one robot episode's); fleet: the first update whose eval/J* is at or below the single robot's final, its wall seconds, their ratio to the single robot's (the goal: ≤ 0.5), the same from the first evaluation on, the samples learned from until then, and the updates run; control: the first episode of one robot whose learning rate decays per episode as the fleet's per update (lr_decay_episodes / robots) at or below the single robot's final, its wall seconds and their ratio (what the schedule alone gives); smp/s: samples per wall second; step/s: policy gradient steps per second of the policy phase (as in the phases table)."
     );
     println!("{phases}");
     println!(

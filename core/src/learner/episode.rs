@@ -409,11 +409,13 @@ impl Learner {
                 step.last.kept_previous = 1;
             }
         }
-        self.phases.selection = improved_at.elapsed().as_secs_f64();
         drop(members);
         self.fitted = fitted;
+        // One clock reading ends both, so train_seconds is exactly fit + policy + selection.
+        let ended = Instant::now();
+        self.phases.selection = (ended - improved_at).as_secs_f64();
         improved?;
-        Ok(start.elapsed().as_secs_f64())
+        Ok((ended - start).as_secs_f64())
     }
 
     /// Where the last [`Learner::train`]'s seconds went (`prepare` is 0: the caller's part).

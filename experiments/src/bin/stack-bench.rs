@@ -168,6 +168,32 @@ fn observation() -> Observation {
     }
 }
 
+/// The pong process on `path`, connected to `endpoint` (killed by the caller).
+fn start_pong(path: PongPath, mode: Mode, endpoint: &str) -> Result<std::process::Child> {
+    let mode_name = if mode == Mode::Peer { "peer" } else { "client" };
+    let path_name = if path == PongPath::Raw { "raw" } else { "stack" };
+    Command::new(std::env::current_exe()?)
+        .args(["pong", "--path", path_name, "--mode", mode_name, "--connect", endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("starting the pong process")
+}
+
+/// Sends `payload` until the pong answers (its subscription has propagated), up to 20 s.
+fn warm_up<T>(publisher: &zenoh::pubsub::Publisher<'_>, rx: &flume::Receiver<T>, payload: &[u8]) -> Result<()> {
+    let warm = Instant::now();
+    loop {
+        publisher.put(payload.to_vec()).wait().map_err(|e| anyhow!("{e}"))?;
+        if rx.recv_timeout(Duration::from_millis(20)).is_ok() {
+            return Ok(());
+        }
+        if warm.elapsed() > Duration::from_secs(20) {
+            bail!("the pong process never answered");
+        }
+    }
+}
+
 /// One-way latency (µs) p50 and p99 of `messages` ping-pongs with a pong process on `path`.
 fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
     let port = timeless_node::free_port()?;
@@ -180,14 +206,7 @@ fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
             (Some(router), SessionConfig::client(&endpoint).open()?)
         }
     };
-    let mode_name = if mode == Mode::Peer { "peer" } else { "client" };
-    let path_name = if path == PongPath::Raw { "raw" } else { "stack" };
-    let mut child = Command::new(std::env::current_exe()?)
-        .args(["pong", "--path", path_name, "--mode", mode_name, "--connect", &endpoint])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("starting the pong process")?;
+    let mut child = start_pong(path, mode, &endpoint)?;
     let result = (|| {
         let publisher = session
             .declare_publisher(keys().obs().key().to_string())
@@ -203,17 +222,7 @@ fn latency(messages: usize, mode: Mode, path: PongPath) -> Result<(f64, f64)> {
             .wait()
             .map_err(|e| anyhow!("{e}"))?;
         let bytes = encode(&observation());
-        // Warm up until the pong answers (its subscription has propagated).
-        let warm = Instant::now();
-        loop {
-            publisher.put(bytes.clone()).wait().map_err(|e| anyhow!("{e}"))?;
-            if rx.recv_timeout(Duration::from_millis(20)).is_ok() {
-                break;
-            }
-            if warm.elapsed() > Duration::from_secs(20) {
-                bail!("the pong process never answered");
-            }
-        }
+        warm_up(&publisher, &rx, &bytes)?;
         for _ in 0..200 {
             publisher.put(bytes.clone()).wait().map_err(|e| anyhow!("{e}"))?;
             let _ = rx.recv_timeout(Duration::from_secs(1));
@@ -321,12 +330,7 @@ fn floor(seconds: u64, rt_priority: Option<i32>) -> Result<()> {
     };
     let endpoint = format!("tcp/127.0.0.1:{}", timeless_node::free_port()?);
     let session = SessionConfig::peer(&[&endpoint], &[]).open()?;
-    let mut child = Command::new(std::env::current_exe()?)
-        .args(["pong", "--path", "raw", "--mode", "peer", "--connect", &endpoint])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("starting the pong process")?;
+    let mut child = start_pong(PongPath::Raw, Mode::Peer, &endpoint)?;
     let result = (|| {
         let publisher = session
             .declare_publisher(keys().obs().key().to_string())
@@ -345,16 +349,8 @@ fn floor(seconds: u64, rt_priority: Option<i32>) -> Result<()> {
             .wait()
             .map_err(|e| anyhow!("{e}"))?;
         let size = encode(&observation()).len();
-        let warm = Instant::now();
-        loop {
-            publisher.put(numbered(u64::MAX, size)).wait().map_err(|e| anyhow!("{e}"))?;
-            if rx.recv_timeout(Duration::from_millis(20)).is_ok() {
-                break;
-            }
-            if warm.elapsed() > Duration::from_secs(20) {
-                bail!("the pong process never answered");
-            }
-        }
+        warm_up(&publisher, &rx, &numbered(u64::MAX, size))?;
+        while rx.try_recv().is_ok() {}
         let count = (seconds * 1000) as usize;
         let mut sent = vec![None; count];
         let start = Instant::now() + Duration::from_millis(10);
@@ -364,11 +360,14 @@ fn floor(seconds: u64, rt_priority: Option<i32>) -> Result<()> {
             *slot = Some(Instant::now());
             publisher.put(numbered(k as u64, size)).wait().map_err(|e| anyhow!("{e}"))?;
         }
-        std::thread::sleep(Duration::from_millis(200));
+        // Every reply, or what came until 200 ms passed without one (the rest count as lost).
         let mut delays = vec![f64::INFINITY; count];
-        for (seq, at) in rx.try_iter() {
+        let mut answered = 0;
+        while answered < count {
+            let Ok((seq, at)) = rx.recv_timeout(Duration::from_millis(200)) else { break };
             if let Some(Some(t)) = sent.get(seq as usize) {
                 delays[seq as usize] = (at - *t).as_secs_f64();
+                answered += 1;
             }
         }
         let lost = delays.iter().filter(|d| d.is_infinite()).count();
