@@ -411,14 +411,13 @@ impl Learner {
         }
         drop(members);
         self.fitted = fitted;
-        // One clock reading ends both, so train_seconds is exactly fit + policy + selection.
         let ended = Instant::now();
         self.phases.selection = (ended - improved_at).as_secs_f64();
         improved?;
         Ok((ended - start).as_secs_f64())
     }
 
-    /// Where the last [`Learner::train`]'s seconds went (`prepare` is 0: the caller's part).
+    /// Where the last [`Learner::train`]'s seconds went: fit + policy + selection is its total.
     pub fn last_phases(&self) -> TrainPhases {
         self.phases
     }

@@ -140,8 +140,9 @@ fn an_episode_goes_start_collect_train_policy_eval_checkpoint_next_start() {
     assert!((error - 1.0).abs() < 1e-12, "the zero prior predicts nothing of ẋ: {error}");
     let phases = report.phases.expect("the report says where the update's time went");
     let parts = phases.fit + phases.policy + phases.selection;
+    // One clock reading ends the selection and the total: equal up to the sum's rounding.
     assert!(
-        parts <= report.train_seconds && parts > 0.9 * report.train_seconds,
+        (parts - report.train_seconds).abs() <= 1e-12 * report.train_seconds,
         "{phases:?} of {}",
         report.train_seconds
     );
