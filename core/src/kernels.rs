@@ -50,27 +50,41 @@ fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
+/// B[k, col] of the product: B itself (column-major, inner×cols) or, with `BT`, read from Bᵀ
+/// stored column-major (cols×inner), so a transposed operand is never copied.
+#[inline(always)]
+fn b_at<const BT: bool>(b: &[f64], inner: usize, cols: usize, k: usize, col: usize) -> f64 {
+    if BT {
+        b[k * cols + col]
+    } else {
+        b[col * inner + k]
+    }
+}
+
 /// One R×C block of c = α·a·b + β·c at rows i.., columns j.. (column-major slices).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn block<const FMA: bool, const R: usize, const C: usize>(
+fn block<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
     beta: f64,
     c: &mut [f64],
-    rows: usize,
-    inner: usize,
+    (rows, inner, cols): (usize, usize, usize),
     (i, j): (usize, usize),
 ) {
     let mut acc = [[0.0f64; R]; C];
-    let bcols: [&[f64]; C] = std::array::from_fn(|cc| &b[(j + cc) * inner..(j + cc + 1) * inner]);
+    let bcols: [&[f64]; C] =
+        std::array::from_fn(|cc| if BT { &b[..0] } else { &b[(j + cc) * inner..(j + cc + 1) * inner] });
     for k in 0..inner {
         let acol: &[f64; R] = a[k * rows + i..k * rows + i + R].try_into().expect("block height");
+        let bv: [f64; C] = if BT {
+            b[k * cols + j..k * cols + j + C].try_into().expect("block width")
+        } else {
+            std::array::from_fn(|cc| bcols[cc][k])
+        };
         for cc in 0..C {
-            let bv = bcols[cc][k];
             for r in 0..R {
-                acc[cc][r] = madd::<FMA>(acol[r], bv, acc[cc][r]);
+                acc[cc][r] = madd::<FMA>(acol[r], bv[cc], acc[cc][r]);
             }
         }
     }
@@ -87,7 +101,7 @@ fn block<const FMA: bool, const R: usize, const C: usize>(
 /// Full R×C register blocks first, then 8-row blocks, then single entries.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
+fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
@@ -97,6 +111,7 @@ fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
     inner: usize,
     cols: usize,
 ) {
+    let dims = (rows, inner, cols);
     let mut j = 0;
     while j < cols {
         let width = if cols - j >= C { C } else { 1 };
@@ -104,24 +119,24 @@ fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
         while i < rows {
             let left = rows - i;
             let height = if width == C && left >= R {
-                block::<FMA, R, C>(alpha, a, b, beta, c, rows, inner, (i, j));
+                block::<FMA, BT, R, C>(alpha, a, b, beta, c, dims, (i, j));
                 R
             } else if width == C && left >= 8 {
-                block::<FMA, 8, C>(alpha, a, b, beta, c, rows, inner, (i, j));
+                block::<FMA, BT, 8, C>(alpha, a, b, beta, c, dims, (i, j));
                 8
             } else if width == 1 && left >= 8 {
-                block::<FMA, 8, 1>(alpha, a, b, beta, c, rows, inner, (i, j));
+                block::<FMA, BT, 8, 1>(alpha, a, b, beta, c, dims, (i, j));
                 8
             } else {
                 // Fewer than 8 rows left (a network's 1–3 outputs): each column's dot products
                 // in four independent chains over k, so they are not one FMA latency per term.
                 for cc in j..j + width {
-                    let bcol = &b[cc * inner..(cc + 1) * inner];
                     let mut acc = [[0.0f64; 8]; 4];
                     let mut k = 0;
                     while k + 4 <= inner {
                         for (q, lane) in acc.iter_mut().enumerate() {
-                            let (acol, bv) = (&a[(k + q) * rows + i..(k + q) * rows + rows], bcol[k + q]);
+                            let acol = &a[(k + q) * rows + i..(k + q) * rows + rows];
+                            let bv = b_at::<BT>(b, inner, cols, k + q, cc);
                             for (r, v) in acol.iter().enumerate() {
                                 lane[r] = madd::<FMA>(*v, bv, lane[r]);
                             }
@@ -129,8 +144,9 @@ fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
                         k += 4;
                     }
                     for kk in k..inner {
+                        let bv = b_at::<BT>(b, inner, cols, kk, cc);
                         for (r, v) in a[kk * rows + i..kk * rows + rows].iter().enumerate() {
-                            acc[0][r] = madd::<FMA>(*v, bcol[kk], acc[0][r]);
+                            acc[0][r] = madd::<FMA>(*v, bv, acc[0][r]);
                         }
                     }
                     for r in 0..left {
@@ -147,37 +163,34 @@ fn gemm_body<const FMA: bool, const R: usize, const C: usize>(
     }
 }
 
+/// The shape of c = α·a·b + β·c: (rows, inner, cols).
+type Dims = (usize, usize, usize);
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn gemm_avx2(
+unsafe fn gemm_avx2<const BT: bool>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
     beta: f64,
     c: &mut [f64],
-    rows: usize,
-    inner: usize,
-    cols: usize,
+    (rows, inner, cols): Dims,
 ) {
-    gemm_body::<true, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<true, BT, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn gemm_avx512(
+unsafe fn gemm_avx512<const BT: bool>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
     beta: f64,
     c: &mut [f64],
-    rows: usize,
-    inner: usize,
-    cols: usize,
+    (rows, inner, cols): Dims,
 ) {
     // 16×4: eight independent FMA chains in zmm registers, two A loads per four broadcasts.
-    gemm_body::<true, 16, 4>(alpha, a, b, beta, c, rows, inner, cols);
+    gemm_body::<true, BT, 16, 4>(alpha, a, b, beta, c, rows, inner, cols);
 }
 
 /// A copy of the GEMM kernel this build contains, chosen at run time by the CPU's features.
@@ -222,6 +235,11 @@ impl KernelPath {
         })
     }
 
+    /// Whether the detected path's CPU has AVX2, so element-wise loops may be compiled for it.
+    pub(crate) fn avx2() -> bool {
+        Self::detected() != Self::Generic
+    }
+
     /// Its name in the bench's output.
     pub fn name(self) -> &'static str {
         match self {
@@ -242,40 +260,32 @@ pub fn multiply_adds() -> u64 {
     MULTIPLY_ADDS.with(|c| c.get())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn gemm_slices(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: usize, inner: usize, cols: usize) {
-    MULTIPLY_ADDS.with(|n| n.set(n.get() + (rows * inner * cols) as u64));
-    gemm_on(KernelPath::detected(), alpha, a, b, beta, c, rows, inner, cols);
+/// The product, B read as stored (`bt` false) or from its transpose, on the detected path.
+fn gemm_slices(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims, bt: bool) {
+    MULTIPLY_ADDS.with(|n| n.set(n.get() + (dims.0 * dims.1 * dims.2) as u64));
+    if bt {
+        gemm_on::<true>(KernelPath::detected(), alpha, a, b, beta, c, dims)
+    } else {
+        gemm_on::<false>(KernelPath::detected(), alpha, a, b, beta, c, dims)
+    }
 }
 
 /// The product on `path` (which the CPU must support; else the generic one runs).
-#[allow(clippy::too_many_arguments)]
-fn gemm_on(
-    path: KernelPath,
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-    rows: usize,
-    inner: usize,
-    cols: usize,
-) {
+fn gemm_on<const BT: bool>(path: KernelPath, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims) {
+    let (rows, inner, cols) = dims;
     debug_assert!(a.len() >= rows * inner && b.len() >= inner * cols && c.len() >= rows * cols);
     #[cfg(target_arch = "x86_64")]
     match path {
         // SAFETY: the CPU supports the features the function was compiled for (checked).
         KernelPath::Avx512Fma if path.is_supported() => {
-            return unsafe { gemm_avx512(alpha, a, b, beta, c, rows, inner, cols) }
+            return unsafe { gemm_avx512::<BT>(alpha, a, b, beta, c, dims) }
         }
         // SAFETY: as above.
-        KernelPath::Avx2Fma if path.is_supported() => {
-            return unsafe { gemm_avx2(alpha, a, b, beta, c, rows, inner, cols) }
-        }
+        KernelPath::Avx2Fma if path.is_supported() => return unsafe { gemm_avx2::<BT>(alpha, a, b, beta, c, dims) },
         _ => {}
     }
     let _ = path;
-    gemm_body::<false, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<false, BT, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 thread_local! {
@@ -283,6 +293,7 @@ thread_local! {
     static TRANSPOSED: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
 }
 
+/// Runs `f` on a row-major copy of `m` (Aᵀ·B reads A's transpose; B's is read in place).
 fn with_transpose<R>(m: Operand<'_>, f: impl FnOnce(&[f64]) -> R) -> R {
     let (data, rows, cols) = m;
     TRANSPOSED.with(|cell| {
@@ -326,11 +337,11 @@ fn product<SA, SB, SC>(
     assert_eq!((rows, cols), c.shape(), "output shape of the product");
     if let (Some(am), Some(bm)) = (contiguous(a), contiguous(b)) {
         if let Some((cd, _, _)) = contiguous_mut(c) {
-            let mut run = |ad: &[f64], bd: &[f64]| gemm_slices(alpha, ad, bd, beta, cd, rows, inner_a, cols);
+            let dims = (rows, inner_a, cols);
             return match layout {
-                Layout::NN => run(am.0, bm.0),
-                Layout::TN => with_transpose(am, |at| run(at, bm.0)),
-                Layout::NT => with_transpose(bm, |bt| run(am.0, bt)),
+                Layout::NN => gemm_slices(alpha, am.0, bm.0, beta, cd, dims, false),
+                Layout::TN => with_transpose(am, |at| gemm_slices(alpha, at, bm.0, beta, cd, dims, false)),
+                Layout::NT => gemm_slices(alpha, am.0, bm.0, beta, cd, dims, true),
             };
         }
     }
@@ -422,14 +433,24 @@ mod tests {
                 &[(64, 64, 8), (8, 64, 8), (9, 5, 7), (1, 1, 1), (17, 3, 5), (33, 17, 6), (40, 7, 9)]
             {
                 let (a, b, c0) = (sample(rows, inner, 1), sample(inner, cols, 2), sample(rows, cols, 3));
-                let (mut generic, mut ours) = (c0.clone(), c0.clone());
-                let run = |p: KernelPath, c: &mut DMatrix<f64>| {
-                    gemm_on(p, 0.7, a.as_slice(), b.as_slice(), -0.3, c.as_mut_slice(), rows, inner, cols)
-                };
-                run(KernelPath::Generic, &mut generic);
-                run(path, &mut ours);
-                // FMA rounds once where the generic path rounds twice.
-                assert!((&ours - &generic).amax() <= 1e-13 * inner as f64, "{} at {rows}×{inner}×{cols}", path.name());
+                let bt = b.transpose();
+                let dims = (rows, inner, cols);
+                for (bd, transposed) in [(b.as_slice(), false), (bt.as_slice(), true)] {
+                    let (mut generic, mut ours) = (c0.clone(), c0.clone());
+                    let run = |p: KernelPath, c: &mut DMatrix<f64>| {
+                        let out = c.as_mut_slice();
+                        if transposed {
+                            gemm_on::<true>(p, 0.7, a.as_slice(), bd, -0.3, out, dims)
+                        } else {
+                            gemm_on::<false>(p, 0.7, a.as_slice(), bd, -0.3, out, dims)
+                        }
+                    };
+                    run(KernelPath::Generic, &mut generic);
+                    run(path, &mut ours);
+                    // FMA rounds once where the generic path rounds twice.
+                    let gap = (&ours - &generic).amax();
+                    assert!(gap <= 1e-13 * inner as f64, "{} at {rows}×{inner}×{cols}, bt {transposed}", path.name());
+                }
             }
         }
         assert!(ran.contains(&KernelPath::detected().name()), "the detected path is checked");

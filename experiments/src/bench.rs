@@ -83,21 +83,23 @@ fn peak_table(sizes: &[(usize, usize)], dts: &[f64], opts: SolveOptions) -> Resu
 /// The adjoint step as the learner takes it for an affine model and a linear policy
 /// (whitened), against the plain one, both timed in this run.
 fn whitened_table(sizes: &[(usize, usize)], opts: SolveOptions, reps: usize) -> Result<()> {
-    println!("\n## The same adjoint step as the learner takes it for an affine model and a linear policy: in whitened coordinates z = Lᵀx (Q = LLᵀ; the transform and the pull-back of the gradient timed too), median of {}\n", reps);
-    println!("| (n, m) | plain ms | whitened ms | plain / whitened | RHS evals plain · whitened | largest gradient gap (rel. to the largest entry) | cost gap (rel.) |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("\n## The same adjoint step as the learner takes it for an affine model and a linear policy: in whitened coordinates z = Lᵀx (Q = LLᵀ; each step's transform and the pull-back of the gradient timed too; the basis L, LᵀAL⁻ᵀ is made once per model, as the learner keeps it for an episode's steps, and timed apart), median of {}\n", reps);
+    println!("| (n, m) | plain ms | whitened ms | plain / whitened | basis once per model ms | RHS evals plain · whitened | largest gradient gap (rel. to the largest entry) | cost gap (rel.) |");
+    println!("|---|---|---|---|---|---|---|---|");
     for &(n, m) in sizes {
         let s = setup(n, m)?;
         let plain = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), reps)?;
-        let white = crate::bench_problem::time_whitened_gradient(&s, &mut AdjointGradient::new(opts), reps)?;
+        let (white, basis_seconds) =
+            crate::bench_problem::time_whitened_gradient(&s, &mut AdjointGradient::new(opts), reps)?;
         let scale = plain.gradient.iter().fold(0.0f64, |a, g| a.max(g.abs()));
         let gap = plain.gradient.iter().zip(&white.gradient).fold(0.0f64, |a, (p, w)| a.max((p - w).abs()));
         let rhs = |r: &timeless_core::gradient::GradientReport| r.forward.rhs_evals + r.backward.rhs_evals;
         println!(
-            "| ({n}, {m}) | {:.3} | {:.3} | {:.2} | {} · {} | {:.1e} | {:.1e} |",
+            "| ({n}, {m}) | {:.3} | {:.3} | {:.2} | {:.3} | {} · {} | {:.1e} | {:.1e} |",
             plain.seconds * 1e3,
             white.seconds * 1e3,
             plain.seconds / white.seconds,
+            basis_seconds * 1e3,
             rhs(&plain.report),
             rhs(&white.report),
             gap / scale,

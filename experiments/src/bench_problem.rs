@@ -65,19 +65,29 @@ fn timed(
 }
 
 /// Times `reps` gradients as the learner takes them for an affine model and a linear policy:
-/// whitened (z = Lᵀx), the transform and the gradient's pull-back included.
-pub(crate) fn time_whitened_gradient(s: &Setup, method: &mut dyn CostGradient, reps: usize) -> Result<GradientTiming> {
+/// whitened (z = Lᵀx) from a basis made once (as the learner keeps it for an episode's steps),
+/// each step's problem and the gradient's pull-back included. Also the basis's own seconds.
+pub(crate) fn time_whitened_gradient(
+    s: &Setup,
+    method: &mut dyn CostGradient,
+    reps: usize,
+) -> Result<(GradientTiming, f64)> {
     let cost = timeless_core::cost::QuadraticCost::at_origin(s.task.q.clone(), s.task.r.clone());
     let batch = s.x0.ncols();
-    timed(s, reps, |grad| {
-        let problem = timeless_core::gradient::WhitenedProblem::new(&s.model, 0.0, &s.policy, &cost, &s.x0)
-            .ok_or_else(|| anyhow::anyhow!("the benchmark's Q is positive definite"))??;
+    let start = Instant::now();
+    let basis = timeless_core::gradient::WhitenedBasis::new(&s.model, &cost)
+        .ok_or_else(|| anyhow::anyhow!("the benchmark's Q is positive definite"))?;
+    let basis_seconds = start.elapsed().as_secs_f64();
+    let timing = timed(s, reps, |grad| {
+        let problem =
+            basis.problem(0.0, &s.policy, &cost, &s.x0).ok_or_else(|| anyhow::anyhow!("a linear policy"))??;
         let (model, policy, q, r) = (&problem.model, &problem.policy, &problem.cost.q, &problem.cost.r);
         let mut closed = ClosedLoopCost::new(model, policy, q, r, batch, 1.0 / batch as f64);
         let report = method.gradient(&mut closed, &problem.x0, s.task.horizon, grad)?;
         problem.pull_back(grad);
         Ok(report)
-    })
+    })?;
+    Ok((timing, basis_seconds))
 }
 
 /// Times `reps` gradients of J = (1/B) Σ_b cost_b over the batch (after two warm-up runs); the

@@ -173,20 +173,30 @@ impl<'a> ClosedLoopCost<'a> {
         let policy = self.policy;
         let mut pullback = |u: DMatrixView<f64>, mut u_bar: DMatrixViewMut<f64>, mut x_bar: DMatrixViewMut<f64>| {
             // Stage cost: ∂g/∂x = 2Q(x − x*), ∂g/∂u = 2R(u − u*), scaled by each column's cotangent.
-            self.du.copy_from(&u);
-            self.deviations(&x, true);
-            if self.q_identity {
-                x_bar.zip_apply(&self.dx, |g, e| *g = 2.0 * e);
-            } else {
-                kernels::gemm(2.0, self.q, &self.dx, 0.0, &mut x_bar);
+            // At the origin without angles the deviations are x and u themselves: no copies.
+            let plain = self.set_point.is_none() && self.angles.is_none();
+            if !plain {
+                self.du.copy_from(&u);
+                self.deviations(&x, true);
             }
-            kernels::gemm(2.0, self.r, &self.du, 0.0, &mut u_bar);
+            let (e, v): (DMatrixView<f64>, DMatrixView<f64>) =
+                if plain { (x, u) } else { (self.dx.as_view(), self.du.as_view()) };
+            if self.q_identity {
+                for ((mut g, e), &cb) in x_bar.column_iter_mut().zip(e.column_iter()).zip(c_bar) {
+                    g.zip_apply(&e, |g, e| *g = (2.0 * e) * cb);
+                }
+            } else {
+                kernels::gemm(2.0, self.q, &e, 0.0, &mut x_bar);
+            }
+            kernels::gemm(2.0, self.r, &v, 0.0, &mut u_bar);
             if self.angles.is_some() {
                 // ∂g/∂x = (∂e/∂x)ᵀ 2Qe, ∂e/∂x diagonal.
                 x_bar.component_mul_assign(&self.slope);
             }
             for (j, &cb) in c_bar.iter().enumerate() {
-                x_bar.column_mut(j).scale_mut(cb);
+                if !self.q_identity {
+                    x_bar.column_mut(j).scale_mut(cb);
+                }
                 u_bar.column_mut(j).scale_mut(cb);
             }
             self.model.vjp(x, u, xdot_bar, x_bar, u_bar, &mut self.model_scratch);
@@ -208,16 +218,23 @@ impl OdeSystem for ClosedLoopCost<'_> {
         self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
         self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
-        self.du.copy_from(&self.u);
-        self.deviations(&x, false);
-        if self.q_identity {
-            self.qx.copy_from(&self.dx);
-        } else {
-            kernels::gemm(1.0, self.q, &self.dx, 0.0, &mut self.qx);
+        let plain = self.set_point.is_none() && self.angles.is_none();
+        if !plain {
+            self.du.copy_from(&self.u);
+            self.deviations(&x, false);
         }
-        kernels::gemm(1.0, self.r, &self.du, 0.0, &mut self.ru);
-        for (j, c) in dc.iter_mut().enumerate() {
-            *c = self.dx.column(j).dot(&self.qx.column(j)) + self.du.column(j).dot(&self.ru.column(j));
+        let (e, v): (DMatrixView<f64>, DMatrixView<f64>) =
+            if plain { (x, self.u.as_view()) } else { (self.dx.as_view(), self.du.as_view()) };
+        kernels::gemm(1.0, self.r, &v, 0.0, &mut self.ru);
+        if self.q_identity {
+            for (j, c) in dc.iter_mut().enumerate() {
+                *c = e.column(j).dot(&e.column(j)) + v.column(j).dot(&self.ru.column(j));
+            }
+        } else {
+            kernels::gemm(1.0, self.q, &e, 0.0, &mut self.qx);
+            for (j, c) in dc.iter_mut().enumerate() {
+                *c = e.column(j).dot(&self.qx.column(j)) + v.column(j).dot(&self.ru.column(j));
+            }
         }
     }
 }

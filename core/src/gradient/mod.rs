@@ -14,7 +14,7 @@ pub use adjoint::AdjointGradient;
 pub use backprop::BackpropGradient;
 pub use bptt::DiscreteBptt;
 pub use closed_loop::ClosedLoopCost;
-pub use whitened::WhitenedProblem;
+pub use whitened::{WhitenedBasis, WhitenedProblem};
 
 use crate::error::Result;
 use crate::ode::SolveStats;

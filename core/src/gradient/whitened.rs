@@ -11,6 +11,80 @@ use crate::error::Result;
 use crate::model::AffineModel;
 use crate::policy::{LinearPolicy, Policy};
 
+/// What whitening one (Q, model) costs once: L with Q = LLᵀ and the model in z, undamped.
+///
+/// Q is fixed per task and the model for an episode's policy steps, so the learner keeps this
+/// and makes each step's problem from it: the Cholesky factor and LᵀAL⁻ᵀ were about 5 % of a
+/// (64, 8) gradient when made per step. Damping needs no new product: Lᵀ(A − σI)L⁻ᵀ = Ã − σI.
+#[derive(Debug, Clone)]
+pub struct WhitenedBasis {
+    /// The model and Q this basis was made for.
+    source: (AffineModel, DMatrix<f64>),
+    /// L (lower triangular) and Lᵀ.
+    l: DMatrix<f64>,
+    l_t: DMatrix<f64>,
+    /// Lᵀ A L⁻ᵀ, Lᵀ B and Lᵀ b.
+    model: AffineModel,
+}
+
+impl WhitenedBasis {
+    /// The basis of `model` under `cost`; `None` where whitening does not apply: angles or a
+    /// set point away from the origin in the cost, or a Q that is not positive definite.
+    pub fn new(model: &AffineModel, cost: &QuadraticCost) -> Option<Self> {
+        let away = cost.x_star.iter().chain(cost.u_star.iter()).any(|v| *v != 0.0);
+        if away || cost.periodic.iter().any(|p| *p) {
+            return None;
+        }
+        let l = cost.q.clone().cholesky()?.unpack();
+        let l_t = l.transpose();
+        // Ã = (LᵀA)L⁻ᵀ, i.e. L·Ãᵀ = (LᵀA)ᵀ.
+        let a_tilde = l.solve_lower_triangular(&(&l_t * model.wx()).transpose())?.transpose();
+        let whitened = AffineModel::with_bias(a_tilde, &l_t * model.wu(), &l_t * model.bias());
+        Some(Self { source: (model.clone(), cost.q.clone()), l, l_t, model: whitened })
+    }
+
+    /// Whether this basis is the one of `model` under `cost`'s Q.
+    pub fn fits(&self, model: &AffineModel, cost: &QuadraticCost) -> bool {
+        self.source.0 == *model && self.source.1 == cost.q
+    }
+
+    /// The problem under `policy` from `x0` with the model damped by `sigma`; `None` where the
+    /// policy is not linear.
+    pub fn problem(
+        &self,
+        sigma: f64,
+        policy: &dyn Policy,
+        cost: &QuadraticCost,
+        x0: &DMatrix<f64>,
+    ) -> Option<Result<WhitenedProblem>> {
+        let (k, k0) = policy.as_affine()?;
+        let (n, m) = (k.ncols(), k.nrows());
+        let mut a = self.model.wx().clone();
+        for i in 0..n {
+            a[(i, i)] -= sigma;
+        }
+        let model = AffineModel::with_bias(a, self.model.wu().clone(), self.model.bias().clone());
+        // K̃ = KL⁻ᵀ, i.e. L·K̃ᵀ = Kᵀ.
+        let k_tilde = self.l.solve_lower_triangular(&k.transpose())?.transpose();
+        let biased = policy.params().len() > m * n;
+        let built = LinearPolicy::zeros(n, m, biased).map(|mut p| {
+            let params = p.params_mut();
+            params[..m * n].copy_from_slice(k_tilde.as_slice());
+            if biased {
+                params[m * n..].copy_from_slice(k0.as_slice());
+            }
+            p
+        });
+        Some(built.map(|policy| WhitenedProblem {
+            model,
+            policy,
+            cost: QuadraticCost::at_origin(DMatrix::identity(n, n), cost.r.clone()),
+            x0: &self.l_t * x0,
+            l_t: self.l_t.clone(),
+        }))
+    }
+}
+
 /// The closed loop of an affine model and a linear policy, in whitened coordinates.
 #[derive(Debug, Clone)]
 pub struct WhitenedProblem {
@@ -37,38 +111,8 @@ impl WhitenedProblem {
         cost: &QuadraticCost,
         x0: &DMatrix<f64>,
     ) -> Option<Result<Self>> {
-        let (k, k0) = policy.as_affine()?;
-        let away = cost.x_star.iter().chain(cost.u_star.iter()).any(|v| *v != 0.0);
-        if away || cost.periodic.iter().any(|p| *p) {
-            return None;
-        }
-        let l = cost.q.clone().cholesky()?.unpack();
-        let l_t = l.transpose();
-        let (n, m) = (k.ncols(), k.nrows());
-        let mut a = model.wx().clone();
-        for i in 0..n {
-            a[(i, i)] -= sigma;
-        }
-        // Ã = (LᵀA)L⁻ᵀ, i.e. L·Ãᵀ = (LᵀA)ᵀ; K̃ = KL⁻ᵀ, i.e. L·K̃ᵀ = Kᵀ.
-        let a_tilde = l.solve_lower_triangular(&(&l_t * &a).transpose())?.transpose();
-        let k_tilde = l.solve_lower_triangular(&k.transpose())?.transpose();
-        let whitened = AffineModel::with_bias(a_tilde, &l_t * model.wu(), &l_t * model.bias());
-        let biased = policy.params().len() > m * n;
-        let built = LinearPolicy::zeros(n, m, biased).map(|mut p| {
-            let params = p.params_mut();
-            params[..m * n].copy_from_slice(k_tilde.as_slice());
-            if biased {
-                params[m * n..].copy_from_slice(k0.as_slice());
-            }
-            p
-        });
-        Some(built.map(|policy| Self {
-            model: whitened,
-            policy,
-            cost: QuadraticCost::at_origin(DMatrix::identity(n, n), cost.r.clone()),
-            x0: &l_t * x0,
-            l_t,
-        }))
+        policy.as_affine()?;
+        WhitenedBasis::new(model, cost)?.problem(sigma, policy, cost, x0)
     }
 
     /// The gradient in (K, k0) from the one in (K̃, k0), in place: G = G̃L⁻¹, i.e. Lᵀ·Gᵀ = G̃ᵀ.

@@ -5,7 +5,7 @@ use rand::Rng;
 
 use crate::cost::QuadraticCost;
 use crate::error::{CoreError, Result};
-use crate::gradient::{ClosedLoopCost, CostGradient, WhitenedProblem};
+use crate::gradient::{ClosedLoopCost, CostGradient, WhitenedBasis};
 use crate::model::{DampedDynamics, DiscountedStep, Dynamics, Transition};
 use crate::optim::Adam;
 use crate::policy::Policy;
@@ -75,6 +75,8 @@ pub struct PolicyStep {
     /// split into k + 1 blocks of starts, each solved on a thread of its own (its own step
     /// control), and the gradients summed ([`PolicyStep::split_batch`]).
     splits: Vec<(Box<dyn CostGradient + Send>, Vec<f64>)>,
+    /// The whitened coordinates of the last affine model (kept while the model and Q stay).
+    whitened: Option<WhitenedBasis>,
 }
 
 impl std::fmt::Debug for PolicyStep {
@@ -102,6 +104,7 @@ impl PolicyStep {
             grad_scale: None,
             last: StepTally::default(),
             splits: Vec::new(),
+            whitened: None,
         }
     }
 
@@ -179,9 +182,13 @@ impl PolicyStep {
         }
         // An affine model under a linear policy is solved in whitened coordinates (no products
         // with Q); the gradient comes back in the policy's own parameters.
-        if let Some(problem) =
-            model.as_affine_model().and_then(|a| WhitenedProblem::new(a, sigma, policy, &task.cost, x0))
-        {
+        if let Some(affine) = model.as_affine_model() {
+            if !self.whitened.as_ref().is_some_and(|b| b.fits(affine, &task.cost)) {
+                self.whitened = WhitenedBasis::new(affine, &task.cost);
+            }
+        }
+        let basis = model.as_affine_model().and(self.whitened.as_ref());
+        if let Some(problem) = basis.and_then(|b| b.problem(sigma, policy, &task.cost, x0)) {
             let problem = problem?;
             let report = self.continuous_gradient(
                 &problem.model,

@@ -1,7 +1,7 @@
 //! Dense output: the forward trajectory kept per accepted step and interpolated anywhere.
 
 use super::tableau::DOPRI5_DENSE;
-use super::StepObserver;
+use super::{combine, StepObserver};
 
 /// The continuous solution of a Dopri5 solve: five coefficient vectors per accepted step.
 ///
@@ -61,12 +61,35 @@ impl DenseTrajectory {
         let idx = self.t0.partition_point(|&s| s <= t).saturating_sub(1);
         let theta = ((t - self.t0[idx]) / self.h[idx]).clamp(0.0, 1.0);
         let c = &self.coeffs[idx * 5 * n..(idx + 1) * 5 * n];
-        let th1 = 1.0 - theta;
-        for (i, o) in out.iter_mut().enumerate().take(n) {
-            let (r1, r2, r3, r4, r5) = (c[i], c[n + i], c[2 * n + i], c[3 * n + i], c[4 * n + i]);
-            *o = r1 + theta * (r2 + th1 * (r3 + theta * (r4 + th1 * r5)));
+        let (r1, rest) = c.split_at(n);
+        let (r2, rest) = rest.split_at(n);
+        let (r3, rest) = rest.split_at(n);
+        let (r4, r5) = rest.split_at(n);
+        #[cfg(target_arch = "x86_64")]
+        if crate::kernels::KernelPath::avx2() {
+            // SAFETY: the detected path's CPU has AVX2.
+            return unsafe { interpolate_avx2(theta, [r1, r2, r3, r4, r5], &mut out[..n]) };
         }
+        interpolate(theta, [r1, r2, r3, r4, r5], &mut out[..n]);
     }
+}
+
+/// Hairer's quartic in θ from a step's five coefficient rows, into `out`.
+#[inline(always)]
+fn interpolate(theta: f64, [r1, r2, r3, r4, r5]: [&[f64]; 5], out: &mut [f64]) {
+    let th1 = 1.0 - theta;
+    // Five rows zipped, so the loop has no bounds checks and vectorises.
+    let rows = r1.iter().zip(r2).zip(r3).zip(r4).zip(r5);
+    for (o, ((((r1, r2), r3), r4), r5)) in out.iter_mut().zip(rows) {
+        *o = r1 + theta * (r2 + th1 * (r3 + theta * (r4 + th1 * r5)));
+    }
+}
+
+/// [`interpolate`] compiled for AVX2 (no FMA contraction: the same rounding).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn interpolate_avx2(theta: f64, rows: [&[f64]; 5], out: &mut [f64]) {
+    interpolate(theta, rows, out)
 }
 
 impl StepObserver for DenseTrajectory {
@@ -81,20 +104,29 @@ impl StepObserver for DenseTrajectory {
         let start = self.coeffs.len();
         self.coeffs.resize(start + 5 * n, 0.0);
         let c = &mut self.coeffs[start..];
-        for i in 0..n {
+        let (c0, rest) = c.split_at_mut(n);
+        let (c1, rest) = rest.split_at_mut(n);
+        let (c2, rest) = rest.split_at_mut(n);
+        let (c3, c4) = rest.split_at_mut(n);
+        let (k0, k6) = (&k[0][..n], &k[6][..n]);
+        let rows = c0.iter_mut().zip(c1.iter_mut()).zip(c2.iter_mut()).zip(c3.iter_mut());
+        for (i, (((c0, c1), c2), c3)) in rows.enumerate() {
             let ydiff = y1[i] - y0[i];
-            let bspl = h * k[0][i] - ydiff;
-            c[i] = y0[i];
-            c[n + i] = ydiff;
-            c[2 * n + i] = bspl;
-            c[3 * n + i] = ydiff - h * k[6][i] - bspl;
-            let mut d = 0.0;
-            for (s, &ds) in DOPRI5_DENSE.iter().enumerate() {
-                if ds != 0.0 {
-                    d += ds * k[s][i];
-                }
-            }
-            c[4 * n + i] = h * d;
+            let bspl = h * k0[i] - ydiff;
+            *c0 = y0[i];
+            *c1 = ydiff;
+            *c2 = bspl;
+            *c3 = ydiff - h * k6[i] - bspl;
         }
+        let mut terms = [(0.0, &[][..]); 7];
+        let mut len = 0;
+        for (s, &ds) in DOPRI5_DENSE.iter().enumerate() {
+            if ds != 0.0 {
+                terms[len] = (ds, &k[s][..n]);
+                len += 1;
+            }
+        }
+        combine(c4, None, &terms[..len]);
+        c4.iter_mut().for_each(|d| *d *= h);
     }
 }

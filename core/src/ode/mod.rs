@@ -4,16 +4,17 @@
 //! (Dopri5, RK4), a [`StepControl`] (PI-adaptive or fixed), and a [`StepObserver`]
 //! that sees every accepted step (dense output, a backprop tape, or nothing).
 
+mod combination;
 mod control;
 mod dense;
 mod observer;
 mod solver;
 mod tableau;
 
+pub(crate) use combination::{axpy, combine};
 pub use control::{PiController, StepControl, Tolerances};
 pub use dense::DenseTrajectory;
 pub use observer::{NoObserver, StepObserver};
-pub(crate) use solver::axpy;
 pub use solver::{integrate, SolveOptions, SolveStats};
 pub use tableau::{Tableau, DOPRI5, RK4};
 

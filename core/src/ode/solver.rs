@@ -1,6 +1,6 @@
 //! The explicit Runge–Kutta integration loop shared by every tableau and controller.
 
-use super::{OdeSystem, PiController, StepControl, StepObserver, Tableau, DOPRI5};
+use super::{combine, OdeSystem, PiController, StepControl, StepObserver, Tableau, DOPRI5};
 use crate::error::{CoreError, Result};
 
 /// A solver: a tableau combined with a step controller.
@@ -108,24 +108,17 @@ impl Workspace {
     /// Evaluates stages 1.. (stage 0 must already hold F(t, y)) and the new state.
     fn step<S: OdeSystem + ?Sized>(&mut self, sys: &mut S, tab: &Tableau, t: f64, h: f64, y: &[f64]) {
         for i in 1..tab.stages() {
-            self.stage.copy_from_slice(y);
-            for (j, &a) in tab.a[i].iter().enumerate() {
-                if a != 0.0 {
-                    axpy(h * a, &self.k[j], &mut self.stage);
-                }
-            }
-            sys.rhs(t + tab.c[i] * h, &self.stage, &mut self.k[i]);
+            let (done, rest) = self.k.split_at_mut(i);
+            let terms = Weighted::new(h, tab.a[i], done.iter().map(|k| &k[..]));
+            combine(&mut self.stage, Some(y), terms.terms());
+            sys.rhs(t + tab.c[i] * h, &self.stage, &mut rest[0]);
         }
         if tab.fsal {
             // The last stage was evaluated at the new state itself.
             self.y_new.copy_from_slice(&self.stage);
         } else {
-            self.y_new.copy_from_slice(y);
-            for (i, &b) in tab.b.iter().enumerate() {
-                if b != 0.0 {
-                    axpy(h * b, &self.k[i], &mut self.y_new);
-                }
-            }
+            let terms = Weighted::new(h, tab.b, self.k.iter().map(|k| &k[..]));
+            combine(&mut self.y_new, Some(y), terms.terms());
         }
     }
 
@@ -133,22 +126,43 @@ impl Workspace {
     fn error_norm(&mut self, e: &[f64], h: f64, y: &[f64], rtol: f64, atol: f64, components: usize) -> f64 {
         let components = components.min(y.len());
         let err = &mut self.err[..components];
-        err.fill(0.0);
-        for (i, &ei) in e.iter().enumerate() {
-            if ei != 0.0 {
-                axpy(h * ei, &self.k[i][..components], err);
+        let terms = Weighted::new(h, e, self.k.iter().map(|k| &k[..components]));
+        combine(err, None, terms.terms());
+        // Four partial sums, so the reduction is not one add latency per entry.
+        let mut acc = [0.0; 4];
+        for (i, ((e, y0), y1)) in err.iter().zip(&y[..components]).zip(&self.y_new[..components]).enumerate() {
+            let r = e / (atol + rtol * y0.abs().max(y1.abs()));
+            acc[i % 4] += r * r;
+        }
+        (((acc[0] + acc[1]) + (acc[2] + acc[3])) / components.max(1) as f64).sqrt()
+    }
+}
+
+/// The most stages a tableau here has (Dopri5's seven).
+const MAX_STAGES: usize = 7;
+
+/// The terms h·wᵢ·kᵢ with a nonzero weight (a tableau row's), on the stack: a solve makes
+/// several per step.
+struct Weighted<'k> {
+    terms: [(f64, &'k [f64]); MAX_STAGES],
+    len: usize,
+}
+
+impl<'k> Weighted<'k> {
+    fn new(h: f64, w: &[f64], k: impl Iterator<Item = &'k [f64]>) -> Self {
+        let mut terms = [(0.0, &[][..]); MAX_STAGES];
+        let mut len = 0;
+        for (wi, ki) in w.iter().zip(k) {
+            if *wi != 0.0 {
+                terms[len] = (h * wi, ki);
+                len += 1;
             }
         }
-        let acc: f64 = err
-            .iter()
-            .zip(&y[..components])
-            .zip(&self.y_new[..components])
-            .map(|((e, y0), y1)| {
-                let r = e / (atol + rtol * y0.abs().max(y1.abs()));
-                r * r
-            })
-            .sum();
-        (acc / components.max(1) as f64).sqrt()
+        Self { terms, len }
+    }
+
+    fn terms(&self) -> &[(f64, &'k [f64])] {
+        &self.terms[..self.len]
     }
 }
 
@@ -278,11 +292,4 @@ fn initial_step<S: OdeSystem + ?Sized>(
     let order = tab.error_order as f64 + 1.0;
     let h1 = if d1.max(d2) <= 1e-15 { (h0 * 1e-3).max(1e-6) } else { (0.01 / d1.max(d2)).powf(1.0 / order) };
     (100.0 * h0).min(h1).max(pi.h_min)
-}
-
-/// y += a·x.
-pub(crate) fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += a * xi;
-    }
 }
