@@ -3,11 +3,15 @@
 //! The products inside every ODE right-hand side are skinny (64×64 times 64×8). A blocked
 //! BLAS kernel repacks the constant left matrix on every call, which cost as much as the
 //! arithmetic here (measured with perf: 21 % of a gradient in `pack`), and nalgebra's
-//! `gemm_tr` falls back to dot products. These kernels keep an 8-row register block (8×4 with
-//! AVX2, 8×8 with AVX-512, enough independent FMA chains to hide their latency) and read the
-//! operands in place; on x86-64 the feature-gated copy is chosen at run time.
+//! `gemm_tr` falls back to dot products. These kernels keep a register block (8×4 with AVX2,
+//! written with intrinsics in `avx2`; 16×4 with AVX-512, vectorised by the compiler; 8×4
+//! portable) and read the operands in place, a transposed right operand too (a transposed
+//! left one is copied once per call); on x86-64 the feature-gated copy is chosen at run time.
 
 use std::cell::RefCell;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 
 use nalgebra::{Dyn, Matrix, RawStorage, RawStorageMut};
 
@@ -101,7 +105,7 @@ fn block<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
 /// Full R×C register blocks first, then 8-row blocks, then single entries.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
+fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, const AVX2: bool>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
@@ -118,7 +122,14 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
         let mut i = 0;
         while i < rows {
             let left = rows - i;
-            let height = if width == C && left >= R {
+            let height = if AVX2 && width == 4 && left >= 8 {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: AVX2 is set only by `gemm_avx2`, whose caller checked the CPU.
+                unsafe {
+                    avx2::block::<BT, 2>(alpha, a, b, beta, c, dims, (i, j))
+                };
+                8
+            } else if width == C && left >= R {
                 block::<FMA, BT, R, C>(alpha, a, b, beta, c, dims, (i, j));
                 R
             } else if width == C && left >= 8 {
@@ -176,7 +187,7 @@ unsafe fn gemm_avx2<const BT: bool>(
     c: &mut [f64],
     (rows, inner, cols): Dims,
 ) {
-    gemm_body::<true, BT, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<true, BT, 8, 4, true>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -190,7 +201,7 @@ unsafe fn gemm_avx512<const BT: bool>(
     (rows, inner, cols): Dims,
 ) {
     // 16×4: eight independent FMA chains in zmm registers, two A loads per four broadcasts.
-    gemm_body::<true, BT, 16, 4>(alpha, a, b, beta, c, rows, inner, cols);
+    gemm_body::<true, BT, 16, 4, false>(alpha, a, b, beta, c, rows, inner, cols);
 }
 
 /// A copy of the GEMM kernel this build contains, chosen at run time by the CPU's features.
@@ -285,7 +296,7 @@ fn gemm_on<const BT: bool>(path: KernelPath, alpha: f64, a: &[f64], b: &[f64], b
         _ => {}
     }
     let _ = path;
-    gemm_body::<false, BT, 8, 4>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<false, BT, 8, 4, false>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 thread_local! {

@@ -11,7 +11,7 @@ mod observer;
 mod solver;
 mod tableau;
 
-pub(crate) use combination::{axpy, combine};
+pub(crate) use combination::{axpy, combine, scaled_squares};
 pub use control::{PiController, StepControl, Tolerances};
 pub use dense::DenseTrajectory;
 pub use observer::{NoObserver, StepObserver};

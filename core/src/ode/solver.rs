@@ -1,6 +1,6 @@
 //! The explicit Runge–Kutta integration loop shared by every tableau and controller.
 
-use super::{combine, OdeSystem, PiController, StepControl, StepObserver, Tableau, DOPRI5};
+use super::{combine, scaled_squares, OdeSystem, PiController, StepControl, StepObserver, Tableau, DOPRI5};
 use crate::error::{CoreError, Result};
 
 /// A solver: a tableau combined with a step controller.
@@ -64,6 +64,13 @@ where
         });
     }
     crate::error::all_finite("y0", y)?;
+    if opts.tableau.stages() > MAX_STAGES {
+        return Err(CoreError::InvalidParameter {
+            field: "tableau",
+            value: opts.tableau.stages() as f64,
+            reason: "at most 16 stages",
+        });
+    }
     let mut ws = Workspace::new(opts.tableau, y.len());
     match opts.control {
         StepControl::Fixed { steps } => {
@@ -128,18 +135,13 @@ impl Workspace {
         let err = &mut self.err[..components];
         let terms = Weighted::new(h, e, self.k.iter().map(|k| &k[..components]));
         combine(err, None, terms.terms());
-        // Four partial sums, so the reduction is not one add latency per entry.
-        let mut acc = [0.0; 4];
-        for (i, ((e, y0), y1)) in err.iter().zip(&y[..components]).zip(&self.y_new[..components]).enumerate() {
-            let r = e / (atol + rtol * y0.abs().max(y1.abs()));
-            acc[i % 4] += r * r;
-        }
-        (((acc[0] + acc[1]) + (acc[2] + acc[3])) / components.max(1) as f64).sqrt()
+        let sum = scaled_squares(err, &y[..components], &self.y_new[..components], rtol, atol);
+        (sum / components.max(1) as f64).sqrt()
     }
 }
 
-/// The most stages a tableau here has (Dopri5's seven).
-const MAX_STAGES: usize = 7;
+/// The most stages a tableau may have (Dopri5 has seven).
+const MAX_STAGES: usize = 16;
 
 /// The terms h·wᵢ·kᵢ with a nonzero weight (a tableau row's), on the stack: a solve makes
 /// several per step.
