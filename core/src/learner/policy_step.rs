@@ -513,4 +513,28 @@ mod tests {
         let push_cost = step.model_cost(&dynamics, &push, &task, starts.starts());
         assert!(push_cost < idle_cost - 0.5, "{push_cost} vs {idle_cost}");
     }
+
+    /// The step keeps the whitened basis of the last affine model: a new model (or the same
+    /// one again) must give the cost a fresh step gives, not the kept model's.
+    #[test]
+    fn the_kept_whitened_basis_follows_the_model() {
+        use crate::gradient::AdjointGradient;
+        use crate::lqr::{LqrTask, RiccatiOptimum};
+        use crate::model::AffineModel;
+        use crate::ode::SolveOptions;
+        use crate::policy::{LinearPolicy, Policy};
+        let task = LqrTask::random(4, 2, 3).unwrap();
+        let spec = task.task_spec(0.1).unwrap();
+        let policy = LinearPolicy::from_gain(&RiccatiOptimum::solve(&task).unwrap().gain(0.0)).unwrap();
+        let x0 = DMatrix::from_fn(4, 3, |i, j| (i as f64 - j as f64) * 0.3 + 0.1);
+        let first = AffineModel::new(task.a.clone(), task.b.clone());
+        let second = AffineModel::new(&task.a * 0.5 - DMatrix::identity(4, 4), task.b.clone());
+        let fresh = || PolicyStep::new(Box::new(AdjointGradient::new(SolveOptions::default())), policy.params().len(), 0.01);
+        let mut kept = fresh();
+        let a = kept.model_cost(&first, &policy, &spec, &x0);
+        let b = kept.model_cost(&second, &policy, &spec, &x0);
+        assert!((a - b).abs() > 1e-3 * a, "the two models differ in cost: {a} vs {b}");
+        assert_eq!(b, fresh().model_cost(&second, &policy, &spec, &x0));
+        assert_eq!(a, kept.model_cost(&first, &policy, &spec, &x0));
+    }
 }
