@@ -15,7 +15,8 @@ use crate::policy::{LinearPolicy, Policy};
 ///
 /// Q is fixed per task and the model for an episode's policy steps, so the learner keeps this
 /// and makes each step's problem from it: the Cholesky factor and LᵀAL⁻ᵀ were about 5 % of a
-/// (64, 8) gradient when made per step. Damping needs no new product: Lᵀ(A − σI)L⁻ᵀ = Ã − σI.
+/// (64, 8) gradient when made per step. A damped step (σ > 0, the annealing's first steps)
+/// makes its own Ã.
 #[derive(Debug, Clone)]
 pub struct WhitenedBasis {
     /// The model and Q this basis was made for.
@@ -23,7 +24,7 @@ pub struct WhitenedBasis {
     /// L (lower triangular) and Lᵀ.
     l: DMatrix<f64>,
     l_t: DMatrix<f64>,
-    /// Lᵀ A L⁻ᵀ, Lᵀ B and Lᵀ b.
+    /// Lᵀ A L⁻ᵀ, Lᵀ B and Lᵀ b (undamped).
     model: AffineModel,
 }
 
@@ -59,11 +60,18 @@ impl WhitenedBasis {
     ) -> Option<Result<WhitenedProblem>> {
         let (k, k0) = policy.as_affine()?;
         let (n, m) = (k.ncols(), k.nrows());
-        let mut a = self.model.wx().clone();
-        for i in 0..n {
-            a[(i, i)] -= sigma;
-        }
-        let model = AffineModel::with_bias(a, self.model.wu().clone(), self.model.bias().clone());
+        let model = if sigma == 0.0 {
+            self.model.clone()
+        } else {
+            // Lᵀ(A − σI)L⁻ᵀ is Ã − σI up to rounding, but the damped steps are few (annealing)
+            // and made as before, the learner's results stay bit for bit what they were.
+            let mut a = self.source.0.wx().clone();
+            for i in 0..n {
+                a[(i, i)] -= sigma;
+            }
+            let a_tilde = self.l.solve_lower_triangular(&(&self.l_t * &a).transpose())?.transpose();
+            AffineModel::with_bias(a_tilde, self.model.wu().clone(), self.model.bias().clone())
+        };
         // K̃ = KL⁻ᵀ, i.e. L·K̃ᵀ = Kᵀ.
         let k_tilde = self.l.solve_lower_triangular(&k.transpose())?.transpose();
         let biased = policy.params().len() > m * n;

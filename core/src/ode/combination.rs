@@ -78,39 +78,19 @@ fn combine_n<const N: usize>(out: &mut [f64], base: Option<&[f64]>, terms: &[(f6
 }
 
 /// Σ (eᵢ / (atol + rtol·max(|aᵢ|, |bᵢ|)))²: the solver's error norm before its mean and root.
+///
+/// Summed in order, one entry after another: partial sums in lanes would be faster but move
+/// the sum by an ulp, and with it an accept-or-reject decision now and then (exp2 --quick
+/// measured CE (64, 8) 4.7e-5 apart at episode 2), for no gain the bench could resolve.
 pub(crate) fn scaled_squares(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    if crate::kernels::KernelPath::avx2() {
-        // SAFETY: the detected path's CPU has AVX2.
-        return unsafe { scaled_squares_avx2(e, a, b, rtol, atol) };
-    }
-    scaled_squares_any(e, a, b, rtol, atol)
-}
-
-/// [`scaled_squares_any`] compiled for AVX2 (the same rounding).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn scaled_squares_avx2(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) -> f64 {
-    scaled_squares_any(e, a, b, rtol, atol)
-}
-
-#[inline(always)]
-fn scaled_squares_any(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) -> f64 {
-    let term = |e: f64, a: f64, b: f64| {
-        let r = e / (atol + rtol * a.abs().max(b.abs()));
-        r * r
-    };
-    // Four partial sums, so the reduction is not one add latency per entry and vectorises.
-    let mut acc = [0.0; 4];
-    let (ec, ac, bc) = (e.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 =
-        ec.remainder().iter().zip(ac.remainder()).zip(bc.remainder()).map(|((e, a), b)| term(*e, *a, *b)).sum();
-    for ((e, a), b) in ec.zip(ac).zip(bc) {
-        for l in 0..4 {
-            acc[l] += term(e[l], a[l], b[l]);
-        }
-    }
-    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + tail
+    e.iter()
+        .zip(a)
+        .zip(b)
+        .map(|((e, a), b)| {
+            let r = e / (atol + rtol * a.abs().max(b.abs()));
+            r * r
+        })
+        .sum()
 }
 
 #[cfg(test)]
