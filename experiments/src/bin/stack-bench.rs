@@ -7,7 +7,8 @@
 //!    path (the node shell: decode, queue, state machine, encode, publish). Client → router →
 //!    client and peer → peer.
 //! 2. Sim time, (8, 8): control steps per second of the whole stack (three messages per
-//!    step), with the ceiling three raw hops allow.
+//!    step), `--sim-runs` times per links, each right after the ceiling three raw hops allow
+//!    (a ping-pong measured just before it).
 //!    Where a step goes: each node's own time per step from its shell's `work_us`.
 //! 3. Wall clock at 1 kHz, (64, 8): the plant's observation-to-application delay of every
 //!    command and the fraction later than 1 ms, per set of knobs.
@@ -28,7 +29,7 @@ use zenoh::Wait;
 
 /// Benchmarks of the timeless stack against raw Zenoh.
 #[derive(Debug, Parser)]
-#[command(name = "stack-bench", version, about)]
+#[command(name = "stack-bench", version)]
 struct Cli {
     #[command(subcommand)]
     role: Option<Role>,
@@ -38,9 +39,13 @@ struct Cli {
     /// Seconds of 1 kHz control (one episode is 1 s); 0 skips it.
     #[arg(long, default_value_t = 10)]
     seconds: u64,
-    /// Episodes of each sim-time throughput run; 0 skips it.
+    /// Episodes of each sim-time throughput run; 0 skips them.
     #[arg(long, default_value_t = 30)]
     sim_episodes: u64,
+    /// Sim-time runs per links, each right after its own raw three-hop ceiling (measured with
+    /// --messages round trips just before it, so a slow minute shows in both).
+    #[arg(long, default_value_t = 3)]
+    sim_runs: usize,
     /// Consecutive 1 kHz runs with the launch files' knobs, each beside raw Zenoh's floor at the
     /// same rate and priority; 0 skips them.
     #[arg(long, default_value_t = 5)]
@@ -425,36 +430,46 @@ fn khz_run(dir: &Path, name: &str, seconds: u64, links: Links, plain: bool, viz:
         .ok_or_else(|| anyhow!("no delay line:\n{out}"))
 }
 
-/// Sim time, (8, 8): the stack's control steps per second against three raw hops, and where a
-/// step goes, node by node.
-fn sim_time(dir: &Path, sim_episodes: u64, raw_client_p50: f64, raw_peer_p50: f64) -> Result<()> {
-    println!("\n## Sim time, (8, 8), {} episodes: control steps per second (3 messages per step)\n", sim_episodes);
-    println!("| links | stack steps/s | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
-    println!("|---|---|---|---|");
+/// Sim time, (8, 8): the stack's control steps per second against three raw hops measured just
+/// before each run, and where a step goes, node by node.
+fn sim_time(dir: &Path, sim_episodes: u64, runs: usize, messages: usize) -> Result<()> {
+    println!("\n## Sim time, (8, 8), {sim_episodes} episodes a run: control steps per second (3 messages per step), each run right after its ceiling: three raw hops, ping-pong of {messages} round trips\n");
+    println!("| links | run | stack steps/s | raw hop p50 µs | ceiling of 3 raw hops (1 / 3·p50) | ratio |");
+    println!("|---|---|---|---|---|---|");
     let episodes = sim_episodes as i64;
     let mut split = Vec::new();
-    for (name, links, p50) in [("router", Links::Router, raw_client_p50), ("peer", Links::Peer, raw_peer_p50)] {
-        let mut spec = stack_spec(&format!("sim-{name}"), Clock::Sim, 0.01, 8, 8, episodes, false);
-        spec.links = links;
-        let (_, run) = launch(dir, &spec)?;
-        let (steps, rate) = steps_per_second(&run)?;
-        let ceiling = 1e6 / (3.0 * p50);
-        println!("| {name} | {rate:.0} | {ceiling:.0} | {:.2} |", rate / ceiling);
-        let per_step = |seconds: f64| seconds / steps * 1e6;
-        let mut nodes = Vec::new();
-        for node in ["plant", "perception", "controller"] {
-            nodes.push(per_step(work_seconds(&run, node)?));
+    let mut ratios: Vec<(&str, f64)> = Vec::new();
+    for run in 1..=runs {
+        for (name, links, mode) in [("router", Links::Router, Mode::Client), ("peer", Links::Peer, Mode::Peer)] {
+            let (p50, _) = latency(messages, mode, PongPath::Raw)?;
+            let mut spec = stack_spec(&format!("sim-{name}-{run}"), Clock::Sim, 0.01, 8, 8, episodes, false);
+            spec.links = links;
+            let (_, dir) = launch(dir, &spec)?;
+            let (steps, rate) = steps_per_second(&dir)?;
+            let ceiling = 1e6 / (3.0 * p50);
+            println!("| {name} | {run} | {rate:.0} | {p50:.1} | {ceiling:.0} | {:.2} |", rate / ceiling);
+            ratios.push((name, rate / ceiling));
+            let per_step = |seconds: f64| seconds / steps * 1e6;
+            let mut nodes = Vec::new();
+            for node in ["plant", "perception", "controller"] {
+                nodes.push(per_step(work_seconds(&dir, node)?));
+            }
+            nodes.push(per_step(work_seconds(&dir, "learner")? - training_seconds(&dir)?));
+            split.push((name, run, 1e6 / rate, 3.0 * p50, nodes));
         }
-        nodes.push(per_step(work_seconds(&run, "learner")? - training_seconds(&run)?));
-        split.push((name, 1e6 / rate, 3.0 * p50, nodes));
+    }
+    for name in ["router", "peer"] {
+        let mine: Vec<f64> = ratios.iter().filter(|(n, _)| *n == name).map(|(_, r)| *r).collect();
+        let met = mine.iter().filter(|r| **r >= 0.8).count();
+        println!("{name}: ratio ≥ 0.8 in {met} of {} runs", mine.len());
     }
     println!("\n### Where a sim-time control step goes (µs per step; each node's own time from its shell's `work_us`: the control path's three in series with the hops, the learner's copies, without its training, on the other core beside them)\n");
-    println!("| links | step | 3 raw hops | plant | perception | controller | rest | learner (beside) |");
-    println!("|---|---|---|---|---|---|---|---|");
-    for (name, step, hops, nodes) in split {
+    println!("| links | run | step | 3 raw hops | plant | perception | controller | rest | learner (beside) |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (name, run, step, hops, nodes) in split {
         let rest = step - hops - nodes[..3].iter().sum::<f64>();
         let cells: Vec<String> = nodes[..3].iter().map(|v| format!("{v:.1}")).collect();
-        println!("| {name} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} |", cells.join(" | "), nodes[3]);
+        println!("| {name} | {run} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} |", cells.join(" | "), nodes[3]);
     }
     Ok(())
 }
@@ -473,22 +488,15 @@ fn main() -> Result<()> {
     );
     println!("| path | raw p50 µs | raw p99 µs | stack p50 µs | stack p99 µs | p50 ratio | p99 ratio |");
     println!("|---|---|---|---|---|---|---|");
-    let mut raw_client_p50 = f64::NAN;
-    let mut raw_peer_p50 = f64::NAN;
     for (name, mode) in [("client → router → client", Mode::Client), ("peer → peer", Mode::Peer)] {
         let (r50, r99) = latency(cli.messages, mode, PongPath::Raw)?;
         let (s50, s99) = latency(cli.messages, mode, PongPath::Stack)?;
-        if mode == Mode::Client {
-            raw_client_p50 = r50;
-        } else {
-            raw_peer_p50 = r50;
-        }
         println!("| {name} | {r50:.1} | {r99:.1} | {s50:.1} | {s99:.1} | {:.2} | {:.2} |", s50 / r50, s99 / r99);
     }
     let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    if cli.sim_episodes > 0 {
-        sim_time(&dir, cli.sim_episodes, raw_client_p50, raw_peer_p50)?;
+    if cli.sim_episodes > 0 && cli.sim_runs > 0 {
+        sim_time(&dir, cli.sim_episodes, cli.sim_runs, cli.messages)?;
     }
     if cli.seconds > 0 {
         println!("\n## Wall clock at 1 kHz, (64, 8), {} s of control: delivery-to-application delay\n", cli.seconds);
