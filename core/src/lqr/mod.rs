@@ -11,4 +11,4 @@ pub use cost::{affine_policy_cost, linear_policy_cost, sampled_data_cost};
 pub use riccati::{time_varying_gain_cost, CertaintyEquivalentGain, RiccatiOptimum};
 pub use static_gain::{Stage, StaticOptimum, ONE_STAGE, STAGES};
 pub use task::LqrTask;
-pub use zoh::{ZohPowers, ZohStep};
+pub use zoh::ZohStep;

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{positive, Result};
-use crate::lqr::{LqrTask, ZohPowers, ZohStep};
+use crate::lqr::{LqrTask, ZohStep};
 use crate::sim::task::TaskSpec;
 
 /// A simulator a plant can drive: zero-order hold between control changes.
@@ -44,8 +44,7 @@ pub trait Simulator: Send {
     fn derivative(&self) -> Vec<f64>;
 }
 
-/// ẋ = Ax + Bu stepped exactly by the ZOH exponential of each interval (cached by interval),
-/// or, for intervals that never repeat, by binary powers ([`ZohPowers`]).
+/// ẋ = Ax + Bu stepped exactly by the ZOH exponential of each interval (cached by interval).
 ///
 /// With a time quantum, intervals are whole multiples of it (the remainder carries over) and a
 /// step costs at most 40 matrix–vector products by binary powers of exp(M·q), instead of a
@@ -57,7 +56,6 @@ pub struct LqrSimulator {
     u: DVector<f64>,
     zoh: HashMap<u64, ZohStep>,
     quantum: Option<TimeQuantum>,
-    powers: Option<ZohPowers>,
 }
 
 /// Cached powers exp(M·2^j·q) for quantised exact steps.
@@ -73,15 +71,7 @@ impl LqrSimulator {
     pub fn new(task: LqrTask, dt: f64) -> Result<Self> {
         let (n, m) = (task.n(), task.m());
         let spec = task.task_spec(dt)?;
-        let (x, u) = (DVector::zeros(n), DVector::zeros(m));
-        Ok(Self { x, u, task, spec, zoh: HashMap::new(), quantum: None, powers: None })
-    }
-
-    /// Steps every interval exactly by binary powers instead of an exponential each: for a
-    /// sim-time plant, whose intervals come from a latency distribution and never repeat.
-    pub fn with_binary_powers(mut self) -> Self {
-        self.powers = Some(ZohPowers::new(&self.task));
-        self
+        Ok(Self { x: DVector::zeros(n), u: DVector::zeros(m), task, spec, zoh: HashMap::new(), quantum: None })
     }
 
     /// Advance time in whole multiples of `q` seconds, the remainder carried to the next step.
@@ -144,11 +134,6 @@ impl Simulator for LqrSimulator {
             }
             self.x.copy_from(&tq.z.rows(0, n));
             return Ok(());
-        }
-        if let Some(powers) = &mut self.powers {
-            if powers.advance(&mut self.x, &self.u, h) {
-                return Ok(());
-            }
         }
         if self.zoh.len() > 256 {
             self.zoh.clear();

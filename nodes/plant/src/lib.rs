@@ -34,8 +34,7 @@ pub fn simulator(config: &PlantConfig, clock: ClockMode) -> Result<(Box<dyn Simu
             let sim: Box<dyn Simulator> = match clock {
                 // Real time: events at arbitrary instants, stepped in exact 1 µs quanta.
                 ClockMode::WallClock => Box::new(sim.with_time_quantum(1e-6)?),
-                // Sim time: intervals from the latency distribution, none repeats.
-                ClockMode::SimTime => Box::new(sim.with_binary_powers()),
+                ClockMode::SimTime => Box::new(sim),
             };
             // J* and the static optimum of a (64, 8) task take ≈ 35 s: computed once per task.
             (sim, Arc::new(timeless_node::CachedReferences(Arc::new(task))))
