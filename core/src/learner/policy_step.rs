@@ -529,7 +529,8 @@ mod tests {
         let x0 = DMatrix::from_fn(4, 3, |i, j| (i as f64 - j as f64) * 0.3 + 0.1);
         let first = AffineModel::new(task.a.clone(), task.b.clone());
         let second = AffineModel::new(&task.a * 0.5 - DMatrix::identity(4, 4), task.b.clone());
-        let fresh = || PolicyStep::new(Box::new(AdjointGradient::new(SolveOptions::default())), policy.params().len(), 0.01);
+        let fresh =
+            || PolicyStep::new(Box::new(AdjointGradient::new(SolveOptions::default())), policy.params().len(), 0.01);
         let mut kept = fresh();
         let a = kept.model_cost(&first, &policy, &spec, &x0);
         let b = kept.model_cost(&second, &policy, &spec, &x0);
