@@ -4,14 +4,22 @@
 //! BLAS kernel repacks the constant left matrix on every call, which cost as much as the
 //! arithmetic here (measured with perf: 21 % of a gradient in `pack`), and nalgebra's
 //! `gemm_tr` falls back to dot products. These kernels keep a register block (8×4 with AVX2,
-//! written with intrinsics in `avx2`; 16×4 with AVX-512, vectorised by the compiler; 8×4
-//! portable) and read the operands in place, a transposed right operand too (a transposed
+//! written with intrinsics in `avx2`; up to 32×4 with AVX-512, in `avx512`; 8×4 portable) and read the operands in place, a transposed right operand too (a transposed
 //! left one is copied once per call); on x86-64 the feature-gated copy is chosen at run time.
 
 use std::cell::RefCell;
 
+use crate::CoreError;
+
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
+/// `gemm_body`'s register blocks: the portable ones only, or also the intrinsic ones.
+const PORTABLE: u8 = 0;
+const AVX2: u8 = 1;
+const AVX512: u8 = 2;
 
 use nalgebra::{Dyn, Matrix, RawStorage, RawStorageMut};
 
@@ -105,7 +113,7 @@ fn block<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
 /// Full R×C register blocks first, then 8-row blocks, then single entries.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, const AVX2: bool>(
+fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, const SIMD: u8>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
@@ -118,13 +126,42 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
     let dims = (rows, inner, cols);
     let mut j = 0;
     while j < cols {
-        let width = if cols - j >= C { C } else { 1 };
+        // AVX-512 also takes 8 columns at once, so an 8-row product has 8 FMA chains.
+        let width = if SIMD == AVX512 && cols - j >= 8 {
+            8
+        } else if cols - j >= C {
+            C
+        } else {
+            1
+        };
         let mut i = 0;
         while i < rows {
             let left = rows - i;
-            let height = if AVX2 && width == 4 && left >= 8 {
+            let height = if SIMD == AVX512 && width >= 4 && left >= 8 {
+                let height = match left {
+                    32.. => 32,
+                    16.. => 16,
+                    _ => 8,
+                };
+                // SAFETY: SIMD is AVX512 only in `gemm_avx512`, whose caller checked the CPU.
                 #[cfg(target_arch = "x86_64")]
-                // SAFETY: AVX2 is set only by `gemm_avx2`, whose caller checked the CPU.
+                unsafe {
+                    if (height, width) == (8, 8) {
+                        avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j));
+                    } else {
+                        for jj in (j..j + width).step_by(4) {
+                            match height {
+                                32 => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, jj)),
+                                16 => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, jj)),
+                                _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, jj)),
+                            }
+                        }
+                    }
+                };
+                height
+            } else if SIMD == AVX2 && width == 4 && left >= 8 {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: SIMD is AVX2 only in `gemm_avx2`, whose caller checked the CPU.
                 unsafe {
                     avx2::block::<BT, 2>(alpha, a, b, beta, c, dims, (i, j))
                 };
@@ -187,7 +224,7 @@ unsafe fn gemm_avx2<const BT: bool>(
     c: &mut [f64],
     (rows, inner, cols): Dims,
 ) {
-    gemm_body::<true, BT, 8, 4, true>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<true, BT, 8, 4, AVX2>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -200,8 +237,7 @@ unsafe fn gemm_avx512<const BT: bool>(
     c: &mut [f64],
     (rows, inner, cols): Dims,
 ) {
-    // 16×4: eight independent FMA chains in zmm registers, two A loads per four broadcasts.
-    gemm_body::<true, BT, 16, 4, false>(alpha, a, b, beta, c, rows, inner, cols);
+    gemm_body::<true, BT, 16, 4, AVX512>(alpha, a, b, beta, c, rows, inner, cols);
 }
 
 /// A copy of the GEMM kernel this build contains, chosen at run time by the CPU's features.
@@ -211,7 +247,7 @@ pub enum KernelPath {
     Generic,
     /// AVX2 + FMA, 8×4 blocks (x86-64 only).
     Avx2Fma,
-    /// AVX-512F + FMA, 16×4 blocks (x86-64 only).
+    /// AVX-512F + FMA, 32×4 blocks (x86-64 only).
     Avx512Fma,
 }
 
@@ -238,12 +274,32 @@ impl KernelPath {
         }
     }
 
-    /// The path every product takes on this CPU: the widest it supports.
+    /// The path every product takes: the one [`KernelPath::select`]ed, else the widest this CPU
+    /// supports.
     pub fn detected() -> Self {
-        static DETECTED: std::sync::OnceLock<KernelPath> = std::sync::OnceLock::new();
-        *DETECTED.get_or_init(|| {
+        *CHOSEN.get_or_init(|| {
             [Self::Avx512Fma, Self::Avx2Fma].into_iter().find(|p| p.is_supported()).unwrap_or(Self::Generic)
         })
+    }
+
+    /// Makes this the path of every product of the process, before the first product (so a
+    /// bench can time a narrower path on a wider CPU); an error if the CPU cannot run it or
+    /// another path was already taken.
+    pub fn select(self) -> crate::Result<()> {
+        let unusable = |expected| CoreError::UnknownName { field: "kernel", value: self.name().into(), expected };
+        if !self.is_supported() {
+            return Err(unusable("a path this CPU supports"));
+        }
+        match CHOSEN.set(self) {
+            Ok(()) => Ok(()),
+            Err(_) if Self::detected() == self => Ok(()),
+            Err(_) => Err(unusable("the path the products already took")),
+        }
+    }
+
+    /// The path named `name` (as [`KernelPath::name`] spells it).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::compiled().iter().copied().find(|p| p.name() == name)
     }
 
     /// Whether the detected path's CPU has AVX2, so element-wise loops may be compiled for it.
@@ -260,6 +316,9 @@ impl KernelPath {
         }
     }
 }
+
+/// The path of every product, chosen once per process.
+static CHOSEN: std::sync::OnceLock<KernelPath> = std::sync::OnceLock::new();
 
 thread_local! {
     /// Multiply-adds done by this thread's products (the bench's count of a gradient's work).
@@ -296,7 +355,7 @@ fn gemm_on<const BT: bool>(path: KernelPath, alpha: f64, a: &[f64], b: &[f64], b
         _ => {}
     }
     let _ = path;
-    gemm_body::<false, BT, 8, 4, false>(alpha, a, b, beta, c, rows, inner, cols)
+    gemm_body::<false, BT, 8, 4, PORTABLE>(alpha, a, b, beta, c, rows, inner, cols)
 }
 
 thread_local! {
@@ -430,9 +489,9 @@ mod tests {
     }
 
     /// Every path this build contains against the generic one, on every block remainder; a
-    /// path this CPU lacks cannot run here and is named in the output (this machine: AVX2 only).
+    /// path this CPU lacks cannot run here and is named in the output.
     #[test]
-    fn every_kernel_path_the_cpu_supports_matches_the_generic_one() {
+    fn every_kernel_path_the_cpu_supports_matches_the_generic_one_and_the_fma_paths_agree_bit_for_bit() {
         let mut ran = Vec::new();
         for &path in KernelPath::compiled() {
             if !path.is_supported() {
@@ -440,9 +499,18 @@ mod tests {
                 continue;
             }
             ran.push(path.name());
-            for &(rows, inner, cols) in
-                &[(64, 64, 8), (8, 64, 8), (9, 5, 7), (1, 1, 1), (17, 3, 5), (33, 17, 6), (40, 7, 9)]
-            {
+            for &(rows, inner, cols) in &[
+                (64, 64, 8),
+                (8, 64, 8),
+                (9, 5, 7),
+                (1, 1, 1),
+                (17, 3, 5),
+                (33, 17, 6),
+                (40, 7, 9),
+                (24, 9, 13),
+                (56, 5, 4),
+                (15, 6, 12),
+            ] {
                 let (a, b, c0) = (sample(rows, inner, 1), sample(inner, cols, 2), sample(rows, cols, 3));
                 let bt = b.transpose();
                 let dims = (rows, inner, cols);
@@ -461,6 +529,13 @@ mod tests {
                     // FMA rounds once where the generic path rounds twice.
                     let gap = (&ours - &generic).amax();
                     assert!(gap <= 1e-13 * inner as f64, "{} at {rows}×{inner}×{cols}, bt {transposed}", path.name());
+                    // The FMA paths sum each entry in the same order, so results do not depend
+                    // on which of them a machine has.
+                    if path != KernelPath::Generic && KernelPath::Avx2Fma.is_supported() {
+                        let mut avx2 = c0.clone();
+                        run(KernelPath::Avx2Fma, &mut avx2);
+                        assert_eq!(ours, avx2, "{} against avx2+fma at {rows}×{inner}×{cols}", path.name());
+                    }
                 }
             }
         }
