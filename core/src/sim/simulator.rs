@@ -36,6 +36,9 @@ pub trait Simulator: Send {
     fn set_control(&mut self, u: &[f64]);
     /// Advances by `h` ≥ 0 seconds holding the current control.
     fn advance(&mut self, h: f64) -> Result<()>;
+    /// Does ahead of time what a later `advance(h)` will need (a plant that knows its next
+    /// intervals calls it while it waits), so that call is cheaper; never changes a result.
+    fn prepare(&mut self, _h: f64) {}
     /// The state.
     fn state(&self) -> &[f64];
     /// The control being held.
@@ -94,6 +97,17 @@ impl LqrSimulator {
     pub fn task(&self) -> &LqrTask {
         &self.task
     }
+
+    /// The exact step of `task` over `h`, from the cache of the latest intervals or made now.
+    fn zoh_step<'a>(zoh: &'a mut HashMap<u64, ZohStep>, task: &LqrTask, h: f64) -> Result<&'a ZohStep> {
+        if zoh.len() > 256 && !zoh.contains_key(&h.to_bits()) {
+            zoh.clear();
+        }
+        Ok(match zoh.entry(h.to_bits()) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(v) => v.insert(ZohStep::new(task, h)?),
+        })
+    }
 }
 
 impl Simulator for LqrSimulator {
@@ -135,16 +149,15 @@ impl Simulator for LqrSimulator {
             self.x.copy_from(&tq.z.rows(0, n));
             return Ok(());
         }
-        if self.zoh.len() > 256 {
-            self.zoh.clear();
-        }
-        let task = &self.task;
-        let step = match self.zoh.entry(h.to_bits()) {
-            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(v) => v.insert(ZohStep::new(task, h)?),
-        };
+        let step = Self::zoh_step(&mut self.zoh, &self.task, h)?;
         self.x = step.apply(&self.x, &self.u);
         Ok(())
+    }
+    fn prepare(&mut self, h: f64) {
+        if h > 0.0 && self.quantum.is_none() {
+            // An interval that is not a step's fails again, with its error, in `advance`.
+            let _ = Self::zoh_step(&mut self.zoh, &self.task, h);
+        }
     }
     fn state(&self) -> &[f64] {
         self.x.as_slice()
@@ -185,5 +198,30 @@ mod tests {
         fast.advance(0.987_654).unwrap();
         exact.advance(0.987_654).unwrap();
         assert!(err(&fast, &exact) < 1e-8 * exact.state().iter().map(|v| v.abs()).fold(1.0, f64::max));
+    }
+
+    #[test]
+    fn a_prepared_interval_steps_to_the_same_bits_and_is_not_made_again() {
+        let task = LqrTask::random(4, 2, 3).unwrap();
+        let mut cold = LqrSimulator::new(task.clone(), 0.01).unwrap();
+        let mut warm = LqrSimulator::new(task, 0.01).unwrap();
+        for sim in [&mut cold, &mut warm] {
+            sim.reset(&[0.5, -1.0, 0.25, 1.5]);
+            sim.set_control(&[0.2, -0.4]);
+        }
+        let intervals = [0.013_1, 0.009_7, 0.011_3];
+        for h in intervals {
+            warm.prepare(h);
+        }
+        assert_eq!(warm.zoh.len(), 3);
+        for h in intervals {
+            cold.advance(h).unwrap();
+            warm.advance(h).unwrap();
+        }
+        assert_eq!(warm.zoh.len(), 3, "advance made a step prepare had made");
+        assert_eq!(cold.state(), warm.state());
+        warm.prepare(-1.0);
+        warm.prepare(0.0);
+        assert_eq!(warm.zoh.len(), 3);
     }
 }

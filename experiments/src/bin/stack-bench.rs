@@ -83,8 +83,11 @@ enum Role {
 enum PongPath {
     /// A Zenoh callback republishing the bytes.
     Raw,
-    /// The node shell with a one-state machine.
+    /// The node shell with a one-state machine (wall clock: the machine on its own thread).
     Stack,
+    /// The same in sim time, as plant, perception and controller run it: the machine on the
+    /// Zenoh thread that received the message (inline delivery).
+    Inline,
 }
 
 const NS: &str = "bench";
@@ -136,7 +139,7 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
                 std::thread::sleep(Duration::from_secs(3600));
             }
         }
-        PongPath::Stack => {
+        PongPath::Stack | PongPath::Inline => {
             let args = CommonArgs {
                 connect: config.connect.clone(),
                 listen: vec![],
@@ -144,17 +147,19 @@ fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
                 zenoh_config: None,
                 ns: NS.into(),
                 robot: None,
-                clock: Clock::Wall,
+                clock: if path == PongPath::Inline { Clock::Sim } else { Clock::Wall },
                 nice: None,
                 rt_priority: None,
             };
             let mut shell = Shell::open("pong", &args)?;
+            shell.deliver_inline();
             shell.subscribe(&keys().obs(), |o| o)?;
             let out = shell.publisher(&pong_topic(), Lane::Control)?;
-            shell.run(&mut Echo, |obs, io| {
+            shell.run_owned(Echo, move |obs, io| {
                 io.publish(out, &obs);
                 Ok(())
-            })
+            })?;
+            Ok(())
         }
     }
 }
@@ -176,7 +181,11 @@ fn observation() -> Observation {
 /// The pong process on `path`, connected to `endpoint` (killed by the caller).
 fn start_pong(path: PongPath, mode: Mode, endpoint: &str) -> Result<std::process::Child> {
     let mode_name = if mode == Mode::Peer { "peer" } else { "client" };
-    let path_name = if path == PongPath::Raw { "raw" } else { "stack" };
+    let path_name = match path {
+        PongPath::Raw => "raw",
+        PongPath::Stack => "stack",
+        PongPath::Inline => "inline",
+    };
     Command::new(std::env::current_exe()?)
         .args(["pong", "--path", path_name, "--mode", mode_name, "--connect", endpoint])
         .stdout(Stdio::null())
@@ -293,12 +302,13 @@ fn steps_per_second(run: &Path) -> Result<(f64, f64)> {
     Ok((steps, steps / seconds))
 }
 
-/// A node's `work_us` (its shell's time in events and their outputs) from its log's last line.
-fn work_seconds(run: &Path, node: &str) -> Result<f64> {
+/// A node's shell counter `key` (`work_us`: its time in events and their outputs; `ahead_us`:
+/// its work ahead, after them) from its log's last line, in seconds.
+fn shell_seconds(run: &Path, node: &str, key: &str) -> Result<f64> {
     let log = std::fs::read_to_string(run.join(format!("{node}.log"))).with_context(|| format!("{node}.log"))?;
     let line =
         log.lines().rev().find(|l| l.contains("shutting down")).ok_or_else(|| anyhow!("{node}: no exit line"))?;
-    Ok(field(line, "work_us").parse::<f64>().with_context(|| format!("{node}: work_us"))? * 1e-6)
+    Ok(field(line, key).parse::<f64>().with_context(|| format!("{node}: {key}"))? * 1e-6)
 }
 
 /// Seconds the learner spent training (its phases, from results.json): not per-message work.
@@ -452,9 +462,10 @@ fn sim_time(dir: &Path, sim_episodes: u64, runs: usize, messages: usize) -> Resu
             let per_step = |seconds: f64| seconds / steps * 1e6;
             let mut nodes = Vec::new();
             for node in ["plant", "perception", "controller"] {
-                nodes.push(per_step(work_seconds(&dir, node)?));
+                nodes.push(per_step(shell_seconds(&dir, node, "work_us")?));
             }
-            nodes.push(per_step(work_seconds(&dir, "learner")? - training_seconds(&dir)?));
+            nodes.push(per_step(shell_seconds(&dir, "learner", "work_us")? - training_seconds(&dir)?));
+            nodes.push(per_step(shell_seconds(&dir, "plant", "ahead_us")?));
             split.push((name, run, 1e6 / rate, 3.0 * p50, nodes));
         }
     }
@@ -463,13 +474,18 @@ fn sim_time(dir: &Path, sim_episodes: u64, runs: usize, messages: usize) -> Resu
         let met = mine.iter().filter(|r| **r >= 0.8).count();
         println!("{name}: ratio ≥ 0.8 in {met} of {} runs", mine.len());
     }
-    println!("\n### Where a sim-time control step goes (µs per step; each node's own time from its shell's `work_us`: the control path's three in series with the hops, the learner's copies, without its training, on the other core beside them)\n");
-    println!("| links | run | step | 3 raw hops | plant | perception | controller | rest | learner (beside) |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("\n### Where a sim-time control step goes (µs per step; each node's own time from its shell's `work_us`: the control path's three in series with the hops, the learner's copies, without its training, on the other core beside them; the plant's work ahead, the next round's exact steps made while the observation travels, from `ahead_us`)\n");
+    println!("| links | run | step | 3 raw hops | plant | perception | controller | rest | learner (beside) | plant ahead (beside) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (name, run, step, hops, nodes) in split {
         let rest = step - hops - nodes[..3].iter().sum::<f64>();
         let cells: Vec<String> = nodes[..3].iter().map(|v| format!("{v:.1}")).collect();
-        println!("| {name} | {run} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} |", cells.join(" | "), nodes[3]);
+        println!(
+            "| {name} | {run} | {step:.1} | {hops:.1} | {} | {rest:.1} | {:.1} | {:.1} |",
+            cells.join(" | "),
+            nodes[3],
+            nodes[4]
+        );
     }
     Ok(())
 }
@@ -486,12 +502,19 @@ fn main() -> Result<()> {
         encode(&observation()).len(),
         cli.messages
     );
-    println!("| path | raw p50 µs | raw p99 µs | stack p50 µs | stack p99 µs | p50 ratio | p99 ratio |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("(stack: the shell in wall clock, the machine on its own thread; sim time's inline: on the thread that received the message, as plant, perception and controller run in sim time)\n");
+    println!("| path | stack | raw p50 µs | raw p99 µs | stack p50 µs | stack p99 µs | p50 ratio | p99 ratio |");
+    println!("|---|---|---|---|---|---|---|---|");
     for (name, mode) in [("client → router → client", Mode::Client), ("peer → peer", Mode::Peer)] {
         let (r50, r99) = latency(cli.messages, mode, PongPath::Raw)?;
-        let (s50, s99) = latency(cli.messages, mode, PongPath::Stack)?;
-        println!("| {name} | {r50:.1} | {r99:.1} | {s50:.1} | {s99:.1} | {:.2} | {:.2} |", s50 / r50, s99 / r99);
+        for (shell, path) in [("wall clock", PongPath::Stack), ("sim time, inline", PongPath::Inline)] {
+            let (s50, s99) = latency(cli.messages, mode, path)?;
+            let ratios = (s50 / r50, s99 / r99);
+            println!(
+                "| {name} | {shell} | {r50:.1} | {r99:.1} | {s50:.1} | {s99:.1} | {:.2} | {:.2} |",
+                ratios.0, ratios.1
+            );
+        }
     }
     let dir = std::env::temp_dir().join(format!("stack-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;

@@ -9,6 +9,7 @@ mod args;
 mod config;
 mod error;
 mod gate;
+mod inline;
 mod learner_args;
 mod machine;
 pub mod reference_cache;

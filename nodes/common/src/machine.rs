@@ -26,6 +26,9 @@ pub trait Machine {
     type Out;
     /// Handles one event at node time `now` (seconds since the shell started).
     fn handle(&mut self, now: f64, event: Event<Self::In>, out: &mut Vec<Self::Out>);
+    /// Work the next event will need, done once this event's outputs are out, so it is off the
+    /// path the other nodes wait on (the shell calls it after every event; it changes no output).
+    fn work_ahead(&mut self) {}
     /// When the machine next wants a [`Event::Tick`], in node time.
     fn deadline(&self) -> Option<f64> {
         None

@@ -1,6 +1,7 @@
 //! The one Zenoh shell: runs any [`Machine`] over Zenoh. Typed subscriptions and queryables
-//! feed one bounded queue; one thread runs the machine; publishers are declared once; one
-//! liveliness token, one heartbeat, one shutdown path.
+//! feed one bounded queue; one thread runs the machine (in sim time, subscriptions may run it
+//! where they arrive: `inline`); publishers are declared once; one liveliness token, one
+//! heartbeat, one shutdown path.
 
 use std::collections::HashMap;
 use std::marker::PhantomData;
@@ -18,6 +19,7 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
+use crate::inline::{handle_event, InlineSlot};
 use crate::machine::{Event, Machine};
 use crate::CommonArgs;
 
@@ -72,24 +74,28 @@ pub enum Lane {
     Bulk,
 }
 
-enum Queued<I> {
+pub(crate) enum Queued<I> {
     In(I),
     Peer(String, bool),
+    /// An inline event changed the deadline or finished the machine: look again.
+    Wake,
     Stop,
 }
 
 /// Shared counters the heartbeat reads while the machine runs.
 #[derive(Debug, Default)]
-struct Counters {
-    handled: AtomicU64,
+pub(crate) struct Counters {
+    pub(crate) handled: AtomicU64,
     /// Events dropped because the queue was full (drop-oldest nodes only).
-    dropped: AtomicU64,
-    malformed: AtomicU64,
-    rejected: AtomicU64,
+    pub(crate) dropped: AtomicU64,
+    pub(crate) malformed: AtomicU64,
+    pub(crate) rejected: AtomicU64,
     /// Microseconds since the shell started at which the current event began (0: idle).
-    busy_since_us: AtomicU64,
+    pub(crate) busy_since_us: AtomicU64,
     /// Microseconds spent in events and their outputs so far.
-    work_us: AtomicU64,
+    pub(crate) work_us: AtomicU64,
+    /// Microseconds spent in the machine's work ahead, after the outputs were out.
+    pub(crate) ahead_us: AtomicU64,
 }
 
 /// A node's shell, generic over its machine's input type.
@@ -101,24 +107,34 @@ pub struct Shell<I: Send + 'static> {
     /// The stack's clock.
     pub clock: ClockMode,
     session: Session,
-    tx: flume::Sender<Queued<I>>,
-    rx: flume::Receiver<Queued<I>>,
+    pub(crate) tx: flume::Sender<Queued<I>>,
+    pub(crate) rx: flume::Receiver<Queued<I>>,
     subscribers: Vec<Subscriber<()>>,
     queryables: Vec<Queryable<()>>,
-    publishers: Vec<Publisher<'static>>,
-    pending: Arc<std::sync::Mutex<HashMap<u64, Query>>>,
+    pub(crate) publishers: Vec<Publisher<'static>>,
+    pub(crate) pending: Arc<std::sync::Mutex<HashMap<u64, Query>>>,
     next_query: Arc<AtomicU64>,
-    counters: Arc<Counters>,
+    pub(crate) counters: Arc<Counters>,
     max_busy: Option<Duration>,
     drop_oldest: bool,
-    started: Instant,
+    pub(crate) started: Instant,
+    /// Sim time: subscriptions hand their messages to the machine on Zenoh's thread.
+    pub(crate) slot: Option<Arc<InlineSlot<I>>>,
+}
+
+/// What `run` set up and tears down: the stop flag, the liveliness token, the heartbeat.
+pub(crate) struct Running {
+    pub(crate) stop: Arc<AtomicBool>,
+    token: zenoh::liveliness::LivelinessToken,
+    beating: Arc<AtomicBool>,
+    beat: std::thread::JoinHandle<()>,
 }
 
 /// What a machine's outputs are routed through.
 pub struct Io<'a, I: Send + 'static> {
-    publishers: &'a [Publisher<'static>],
-    pending: &'a std::sync::Mutex<HashMap<u64, Query>>,
-    tx: &'a flume::Sender<Queued<I>>,
+    pub(crate) publishers: &'a [Publisher<'static>],
+    pub(crate) pending: &'a std::sync::Mutex<HashMap<u64, Query>>,
+    pub(crate) tx: &'a flume::Sender<Queued<I>>,
 }
 
 impl<I: Send + 'static> Io<'_, I> {
@@ -202,6 +218,7 @@ impl<I: Send + 'static> Shell<I> {
             max_busy: Some(Duration::from_secs(1)),
             drop_oldest: false,
             started: Instant::now(),
+            slot: None,
         })
     }
 
@@ -229,12 +246,16 @@ impl<I: Send + 'static> Shell<I> {
     {
         let key = topic.key();
         let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
-        let (rx, drop_oldest) = (self.rx.clone(), self.drop_oldest);
+        let (rx, drop_oldest, slot) = (self.rx.clone(), self.drop_oldest, self.slot.clone());
         let sub = self
             .session
             .declare_subscriber(key)
             .callback(move |sample| {
                 if let Some(msg) = decode_or_count::<T>(&what, &sample.payload().to_bytes(), &counters.malformed) {
+                    if let Some(slot) = &slot {
+                        slot.deliver_or_queue(wrap(msg), &tx);
+                        return;
+                    }
                     let mut item = Queued::In(wrap(msg));
                     if !drop_oldest {
                         let _ = tx.send(item);
@@ -407,54 +428,25 @@ impl<I: Send + 'static> Shell<I> {
         machine: &mut M,
         mut route: impl FnMut(M::Out, &mut Io<I>) -> Result<()>,
     ) -> Result<()> {
-        let stop = Arc::new(AtomicBool::new(false));
-        watch_signals(self.tx.clone(), stop.clone())?;
-        let token = self
-            .session
-            .liveliness()
-            .declare_token(self.keys.alive(&self.name))
-            .wait()
-            .map_err(|e| anyhow!("{e}"))
-            .context("declaring the liveliness token")?;
-        // The heartbeat goes on until the loop has ended: a node that is stopping is not stuck.
-        let beating = Arc::new(AtomicBool::new(false));
-        let beat = self.heartbeat(beating.clone())?;
-        tracing::info!(node = self.name, "up");
+        let running = self.start()?;
         let mut io = Io { publishers: &self.publishers, pending: &self.pending, tx: &self.tx };
         let mut outs = Vec::new();
         let mut event = Some(Event::Start);
         let mut failure = None;
-        let mut warned_spin = false;
-        'run: loop {
+        let mut pacing = crate::inline::TickPacing::default();
+        loop {
             let now = self.started.elapsed().as_secs_f64();
             let ticked = matches!(event, Some(Event::Tick));
             if let Some(ev) = event.take() {
-                let began = Instant::now();
-                self.counters.busy_since_us.store(((now * 1e6) as u64).max(1), Ordering::Relaxed);
-                machine.handle(now, ev, &mut outs);
-                self.counters.busy_since_us.store(0, Ordering::Relaxed);
-                self.counters.handled.fetch_add(1, Ordering::Relaxed);
-                self.counters.rejected.store(machine.rejected(), Ordering::Relaxed);
-                for out in outs.drain(..) {
-                    if let Err(e) = route(out, &mut io) {
-                        failure = Some(e);
-                        break 'run;
-                    }
+                if let Err(e) = handle_event(machine, &mut route, &mut io, &mut outs, &self.counters, now, ev) {
+                    failure = Some(e);
+                    break;
                 }
-                self.counters.work_us.fetch_add(began.elapsed().as_micros() as u64, Ordering::Relaxed);
             }
-            if machine.finished() || stop.load(Ordering::Relaxed) {
+            if machine.finished() || running.stop.load(Ordering::Relaxed) {
                 break;
             }
-            let mut deadline = machine.deadline();
-            if ticked && deadline.is_some_and(|d| d <= now) {
-                // A machine that keeps a past deadline after its Tick would spin: pace it.
-                if !warned_spin {
-                    tracing::warn!("the machine kept a past deadline after its tick; pacing ticks at 1 ms");
-                    warned_spin = true;
-                }
-                deadline = Some(now + 1e-3);
-            }
+            let deadline = pacing.deadline(machine.deadline(), ticked, now);
             let next = match deadline {
                 Some(d) if d <= self.started.elapsed().as_secs_f64() => Ok(Queued::In(None)),
                 Some(d) => match self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)) {
@@ -468,22 +460,47 @@ impl<I: Send + 'static> Shell<I> {
                 Ok(Queued::In(Some(input))) => Some(Event::Input(input)),
                 Ok(Queued::In(None)) => Some(Event::Tick),
                 Ok(Queued::Peer(node, up)) => Some(Event::Peer { node, up }),
+                Ok(Queued::Wake) => None,
                 Ok(Queued::Stop) | Err(()) => break,
             };
         }
-        stop.store(true, Ordering::Relaxed);
-        beating.store(true, Ordering::Relaxed);
-        let _ = beat.join();
+        self.finish(running, machine.rejected(), failure)
+    }
+
+    /// Signals, the liveliness token and the heartbeat, before the first event.
+    pub(crate) fn start(&self) -> Result<Running> {
+        let stop = Arc::new(AtomicBool::new(false));
+        watch_signals(self.tx.clone(), stop.clone())?;
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(self.keys.alive(&self.name))
+            .wait()
+            .map_err(|e| anyhow!("{e}"))
+            .context("declaring the liveliness token")?;
+        // The heartbeat goes on until the loop has ended: a node that is stopping is not stuck.
+        let beating = Arc::new(AtomicBool::new(false));
+        let beat = self.heartbeat(beating.clone())?;
+        tracing::info!(node = self.name, "up");
+        Ok(Running { stop, token, beating, beat })
+    }
+
+    /// After the last event: the heartbeat stops, the exit line, the session closes.
+    pub(crate) fn finish(self, running: Running, rejected: u64, failure: Option<anyhow::Error>) -> Result<()> {
+        running.stop.store(true, Ordering::Relaxed);
+        running.beating.store(true, Ordering::Relaxed);
+        let _ = running.beat.join();
         tracing::info!(
             node = self.name,
             malformed = self.counters.malformed.load(Ordering::Relaxed),
-            rejected = machine.rejected(),
+            rejected,
             handled = self.counters.handled.load(Ordering::Relaxed),
             work_us = self.counters.work_us.load(Ordering::Relaxed),
+            ahead_us = self.counters.ahead_us.load(Ordering::Relaxed),
             dropped = self.counters.dropped.load(Ordering::Relaxed),
             "shutting down"
         );
-        drop(token);
+        drop(running.token);
         let Self { session, subscribers, queryables, publishers, .. } = self;
         drop((subscribers, queryables, publishers));
         let _ = session.close().wait();
@@ -528,10 +545,11 @@ impl<I: Send + 'static> Shell<I> {
 }
 
 impl<I> Queued<I> {
-    fn map_in<J>(self, f: impl FnOnce(I) -> J) -> Queued<J> {
+    pub(crate) fn map_in<J>(self, f: impl FnOnce(I) -> J) -> Queued<J> {
         match self {
             Self::In(i) => Queued::In(f(i)),
             Self::Peer(n, up) => Queued::Peer(n, up),
+            Self::Wake => Queued::Wake,
             Self::Stop => Queued::Stop,
         }
     }
@@ -539,7 +557,7 @@ impl<I> Queued<I> {
 
 /// SIGINT and SIGTERM stop the machine; if it does not return within 1.5 s (stuck in an
 /// event), the process exits anyway, so every node stops within 2 s in every state.
-fn watch_signals<I: Send + 'static>(tx: flume::Sender<Queued<I>>, stop: Arc<AtomicBool>) -> Result<()> {
+pub(crate) fn watch_signals<I: Send + 'static>(tx: flume::Sender<Queued<I>>, stop: Arc<AtomicBool>) -> Result<()> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let mut signals = signal_hook::iterator::Signals::new([SIGTERM, SIGINT]).context("watching SIGINT and SIGTERM")?;
     std::thread::Builder::new().name("signals".into()).spawn(move || {

@@ -49,19 +49,22 @@ pub fn run(config: ControllerConfig) -> Result<()> {
     let mut shell = Shell::open("controller", &config.common)?;
     let spec = shell.plant_spec()?;
     let seed = config.common.robot_seed(config.seed);
-    let mut machine = ControllerMachine::new(shell.clock, spec.n, spec.m, seed, config.watchdog * spec.dt)
+    let machine = ControllerMachine::new(shell.clock, spec.n, spec.m, seed, config.watchdog * spec.dt)
         .with_safe_command(&spec.u_star)
         .with_compensation(config.compensate == Compensate::Model);
     let keys = shell.keys.clone();
     // A fleet's robots all follow the one learner's policy, at the namespace.
+    // Sim time: the lockstep chain's messages run the machine where they arrive.
+    shell.deliver_inline();
     shell.subscribe(&keys.policy(), ControllerIn::Policy)?;
     shell.subscribe(&keys.episode(), ControllerIn::Episode)?;
     shell.subscribe(&keys.episode_end(), ControllerIn::Episode)?;
     shell.subscribe(&keys.obs(), ControllerIn::Obs)?;
     shell.serve(&keys.controller_spec(), |_, q| ControllerIn::Spec(q))?;
     let cmd = shell.publisher(&keys.cmd(), Lane::Control)?;
-    shell.run(&mut machine, |out, io| match out {
+    shell.run_owned(machine, move |out, io| match out {
         ControllerOut::Cmd(c) => Ok(io.publish(cmd, &c)),
         ControllerOut::Spec(q, spec) => Ok(io.reply(q, &spec)),
-    })
+    })?;
+    Ok(())
 }

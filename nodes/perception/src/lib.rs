@@ -42,6 +42,8 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
         machine = machine.with_pipeline(latency, config.delivery);
     }
     let keys = shell.keys.clone();
+    // Sim time: the lockstep chain's messages run the machine where they arrive.
+    shell.deliver_inline();
     shell.subscribe(&keys.episode(), PerceptionIn::Episode)?;
     shell.subscribe(&keys.plant_state(), |state| {
         // The only wall-clock reading: the transport's share of the sample's age.
@@ -54,7 +56,7 @@ pub fn run(config: PerceptionConfig) -> Result<()> {
     let info = shell.publisher(&keys.perception_info(), Lane::Bulk)?;
     let schedule = shell.publisher(&keys.schedule(), Lane::Control)?;
     let end = shell.publisher(&keys.episode_end(), Lane::Control)?;
-    shell.run(&mut machine, |out, io| match out {
+    let machine = shell.run_owned(machine, move |out, io| match out {
         PerceptionOut::Obs(o) => Ok(io.publish(obs, &o)),
         PerceptionOut::Schedule(s) => Ok(io.publish(schedule, &s)),
         PerceptionOut::End(e) => Ok(io.publish(end, &e)),

@@ -74,6 +74,8 @@ pub fn run(config: PlantConfig) -> Result<()> {
         machine = machine.without_evaluation();
     }
     let keys = shell.keys.clone();
+    // Sim time: the lockstep chain's messages run the machine where they arrive.
+    shell.deliver_inline();
     shell.subscribe(&keys.episode(), PlantIn::Episode)?;
     shell.subscribe(&keys.schedule(), PlantIn::Schedule)?;
     shell.subscribe(&keys.cmd(), PlantIn::Cmd)?;
@@ -84,7 +86,7 @@ pub fn run(config: PlantConfig) -> Result<()> {
     shell.serve(&keys.spec(), |_, q| PlantIn::Spec(q))?;
     let state = shell.publisher(&keys.plant_state(), Lane::Control)?;
     let eval = shell.publisher(&keys.eval(), Lane::Bulk)?;
-    shell.run(&mut machine, |out, io| match out {
+    let machine = shell.run_owned(machine, move |out, io| match out {
         PlantOut::State(s) => Ok(io.publish(state, &s)),
         PlantOut::Eval(e) => Ok(io.publish(eval, &e)),
         PlantOut::Spec(q, spec) => Ok(io.reply(q, &spec)),

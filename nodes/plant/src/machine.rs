@@ -324,6 +324,39 @@ impl PlantMachine {
         }
     }
 
+    /// Sim time: the intervals [`Self::advance_lockstep`] will step by once the command it
+    /// waits for is in (a dry run of its rounds on copies of the counters, up to the next
+    /// command still missing), prepared while the sample travels to perception and the controller.
+    fn prepare_next_round(&mut self) {
+        let Some(run) = &self.run else { return };
+        let Some(due) = &run.due else { return };
+        let Some(awaited) = (run.applied..run.next).find(|&k| run.cmds[k].is_none()) else { return };
+        if run.done {
+            return;
+        }
+        let (mut t, mut applied, mut next) = (run.t, run.applied, run.next);
+        loop {
+            let target = due.get(next).map_or(self.spec.horizon, |d| d.sample_at);
+            while applied < next && due[applied].deliver_at <= target {
+                if run.cmds[applied].is_none() && applied != awaited {
+                    return;
+                }
+                self.sim.prepare(due[applied].deliver_at - t);
+                t = t.max(due[applied].deliver_at);
+                applied += 1;
+            }
+            if next == due.len() && applied < next {
+                return;
+            }
+            self.sim.prepare(target - t);
+            t = t.max(target);
+            if next == due.len() {
+                return;
+            }
+            next += 1;
+        }
+    }
+
     fn tick(&mut self, now: f64, out: &mut Vec<PlantOut>) {
         let horizon = self.spec.horizon;
         let period = self.state_period;
@@ -469,6 +502,12 @@ impl Machine for PlantMachine {
                     tracing::error!("computing the task's references failed: {e}")
                 }
             },
+        }
+    }
+
+    fn work_ahead(&mut self) {
+        if self.clock == ClockMode::SimTime {
+            self.prepare_next_round();
         }
     }
 

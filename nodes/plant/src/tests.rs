@@ -252,3 +252,94 @@ fn the_first_evaluation_waits_only_for_the_quick_references() {
     assert_eq!(again.optimum, first.optimum);
     assert!(again.static_optimum.is_some(), "asked again, it carries the complete references");
 }
+
+/// An exact simulator that logs what it is asked to prepare and to advance by.
+struct Logged {
+    sim: LqrSimulator,
+    log: std::sync::Arc<std::sync::Mutex<Vec<(bool, f64)>>>,
+}
+
+impl Simulator for Logged {
+    fn name(&self) -> &str {
+        self.sim.name()
+    }
+    fn spec(&self) -> &timeless_core::sim::task::TaskSpec {
+        self.sim.spec()
+    }
+    fn set_nominal_dt(&mut self, dt: f64) {
+        self.sim.set_nominal_dt(dt)
+    }
+    fn reset(&mut self, x0: &[f64]) {
+        self.sim.reset(x0)
+    }
+    fn set_control(&mut self, u: &[f64]) {
+        self.sim.set_control(u)
+    }
+    fn advance(&mut self, h: f64) -> timeless_core::Result<()> {
+        if h > 0.0 {
+            self.log.lock().unwrap().push((false, h));
+        }
+        self.sim.advance(h)
+    }
+    fn prepare(&mut self, h: f64) {
+        if h > 0.0 {
+            self.log.lock().unwrap().push((true, h));
+        }
+        self.sim.prepare(h)
+    }
+    fn state(&self) -> &[f64] {
+        self.sim.state()
+    }
+    fn control(&self) -> &[f64] {
+        self.sim.control()
+    }
+    fn derivative(&self) -> Vec<f64> {
+        self.sim.derivative()
+    }
+}
+
+#[test]
+fn work_ahead_prepares_exactly_the_intervals_the_next_command_steps_by_and_changes_no_state() {
+    // Deliveries that fall before, on and after the next sample time, so a round holds zero,
+    // one or two deliveries.
+    let at = [(0.0, 0.05), (0.1, 0.25), (0.2, 0.27), (0.3, 0.3), (0.45, 0.61)];
+    let due: Vec<Due> =
+        at.iter().enumerate().map(|(k, &(s, d))| Due { index: k as u64, sample_at: s, deliver_at: d }).collect();
+    let task = LqrTask::random(2, 1, 3).unwrap();
+    let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let logged = Logged { sim: LqrSimulator::new(task.clone(), 0.1).unwrap(), log: log.clone() };
+    let mut ahead = PlantMachine::new(Box::new(logged), None, ClockMode::SimTime, 5, 1000.0);
+    let mut plain = sim_plant();
+    let sched =
+        || PlantIn::Schedule(Schedule { header: Header::new(0, 0.0), episode: 0, attempt: 1, due: due.clone() });
+    let mut inputs = vec![start(0, 1, 0), sched()];
+    inputs.extend((0..at.len() as u64).map(|k| cmd(0, 1, k, 0.3 * k as f64 - 0.5)));
+    let mut rounds = 0;
+    for input in inputs {
+        let again = match &input {
+            PlantIn::Episode(_) => start(0, 1, 0),
+            PlantIn::Schedule(_) => sched(),
+            PlantIn::Cmd(c) => cmd(0, 1, c.obs_seq.unwrap(), c.u[0]),
+            _ => unreachable!(),
+        };
+        let prepared: Vec<f64> = log.lock().unwrap().drain(..).filter(|e| e.0).map(|e| e.1).collect();
+        let (a, b) = (feed(&mut ahead, 0.0, input), feed(&mut plain, 0.0, again));
+        let advanced: Vec<f64> = log.lock().unwrap().drain(..).map(|e| e.1).collect();
+        if !prepared.is_empty() {
+            assert_eq!(
+                prepared.iter().map(|h| h.to_bits()).collect::<Vec<_>>(),
+                advanced.iter().map(|h| h.to_bits()).collect::<Vec<_>>(),
+                "round {rounds}: prepared {prepared:?}, stepped {advanced:?}"
+            );
+            rounds += 1;
+        }
+        let (sa, sb) = (states(&a), states(&b));
+        assert_eq!(sa.len(), sb.len());
+        for (x, y) in sa.iter().zip(&sb) {
+            assert_eq!((x.index, &x.x), (y.index, &y.x));
+        }
+        ahead.work_ahead();
+    }
+    // One round per command (the last one to T).
+    assert_eq!(rounds, at.len());
+}

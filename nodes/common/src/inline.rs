@@ -1,0 +1,256 @@
+//! Sim time's inline delivery: a subscription's message goes through the machine on the Zenoh
+//! thread that received it instead of through the queue to the machine's thread, which saves
+//! one thread hand-off (a wake-up and a context switch) per hop of the lockstep chain. The
+//! machine's thread keeps what is not a subscription's: ticks, jobs' results, queries, peers.
+
+use std::any::Any;
+use std::collections::HashMap;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use timeless_msgs::ClockMode;
+use zenoh::pubsub::Publisher;
+use zenoh::query::Query;
+
+use crate::machine::{Event, Machine};
+use crate::shell::{Counters, Io, Queued, Shell};
+
+/// One event through the machine: its outputs routed, the counters kept, then its work ahead.
+pub(crate) fn handle_event<M: Machine>(
+    machine: &mut M,
+    route: &mut impl FnMut(M::Out, &mut Io<M::In>) -> Result<()>,
+    io: &mut Io<M::In>,
+    outs: &mut Vec<M::Out>,
+    counters: &Counters,
+    now: f64,
+    event: Event<M::In>,
+) -> Result<()> {
+    let began = Instant::now();
+    counters.busy_since_us.store(((now * 1e6) as u64).max(1), Ordering::Relaxed);
+    machine.handle(now, event, outs);
+    counters.busy_since_us.store(0, Ordering::Relaxed);
+    counters.handled.fetch_add(1, Ordering::Relaxed);
+    counters.rejected.store(machine.rejected(), Ordering::Relaxed);
+    for out in outs.drain(..) {
+        route(out, io)?;
+    }
+    counters.work_us.fetch_add(began.elapsed().as_micros() as u64, Ordering::Relaxed);
+    let began = Instant::now();
+    machine.work_ahead();
+    counters.ahead_us.fetch_add(began.elapsed().as_micros() as u64, Ordering::Relaxed);
+    Ok(())
+}
+
+/// Keeps a machine that leaves a past deadline after its tick from spinning: 1 ms apart.
+#[derive(Debug, Default)]
+pub(crate) struct TickPacing {
+    warned: bool,
+}
+
+impl TickPacing {
+    /// The deadline to wait for, given the machine's, whether the last event was its tick, and now.
+    pub(crate) fn deadline(&mut self, deadline: Option<f64>, ticked: bool, now: f64) -> Option<f64> {
+        if ticked && deadline.is_some_and(|d| d <= now) {
+            if !self.warned {
+                tracing::warn!("the machine kept a past deadline after its tick; pacing ticks at 1 ms");
+                self.warned = true;
+            }
+            return Some(now + 1e-3);
+        }
+        deadline
+    }
+}
+
+/// A machine with its route and outputs, as the slot holds it (its types erased).
+trait Deliver<I>: Send {
+    /// Handles one event; a failure is kept (and stops the node).
+    fn deliver(&mut self, event: Event<I>);
+    /// The machine's deadline.
+    fn deadline(&self) -> Option<f64>;
+    /// Finished, or failed.
+    fn done(&self) -> bool;
+    /// For handing the machine back at the end.
+    fn into_any(self: Box<Self>) -> Box<dyn Any>;
+}
+
+/// Where inline subscriptions find the machine, once [`Shell::run_owned`] has put it there.
+pub(crate) struct InlineSlot<I> {
+    runner: Mutex<Option<Box<dyn Deliver<I>>>>,
+}
+
+impl<I: Send + 'static> InlineSlot<I> {
+    fn lock(&self) -> MutexGuard<'_, Option<Box<dyn Deliver<I>>>> {
+        self.runner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// A subscription's message: through the machine now if it runs, else onto the queue.
+    pub(crate) fn deliver_or_queue(&self, input: I, tx: &flume::Sender<Queued<I>>) {
+        let mut runner = self.lock();
+        match runner.as_mut() {
+            Some(r) => {
+                let before = r.deadline();
+                // A machine that panics ends the process, as on its own thread (where the panic
+                // reaches `main`), instead of leaving Zenoh's thread dead and the node mute.
+                let delivered =
+                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| r.deliver(Event::Input(input))));
+                if delivered.is_err() {
+                    std::process::exit(101);
+                }
+                // The machine's thread may sleep on the old deadline, or not know it is done.
+                if r.done() || r.deadline() != before {
+                    let _ = tx.try_send(Queued::Wake);
+                }
+            }
+            None => {
+                // Queued under the lock, so the drain before the machine is put in sees it first;
+                // only a full queue waits without the lock (back-pressure, as without inline).
+                if let Err(flume::TrySendError::Full(item)) = tx.try_send(Queued::In(input)) {
+                    drop(runner);
+                    let _ = tx.send(item);
+                }
+            }
+        }
+    }
+}
+
+struct Runner<M: Machine, R> {
+    machine: M,
+    route: R,
+    outs: Vec<M::Out>,
+    publishers: Vec<Publisher<'static>>,
+    pending: Arc<Mutex<HashMap<u64, Query>>>,
+    tx: flume::Sender<Queued<M::In>>,
+    counters: Arc<Counters>,
+    started: Instant,
+    failure: Option<anyhow::Error>,
+}
+
+impl<M, R> Deliver<M::In> for Runner<M, R>
+where
+    M: Machine + Send + 'static,
+    M::Out: Send + 'static,
+    R: FnMut(M::Out, &mut Io<M::In>) -> Result<()> + Send + 'static,
+{
+    fn deliver(&mut self, event: Event<M::In>) {
+        if self.failure.is_some() {
+            return;
+        }
+        let now = self.started.elapsed().as_secs_f64();
+        let mut io = Io { publishers: &self.publishers, pending: &self.pending, tx: &self.tx };
+        let (machine, route, outs) = (&mut self.machine, &mut self.route, &mut self.outs);
+        if let Err(e) = handle_event(machine, route, &mut io, outs, &self.counters, now, event) {
+            self.failure = Some(e);
+        }
+    }
+    fn deadline(&self) -> Option<f64> {
+        self.machine.deadline()
+    }
+    fn done(&self) -> bool {
+        self.failure.is_some() || self.machine.finished()
+    }
+    fn into_any(self: Box<Self>) -> Box<dyn Any> {
+        self
+    }
+}
+
+impl<I: Send + 'static> Shell<I> {
+    /// In sim time, subscriptions declared after this run the machine on Zenoh's thread (see
+    /// the module); [`Shell::run_owned`] then runs it. Wall clock keeps the queue: its 1 kHz
+    /// figures were measured with the machine on its own thread at the control path's priority.
+    pub fn deliver_inline(&mut self) {
+        if self.clock == ClockMode::SimTime && self.slot.is_none() {
+            self.slot = Some(Arc::new(InlineSlot { runner: Mutex::new(None) }));
+        }
+    }
+
+    /// Runs `machine` as [`Shell::run`] does and hands it back; after [`Shell::deliver_inline`]
+    /// in sim time, subscriptions' messages go through it on the thread that received them.
+    pub fn run_owned<M, R>(mut self, mut machine: M, route: R) -> Result<M>
+    where
+        M: Machine<In = I> + Send + 'static,
+        M::Out: Send + 'static,
+        R: FnMut(M::Out, &mut Io<I>) -> Result<()> + Send + 'static,
+    {
+        let Some(slot) = self.slot.clone() else {
+            self.run(&mut machine, route)?;
+            return Ok(machine);
+        };
+        let running = self.start()?;
+        let (pending, tx, counters) = (self.pending.clone(), self.tx.clone(), self.counters.clone());
+        let publishers = std::mem::take(&mut self.publishers);
+        let mut runner: Box<Runner<M, R>> = Box::new(Runner {
+            machine,
+            route,
+            outs: Vec::new(),
+            publishers,
+            pending,
+            tx,
+            counters,
+            started: self.started,
+            failure: None,
+        });
+        // Start, then what came before, in order, under the lock: no inline message overtakes.
+        let mut guard = slot.lock();
+        runner.deliver(Event::Start);
+        let mut stopped = false;
+        while let Ok(queued) = self.rx.try_recv() {
+            match queued {
+                Queued::In(input) => runner.deliver(Event::Input(input)),
+                Queued::Peer(node, up) => runner.deliver(Event::Peer { node, up }),
+                Queued::Wake => {}
+                Queued::Stop => stopped = true,
+            }
+        }
+        *guard = Some(runner);
+        drop(guard);
+        if !stopped {
+            self.serve_queue(&slot, &running.stop);
+        }
+        let runner = slot.lock().take().expect("the runner put in above");
+        let runner = runner.into_any().downcast::<Runner<M, R>>().expect("the runner's own type");
+        let Runner { machine, failure, publishers, .. } = *runner;
+        drop(publishers);
+        let rejected = machine.rejected();
+        self.finish(running, rejected, failure)?;
+        Ok(machine)
+    }
+
+    /// The machine's thread while inline messages run: ticks, jobs, queries, peers, until done.
+    fn serve_queue(&self, slot: &InlineSlot<I>, stop: &std::sync::atomic::AtomicBool) {
+        let mut pacing = TickPacing::default();
+        let mut ticked = false;
+        while !stop.load(Ordering::Relaxed) {
+            let Some((deadline, done)) = slot.lock().as_ref().map(|r| (r.deadline(), r.done())) else { return };
+            if done {
+                return;
+            }
+            let now = self.started.elapsed().as_secs_f64();
+            let deadline = pacing.deadline(deadline, std::mem::take(&mut ticked), now);
+            let next = match deadline {
+                Some(d) if d <= now => Err(flume::RecvTimeoutError::Timeout),
+                Some(d) => self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)),
+                None => self.rx.recv().map_err(|_| flume::RecvTimeoutError::Disconnected),
+            };
+            let event = match next {
+                Ok(Queued::In(input)) => Event::Input(input),
+                Ok(Queued::Peer(node, up)) => Event::Peer { node, up },
+                Ok(Queued::Wake) => continue,
+                Ok(Queued::Stop) | Err(flume::RecvTimeoutError::Disconnected) => return,
+                Err(flume::RecvTimeoutError::Timeout) => Event::Tick,
+            };
+            let mut runner = slot.lock();
+            let Some(r) = runner.as_mut() else { return };
+            if matches!(event, Event::Tick) {
+                // An inline message may have moved the deadline since it was read (its Wake queued).
+                let now = self.started.elapsed().as_secs_f64();
+                if !r.deadline().is_some_and(|d| d <= now) {
+                    continue;
+                }
+                ticked = true;
+            }
+            r.deliver(event);
+        }
+    }
+}
