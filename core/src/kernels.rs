@@ -4,7 +4,7 @@
 //! BLAS kernel repacks the constant left matrix on every call, which cost as much as the
 //! arithmetic here (measured with perf: 21 % of a gradient in `pack`), and nalgebra's
 //! `gemm_tr` falls back to dot products. These kernels keep a register block (8×4 with AVX2,
-//! written with intrinsics in `avx2`; up to 32×4 with AVX-512, in `avx512`; 8×4 portable) and read the operands in place, a transposed right operand too (a transposed
+//! up to 32×4 with AVX-512, both written with intrinsics in `blocks`; 8×4 portable) and read the operands in place, a transposed right operand too (a transposed
 //! left one is copied once per call); on x86-64 the feature-gated copy is chosen at run time.
 
 use std::cell::RefCell;
@@ -12,9 +12,9 @@ use std::cell::RefCell;
 use crate::CoreError;
 
 #[cfg(target_arch = "x86_64")]
-mod avx2;
+mod blocks;
 #[cfg(target_arch = "x86_64")]
-mod avx512;
+use blocks::{avx2, avx512};
 
 /// `gemm_body`'s register blocks: the portable ones only, or also the intrinsic ones.
 const PORTABLE: u8 = 0;
@@ -163,7 +163,7 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: SIMD is AVX2 only in `gemm_avx2`, whose caller checked the CPU.
                 unsafe {
-                    avx2::block::<BT, 2>(alpha, a, b, beta, c, dims, (i, j))
+                    avx2::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, j))
                 };
                 8
             } else if width == C && left >= R {

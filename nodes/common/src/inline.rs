@@ -6,7 +6,7 @@
 use std::any::Any;
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -14,107 +14,11 @@ use timeless_msgs::ClockMode;
 use zenoh::pubsub::Publisher;
 use zenoh::query::Query;
 
+use crate::delivery::{handle_event, Counters, Deliver, InlineSlot, Io, Queued, TickPacing};
 use crate::machine::{Event, Machine};
-use crate::shell::{Counters, Io, Queued, Shell};
+use crate::shell::Shell;
 
-/// One event through the machine: its outputs routed, the counters kept, then its work ahead.
-pub(crate) fn handle_event<M: Machine>(
-    machine: &mut M,
-    route: &mut impl FnMut(M::Out, &mut Io<M::In>) -> Result<()>,
-    io: &mut Io<M::In>,
-    outs: &mut Vec<M::Out>,
-    counters: &Counters,
-    now: f64,
-    event: Event<M::In>,
-) -> Result<()> {
-    let began = Instant::now();
-    counters.busy_since_us.store(((now * 1e6) as u64).max(1), Ordering::Relaxed);
-    machine.handle(now, event, outs);
-    counters.busy_since_us.store(0, Ordering::Relaxed);
-    counters.handled.fetch_add(1, Ordering::Relaxed);
-    counters.rejected.store(machine.rejected(), Ordering::Relaxed);
-    for out in outs.drain(..) {
-        route(out, io)?;
-    }
-    counters.work_us.fetch_add(began.elapsed().as_micros() as u64, Ordering::Relaxed);
-    let began = Instant::now();
-    machine.work_ahead();
-    counters.ahead_us.fetch_add(began.elapsed().as_micros() as u64, Ordering::Relaxed);
-    Ok(())
-}
-
-/// Keeps a machine that leaves a past deadline after its tick from spinning: 1 ms apart.
-#[derive(Debug, Default)]
-pub(crate) struct TickPacing {
-    warned: bool,
-}
-
-impl TickPacing {
-    /// The deadline to wait for, given the machine's, whether the last event was its tick, and now.
-    pub(crate) fn deadline(&mut self, deadline: Option<f64>, ticked: bool, now: f64) -> Option<f64> {
-        if ticked && deadline.is_some_and(|d| d <= now) {
-            if !self.warned {
-                tracing::warn!("the machine kept a past deadline after its tick; pacing ticks at 1 ms");
-                self.warned = true;
-            }
-            return Some(now + 1e-3);
-        }
-        deadline
-    }
-}
-
-/// A machine with its route and outputs, as the slot holds it (its types erased).
-trait Deliver<I>: Send {
-    /// Handles one event; a failure is kept (and stops the node).
-    fn deliver(&mut self, event: Event<I>);
-    /// The machine's deadline.
-    fn deadline(&self) -> Option<f64>;
-    /// Finished, or failed.
-    fn done(&self) -> bool;
-    /// For handing the machine back at the end.
-    fn into_any(self: Box<Self>) -> Box<dyn Any>;
-}
-
-/// Where inline subscriptions find the machine, once [`Shell::run_owned`] has put it there.
-pub(crate) struct InlineSlot<I> {
-    runner: Mutex<Option<Box<dyn Deliver<I>>>>,
-}
-
-impl<I: Send + 'static> InlineSlot<I> {
-    fn lock(&self) -> MutexGuard<'_, Option<Box<dyn Deliver<I>>>> {
-        self.runner.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
-    }
-
-    /// A subscription's message: through the machine now if it runs, else onto the queue.
-    pub(crate) fn deliver_or_queue(&self, input: I, tx: &flume::Sender<Queued<I>>) {
-        let mut runner = self.lock();
-        match runner.as_mut() {
-            Some(r) => {
-                let before = r.deadline();
-                // A machine that panics ends the process, as on its own thread (where the panic
-                // reaches `main`), instead of leaving Zenoh's thread dead and the node mute.
-                let delivered =
-                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| r.deliver(Event::Input(input))));
-                if delivered.is_err() {
-                    std::process::exit(101);
-                }
-                // The machine's thread may sleep on the old deadline, or not know it is done.
-                if r.done() || r.deadline() != before {
-                    let _ = tx.try_send(Queued::Wake);
-                }
-            }
-            None => {
-                // Queued under the lock, so the drain before the machine is put in sees it first;
-                // only a full queue waits without the lock (back-pressure, as without inline).
-                if let Err(flume::TrySendError::Full(item)) = tx.try_send(Queued::In(input)) {
-                    drop(runner);
-                    let _ = tx.send(item);
-                }
-            }
-        }
-    }
-}
-
+/// The machine with its route and what routing needs, as inline delivery runs it.
 struct Runner<M: Machine, R> {
     machine: M,
     route: R,

@@ -7,6 +7,7 @@
 
 mod args;
 mod config;
+mod delivery;
 mod error;
 mod gate;
 mod inline;
@@ -19,12 +20,13 @@ pub mod wire;
 
 pub use args::{named, Clock, CommonArgs};
 pub use config::{Mode, SessionConfig};
+pub use delivery::{Io, PubId, QueryId};
 pub use error::{exit_code, is_usage, UsageError};
 pub use gate::{EpisodeGate, StartVerdict};
 pub use learner_args::{FitArg, LearnerArgs, RidgePenalty};
 pub use machine::{Event, Machine, Rejections};
 pub use reference_cache::CachedReferences;
-pub use shell::{Io, Lane, PubId, QueryId, Shell};
+pub use shell::{Lane, Shell};
 
 /// A loopback TCP port nothing listens on right now (for a router or a test's endpoint).
 pub fn free_port() -> anyhow::Result<u16> {

@@ -19,50 +19,12 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
-use crate::inline::{handle_event, InlineSlot};
+use crate::delivery::{handle_event, Counters, InlineSlot, Io, PubId, QueryId, Queued, TickPacing};
 use crate::machine::{Event, Machine};
 use crate::CommonArgs;
 
 /// Events waiting for the machine; a full queue blocks Zenoh's delivery (back-pressure).
 const QUEUE: usize = 4096;
-
-/// A publisher of messages of type `M`, declared on the shell.
-pub struct PubId<M>(usize, PhantomData<fn(M)>);
-
-/// A query waiting for the machine's reply, of type `R`.
-pub struct QueryId<R>(u64, PhantomData<fn(R)>);
-
-impl<R> QueryId<R> {
-    /// A query id for machine tests (no query behind it).
-    pub fn for_tests(id: u64) -> Self {
-        Self(id, PhantomData)
-    }
-}
-
-// By hand: the derives would ask the message type for the same traits.
-impl<M> Clone for PubId<M> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<M> Copy for PubId<M> {}
-impl<R> Clone for QueryId<R> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<R> Copy for QueryId<R> {}
-impl<R> PartialEq for QueryId<R> {
-    fn eq(&self, other: &Self) -> bool {
-        self.0 == other.0
-    }
-}
-impl<R> Eq for QueryId<R> {}
-impl<R> std::fmt::Debug for QueryId<R> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "QueryId({})", self.0)
-    }
-}
 
 /// How a publisher's messages travel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,30 +34,6 @@ pub enum Lane {
     Control,
     /// Everything else: Zenoh's defaults.
     Bulk,
-}
-
-pub(crate) enum Queued<I> {
-    In(I),
-    Peer(String, bool),
-    /// An inline event changed the deadline or finished the machine: look again.
-    Wake,
-    Stop,
-}
-
-/// Shared counters the heartbeat reads while the machine runs.
-#[derive(Debug, Default)]
-pub(crate) struct Counters {
-    pub(crate) handled: AtomicU64,
-    /// Events dropped because the queue was full (drop-oldest nodes only).
-    pub(crate) dropped: AtomicU64,
-    pub(crate) malformed: AtomicU64,
-    pub(crate) rejected: AtomicU64,
-    /// Microseconds since the shell started at which the current event began (0: idle).
-    pub(crate) busy_since_us: AtomicU64,
-    /// Microseconds spent in events and their outputs so far.
-    pub(crate) work_us: AtomicU64,
-    /// Microseconds spent in the machine's work ahead, after the outputs were out.
-    pub(crate) ahead_us: AtomicU64,
 }
 
 /// A node's shell, generic over its machine's input type.
@@ -128,44 +66,6 @@ pub(crate) struct Running {
     token: zenoh::liveliness::LivelinessToken,
     beating: Arc<AtomicBool>,
     beat: std::thread::JoinHandle<()>,
-}
-
-/// What a machine's outputs are routed through.
-pub struct Io<'a, I: Send + 'static> {
-    pub(crate) publishers: &'a [Publisher<'static>],
-    pub(crate) pending: &'a std::sync::Mutex<HashMap<u64, Query>>,
-    pub(crate) tx: &'a flume::Sender<Queued<I>>,
-}
-
-impl<I: Send + 'static> Io<'_, I> {
-    /// Publishes a message on the publisher's topic.
-    pub fn publish<M: Serialize>(&mut self, id: PubId<M>, msg: &M) {
-        let publisher = &self.publishers[id.0];
-        if let Err(e) = publisher.put(encode(msg)).wait() {
-            tracing::warn!("publishing on {}: {e}", publisher.key_expr());
-        }
-    }
-
-    /// Replies to a query (once; the query is then finished).
-    pub fn reply<R: Serialize>(&mut self, id: QueryId<R>, msg: &R) {
-        let query = self.pending.lock().expect("query table").remove(&id.0);
-        if let Some(query) = query {
-            if let Err(e) = query.reply(query.key_expr().clone(), encode(msg)).wait() {
-                tracing::warn!("replying on {}: {e}", query.key_expr());
-            }
-        }
-    }
-
-    /// Runs `job` on its own thread at idle priority (jobs are bookkeeping: they never take a
-    /// core from the control loop, whatever priority the node runs at); its result comes back
-    /// as an input.
-    pub fn spawn(&mut self, job: impl FnOnce() -> I + Send + 'static) {
-        let tx = self.tx.clone();
-        std::thread::spawn(move || {
-            crate::scheduling::set_idle();
-            let _ = tx.send(Queued::In(job()));
-        });
-    }
 }
 
 fn decode_or_count<T: DeserializeOwned + Message>(what: &str, bytes: &[u8], malformed: &AtomicU64) -> Option<T> {
@@ -433,7 +333,7 @@ impl<I: Send + 'static> Shell<I> {
         let mut outs = Vec::new();
         let mut event = Some(Event::Start);
         let mut failure = None;
-        let mut pacing = crate::inline::TickPacing::default();
+        let mut pacing = TickPacing::default();
         loop {
             let now = self.started.elapsed().as_secs_f64();
             let ticked = matches!(event, Some(Event::Tick));
@@ -541,17 +441,6 @@ impl<I: Send + 'static> Shell<I> {
                 std::thread::sleep(Duration::from_millis(100));
             }
         })?)
-    }
-}
-
-impl<I> Queued<I> {
-    pub(crate) fn map_in<J>(self, f: impl FnOnce(I) -> J) -> Queued<J> {
-        match self {
-            Self::In(i) => Queued::In(f(i)),
-            Self::Peer(n, up) => Queued::Peer(n, up),
-            Self::Wake => Queued::Wake,
-            Self::Stop => Queued::Stop,
-        }
     }
 }
 
