@@ -42,6 +42,8 @@ pub(crate) struct GradientTiming {
     pub(crate) report: GradientReport,
     /// The last run's dJ/dφ.
     pub(crate) gradient: Vec<f64>,
+    /// The products' multiply-adds of the last run (the kernels count them).
+    pub(crate) multiply_adds: u64,
 }
 
 /// The median of `reps` timed runs of `gradient` (after two warm-up runs), with the last run's
@@ -54,14 +56,16 @@ fn timed(
     let mut grad = vec![0.0; s.policy.params().len()];
     let mut times = Vec::with_capacity(reps);
     let mut report = GradientReport::default();
+    let mut multiply_adds = 0;
     for rep in 0..reps + 2 {
-        let start = Instant::now();
+        let (start, before) = (Instant::now(), timeless_core::kernels::multiply_adds());
         report = gradient(&mut grad)?;
         if rep >= 2 {
             times.push(start.elapsed().as_secs_f64());
         }
+        multiply_adds = timeless_core::kernels::multiply_adds() - before;
     }
-    Ok(GradientTiming { seconds: median(times), report, gradient: grad })
+    Ok(GradientTiming { seconds: median(times), report, gradient: grad, multiply_adds })
 }
 
 /// Times `reps` gradients as the learner takes them for an affine model and a linear policy:

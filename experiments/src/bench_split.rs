@@ -6,12 +6,11 @@ use std::time::Instant;
 
 use anyhow::Result;
 use nalgebra::DMatrix;
-use timeless_core::gradient::{AdjointGradient, ClosedLoopCost, CostGradient};
+use timeless_core::gradient::AdjointGradient;
 use timeless_core::kernels::{self, KernelPath};
 use timeless_core::ode::SolveOptions;
-use timeless_core::policy::Policy;
 
-use crate::bench_problem::{setup, time_gradient};
+use crate::bench_problem::{setup, time_gradient, time_whitened_gradient};
 use crate::results::median;
 
 /// Multiply-adds per second of one (n×n)·(n×8) product on this thread, median of 41 runs of
@@ -36,30 +35,29 @@ fn kernel_rate(n: usize) -> f64 {
 pub fn table(sizes: &[(usize, usize)], opts: SolveOptions, reps: usize) -> Result<()> {
     let path = KernelPath::detected();
     let compiled: Vec<&str> = KernelPath::compiled().iter().map(|p| p.name()).collect();
-    println!("\n## Where a CT adjoint step goes (kernel path {} of {compiled:?})\n", path.name());
-    println!("| (n, m) | median ms | RHS evals | products' multiply-adds (M) | kernel rate (G/s, n×n·n×8) | in products (ms, at that rate) | elsewhere (ms) | products' share |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("\n## Where a CT adjoint step goes (kernel path {} of {compiled:?}): the plain step, and whitened as the learner takes it\n", path.name());
+    println!("| (n, m) | step | median ms | RHS evals | products' multiply-adds (M) | kernel rate (G/s, n×n·n×8) | in products (ms, at that rate) | elsewhere (ms) | products' share |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for &(n, m) in sizes {
         let s = setup(n, m)?;
-        let timed = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), reps)?;
-        let before = kernels::multiply_adds();
-        let mut grad = vec![0.0; s.policy.params().len()];
-        let mut closed = ClosedLoopCost::new(&s.model, &s.policy, &s.task.q, &s.task.r, 8, 1.0 / 8.0);
-        AdjointGradient::new(opts).gradient(&mut closed, &s.x0, s.task.horizon, &mut grad)?;
-        let fmas = (kernels::multiply_adds() - before) as f64;
+        let plain = time_gradient(&s, &s.model, &mut AdjointGradient::new(opts), reps)?;
+        let (white, _) = time_whitened_gradient(&s, &mut AdjointGradient::new(opts), reps)?;
         let rate = kernel_rate(n);
-        let (total, in_products) = (timed.seconds, fmas / rate);
-        let r = timed.report;
-        println!(
-            "| ({n}, {m}) | {:.3} | {} | {:.2} | {:.1} | {:.3} | {:.3} | {:.0} % |",
-            total * 1e3,
-            r.forward.rhs_evals + r.backward.rhs_evals,
-            fmas / 1e6,
-            rate / 1e9,
-            in_products * 1e3,
-            (total - in_products) * 1e3,
-            100.0 * in_products / total
-        );
+        for (step, timed) in [("plain", plain), ("whitened", white)] {
+            let fmas = timed.multiply_adds as f64;
+            let (total, in_products) = (timed.seconds, fmas / rate);
+            let r = timed.report;
+            println!(
+                "| ({n}, {m}) | {step} | {:.3} | {} | {:.2} | {:.1} | {:.3} | {:.3} | {:.0} % |",
+                total * 1e3,
+                r.forward.rhs_evals + r.backward.rhs_evals,
+                fmas / 1e6,
+                rate / 1e9,
+                in_products * 1e3,
+                (total - in_products) * 1e3,
+                100.0 * in_products / total
+            );
+        }
     }
     Ok(())
 }
