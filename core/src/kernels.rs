@@ -297,25 +297,13 @@ impl KernelPath {
         }
     }
 
-    /// The path named `name` (as [`KernelPath::name`] spells it).
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::compiled().iter().copied().find(|p| p.name() == name)
-    }
-
     /// Whether the detected path's CPU has AVX2, so element-wise loops may be compiled for it.
     pub(crate) fn avx2() -> bool {
         Self::detected() != Self::Generic
     }
-
-    /// Its name in the bench's output.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Generic => "generic",
-            Self::Avx2Fma => "avx2+fma",
-            Self::Avx512Fma => "avx512f+fma",
-        }
-    }
 }
+
+crate::named_enum!(KernelPath, "kernel" { Generic => "generic", Avx2Fma => "avx2+fma", Avx512Fma => "avx512f+fma" });
 
 /// The path of every product, chosen once per process.
 static CHOSEN: std::sync::OnceLock<KernelPath> = std::sync::OnceLock::new();

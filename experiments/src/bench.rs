@@ -55,10 +55,10 @@ pub struct BenchArgs {
     /// .venv-peers/bin/pip install -r experiments/peers/requirements.txt).
     #[arg(long, default_value = ".venv-peers/bin/python")]
     peer_python: std::path::PathBuf,
-    /// The products' kernel path (generic, avx2+fma, avx512f+fma), so a narrower path can be
-    /// timed on a wider CPU; default: the widest this CPU supports.
-    #[arg(long)]
-    kernel: Option<String>,
+    /// The products' kernel path, so a narrower path can be timed on a wider CPU (one this CPU
+    /// lacks exits 2); default: the widest this CPU supports.
+    #[arg(long, value_parser = timeless_node::named::<KernelPath>())]
+    kernel: Option<KernelPath>,
 }
 
 /// Peak heap of one gradient per dt: the adjoint's, and DT's BPTT with its tape.
@@ -235,11 +235,8 @@ fn checked_sizes(args: &BenchArgs) -> Result<Vec<(usize, usize)>> {
 /// Runs the benchmark and prints its tables.
 pub fn run(args: &BenchArgs) -> Result<()> {
     let sizes = checked_sizes(args)?;
-    if let Some(name) = &args.kernel {
-        let names: Vec<&str> = KernelPath::compiled().iter().map(|p| p.name()).collect();
-        let usage = |why: String| timeless_node::UsageError::new("kernel", why);
-        let path = KernelPath::from_name(name).ok_or_else(|| usage(format!("`{name}` is not one of {names:?}")))?;
-        path.select().map_err(|e| usage(e.to_string()))?;
+    if let Some(path) = args.kernel {
+        path.select().map_err(|e| timeless_node::UsageError::new("kernel", e.to_string()))?;
     }
     if args.peer {
         return crate::peer::compare(&sizes, args.reps, &args.peer_python);

@@ -65,13 +65,24 @@ pub(crate) enum Queued<I> {
     Stop,
 }
 
+/// What the machine's thread does next.
+pub(crate) enum Next<I> {
+    /// Hands the machine this event.
+    Event(Event<I>),
+    /// Looks at the machine's deadline again.
+    Wake,
+    /// Stops.
+    Stop,
+}
+
 impl<I> Queued<I> {
-    pub(crate) fn map_in<J>(self, f: impl FnOnce(I) -> J) -> Queued<J> {
+    /// What this item asks of the machine's thread.
+    pub(crate) fn into_next(self) -> Next<I> {
         match self {
-            Self::In(i) => Queued::In(f(i)),
-            Self::Peer(n, up) => Queued::Peer(n, up),
-            Self::Wake => Queued::Wake,
-            Self::Stop => Queued::Stop,
+            Self::In(input) => Next::Event(Event::Input(input)),
+            Self::Peer(node, up) => Next::Event(Event::Peer { node, up }),
+            Self::Wake => Next::Wake,
+            Self::Stop => Next::Stop,
         }
     }
 }

@@ -7,14 +7,14 @@ use std::any::Any;
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::Result;
 use timeless_msgs::ClockMode;
 use zenoh::pubsub::Publisher;
 use zenoh::query::Query;
 
-use crate::delivery::{handle_event, Counters, Deliver, InlineSlot, Io, Queued, TickPacing};
+use crate::delivery::{handle_event, Counters, Deliver, InlineSlot, Io, Next, Queued, TickPacing};
 use crate::machine::{Event, Machine};
 use crate::shell::Shell;
 
@@ -100,11 +100,10 @@ impl<I: Send + 'static> Shell<I> {
         runner.deliver(Event::Start);
         let mut stopped = false;
         while let Ok(queued) = self.rx.try_recv() {
-            match queued {
-                Queued::In(input) => runner.deliver(Event::Input(input)),
-                Queued::Peer(node, up) => runner.deliver(Event::Peer { node, up }),
-                Queued::Wake => {}
-                Queued::Stop => stopped = true,
+            match queued.into_next() {
+                Next::Event(event) => runner.deliver(event),
+                Next::Wake => {}
+                Next::Stop => stopped = true,
             }
         }
         *guard = Some(runner);
@@ -132,17 +131,10 @@ impl<I: Send + 'static> Shell<I> {
             }
             let now = self.started.elapsed().as_secs_f64();
             let deadline = pacing.deadline(deadline, std::mem::take(&mut ticked), now);
-            let next = match deadline {
-                Some(d) if d <= now => Err(flume::RecvTimeoutError::Timeout),
-                Some(d) => self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)),
-                None => self.rx.recv().map_err(|_| flume::RecvTimeoutError::Disconnected),
-            };
-            let event = match next {
-                Ok(Queued::In(input)) => Event::Input(input),
-                Ok(Queued::Peer(node, up)) => Event::Peer { node, up },
-                Ok(Queued::Wake) => continue,
-                Ok(Queued::Stop) | Err(flume::RecvTimeoutError::Disconnected) => return,
-                Err(flume::RecvTimeoutError::Timeout) => Event::Tick,
+            let event = match self.next_event(deadline) {
+                Next::Event(event) => event,
+                Next::Wake => continue,
+                Next::Stop => return,
             };
             let mut runner = slot.lock();
             let Some(r) = runner.as_mut() else { return };

@@ -19,7 +19,7 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
-use crate::delivery::{handle_event, Counters, InlineSlot, Io, PubId, QueryId, Queued, TickPacing};
+use crate::delivery::{handle_event, Counters, InlineSlot, Io, Next, PubId, QueryId, Queued, TickPacing};
 use crate::machine::{Event, Machine};
 use crate::CommonArgs;
 
@@ -146,7 +146,10 @@ impl<I: Send + 'static> Shell<I> {
     {
         let key = topic.key();
         let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
-        let (rx, drop_oldest, slot) = (self.rx.clone(), self.drop_oldest, self.slot.clone());
+        let (rx, drop_oldest) = (self.rx.clone(), self.drop_oldest);
+        // An observer that drops the oldest keeps the queue, inline or not: it must never hold
+        // Zenoh's thread for the machine.
+        let slot = self.slot.clone().filter(|_| !drop_oldest);
         let sub = self
             .session
             .declare_subscriber(key)
@@ -347,24 +350,30 @@ impl<I: Send + 'static> Shell<I> {
                 break;
             }
             let deadline = pacing.deadline(machine.deadline(), ticked, now);
-            let next = match deadline {
-                Some(d) if d <= self.started.elapsed().as_secs_f64() => Ok(Queued::In(None)),
-                Some(d) => match self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)) {
-                    Ok(q) => Ok(q.map_in(Some)),
-                    Err(flume::RecvTimeoutError::Timeout) => Ok(Queued::In(None)),
-                    Err(flume::RecvTimeoutError::Disconnected) => Err(()),
-                },
-                None => self.rx.recv().map(|q| q.map_in(Some)).map_err(|_| ()),
-            };
-            event = match next {
-                Ok(Queued::In(Some(input))) => Some(Event::Input(input)),
-                Ok(Queued::In(None)) => Some(Event::Tick),
-                Ok(Queued::Peer(node, up)) => Some(Event::Peer { node, up }),
-                Ok(Queued::Wake) => None,
-                Ok(Queued::Stop) | Err(()) => break,
+            event = match self.next_event(deadline) {
+                Next::Event(e) => Some(e),
+                Next::Wake => None,
+                Next::Stop => break,
             };
         }
         self.finish(running, machine.rejected(), failure)
+    }
+
+    /// Waits for the next queued item, or until `deadline` (node time) has passed: then a tick.
+    pub(crate) fn next_event(&self, deadline: Option<f64>) -> Next<I> {
+        let queued = match deadline {
+            Some(d) if d <= self.started.elapsed().as_secs_f64() => return Next::Event(Event::Tick),
+            Some(d) => match self.rx.recv_deadline(self.started + Duration::from_secs_f64(d)) {
+                Ok(queued) => queued,
+                Err(flume::RecvTimeoutError::Timeout) => return Next::Event(Event::Tick),
+                Err(flume::RecvTimeoutError::Disconnected) => return Next::Stop,
+            },
+            None => match self.rx.recv() {
+                Ok(queued) => queued,
+                Err(_) => return Next::Stop,
+            },
+        };
+        queued.into_next()
     }
 
     /// Signals, the liveliness token and the heartbeat, before the first event.
@@ -446,7 +455,7 @@ impl<I: Send + 'static> Shell<I> {
 
 /// SIGINT and SIGTERM stop the machine; if it does not return within 1.5 s (stuck in an
 /// event), the process exits anyway, so every node stops within 2 s in every state.
-pub(crate) fn watch_signals<I: Send + 'static>(tx: flume::Sender<Queued<I>>, stop: Arc<AtomicBool>) -> Result<()> {
+fn watch_signals<I: Send + 'static>(tx: flume::Sender<Queued<I>>, stop: Arc<AtomicBool>) -> Result<()> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let mut signals = signal_hook::iterator::Signals::new([SIGTERM, SIGINT]).context("watching SIGINT and SIGTERM")?;
     std::thread::Builder::new().name("signals".into()).spawn(move || {

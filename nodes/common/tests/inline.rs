@@ -3,7 +3,7 @@
 //! still gets its tick from the machine's thread.
 
 use std::thread::ThreadId;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use timeless_msgs::{Header, Keys, Observation};
 use timeless_node::{free_port, Clock, CommonArgs, Event, Machine, Mode, SessionConfig, Shell};
@@ -77,10 +77,12 @@ fn inline_messages_keep_their_order_across_the_start_and_a_deadline_they_set_sti
 
     let sender = SessionConfig::peer(&[], &[&endpoint]).open().unwrap();
     let publisher = sender.declare_publisher(topic.key().to_string()).wait().unwrap();
-    let waited = Instant::now();
-    while !publisher.matching_status().wait().unwrap().matching() {
-        assert!(waited.elapsed() < Duration::from_secs(20), "the subscription never reached the sender");
-        std::thread::sleep(Duration::from_millis(10));
+    // Declared before the status is read, so a change in between is not missed.
+    let matching = publisher.matching_listener().wait().unwrap();
+    let mut matched = publisher.matching_status().wait().unwrap().matching();
+    while !matched {
+        let status = matching.recv_timeout(Duration::from_secs(20)).unwrap();
+        matched = status.expect("the subscription never reached the sender").matching();
     }
     // Half before the machine runs (queued), the rest each after the machine has handled the one
     // before (so at least the first of them arrives once the queue is drained: inline).

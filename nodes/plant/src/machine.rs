@@ -291,42 +291,40 @@ impl PlantMachine {
             if run.done {
                 return;
             }
-            let target = due.get(run.next).map_or(self.spec.horizon, |d| d.sample_at);
-            // Every command delivered before the target must be in.
-            while run.applied < run.next && due[run.applied].deliver_at <= target {
-                let Some(u) = &run.cmds[run.applied] else { return };
-                let at = due[run.applied].deliver_at;
-                if let Err(e) = self.sim.advance(at - run.t) {
-                    tracing::error!("advancing the plant: {e}");
+            match lockstep_move(due, run.applied, run.next, self.spec.horizon, |k| run.cmds[k].is_some()) {
+                LockstepMove::Wait => return,
+                LockstepMove::Apply { at } => {
+                    if let Err(e) = self.sim.advance(at - run.t) {
+                        tracing::error!("advancing the plant: {e}");
+                    }
+                    run.t = run.t.max(at);
+                    self.sim.set_control(run.cmds[run.applied].as_deref().expect("a command that is in"));
+                    run.applied += 1;
                 }
-                run.t = run.t.max(at);
-                self.sim.set_control(u);
-                run.applied += 1;
-            }
-            if run.next == due.len() && run.applied < run.next {
-                return; // the last commands hold after T: wait for them anyway, then end
-            }
-            if let Err(e) = self.sim.advance(target - run.t) {
-                tracing::error!("advancing the plant: {e}");
-            }
-            run.t = run.t.max(target);
-            if run.next < due.len() {
-                let index = due[run.next].index;
-                run.next += 1;
-                let msg = self.state_msg(Some(index));
-                out.push(PlantOut::State(msg));
-            } else {
-                run.done = true;
-                let msg = self.state_msg(None);
-                out.push(PlantOut::State(msg));
-                return;
+                LockstepMove::Sample { at } => {
+                    if let Err(e) = self.sim.advance(at - run.t) {
+                        tracing::error!("advancing the plant: {e}");
+                    }
+                    run.t = run.t.max(at);
+                    if run.next < due.len() {
+                        let index = due[run.next].index;
+                        run.next += 1;
+                        let msg = self.state_msg(Some(index));
+                        out.push(PlantOut::State(msg));
+                    } else {
+                        run.done = true;
+                        let msg = self.state_msg(None);
+                        out.push(PlantOut::State(msg));
+                        return;
+                    }
+                }
             }
         }
     }
 
     /// Sim time: the intervals [`Self::advance_lockstep`] will step by once the command it
-    /// waits for is in (a dry run of its rounds on copies of the counters, up to the next
-    /// command still missing), prepared while the sample travels to perception and the controller.
+    /// waits for is in (its moves on copies of the counters, up to the next command still
+    /// missing), prepared while the sample travels to perception and the controller.
     fn prepare_next_round(&mut self) {
         let Some(run) = &self.run else { return };
         let Some(due) = &run.due else { return };
@@ -335,25 +333,24 @@ impl PlantMachine {
             return;
         }
         let (mut t, mut applied, mut next) = (run.t, run.applied, run.next);
+        let have = |k: usize| k == awaited || run.cmds[k].is_some();
         loop {
-            let target = due.get(next).map_or(self.spec.horizon, |d| d.sample_at);
-            while applied < next && due[applied].deliver_at <= target {
-                if run.cmds[applied].is_none() && applied != awaited {
-                    return;
+            match lockstep_move(due, applied, next, self.spec.horizon, have) {
+                LockstepMove::Wait => return,
+                LockstepMove::Apply { at } => {
+                    self.sim.prepare(at - t);
+                    t = t.max(at);
+                    applied += 1;
                 }
-                self.sim.prepare(due[applied].deliver_at - t);
-                t = t.max(due[applied].deliver_at);
-                applied += 1;
+                LockstepMove::Sample { at } => {
+                    self.sim.prepare(at - t);
+                    t = t.max(at);
+                    if next == due.len() {
+                        return;
+                    }
+                    next += 1;
+                }
             }
-            if next == due.len() && applied < next {
-                return;
-            }
-            self.sim.prepare(target - t);
-            t = t.max(target);
-            if next == due.len() {
-                return;
-            }
-            next += 1;
         }
     }
 
@@ -525,4 +522,28 @@ impl Machine for PlantMachine {
     fn rejected(&self) -> u64 {
         self.rejections.count()
     }
+}
+
+/// The lockstep's next move from its counters (`applied` commands in force, `next` sample due).
+enum LockstepMove {
+    /// Step to `at`, where the next command takes over.
+    Apply { at: f64 },
+    /// Step to `at`, the next sample's time (the horizon after the last), and publish it.
+    Sample { at: f64 },
+    /// A command delivered before the next sample is not in yet.
+    Wait,
+}
+
+/// Every command delivered before the next sample first, in order, each once it is in (`have`);
+/// then the sample, except after the last one while commands are still missing (they hold
+/// past the horizon, and the run ends only with all of them).
+fn lockstep_move(due: &[Due], applied: usize, next: usize, horizon: f64, have: impl Fn(usize) -> bool) -> LockstepMove {
+    let target = due.get(next).map_or(horizon, |d| d.sample_at);
+    if applied < next && due[applied].deliver_at <= target {
+        return if have(applied) { LockstepMove::Apply { at: due[applied].deliver_at } } else { LockstepMove::Wait };
+    }
+    if next == due.len() && applied < next {
+        return LockstepMove::Wait;
+    }
+    LockstepMove::Sample { at: target }
 }
