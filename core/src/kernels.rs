@@ -4,7 +4,7 @@
 //! BLAS kernel repacks the constant left matrix on every call, which cost as much as the
 //! arithmetic here (measured with perf: 21 % of a gradient in `pack`), and nalgebra's
 //! `gemm_tr` falls back to dot products. These kernels keep a register block (8×4 with AVX2,
-//! up to 32×4 with AVX-512, both written with intrinsics in `blocks`; 8×4 portable) and read the operands in place, a transposed right operand too (a transposed
+//! up to 24×8 with AVX-512, both written with intrinsics in `blocks`; 8×4 portable) and read the operands in place, a transposed right operand too (a transposed
 //! left one is copied once per call); on x86-64 the feature-gated copy is chosen at run time.
 
 use std::cell::RefCell;
@@ -137,7 +137,27 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
         let mut i = 0;
         while i < rows {
             let left = rows - i;
-            let height = if SIMD == AVX512 && width >= 4 && left >= 8 {
+            let height = if SIMD == AVX512 && width == 8 && left >= 8 {
+                // 24×8 reads each column of A once for all eight (89 % of the FMA peak on a
+                // 64×64·64×8 product against 32×4's 75 %); the rows it leaves in 16s, never
+                // a lone 8-row block when 16 rows could take them.
+                let height = match left {
+                    32 => 16,
+                    24.. => 24,
+                    16.. => 16,
+                    _ => 8,
+                };
+                // SAFETY: SIMD is AVX512 only in `gemm_avx512`, whose caller checked the CPU.
+                #[cfg(target_arch = "x86_64")]
+                unsafe {
+                    match height {
+                        24 => avx512::block::<BT, 3, 8>(alpha, a, b, beta, c, dims, (i, j)),
+                        16 => avx512::block::<BT, 2, 8>(alpha, a, b, beta, c, dims, (i, j)),
+                        _ => avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j)),
+                    }
+                };
+                height
+            } else if SIMD == AVX512 && width >= 4 && left >= 8 {
                 let height = match left {
                     32.. => 32,
                     16.. => 16,
@@ -146,16 +166,10 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
                 // SAFETY: SIMD is AVX512 only in `gemm_avx512`, whose caller checked the CPU.
                 #[cfg(target_arch = "x86_64")]
                 unsafe {
-                    if (height, width) == (8, 8) {
-                        avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j));
-                    } else {
-                        for jj in (j..j + width).step_by(4) {
-                            match height {
-                                32 => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, jj)),
-                                16 => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, jj)),
-                                _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, jj)),
-                            }
-                        }
+                    match height {
+                        32 => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, j)),
+                        16 => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, j)),
+                        _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, j)),
                     }
                 };
                 height
@@ -300,6 +314,11 @@ impl KernelPath {
     /// Whether the detected path's CPU has AVX2, so element-wise loops may be compiled for it.
     pub(crate) fn avx2() -> bool {
         Self::detected() != Self::Generic
+    }
+
+    /// Whether the detected path is AVX-512's, so element-wise loops may take eight lanes.
+    pub(crate) fn avx512() -> bool {
+        Self::detected() == Self::Avx512Fma
     }
 }
 
@@ -498,6 +517,8 @@ mod tests {
                 (24, 9, 13),
                 (56, 5, 4),
                 (15, 6, 12),
+                (32, 11, 8),
+                (48, 3, 17),
             ] {
                 let (a, b, c0) = (sample(rows, inner, 1), sample(inner, cols, 2), sample(rows, cols, 3));
                 let bt = b.transpose();

@@ -5,6 +5,7 @@
 //! policies ([`policy`]) and the learners of Algorithm 1 ([`learner`]).
 
 pub mod activation;
+pub mod alloc;
 pub mod angles;
 pub mod cost;
 pub mod error;

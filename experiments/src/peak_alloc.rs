@@ -1,9 +1,12 @@
-//! A global allocator wrapper that tracks live and peak heap bytes (for the memory benchmark).
+//! A global allocator wrapper that tracks live and peak heap bytes (for the memory benchmark),
+//! over core's cache-line-aligned allocator (so the bench times what the nodes run).
 
-use std::alloc::{GlobalAlloc, Layout, System};
+use std::alloc::{GlobalAlloc, Layout};
+
 use std::sync::atomic::{AtomicUsize, Ordering};
+use timeless_core::alloc::CacheLineAlloc;
 
-/// The system allocator, counting bytes.
+/// [`CacheLineAlloc`], counting bytes.
 pub struct PeakAlloc {
     live: AtomicUsize,
     peak: AtomicUsize,
@@ -28,10 +31,10 @@ impl PeakAlloc {
     }
 }
 
-// SAFETY: every call is forwarded to `System`; only counters are added.
+// SAFETY: every call is forwarded to `CacheLineAlloc`; only counters are added.
 unsafe impl GlobalAlloc for PeakAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let ptr = unsafe { System.alloc(layout) };
+        let ptr = unsafe { CacheLineAlloc.alloc(layout) };
         if !ptr.is_null() {
             let live = self.live.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
             self.peak.fetch_max(live, Ordering::Relaxed);
@@ -40,7 +43,7 @@ unsafe impl GlobalAlloc for PeakAlloc {
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) };
+        unsafe { CacheLineAlloc.dealloc(ptr, layout) };
         self.live.fetch_sub(layout.size(), Ordering::Relaxed);
     }
 }

@@ -49,6 +49,11 @@ impl OdeSystem for AdjointOde<'_, '_> {
         self.ny + self.np
     }
 
+    fn rhs_reads(&self) -> usize {
+        // The VJP reads the cotangent a, never the gradient's quadrature.
+        self.ny
+    }
+
     fn rhs(&mut self, s: f64, z: &[f64], dz: &mut [f64]) {
         self.forward.eval(self.horizon - s, &mut self.y);
         let (da, dg) = dz.split_at_mut(self.ny);

@@ -211,6 +211,11 @@ impl OdeSystem for ClosedLoopCost<'_> {
         (self.n() + 1) * self.batch
     }
 
+    fn rhs_reads(&self) -> usize {
+        // X; the accumulated costs are quadratures.
+        self.n() * self.batch
+    }
+
     fn rhs(&mut self, t: f64, y: &[f64], dydt: &mut [f64]) {
         let (n, b) = (self.n(), self.batch);
         let nb = n * b;

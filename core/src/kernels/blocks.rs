@@ -3,9 +3,11 @@
 //! LLVM vectorised the portable block across the wrong axis on AVX2 (shuffles and scalar FMAs in
 //! the inner loop, perf: the kernel at 77 % of the FMA peak), and its AVX-512 16×4 kept too few
 //! FMA chains: these keep each column's rows in vector accumulators and broadcast B's entry, as
-//! a BLAS micro-kernel does. AVX2 takes 8×4 (eight chains); AVX-512, with 32 registers, 32×4 and
-//! 16×4, and 8×8 for 8-row products (sixteen or eight chains: enough to hide the FMA's latency
-//! on both ports). Each entry is one FMA chain over k in order, on either path: bit-identical.
+//! a BLAS micro-kernel does. AVX2 takes 8×4 (eight chains; 12×4 and 16×3 measured no faster);
+//! AVX-512, with 32 registers, 24×8, 16×8 and 8×8 where eight columns are left (24 chains in 28
+//! registers: each column of A loaded once for all eight), else 32×4 and 16×4 (enough chains
+//! to hide the FMA's latency on both ports). Each entry is one FMA chain over k in order, on
+//! either path: bit-identical.
 
 /// `block::<BT, V, C>`: one (W·V)×C block of c = α·a·b + β·c at rows i.., columns j..
 /// (column-major; with `BT`, B read from Bᵀ stored column-major), W doubles to a register.

@@ -14,10 +14,25 @@ pub(crate) fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
 /// 1,000-entry adjoint state cost more than its arithmetic.
 pub(crate) fn combine(out: &mut [f64], base: Option<&[f64]>, terms: &[(f64, &[f64])]) {
     #[cfg(target_arch = "x86_64")]
+    if crate::kernels::KernelPath::avx512() {
+        // SAFETY: the detected path's CPU has AVX-512F.
+        return unsafe { combine_avx512(out, base, terms) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if crate::kernels::KernelPath::avx2() {
         // SAFETY: the detected path's CPU has AVX2.
         return unsafe { combine_avx2(out, base, terms) };
     }
+    combine_any(out, base, terms)
+}
+
+/// [`combine_any`] compiled for AVX-512: eight lanes a vector. Slower than AVX2 where the
+/// vectors straddle cache lines (malloc's 16-byte alignment: 443 ns against 272 on a 520-entry,
+/// six-term sum), faster on cache-line-aligned ones (193 against 266): the binaries' allocator
+/// ([`crate::alloc`]) gives them that.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+unsafe fn combine_avx512(out: &mut [f64], base: Option<&[f64]>, terms: &[(f64, &[f64])]) {
     combine_any(out, base, terms)
 }
 

@@ -12,6 +12,8 @@ pub struct DenseTrajectory {
     dim: usize,
     t0: Vec<f64>,
     h: Vec<f64>,
+    /// Five rows of `dim` per step; longer than the steps need after a reset, so a solve
+    /// writes over the last one's instead of zero-filling each step's rows first.
     coeffs: Vec<f64>,
     unsupported: bool,
 }
@@ -24,10 +26,12 @@ impl DenseTrajectory {
 
     /// Forgets all steps, keeping the allocation, for a state of length `dim`.
     pub fn reset(&mut self, dim: usize) {
-        self.dim = dim;
         self.t0.clear();
         self.h.clear();
-        self.coeffs.clear();
+        if dim != self.dim {
+            self.coeffs.clear();
+        }
+        self.dim = dim;
         self.unsupported = false;
     }
 
@@ -43,7 +47,7 @@ impl DenseTrajectory {
 
     /// Bytes held by the stored trajectory.
     pub fn bytes(&self) -> usize {
-        8 * (self.t0.len() + self.h.len() + self.coeffs.len())
+        8 * (self.t0.len() + self.h.len() + 5 * self.dim * self.t0.len())
     }
 
     /// The time span covered.
@@ -65,6 +69,11 @@ impl DenseTrajectory {
         let (r2, rest) = rest.split_at(n);
         let (r3, rest) = rest.split_at(n);
         let (r4, r5) = rest.split_at(n);
+        #[cfg(target_arch = "x86_64")]
+        if crate::kernels::KernelPath::avx512() {
+            // SAFETY: the detected path's CPU has AVX-512F.
+            return unsafe { interpolate_avx512(theta, [r1, r2, r3, r4, r5], &mut out[..n]) };
+        }
         #[cfg(target_arch = "x86_64")]
         if crate::kernels::KernelPath::avx2() {
             // SAFETY: the detected path's CPU has AVX2.
@@ -92,6 +101,13 @@ unsafe fn interpolate_avx2(theta: f64, rows: [&[f64]; 5], out: &mut [f64]) {
     interpolate(theta, rows, out)
 }
 
+/// [`interpolate`] compiled for AVX-512 (eight lanes; the same rounding).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+unsafe fn interpolate_avx512(theta: f64, rows: [&[f64]; 5], out: &mut [f64]) {
+    interpolate(theta, rows, out)
+}
+
 impl StepObserver for DenseTrajectory {
     fn accept(&mut self, t: f64, h: f64, y0: &[f64], y1: &[f64], k: &[Vec<f64>]) {
         if k.len() != DOPRI5_DENSE.len() {
@@ -101,9 +117,11 @@ impl StepObserver for DenseTrajectory {
         let n = self.dim;
         self.t0.push(t);
         self.h.push(h);
-        let start = self.coeffs.len();
-        self.coeffs.resize(start + 5 * n, 0.0);
-        let c = &mut self.coeffs[start..];
+        let start = (self.t0.len() - 1) * 5 * n;
+        if self.coeffs.len() < start + 5 * n {
+            self.coeffs.resize(start + 5 * n, 0.0);
+        }
+        let c = &mut self.coeffs[start..start + 5 * n];
         let (c0, rest) = c.split_at_mut(n);
         let (c1, rest) = rest.split_at_mut(n);
         let (c2, rest) = rest.split_at_mut(n);

@@ -27,4 +27,12 @@ pub trait OdeSystem {
     fn dim(&self) -> usize;
     /// Writes F(t, y) into `dydt` (same length as `y`).
     fn rhs(&mut self, t: f64, y: &[f64], dydt: &mut [f64]);
+    /// How many leading components of `y` [`OdeSystem::rhs`] reads; the rest are quadratures
+    /// (a running cost, an adjoint's parameter gradient), integrated but never fed back.
+    ///
+    /// The solver then skips them in the stage sums no right-hand side but the new state
+    /// reads: on the (64, 8) adjoint they are half its state.
+    fn rhs_reads(&self) -> usize {
+        self.dim()
+    }
 }

@@ -113,11 +113,16 @@ impl Workspace {
     }
 
     /// Evaluates stages 1.. (stage 0 must already hold F(t, y)) and the new state.
+    ///
+    /// A stage's components past `sys.rhs_reads()` are left stale: only FSAL's last stage,
+    /// the new state itself, needs them. Each entry that is summed is summed as before.
     fn step<S: OdeSystem + ?Sized>(&mut self, sys: &mut S, tab: &Tableau, t: f64, h: f64, y: &[f64]) {
-        for i in 1..tab.stages() {
+        let (stages, reads) = (tab.stages(), sys.rhs_reads().min(y.len()));
+        for i in 1..stages {
             let (done, rest) = self.k.split_at_mut(i);
-            let terms = Weighted::new(h, tab.a[i], done.iter().map(|k| &k[..]));
-            combine(&mut self.stage, Some(y), terms.terms());
+            let len = if tab.fsal && i == stages - 1 { y.len() } else { reads };
+            let terms = Weighted::new(h, tab.a[i], done.iter().map(|k| &k[..len]));
+            combine(&mut self.stage[..len], Some(&y[..len]), terms.terms());
             sys.rhs(t + tab.c[i] * h, &self.stage, &mut rest[0]);
         }
         if tab.fsal {
