@@ -254,6 +254,14 @@ unsafe fn gemm_avx512<const BT: bool>(
     gemm_body::<true, BT, 16, 4, AVX512>(alpha, a, b, beta, c, rows, inner, cols);
 }
 
+/// An 8×k·k×8 product: one block, in a function of its own so a small product does not pay
+/// the general kernel's prologue.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn gemm_avx512_8x8<const BT: bool>(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims) {
+    unsafe { avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (0, 0)) }
+}
+
 /// A copy of the GEMM kernel this build contains, chosen at run time by the CPU's features.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KernelPath {
@@ -355,7 +363,13 @@ fn gemm_on<const BT: bool>(path: KernelPath, alpha: f64, a: &[f64], b: &[f64], b
     match path {
         // SAFETY: the CPU supports the features the function was compiled for (checked).
         KernelPath::Avx512Fma if path.is_supported() => {
-            return unsafe { gemm_avx512::<BT>(alpha, a, b, beta, c, dims) }
+            return unsafe {
+                if rows == 8 && cols == 8 {
+                    gemm_avx512_8x8::<BT>(alpha, a, b, beta, c, dims)
+                } else {
+                    gemm_avx512::<BT>(alpha, a, b, beta, c, dims)
+                }
+            }
         }
         // SAFETY: as above.
         KernelPath::Avx2Fma if path.is_supported() => return unsafe { gemm_avx2::<BT>(alpha, a, b, beta, c, dims) },

@@ -192,8 +192,11 @@ impl Dynamics for AffineModel {
     fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>, _scratch: &mut [f64]) {
         kernels::gemm(1.0, &self.wx, &x, 0.0, &mut y);
         kernels::gemm(1.0, &self.wu, &u, 1.0, &mut y);
-        for mut col in y.column_iter_mut() {
-            col += &self.bias;
+        // A true model has no bias: a pass over Y for nothing (2 % of a (64, 8) gradient).
+        if self.bias.iter().any(|b| *b != 0.0) {
+            for mut col in y.column_iter_mut() {
+                col += &self.bias;
+            }
         }
     }
 

@@ -108,6 +108,27 @@ unsafe fn interpolate_avx512(theta: f64, rows: [&[f64]; 5], out: &mut [f64]) {
     interpolate(theta, rows, out)
 }
 
+/// A step's first four coefficient rows from its ends: y0, y1, F(y0) and F(y1).
+#[inline(always)]
+fn spline_rows(h: f64, [y0, y1, k0, k6]: [&[f64]; 4], [c0, c1, c2, c3]: [&mut [f64]; 4]) {
+    let rows = c0.iter_mut().zip(c1.iter_mut()).zip(c2.iter_mut()).zip(c3.iter_mut());
+    for (i, (((c0, c1), c2), c3)) in rows.enumerate() {
+        let ydiff = y1[i] - y0[i];
+        let bspl = h * k0[i] - ydiff;
+        *c0 = y0[i];
+        *c1 = ydiff;
+        *c2 = bspl;
+        *c3 = ydiff - h * k6[i] - bspl;
+    }
+}
+
+/// [`spline_rows`] compiled for AVX-512 (the same rounding).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+unsafe fn spline_rows_avx512(h: f64, ends: [&[f64]; 4], rows: [&mut [f64]; 4]) {
+    spline_rows(h, ends, rows)
+}
+
 impl StepObserver for DenseTrajectory {
     fn accept(&mut self, t: f64, h: f64, y0: &[f64], y1: &[f64], k: &[Vec<f64>]) {
         if k.len() != DOPRI5_DENSE.len() {
@@ -126,16 +147,16 @@ impl StepObserver for DenseTrajectory {
         let (c1, rest) = rest.split_at_mut(n);
         let (c2, rest) = rest.split_at_mut(n);
         let (c3, c4) = rest.split_at_mut(n);
-        let (k0, k6) = (&k[0][..n], &k[6][..n]);
-        let rows = c0.iter_mut().zip(c1.iter_mut()).zip(c2.iter_mut()).zip(c3.iter_mut());
-        for (i, (((c0, c1), c2), c3)) in rows.enumerate() {
-            let ydiff = y1[i] - y0[i];
-            let bspl = h * k0[i] - ydiff;
-            *c0 = y0[i];
-            *c1 = ydiff;
-            *c2 = bspl;
-            *c3 = ydiff - h * k6[i] - bspl;
+        let ends = [&y0[..n], &y1[..n], &k[0][..n], &k[6][..n]];
+        #[cfg(target_arch = "x86_64")]
+        if crate::kernels::KernelPath::avx512() {
+            // SAFETY: the detected path's CPU has AVX-512F.
+            unsafe { spline_rows_avx512(h, ends, [c0, c1, c2, c3]) };
+        } else {
+            spline_rows(h, ends, [c0, c1, c2, c3]);
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        spline_rows(h, ends, [c0, c1, c2, c3]);
         let mut terms = [(0.0, &[][..]); 7];
         let mut len = 0;
         for (s, &ds) in DOPRI5_DENSE.iter().enumerate() {

@@ -71,13 +71,32 @@ where
             reason: "at most 16 stages",
         });
     }
-    let mut ws = Workspace::new(opts.tableau, y.len());
+    let mut ws = Workspace::new(opts.tableau, y);
+    let solved = solve_in(sys, opts, t0, t1, observer, &mut ws);
+    // The last accepted state, also when the solve stopped early.
+    y.copy_from_slice(&ws.y);
+    solved
+}
+
+/// The solve on the workspace's state.
+fn solve_in<S, O>(
+    sys: &mut S,
+    opts: &SolveOptions,
+    t0: f64,
+    t1: f64,
+    observer: &mut O,
+    ws: &mut Workspace,
+) -> Result<SolveStats>
+where
+    S: OdeSystem + ?Sized,
+    O: StepObserver + ?Sized,
+{
     match opts.control {
         StepControl::Fixed { steps } => {
             if steps == 0 {
                 return Err(CoreError::InvalidDimension { field: "steps", reason: "must be at least 1".into() });
             }
-            fixed_loop(sys, opts.tableau, steps, t0, t1, y, observer, &mut ws)
+            fixed_loop(sys, opts.tableau, steps, t0, t1, observer, ws)
         }
         StepControl::Adaptive(pi) => {
             pi.validate()?;
@@ -89,13 +108,16 @@ where
                     reason: "adaptive control needs an embedded error estimate",
                 });
             }
-            adaptive_loop(sys, tab, &pi, t0, t1, y, observer, &mut ws)
+            adaptive_loop(sys, tab, &pi, t0, t1, observer, ws)
         }
     }
 }
 
-/// Stage buffers, allocated once per solve.
+/// The state and stage buffers, allocated once per solve.
+///
+/// The solver owns its state, so an accepted step swaps two buffers instead of copying one.
 struct Workspace {
+    y: Vec<f64>,
     k: Vec<Vec<f64>>,
     stage: Vec<f64>,
     y_new: Vec<f64>,
@@ -103,8 +125,10 @@ struct Workspace {
 }
 
 impl Workspace {
-    fn new(tab: &Tableau, dim: usize) -> Self {
+    fn new(tab: &Tableau, y0: &[f64]) -> Self {
+        let dim = y0.len();
         Self {
+            y: y0.to_vec(),
             k: vec![vec![0.0; dim]; tab.stages()],
             stage: vec![0.0; dim],
             y_new: vec![0.0; dim],
@@ -116,7 +140,8 @@ impl Workspace {
     ///
     /// A stage's components past `sys.rhs_reads()` are left stale: only FSAL's last stage,
     /// the new state itself, needs them. Each entry that is summed is summed as before.
-    fn step<S: OdeSystem + ?Sized>(&mut self, sys: &mut S, tab: &Tableau, t: f64, h: f64, y: &[f64]) {
+    fn step<S: OdeSystem + ?Sized>(&mut self, sys: &mut S, tab: &Tableau, t: f64, h: f64) {
+        let y = &self.y[..];
         let (stages, reads) = (tab.stages(), sys.rhs_reads().min(y.len()));
         for i in 1..stages {
             let (done, rest) = self.k.split_at_mut(i);
@@ -126,8 +151,8 @@ impl Workspace {
             sys.rhs(t + tab.c[i] * h, &self.stage, &mut rest[0]);
         }
         if tab.fsal {
-            // The last stage was evaluated at the new state itself.
-            self.y_new.copy_from_slice(&self.stage);
+            // The last stage was evaluated at the new state itself (and is complete).
+            std::mem::swap(&mut self.y_new, &mut self.stage);
         } else {
             let terms = Weighted::new(h, tab.b, self.k.iter().map(|k| &k[..]));
             combine(&mut self.y_new, Some(y), terms.terms());
@@ -135,7 +160,8 @@ impl Workspace {
     }
 
     /// The scaled RMS norm of the embedded error estimate.
-    fn error_norm(&mut self, e: &[f64], h: f64, y: &[f64], rtol: f64, atol: f64, components: usize) -> f64 {
+    fn error_norm(&mut self, e: &[f64], h: f64, rtol: f64, atol: f64, components: usize) -> f64 {
+        let y = &self.y[..];
         let components = components.min(y.len());
         let err = &mut self.err[..components];
         let terms = Weighted::new(h, e, self.k.iter().map(|k| &k[..components]));
@@ -180,27 +206,26 @@ fn fixed_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
     steps: usize,
     t0: f64,
     t1: f64,
-    y: &mut [f64],
     observer: &mut O,
     ws: &mut Workspace,
 ) -> Result<SolveStats> {
     let h = (t1 - t0) / steps as f64;
     let mut stats = SolveStats::default();
-    sys.rhs(t0, y, &mut ws.k[0]);
+    sys.rhs(t0, &ws.y, &mut ws.k[0]);
     stats.rhs_evals += 1;
     for s in 0..steps {
         let t = t0 + s as f64 * h;
         if s > 0 && !tab.fsal {
-            sys.rhs(t, y, &mut ws.k[0]);
+            sys.rhs(t, &ws.y, &mut ws.k[0]);
             stats.rhs_evals += 1;
         }
-        ws.step(sys, tab, t, h, y);
+        ws.step(sys, tab, t, h);
         stats.rhs_evals += tab.stages() - 1;
-        if !ws.y_new.iter().all(|v| v.is_finite()) {
+        if !all_finite(&ws.y_new) {
             return Err(CoreError::Diverged { t: t + h });
         }
-        observer.accept(t, h, y, &ws.y_new, &ws.k);
-        y.copy_from_slice(&ws.y_new);
+        observer.accept(t, h, &ws.y, &ws.y_new, &ws.k);
+        std::mem::swap(&mut ws.y, &mut ws.y_new);
         if tab.fsal {
             ws.k.swap(0, tab.stages() - 1);
         }
@@ -216,19 +241,18 @@ fn adaptive_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
     pi: &PiController,
     t0: f64,
     t1: f64,
-    y: &mut [f64],
     observer: &mut O,
     ws: &mut Workspace,
 ) -> Result<SolveStats> {
     let e = tab.e.expect("checked by the caller");
     let mut stats = SolveStats::default();
-    sys.rhs(t0, y, &mut ws.k[0]);
+    sys.rhs(t0, &ws.y, &mut ws.k[0]);
     stats.rhs_evals += 1;
     let mut h = match pi.h0 {
         Some(h0) => h0,
         None => {
             stats.rhs_evals += 1;
-            initial_step(sys, tab, pi, t0, y, ws)
+            initial_step(sys, tab, pi, t0, ws)
         }
     }
     .min(pi.h_max)
@@ -248,19 +272,19 @@ fn adaptive_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
         }
         let last = t + h >= t1 - t_eps;
         let h_try = if last { t1 - t } else { h };
-        ws.step(sys, tab, t, h_try, y);
+        ws.step(sys, tab, t, h_try);
         stats.rhs_evals += tab.stages() - 1;
-        let components = pi.norm_components.unwrap_or(y.len());
-        let err = ws.error_norm(e, h_try, y, pi.tol.rtol, pi.tol.atol, components);
-        if err <= 1.0 && ws.y_new.iter().all(|v| v.is_finite()) {
-            observer.accept(t, h_try, y, &ws.y_new, &ws.k);
-            y.copy_from_slice(&ws.y_new);
+        let components = pi.norm_components.unwrap_or(ws.y.len());
+        let err = ws.error_norm(e, h_try, pi.tol.rtol, pi.tol.atol, components);
+        if err <= 1.0 && all_finite(&ws.y_new) {
+            observer.accept(t, h_try, &ws.y, &ws.y_new, &ws.k);
+            std::mem::swap(&mut ws.y, &mut ws.y_new);
             t = if last { t1 } else { t + h_try };
             stats.accepted += 1;
             if tab.fsal {
                 ws.k.swap(0, tab.stages() - 1);
             } else {
-                sys.rhs(t, y, &mut ws.k[0]);
+                sys.rhs(t, &ws.y, &mut ws.k[0]);
                 stats.rhs_evals += 1;
             }
             h = (h_try * pi.accept_factor(err, err_prev, tab.error_order)).min(pi.h_max);
@@ -279,9 +303,9 @@ fn initial_step<S: OdeSystem + ?Sized>(
     tab: &Tableau,
     pi: &PiController,
     t0: f64,
-    y: &[f64],
     ws: &mut Workspace,
 ) -> f64 {
+    let y = &ws.y[..];
     let (rtol, atol) = (pi.tol.rtol, pi.tol.atol);
     let scaled = |v: &[f64]| -> f64 {
         let s: f64 = v.iter().zip(y).map(|(vi, yi)| (vi / (atol + rtol * yi.abs())).powi(2)).sum();
@@ -299,4 +323,10 @@ fn initial_step<S: OdeSystem + ?Sized>(
     let order = tab.error_order as f64 + 1.0;
     let h1 = if d1.max(d2) <= 1e-15 { (h0 * 1e-3).max(1e-6) } else { (0.01 / d1.max(d2)).powf(1.0 / order) };
     (100.0 * h0).min(h1).max(pi.h_min)
+}
+
+/// Whether every entry is finite: one OR over all of them (it vectorises; `all` stops early
+/// and does not), on a new state that is finite almost always.
+fn all_finite(v: &[f64]) -> bool {
+    !v.iter().fold(false, |bad, x| bad | !x.is_finite())
 }
