@@ -9,12 +9,15 @@
 
 use std::cell::RefCell;
 
-use crate::CoreError;
-
 #[cfg(target_arch = "x86_64")]
 mod blocks;
+mod dots;
+mod path;
+
 #[cfg(target_arch = "x86_64")]
 use blocks::{avx2, avx512};
+pub use dots::column_dots;
+pub use path::KernelPath;
 
 /// `gemm_body`'s register blocks: the portable ones only, or also the intrinsic ones.
 const PORTABLE: u8 = 0;
@@ -262,79 +265,6 @@ unsafe fn gemm_avx512_8x8<const BT: bool>(alpha: f64, a: &[f64], b: &[f64], beta
     unsafe { avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (0, 0)) }
 }
 
-/// A copy of the GEMM kernel this build contains, chosen at run time by the CPU's features.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum KernelPath {
-    /// Portable code, 8×4 register blocks, no FMA.
-    Generic,
-    /// AVX2 + FMA, 8×4 blocks (x86-64 only).
-    Avx2Fma,
-    /// AVX-512F + FMA, 32×4 blocks (x86-64 only).
-    Avx512Fma,
-}
-
-impl KernelPath {
-    /// Every path compiled into this build, the generic one first.
-    pub fn compiled() -> &'static [KernelPath] {
-        if cfg!(target_arch = "x86_64") {
-            &[Self::Generic, Self::Avx2Fma, Self::Avx512Fma]
-        } else {
-            &[Self::Generic]
-        }
-    }
-
-    /// Whether this CPU can run the path.
-    pub fn is_supported(self) -> bool {
-        match self {
-            Self::Generic => true,
-            #[cfg(target_arch = "x86_64")]
-            Self::Avx2Fma => std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
-            #[cfg(target_arch = "x86_64")]
-            Self::Avx512Fma => std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma"),
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => false,
-        }
-    }
-
-    /// The path every product takes: the one [`KernelPath::select`]ed, else the widest this CPU
-    /// supports.
-    pub fn detected() -> Self {
-        *CHOSEN.get_or_init(|| {
-            [Self::Avx512Fma, Self::Avx2Fma].into_iter().find(|p| p.is_supported()).unwrap_or(Self::Generic)
-        })
-    }
-
-    /// Makes this the path of every product of the process, before the first product (so a
-    /// bench can time a narrower path on a wider CPU); an error if the CPU cannot run it or
-    /// another path was already taken.
-    pub fn select(self) -> crate::Result<()> {
-        let unusable = |expected| CoreError::UnknownName { field: "kernel", value: self.name().into(), expected };
-        if !self.is_supported() {
-            return Err(unusable("a path this CPU supports"));
-        }
-        match CHOSEN.set(self) {
-            Ok(()) => Ok(()),
-            Err(_) if Self::detected() == self => Ok(()),
-            Err(_) => Err(unusable("the path the products already took")),
-        }
-    }
-
-    /// Whether the detected path's CPU has AVX2, so element-wise loops may be compiled for it.
-    pub(crate) fn avx2() -> bool {
-        Self::detected() != Self::Generic
-    }
-
-    /// Whether the detected path is AVX-512's, so element-wise loops may take eight lanes.
-    pub(crate) fn avx512() -> bool {
-        Self::detected() == Self::Avx512Fma
-    }
-}
-
-crate::named_enum!(KernelPath, "kernel" { Generic => "generic", Avx2Fma => "avx2+fma", Avx512Fma => "avx512f+fma" });
-
-/// The path of every product, chosen once per process.
-static CHOSEN: std::sync::OnceLock<KernelPath> = std::sync::OnceLock::new();
-
 thread_local! {
     /// Multiply-adds done by this thread's products (the bench's count of a gradient's work).
     static MULTIPLY_ADDS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
@@ -349,33 +279,66 @@ pub fn multiply_adds() -> u64 {
 fn gemm_slices(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims, bt: bool) {
     MULTIPLY_ADDS.with(|n| n.set(n.get() + (dims.0 * dims.1 * dims.2) as u64));
     if bt {
-        gemm_on::<true>(KernelPath::detected(), alpha, a, b, beta, c, dims)
+        // SAFETY: the detected path is one this CPU supports.
+        unsafe { gemm_on_supported::<true>(KernelPath::detected(), alpha, a, b, beta, c, dims) }
     } else {
-        gemm_on::<false>(KernelPath::detected(), alpha, a, b, beta, c, dims)
+        // SAFETY: as above.
+        unsafe { gemm_on_supported::<false>(KernelPath::detected(), alpha, a, b, beta, c, dims) }
     }
 }
 
 /// The product on `path` (which the CPU must support; else the generic one runs).
+#[cfg(test)]
 fn gemm_on<const BT: bool>(path: KernelPath, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims) {
+    let path = if path.is_supported() { path } else { KernelPath::Generic };
+    // SAFETY: the CPU supports the path (checked).
+    unsafe { gemm_on_supported::<BT>(path, alpha, a, b, beta, c, dims) }
+}
+
+/// The product on `path`.
+///
+/// # Safety
+/// The CPU must support `path`. The detected path is supported by construction, so the
+/// products skip the two feature checks per call (an (8, 8) gradient makes 1,500 products).
+#[inline]
+unsafe fn gemm_on_supported<const BT: bool>(
+    path: KernelPath,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    dims: Dims,
+) {
     let (rows, inner, cols) = dims;
     debug_assert!(a.len() >= rows * inner && b.len() >= inner * cols && c.len() >= rows * cols);
     #[cfg(target_arch = "x86_64")]
     match path {
-        // SAFETY: the CPU supports the features the function was compiled for (checked).
-        KernelPath::Avx512Fma if path.is_supported() => {
-            return unsafe {
-                if rows == 8 && cols == 8 {
-                    gemm_avx512_8x8::<BT>(alpha, a, b, beta, c, dims)
-                } else {
-                    gemm_avx512::<BT>(alpha, a, b, beta, c, dims)
-                }
-            }
+        // SAFETY: the caller guarantees the CPU supports the path's features.
+        KernelPath::Avx512Fma if rows == 8 && cols == 8 => {
+            return unsafe { gemm_avx512_8x8::<BT>(alpha, a, b, beta, c, dims) }
         }
         // SAFETY: as above.
-        KernelPath::Avx2Fma if path.is_supported() => return unsafe { gemm_avx2::<BT>(alpha, a, b, beta, c, dims) },
-        _ => {}
+        KernelPath::Avx512Fma => return unsafe { gemm_avx512::<BT>(alpha, a, b, beta, c, dims) },
+        // SAFETY: as above.
+        KernelPath::Avx2Fma => return unsafe { gemm_avx2::<BT>(alpha, a, b, beta, c, dims) },
+        KernelPath::Generic => {}
     }
     let _ = path;
+    gemm_portable::<BT>(alpha, a, b, beta, c, dims)
+}
+
+/// The portable product, kept out of line so the dispatch above stays a few instructions
+/// (inlined, its stack frame made every small product pay for it).
+#[inline(never)]
+fn gemm_portable<const BT: bool>(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    (rows, inner, cols): Dims,
+) {
     gemm_body::<false, BT, 8, 4, PORTABLE>(alpha, a, b, beta, c, rows, inner, cols)
 }
 

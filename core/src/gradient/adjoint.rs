@@ -4,7 +4,7 @@ use nalgebra::DMatrix;
 
 use super::{ClosedLoopCost, CostGradient, GradientReport};
 use crate::error::{CoreError, Result};
-use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions, StepControl};
+use crate::ode::{integrate_in, DenseTrajectory, NoObserver, OdeSystem, SolveBuffers, SolveOptions, StepControl};
 
 /// ∂J/∂φ from the adjoint ODE a' = −aᵀ∂F/∂y, g' = −aᵀ∂F/∂φ solved backwards from a(T) = ∂J/∂y(T).
 ///
@@ -20,12 +20,23 @@ pub struct AdjointGradient {
     /// (Kidger, Chen & Lyons 2021, "Hey, that's not an ODE"): fewer steps, same accuracy of a.
     pub seminorm: bool,
     dense: DenseTrajectory,
+    /// Each pass's solver buffers and the backward pass's forward state, kept between
+    /// gradients (an (8, 8) gradient allocated 30 buffers before).
+    buffers: [SolveBuffers; 2],
+    forward_state: Vec<f64>,
 }
 
 impl AdjointGradient {
     /// The adjoint with the same solver forwards and backwards.
     pub fn new(opts: SolveOptions) -> Self {
-        Self { forward: opts, backward: opts, seminorm: true, dense: DenseTrajectory::default() }
+        Self {
+            forward: opts,
+            backward: opts,
+            seminorm: true,
+            dense: DenseTrajectory::default(),
+            buffers: Default::default(),
+            forward_state: Vec::new(),
+        }
     }
 
     /// The checkpoint store of the last forward pass.
@@ -39,7 +50,7 @@ struct AdjointOde<'c, 'a> {
     closed: &'c mut ClosedLoopCost<'a>,
     forward: &'c DenseTrajectory,
     horizon: f64,
-    y: Vec<f64>,
+    y: &'c mut [f64],
     ny: usize,
     np: usize,
 }
@@ -55,10 +66,10 @@ impl OdeSystem for AdjointOde<'_, '_> {
     }
 
     fn rhs(&mut self, s: f64, z: &[f64], dz: &mut [f64]) {
-        self.forward.eval(self.horizon - s, &mut self.y);
+        self.forward.eval(self.horizon - s, self.y);
         let (da, dg) = dz.split_at_mut(self.ny);
         dg.fill(0.0);
-        self.closed.vjp(self.horizon - s, &self.y, &z[..self.ny], da, dg);
+        self.closed.vjp(self.horizon - s, self.y, &z[..self.ny], da, dg);
     }
 }
 
@@ -77,7 +88,8 @@ impl CostGradient for AdjointGradient {
         }
         let mut y = closed.initial_state(x0);
         self.dense.reset(ny);
-        let forward = integrate(closed, &self.forward, 0.0, horizon, &mut y, &mut self.dense)?;
+        let [forward_buffers, backward_buffers] = &mut self.buffers;
+        let forward = integrate_in(forward_buffers, closed, &self.forward, 0.0, horizon, &mut y, &mut self.dense)?;
         if !self.dense.is_complete() {
             return Err(CoreError::InvalidParameter {
                 field: "adjoint forward solver",
@@ -88,14 +100,15 @@ impl CostGradient for AdjointGradient {
         let cost = closed.cost(&y);
         let mut z = closed.terminal_cotangent();
         z.resize(ny + np, 0.0);
-        let mut sys = AdjointOde { closed, forward: &self.dense, horizon, y: vec![0.0; ny], ny, np };
+        self.forward_state.resize(ny, 0.0);
+        let mut sys = AdjointOde { closed, forward: &self.dense, horizon, y: &mut self.forward_state, ny, np };
         let mut backward_opts = self.backward;
         if let StepControl::Adaptive(pi) = &mut backward_opts.control {
             if self.seminorm {
                 pi.norm_components = Some(ny);
             }
         }
-        let backward = integrate(&mut sys, &backward_opts, 0.0, horizon, &mut z, &mut NoObserver)?;
+        let backward = integrate_in(backward_buffers, &mut sys, &backward_opts, 0.0, horizon, &mut z, &mut NoObserver)?;
         grad.copy_from_slice(&z[ny..]);
         Ok(GradientReport { cost, forward, backward, stored_bytes: self.dense.bytes() })
     }

@@ -35,6 +35,8 @@ pub struct ClosedLoopCost<'a> {
     model_scratch: Vec<f64>,
     qx: DMatrix<f64>,
     ru: DMatrix<f64>,
+    /// Each column's (u − u*)ᵀR(u − u*).
+    input_costs: Vec<f64>,
     u_bar: DMatrix<f64>,
     scratch: Vec<f64>,
 }
@@ -67,6 +69,7 @@ impl<'a> ClosedLoopCost<'a> {
             model_scratch: vec![0.0; model.scratch_len(batch)],
             qx: DMatrix::zeros(n, batch),
             ru: DMatrix::zeros(m, batch),
+            input_costs: vec![0.0; batch],
             u_bar: DMatrix::zeros(m, batch),
             scratch: vec![0.0; policy.scratch_len(batch)],
         }
@@ -232,14 +235,14 @@ impl OdeSystem for ClosedLoopCost<'_> {
             if plain { (x, self.u.as_view()) } else { (self.dx.as_view(), self.du.as_view()) };
         kernels::gemm(1.0, self.r, &v, 0.0, &mut self.ru);
         if self.q_identity {
-            for (j, c) in dc.iter_mut().enumerate() {
-                *c = e.column(j).dot(&e.column(j)) + v.column(j).dot(&self.ru.column(j));
-            }
+            kernels::column_dots(&e, &e, dc);
         } else {
             kernels::gemm(1.0, self.q, &e, 0.0, &mut self.qx);
-            for (j, c) in dc.iter_mut().enumerate() {
-                *c = e.column(j).dot(&self.qx.column(j)) + v.column(j).dot(&self.ru.column(j));
-            }
+            kernels::column_dots(&e, &self.qx, dc);
+        }
+        kernels::column_dots(&v, &self.ru, &mut self.input_costs);
+        for (c, input) in dc.iter_mut().zip(&self.input_costs) {
+            *c += input;
         }
     }
 }

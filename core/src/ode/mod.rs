@@ -15,7 +15,7 @@ pub(crate) use combination::{axpy, combine, scaled_squares};
 pub use control::{PiController, StepControl, Tolerances};
 pub use dense::DenseTrajectory;
 pub use observer::{NoObserver, StepObserver};
-pub use solver::{integrate, SolveOptions, SolveStats};
+pub use solver::{integrate, integrate_in, SolveBuffers, SolveOptions, SolveStats};
 pub use tableau::{Tableau, DOPRI5, RK4};
 
 /// A first-order system y' = F(t, y) on a flat state vector.

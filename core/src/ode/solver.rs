@@ -54,6 +54,23 @@ where
     S: OdeSystem + ?Sized,
     O: StepObserver + ?Sized,
 {
+    integrate_in(&mut SolveBuffers::default(), sys, opts, t0, t1, y, observer)
+}
+
+/// [`integrate`] in `buffers`, which a caller keeps between solves so they are allocated once.
+pub fn integrate_in<S, O>(
+    buffers: &mut SolveBuffers,
+    sys: &mut S,
+    opts: &SolveOptions,
+    t0: f64,
+    t1: f64,
+    y: &mut [f64],
+    observer: &mut O,
+) -> Result<SolveStats>
+where
+    S: OdeSystem + ?Sized,
+    O: StepObserver + ?Sized,
+{
     if !(t1 > t0) || !t0.is_finite() || !t1.is_finite() {
         return Err(CoreError::InvalidParameter { field: "t1", value: t1, reason: "must be finite and > t0" });
     }
@@ -71,10 +88,10 @@ where
             reason: "at most 16 stages",
         });
     }
-    let mut ws = Workspace::new(opts.tableau, y);
-    let solved = solve_in(sys, opts, t0, t1, observer, &mut ws);
+    buffers.prepare(opts.tableau, y);
+    let solved = solve_in(sys, opts, t0, t1, observer, buffers);
     // The last accepted state, also when the solve stopped early.
-    y.copy_from_slice(&ws.y);
+    y.copy_from_slice(&buffers.y);
     solved
 }
 
@@ -85,7 +102,7 @@ fn solve_in<S, O>(
     t0: f64,
     t1: f64,
     observer: &mut O,
-    ws: &mut Workspace,
+    ws: &mut SolveBuffers,
 ) -> Result<SolveStats>
 where
     S: OdeSystem + ?Sized,
@@ -113,10 +130,13 @@ where
     }
 }
 
-/// The state and stage buffers, allocated once per solve.
+/// The state and stage buffers of a solve.
 ///
 /// The solver owns its state, so an accepted step swaps two buffers instead of copying one.
-struct Workspace {
+/// Kept between solves (a policy step makes two, each with seven stage vectors of its size),
+/// they are neither allocated nor zeroed again: every entry is written before it is read.
+#[derive(Debug, Default, Clone)]
+pub struct SolveBuffers {
     y: Vec<f64>,
     k: Vec<Vec<f64>>,
     stage: Vec<f64>,
@@ -124,15 +144,15 @@ struct Workspace {
     err: Vec<f64>,
 }
 
-impl Workspace {
-    fn new(tab: &Tableau, y0: &[f64]) -> Self {
+impl SolveBuffers {
+    /// Sizes the buffers for `tab` and a state like `y0`, which becomes the current state.
+    fn prepare(&mut self, tab: &Tableau, y0: &[f64]) {
         let dim = y0.len();
-        Self {
-            y: y0.to_vec(),
-            k: vec![vec![0.0; dim]; tab.stages()],
-            stage: vec![0.0; dim],
-            y_new: vec![0.0; dim],
-            err: vec![0.0; dim],
+        self.y.clear();
+        self.y.extend_from_slice(y0);
+        self.k.resize_with(tab.stages(), Vec::new);
+        for v in self.k.iter_mut().chain([&mut self.stage, &mut self.y_new, &mut self.err]) {
+            v.resize(dim, 0.0);
         }
     }
 
@@ -207,7 +227,7 @@ fn fixed_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
     t0: f64,
     t1: f64,
     observer: &mut O,
-    ws: &mut Workspace,
+    ws: &mut SolveBuffers,
 ) -> Result<SolveStats> {
     let h = (t1 - t0) / steps as f64;
     let mut stats = SolveStats::default();
@@ -242,7 +262,7 @@ fn adaptive_loop<S: OdeSystem + ?Sized, O: StepObserver + ?Sized>(
     t0: f64,
     t1: f64,
     observer: &mut O,
-    ws: &mut Workspace,
+    ws: &mut SolveBuffers,
 ) -> Result<SolveStats> {
     let e = tab.e.expect("checked by the caller");
     let mut stats = SolveStats::default();
@@ -303,7 +323,7 @@ fn initial_step<S: OdeSystem + ?Sized>(
     tab: &Tableau,
     pi: &PiController,
     t0: f64,
-    ws: &mut Workspace,
+    ws: &mut SolveBuffers,
 ) -> f64 {
     let y = &ws.y[..];
     let (rtol, atol) = (pi.tol.rtol, pi.tol.atol);
