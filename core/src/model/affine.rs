@@ -141,6 +141,8 @@ pub struct AffineModel {
     bias: DVector<f64>,
     wx_t: DMatrix<f64>,
     wu_t: DMatrix<f64>,
+    /// Whether any bias entry is nonzero: checked once here, not per right-hand side.
+    biased: bool,
 }
 
 impl AffineModel {
@@ -153,7 +155,8 @@ impl AffineModel {
     /// The model with a bias w0.
     pub fn with_bias(wx: DMatrix<f64>, wu: DMatrix<f64>, bias: DVector<f64>) -> Self {
         let (wx_t, wu_t) = (wx.transpose(), wu.transpose());
-        Self { wx, wu, bias, wx_t, wu_t }
+        let biased = bias.iter().any(|b| *b != 0.0);
+        Self { wx, wu, bias, wx_t, wu_t, biased }
     }
 
     /// State weight (n×n): Â, or F for a one-step model.
@@ -193,7 +196,7 @@ impl Dynamics for AffineModel {
         kernels::gemm(1.0, &self.wx, &x, 0.0, &mut y);
         kernels::gemm(1.0, &self.wu, &u, 1.0, &mut y);
         // A true model has no bias: a pass over Y for nothing (2 % of a (64, 8) gradient).
-        if self.bias.iter().any(|b| *b != 0.0) {
+        if self.biased {
             for mut col in y.column_iter_mut() {
                 col += &self.bias;
             }
