@@ -11,11 +11,13 @@ use std::cell::RefCell;
 
 #[cfg(target_arch = "x86_64")]
 mod blocks;
+mod columns;
 mod dots;
 mod path;
 
 #[cfg(target_arch = "x86_64")]
 use blocks::{avx2, avx512};
+pub use columns::{scale_columns, scaled_columns};
 pub use dots::column_dots;
 pub use path::KernelPath;
 

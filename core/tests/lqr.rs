@@ -294,3 +294,18 @@ fn riccati_matches_the_hamiltonian_exponential_on_a_non_symmetric_task() {
         assert!((riccati.gain(t) - &k).norm() < 1e-6 * k.norm(), "K({t}):\n{}\nvs\n{k}", riccati.gain(t));
     }
 }
+
+#[test]
+fn the_riccati_solution_stays_symmetric_on_an_unstable_plant_over_a_long_horizon() {
+    use timeless_core::sim::plants::{linearise, CartPole};
+    let cost = CartPole::balancing_task().cost;
+    let (a, b) = linearise(&CartPole::default(), &[0.0; 4], &[0.0]);
+    let task = LqrTask::new(a.clone(), b.clone(), cost.q.clone(), cost.r.clone(), 10.0).unwrap();
+    let p = RiccatiOptimum::solve(&task).unwrap().p0;
+    // Without care the antisymmetric part grew with the open loop: 27 % of P here.
+    assert!((&p - p.transpose()).amax() <= 1e-12 * p.amax(), "{p}");
+    // Ten seconds is long past the closed loop's settling: P(0) solves the algebraic equation.
+    let r_inv = cost.r.clone().try_inverse().unwrap();
+    let residual = a.transpose() * &p + &p * &a - &p * &b * r_inv * b.transpose() * &p + &cost.q;
+    assert!(residual.amax() < 1e-6 * p.amax(), "residual {residual}");
+}

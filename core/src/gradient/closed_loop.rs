@@ -39,6 +39,34 @@ pub struct ClosedLoopCost<'a> {
     input_costs: Vec<f64>,
     u_bar: DMatrix<f64>,
     scratch: Vec<f64>,
+    /// The loop as one linear system, where the model is affine and the policy linear.
+    affine: Option<AffineClosedLoop>,
+}
+
+/// An affine model under a linear policy is one linear system, ẋ = (A + BK)x + (Bk0 + b): its
+/// right-hand side is one product where it was two (B·U was 3 % of a (64, 8) gradient). The VJP
+/// keeps the model's and the policy's own, whose chain rule is the same derivative.
+#[derive(Debug)]
+struct AffineClosedLoop {
+    /// A + BK.
+    a: DMatrix<f64>,
+    /// Bk0 + b.
+    c: DVector<f64>,
+    /// Whether c has a nonzero entry.
+    biased: bool,
+}
+
+impl AffineClosedLoop {
+    /// The system of `model` under `policy`, where both are affine.
+    fn of(model: &dyn Dynamics, policy: &dyn Policy) -> Option<Self> {
+        let affine = model.as_affine_model()?;
+        let (k, k0) = policy.as_affine()?;
+        let mut a = affine.wx().clone();
+        kernels::gemm(1.0, affine.wu(), &k, 1.0, &mut a);
+        let c = affine.wu() * k0 + affine.bias();
+        let biased = c.iter().any(|v| *v != 0.0);
+        Some(Self { a, c, biased })
+    }
 }
 
 impl<'a> ClosedLoopCost<'a> {
@@ -72,6 +100,7 @@ impl<'a> ClosedLoopCost<'a> {
             input_costs: vec![0.0; batch],
             u_bar: DMatrix::zeros(m, batch),
             scratch: vec![0.0; policy.scratch_len(batch)],
+            affine: AffineClosedLoop::of(model, policy),
         }
     }
 
@@ -185,9 +214,7 @@ impl<'a> ClosedLoopCost<'a> {
             let (e, v): (DMatrixView<f64>, DMatrixView<f64>) =
                 if plain { (x, u) } else { (self.dx.as_view(), self.du.as_view()) };
             if self.q_identity {
-                for ((mut g, e), &cb) in x_bar.column_iter_mut().zip(e.column_iter()).zip(c_bar) {
-                    g.zip_apply(&e, |g, e| *g = (2.0 * e) * cb);
-                }
+                kernels::scaled_columns(2.0, &e, c_bar, &mut x_bar);
             } else {
                 kernels::gemm(2.0, self.q, &e, 0.0, &mut x_bar);
             }
@@ -196,12 +223,10 @@ impl<'a> ClosedLoopCost<'a> {
                 // ∂g/∂x = (∂e/∂x)ᵀ 2Qe, ∂e/∂x diagonal.
                 x_bar.component_mul_assign(&self.slope);
             }
-            for (j, &cb) in c_bar.iter().enumerate() {
-                if !self.q_identity {
-                    x_bar.column_mut(j).scale_mut(cb);
-                }
-                u_bar.column_mut(j).scale_mut(cb);
+            if !self.q_identity {
+                kernels::scale_columns(&mut x_bar, c_bar);
             }
+            kernels::scale_columns(&mut u_bar, c_bar);
             self.model.vjp(x, u, xdot_bar, x_bar, u_bar, &mut self.model_scratch);
         };
         policy.forward_vjp(t, x, u.as_view_mut(), u_bar.as_view_mut(), &mut pullback, x_bar, p_bar, &mut scratch);
@@ -225,7 +250,18 @@ impl OdeSystem for ClosedLoopCost<'_> {
         let x = DMatrixView::from_slice(&y[..nb], n, b);
         self.policy.forward(t, x, self.u.as_view_mut(), &mut self.scratch);
         let (dx, dc) = dydt.split_at_mut(nb);
-        self.model.forward(x, self.u.as_view(), DMatrixViewMut::from_slice(dx, n, b), &mut self.model_scratch);
+        let mut xdot = DMatrixViewMut::from_slice(dx, n, b);
+        match &self.affine {
+            Some(closed) => {
+                kernels::gemm(1.0, &closed.a, &x, 0.0, &mut xdot);
+                if closed.biased {
+                    for mut col in xdot.column_iter_mut() {
+                        col += &closed.c;
+                    }
+                }
+            }
+            None => self.model.forward(x, self.u.as_view(), xdot, &mut self.model_scratch),
+        }
         let plain = self.set_point.is_none() && self.angles.is_none();
         if !plain {
             self.du.copy_from(&self.u);

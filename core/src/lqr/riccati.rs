@@ -28,6 +28,17 @@ impl OdeSystem for RiccatiOde<'_> {
         kernels::gemm_tn(1.0, &self.task.a, &p, 1.0, &mut out);
         kernels::gemm(1.0, &p, &self.task.a, 1.0, &mut out);
         kernels::gemm_tn(-1.0, &g, &l, 1.0, &mut out);
+        // P is symmetric, but rounding is not: on an unstable plant over a long horizon the
+        // antisymmetric part grows with the open loop before the gain catches it (the cart-pole
+        // settled for 10 s ended with P 27 % asymmetric and its gain off by 2×, moved by an ulp
+        // anywhere in the solver). Averaging with the transpose keeps the solve on symmetric P.
+        for j in 0..n {
+            for i in j + 1..n {
+                let mean = 0.5 * (out[(i, j)] + out[(j, i)]);
+                out[(i, j)] = mean;
+                out[(j, i)] = mean;
+            }
+        }
     }
 }
 

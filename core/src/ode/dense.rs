@@ -79,33 +79,36 @@ impl DenseTrajectory {
             // SAFETY: the detected path's CPU has AVX2.
             return unsafe { interpolate_avx2(theta, [r1, r2, r3, r4, r5], &mut out[..n]) };
         }
-        interpolate(theta, [r1, r2, r3, r4, r5], &mut out[..n]);
+        interpolate::<false>(theta, [r1, r2, r3, r4, r5], &mut out[..n]);
     }
 }
 
-/// Hairer's quartic in θ from a step's five coefficient rows, into `out`.
+/// Hairer's quartic in θ from a step's five coefficient rows, into `out`: Horner's scheme,
+/// each step one FMA on the FMA paths (the same bits on AVX2 and AVX-512), a multiply and an
+/// add on the portable one.
 #[inline(always)]
-fn interpolate(theta: f64, [r1, r2, r3, r4, r5]: [&[f64]; 5], out: &mut [f64]) {
+fn interpolate<const FMA: bool>(theta: f64, [r1, r2, r3, r4, r5]: [&[f64]; 5], out: &mut [f64]) {
     let th1 = 1.0 - theta;
+    let madd = |x: f64, s: f64, acc: f64| if FMA { x.mul_add(s, acc) } else { acc + s * x };
     // Five rows zipped, so the loop has no bounds checks and vectorises.
     let rows = r1.iter().zip(r2).zip(r3).zip(r4).zip(r5);
     for (o, ((((r1, r2), r3), r4), r5)) in out.iter_mut().zip(rows) {
-        *o = r1 + theta * (r2 + th1 * (r3 + theta * (r4 + th1 * r5)));
+        *o = madd(madd(madd(madd(*r5, th1, *r4), theta, *r3), th1, *r2), theta, *r1);
     }
 }
 
-/// [`interpolate`] compiled for AVX2 (no FMA contraction: the same rounding).
+/// [`interpolate`] compiled for AVX2 + FMA.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn interpolate_avx2(theta: f64, rows: [&[f64]; 5], out: &mut [f64]) {
-    interpolate(theta, rows, out)
+    interpolate::<true>(theta, rows, out)
 }
 
-/// [`interpolate`] compiled for AVX-512 (eight lanes; the same rounding).
+/// [`interpolate`] compiled for AVX-512 (eight lanes).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2")]
+#[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn interpolate_avx512(theta: f64, rows: [&[f64]; 5], out: &mut [f64]) {
-    interpolate(theta, rows, out)
+    interpolate::<true>(theta, rows, out)
 }
 
 /// A step's first four coefficient rows from its ends: y0, y1, F(y0) and F(y1).

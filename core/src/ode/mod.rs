@@ -7,13 +7,15 @@
 mod combination;
 mod control;
 mod dense;
+mod error_norm;
 mod observer;
 mod solver;
 mod tableau;
 
-pub(crate) use combination::{axpy, combine, scaled_squares};
+pub(crate) use combination::{axpy, combine};
 pub use control::{PiController, StepControl, Tolerances};
 pub use dense::DenseTrajectory;
+pub(crate) use error_norm::scaled_squares;
 pub use observer::{NoObserver, StepObserver};
 pub use solver::{integrate, integrate_in, SolveBuffers, SolveOptions, SolveStats};
 pub use tableau::{Tableau, DOPRI5, RK4};
