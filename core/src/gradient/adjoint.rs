@@ -51,6 +51,9 @@ struct AdjointOde<'c, 'a> {
     forward: &'c DenseTrajectory,
     horizon: f64,
     y: &'c mut [f64],
+    /// The time `y` was interpolated at: Dopri5's last two stages share one (c = 1), so every
+    /// backward step would interpolate the same state twice.
+    y_at: f64,
     ny: usize,
     np: usize,
 }
@@ -66,10 +69,14 @@ impl OdeSystem for AdjointOde<'_, '_> {
     }
 
     fn rhs(&mut self, s: f64, z: &[f64], dz: &mut [f64]) {
-        self.forward.eval(self.horizon - s, self.y);
+        let t = self.horizon - s;
+        if t != self.y_at {
+            self.forward.eval(t, self.y);
+            self.y_at = t;
+        }
         let (da, dg) = dz.split_at_mut(self.ny);
         dg.fill(0.0);
-        self.closed.vjp(self.horizon - s, self.y, &z[..self.ny], da, dg);
+        self.closed.vjp(t, self.y, &z[..self.ny], da, dg);
     }
 }
 
@@ -101,7 +108,8 @@ impl CostGradient for AdjointGradient {
         let mut z = closed.terminal_cotangent();
         z.resize(ny + np, 0.0);
         self.forward_state.resize(ny, 0.0);
-        let mut sys = AdjointOde { closed, forward: &self.dense, horizon, y: &mut self.forward_state, ny, np };
+        let mut sys =
+            AdjointOde { closed, forward: &self.dense, horizon, y: &mut self.forward_state, y_at: f64::NAN, ny, np };
         let mut backward_opts = self.backward;
         if let StepControl::Adaptive(pi) = &mut backward_opts.control {
             if self.seminorm {
