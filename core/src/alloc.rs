@@ -20,49 +20,122 @@ pub const CACHE_LINE: usize = 64;
 pub const ALIGNED_FROM: usize = 4 * CACHE_LINE;
 
 /// [`System`], with allocations of [`ALIGNED_FROM`] bytes or more aligned to [`CACHE_LINE`].
+///
+/// An aligned block is a malloc'd block one cache line longer, the caller's part starting at
+/// the first cache line past 8 bytes in, the distance stored in those 8 bytes. glibc's own
+/// aligned allocation took 90–180 ns per allocation and free against malloc's 15–45, and a
+/// (64, 8) policy step makes some forty.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct CacheLineAlloc;
 
-/// The layout `layout` is served with: a pure function of it, so `dealloc` and `realloc` see
-/// what `alloc` used.
-fn served(layout: Layout) -> Layout {
-    if layout.size() >= ALIGNED_FROM && layout.align() < CACHE_LINE {
-        // A cache line is a power of two no larger than isize::MAX: align_to cannot fail.
-        layout.align_to(CACHE_LINE).unwrap_or(layout)
-    } else {
-        layout
+/// Whether `layout` is served cache-line aligned by this allocator (a pure function of it, so
+/// `dealloc` and `realloc` see what `alloc` did). Layouts that ask for more than malloc's 16
+/// bytes of alignment go to [`System`] as they are.
+fn aligned_here(layout: Layout) -> bool {
+    layout.size() >= ALIGNED_FROM && layout.align() <= 16
+}
+
+/// The malloc'd block behind an aligned allocation of `size` bytes.
+fn outer(size: usize) -> Option<Layout> {
+    Layout::from_size_align(size.checked_add(CACHE_LINE)?, 16).ok()
+}
+
+/// The caller's part of the block at `base` (16-aligned): the first cache line at least 16
+/// bytes in, its distance from `base` written just before it.
+///
+/// # Safety
+/// `base` must be 16-aligned and start a block of at least `size + CACHE_LINE` bytes.
+unsafe fn inner(base: *mut u8) -> *mut u8 {
+    let gap = CACHE_LINE - (base as usize % CACHE_LINE);
+    let gap = if gap < 16 { gap + CACHE_LINE } else { gap };
+    // SAFETY: 16 <= gap <= CACHE_LINE, so both the pointer and the 8 bytes before it are in the block.
+    unsafe {
+        let ptr = base.add(gap);
+        ptr.sub(8).cast::<usize>().write_unaligned(gap);
+        ptr
     }
 }
 
-// SAFETY: every call goes to `System` with a layout of the same size and an alignment at least
-// the requested one; `dealloc` and `realloc` recompute the layout `alloc` served.
+/// The block start of an aligned allocation at `ptr`.
+///
+/// # Safety
+/// `ptr` must come from [`inner`].
+unsafe fn base_of(ptr: *mut u8) -> *mut u8 {
+    // SAFETY: `inner` wrote the distance just before `ptr`, inside the block.
+    unsafe { ptr.sub(ptr.sub(8).cast::<usize>().read_unaligned()) }
+}
+
+// SAFETY: unaligned layouts go to `System` unchanged. An aligned one is a `System` block of
+// `outer(size)`, freed and resized with that layout from the start `base_of` recovers; the
+// caller's `size` bytes lie inside it, on a cache line.
 unsafe impl GlobalAlloc for CacheLineAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        unsafe { System.alloc(served(layout)) }
+        if !aligned_here(layout) {
+            return unsafe { System.alloc(layout) };
+        }
+        let Some(block) = outer(layout.size()) else { return std::ptr::null_mut() };
+        let base = unsafe { System.alloc(block) };
+        if base.is_null() {
+            return base;
+        }
+        unsafe { inner(base) }
     }
 
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        unsafe { System.alloc_zeroed(served(layout)) }
+        if !aligned_here(layout) {
+            return unsafe { System.alloc_zeroed(layout) };
+        }
+        let Some(block) = outer(layout.size()) else { return std::ptr::null_mut() };
+        let base = unsafe { System.alloc_zeroed(block) };
+        if base.is_null() {
+            return base;
+        }
+        unsafe { inner(base) }
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, served(layout)) }
+        if !aligned_here(layout) {
+            return unsafe { System.dealloc(ptr, layout) };
+        }
+        if let Some(block) = outer(layout.size()) {
+            unsafe { System.dealloc(base_of(ptr), block) }
+        }
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let (old, new) = (served(layout), served(Layout::from_size_align(new_size, layout.align()).unwrap_or(layout)));
-        if old.align() == new.align() {
-            return unsafe { System.realloc(ptr, old, new_size) };
-        }
-        // The alignment changes with the size (a vector growing past ALIGNED_FROM): move it.
-        let moved = unsafe { System.alloc(new) };
-        if !moved.is_null() {
-            unsafe {
-                std::ptr::copy_nonoverlapping(ptr, moved, layout.size().min(new_size));
-                System.dealloc(ptr, old);
+        let Ok(new_layout) = Layout::from_size_align(new_size, layout.align()) else { return std::ptr::null_mut() };
+        match (aligned_here(layout), aligned_here(new_layout)) {
+            (false, false) => unsafe { System.realloc(ptr, layout, new_size) },
+            (true, true) => {
+                let (Some(old_block), Some(new_block)) = (outer(layout.size()), outer(new_size)) else {
+                    return std::ptr::null_mut();
+                };
+                unsafe {
+                    let base = base_of(ptr);
+                    let old_gap = ptr as usize - base as usize;
+                    let moved = System.realloc(base, old_block, new_block.size());
+                    if moved.is_null() {
+                        return moved;
+                    }
+                    // The block may move to an address with another distance to a cache line.
+                    let gap = CACHE_LINE - (moved as usize % CACHE_LINE);
+                    let gap = if gap < 16 { gap + CACHE_LINE } else { gap };
+                    if gap != old_gap {
+                        std::ptr::copy(moved.add(old_gap), moved.add(gap), layout.size().min(new_size));
+                    }
+                    inner(moved)
+                }
             }
+            // The alignment changes with the size (a vector growing past ALIGNED_FROM): move it.
+            _ => unsafe {
+                let moved = self.alloc(new_layout);
+                if !moved.is_null() {
+                    std::ptr::copy_nonoverlapping(ptr, moved, layout.size().min(new_size));
+                    self.dealloc(ptr, layout);
+                }
+                moved
+            },
         }
-        moved
     }
 }
 

@@ -574,7 +574,7 @@ fn a_whitened_closed_loop_gives_the_plain_cost_and_gradient() {
     let w = WhitenedProblem::new(&model, sigma, &policy, &cost, &x0).expect("applies").unwrap();
     assert!(w.cost.q == DMatrix::identity(5, 5) && w.x0 != x0, "the problem moved to z = Lᵀx");
     let mut white = vec![0.0; policy.params().len()];
-    let mut closed = ClosedLoopCost::for_cost(&w.model, &w.policy, &w.cost, batch, 1.0 / batch as f64);
+    let mut closed = ClosedLoopCost::for_cost(&*w.model, &w.policy, &w.cost, batch, 1.0 / batch as f64);
     let white_cost = AdjointGradient::new(opts).gradient(&mut closed, &w.x0, task.horizon, &mut white).unwrap().cost;
     w.pull_back(&mut white);
     assert!((white_cost - plain_cost).abs() < 1e-9 * plain_cost, "{white_cost} vs {plain_cost}");

@@ -85,7 +85,7 @@ pub(crate) fn time_whitened_gradient(
     let timing = timed(s, reps, |grad| {
         let problem =
             basis.problem(0.0, &s.policy, &cost, &s.x0).ok_or_else(|| anyhow::anyhow!("a linear policy"))??;
-        let (model, policy, q, r) = (&problem.model, &problem.policy, &problem.cost.q, &problem.cost.r);
+        let (model, policy, q, r) = (&*problem.model, &problem.policy, &problem.cost.q, &problem.cost.r);
         let mut closed = ClosedLoopCost::new(model, policy, q, r, batch, 1.0 / batch as f64);
         let report = method.gradient(&mut closed, &problem.x0, s.task.horizon, grad)?;
         problem.pull_back(grad);

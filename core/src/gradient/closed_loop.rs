@@ -43,6 +43,13 @@ pub struct ClosedLoopCost<'a> {
     affine: Option<AffineClosedLoop>,
 }
 
+/// Whether `q` is the identity (column by column: the entry-index modulo that did it cost
+/// more than a (64, 8) closed loop's other setup).
+fn is_identity(q: &DMatrix<f64>) -> bool {
+    q.is_square()
+        && q.column_iter().enumerate().all(|(j, col)| col.iter().enumerate().all(|(i, v)| *v == f64::from(i == j)))
+}
+
 /// An affine model under a linear policy is one linear system, ẋ = (A + BK)x + (Bk0 + b): its
 /// right-hand side is one product where it was two (B·U was 3 % of a (64, 8) gradient). The VJP
 /// keeps the model's and the policy's own, whose chain rule is the same derivative.
@@ -84,7 +91,7 @@ impl<'a> ClosedLoopCost<'a> {
             model,
             policy,
             q,
-            q_identity: q.is_square() && q.iter().enumerate().all(|(k, v)| *v == f64::from(k % (q.nrows() + 1) == 0)),
+            q_identity: is_identity(q),
             r,
             set_point: None,
             angles: None,

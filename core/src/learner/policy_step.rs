@@ -187,11 +187,13 @@ impl PolicyStep {
                 self.whitened = WhitenedBasis::new(affine, &task.cost);
             }
         }
-        let basis = model.as_affine_model().and(self.whitened.as_ref());
-        if let Some(problem) = basis.and_then(|b| b.problem(sigma, policy, &task.cost, x0)) {
+        // The step's problem borrows the basis while the gradient borrows `self`: the basis
+        // leaves `self` for the step and comes back on every path.
+        let basis = if model.as_affine_model().is_some() { self.whitened.take() } else { None };
+        let whitened = basis.as_ref().and_then(|b| b.problem(sigma, policy, &task.cost, x0)).map(|problem| {
             let problem = problem?;
             let report = self.continuous_gradient(
-                &problem.model,
+                &*problem.model,
                 0.0,
                 &problem.policy,
                 &problem.cost,
@@ -199,9 +201,15 @@ impl PolicyStep {
                 task.horizon,
             )?;
             problem.pull_back(&mut self.grad);
-            return Ok(report);
+            Ok(report)
+        });
+        if basis.is_some() {
+            self.whitened = basis;
         }
-        self.continuous_gradient(model, sigma, policy, &task.cost, x0, task.horizon)
+        match whitened {
+            Some(report) => report,
+            None => self.continuous_gradient(model, sigma, policy, &task.cost, x0, task.horizon),
+        }
     }
 
     /// The continuous-time gradient of `cost` from `x0` under `model` damped by `sigma`, the
