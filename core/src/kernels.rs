@@ -142,42 +142,14 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
         let mut i = 0;
         while i < rows {
             let left = rows - i;
-            let height = if SIMD == AVX512 && width == 8 && left >= 8 {
-                // 24×8 reads each column of A once for all eight (89 % of the FMA peak on a
-                // 64×64·64×8 product against 32×4's 75 %); the rows it leaves in 16s, never
-                // a lone 8-row block when 16 rows could take them.
-                let height = match left {
-                    32 => 16,
-                    24.. => 24,
-                    16.. => 16,
-                    _ => 8,
-                };
+            let height = if SIMD == AVX512 && width >= 4 && left >= 8 {
                 // SAFETY: SIMD is AVX512 only in `gemm_avx512`, whose caller checked the CPU.
                 #[cfg(target_arch = "x86_64")]
                 unsafe {
-                    match height {
-                        24 => avx512::block::<BT, 3, 8>(alpha, a, b, beta, c, dims, (i, j)),
-                        16 => avx512::block::<BT, 2, 8>(alpha, a, b, beta, c, dims, (i, j)),
-                        _ => avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j)),
-                    }
-                };
-                height
-            } else if SIMD == AVX512 && width >= 4 && left >= 8 {
-                let height = match left {
-                    32.. => 32,
-                    16.. => 16,
-                    _ => 8,
-                };
-                // SAFETY: SIMD is AVX512 only in `gemm_avx512`, whose caller checked the CPU.
-                #[cfg(target_arch = "x86_64")]
-                unsafe {
-                    match height {
-                        32 => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, j)),
-                        16 => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, j)),
-                        _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, j)),
-                    }
-                };
-                height
+                    avx512_rows::<BT>(alpha, a, b, beta, c, dims, (i, j), width)
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!("AVX-512 blocks exist on x86-64 only")
             } else if SIMD == AVX2 && width == 4 && left >= 8 {
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: SIMD is AVX2 only in `gemm_avx2`, whose caller checked the CPU.
@@ -227,6 +199,60 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
             i += height;
         }
         j += width;
+    }
+}
+
+/// One AVX-512 block at rows i.., columns j.. of a `width`-column strip (8 or 4), its height
+/// returned.
+///
+/// 24×8 reads each column of A once for all eight (89 % of the FMA peak on a 64×64·64×8
+/// product against 32×4's 75 %); the rows it leaves go in 16s, never a lone 8-row block where 16
+/// rows could take them.
+///
+/// # Safety
+/// The CPU must support AVX-512F and FMA; at least 8 rows must be left.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn avx512_rows<const BT: bool>(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    dims: Dims,
+    (i, j): (usize, usize),
+    width: usize,
+) -> usize {
+    let left = dims.0 - i;
+    // SAFETY: the caller guarantees the CPU's features.
+    unsafe {
+        if width == 8 {
+            let height = match left {
+                32 => 16,
+                24.. => 24,
+                16.. => 16,
+                _ => 8,
+            };
+            match height {
+                24 => avx512::block::<BT, 3, 8>(alpha, a, b, beta, c, dims, (i, j)),
+                16 => avx512::block::<BT, 2, 8>(alpha, a, b, beta, c, dims, (i, j)),
+                _ => avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j)),
+            }
+            height
+        } else {
+            let height = match left {
+                32.. => 32,
+                16.. => 16,
+                _ => 8,
+            };
+            match height {
+                32 => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, j)),
+                16 => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, j)),
+                _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, j)),
+            }
+            height
+        }
     }
 }
 

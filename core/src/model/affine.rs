@@ -57,6 +57,14 @@ impl Dynamics for DampedDynamics<'_> {
     fn scratch_len(&self, batch: usize) -> usize {
         self.inner.scratch_len(batch)
     }
+    fn as_affine_model(&self) -> Option<&AffineModel> {
+        // Undamped it is the inner model (the learner's whitened steps pass σ = 0 here).
+        if self.sigma == 0.0 {
+            self.inner.as_affine_model()
+        } else {
+            None
+        }
+    }
     fn forward(&self, x: DMatrixView<f64>, u: DMatrixView<f64>, mut y: DMatrixViewMut<f64>, scratch: &mut [f64]) {
         self.inner.forward(x, u, y.as_view_mut(), scratch);
         if self.sigma != 0.0 {
