@@ -10,10 +10,6 @@ struct Cli {
     config: timeless_controller::ControllerConfig,
 }
 
-/// Buffers of a few cache lines start on one, so the solver's vector loads do not straddle two.
-#[global_allocator]
-static ALLOCATOR: timeless_core::alloc::CacheLineAlloc = timeless_core::alloc::CacheLineAlloc;
-
 fn main() -> std::process::ExitCode {
     timeless_node::init_logging();
     let cli = Cli::parse();
