@@ -43,8 +43,7 @@ pub struct ClosedLoopCost<'a> {
     affine: Option<AffineClosedLoop>,
 }
 
-/// Whether `q` is the identity (column by column: the entry-index modulo that did it cost
-/// more than a (64, 8) closed loop's other setup).
+/// Whether `q` is the identity.
 fn is_identity(q: &DMatrix<f64>) -> bool {
     q.is_square()
         && q.column_iter().enumerate().all(|(j, col)| col.iter().enumerate().all(|(i, v)| *v == f64::from(i == j)))
