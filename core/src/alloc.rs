@@ -65,32 +65,33 @@ unsafe fn base_of(ptr: *mut u8) -> *mut u8 {
     unsafe { ptr.sub(ptr.sub(8).cast::<usize>().read_unaligned()) }
 }
 
+/// `layout` from `system` (plain or zeroed): as it is, or inside a block one line longer.
+///
+/// # Safety
+/// As [`GlobalAlloc::alloc`]; `system` must be one of [`System`]'s allocations.
+unsafe fn allocate(layout: Layout, system: impl FnOnce(Layout) -> *mut u8) -> *mut u8 {
+    if !aligned_here(layout) {
+        return system(layout);
+    }
+    let Some(block) = outer(layout.size()) else { return std::ptr::null_mut() };
+    let base = system(block);
+    if base.is_null() {
+        return base;
+    }
+    // SAFETY: `base` is a 16-aligned block of `size + CACHE_LINE` bytes.
+    unsafe { inner(base) }
+}
+
 // SAFETY: unaligned layouts go to `System` unchanged. An aligned one is a `System` block of
 // `outer(size)`, freed and resized with that layout from the start `base_of` recovers; the
 // caller's `size` bytes lie inside it, on a cache line.
 unsafe impl GlobalAlloc for CacheLineAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if !aligned_here(layout) {
-            return unsafe { System.alloc(layout) };
-        }
-        let Some(block) = outer(layout.size()) else { return std::ptr::null_mut() };
-        let base = unsafe { System.alloc(block) };
-        if base.is_null() {
-            return base;
-        }
-        unsafe { inner(base) }
+        unsafe { allocate(layout, |l| System.alloc(l)) }
     }
 
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        if !aligned_here(layout) {
-            return unsafe { System.alloc_zeroed(layout) };
-        }
-        let Some(block) = outer(layout.size()) else { return std::ptr::null_mut() };
-        let base = unsafe { System.alloc_zeroed(block) };
-        if base.is_null() {
-            return base;
-        }
-        unsafe { inner(base) }
+        unsafe { allocate(layout, |l| System.alloc_zeroed(l)) }
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {

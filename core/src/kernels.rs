@@ -19,6 +19,8 @@ mod path;
 use blocks::{avx2, avx512};
 pub use columns::{scale_columns, scaled_columns};
 pub use dots::column_dots;
+#[cfg(target_arch = "x86_64")]
+pub(crate) use dots::store4;
 pub use path::KernelPath;
 
 /// `gemm_body`'s register blocks: the portable ones only, or also the intrinsic ones.
@@ -225,35 +227,25 @@ unsafe fn avx512_rows<const BT: bool>(
     width: usize,
 ) -> usize {
     let left = dims.0 - i;
+    let height = match (width, left) {
+        (8, 32) => 16,
+        (8, 24..) => 24,
+        (_, 32..) => 32,
+        (_, 16..) => 16,
+        _ => 8,
+    };
     // SAFETY: the caller guarantees the CPU's features.
     unsafe {
-        if width == 8 {
-            let height = match left {
-                32 => 16,
-                24.. => 24,
-                16.. => 16,
-                _ => 8,
-            };
-            match height {
-                24 => avx512::block::<BT, 3, 8>(alpha, a, b, beta, c, dims, (i, j)),
-                16 => avx512::block::<BT, 2, 8>(alpha, a, b, beta, c, dims, (i, j)),
-                _ => avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j)),
-            }
-            height
-        } else {
-            let height = match left {
-                32.. => 32,
-                16.. => 16,
-                _ => 8,
-            };
-            match height {
-                32 => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, j)),
-                16 => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, j)),
-                _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, j)),
-            }
-            height
+        match (width, height) {
+            (8, 24) => avx512::block::<BT, 3, 8>(alpha, a, b, beta, c, dims, (i, j)),
+            (8, 16) => avx512::block::<BT, 2, 8>(alpha, a, b, beta, c, dims, (i, j)),
+            (8, _) => avx512::block::<BT, 1, 8>(alpha, a, b, beta, c, dims, (i, j)),
+            (_, 32) => avx512::block::<BT, 4, 4>(alpha, a, b, beta, c, dims, (i, j)),
+            (_, 16) => avx512::block::<BT, 2, 4>(alpha, a, b, beta, c, dims, (i, j)),
+            _ => avx512::block::<BT, 1, 4>(alpha, a, b, beta, c, dims, (i, j)),
         }
     }
+    height
 }
 
 /// The shape of c = α·a·b + β·c: (rows, inner, cols).

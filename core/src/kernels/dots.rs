@@ -52,7 +52,7 @@ unsafe fn dots_avx512(a: &[f64], b: &[f64], rows: usize, out: &mut [f64]) {
             acc = _mm512_add_pd(acc, _mm512_mul_pd(x, y));
         }
         let pairs = _mm256_add_pd(_mm512_castpd512_pd256(acc), _mm512_extractf64x4_pd(acc, 1));
-        *o = finish(pairs_of_256(pairs), &a[full..], &b[full..]);
+        *o = finish(store4(pairs), &a[full..], &b[full..]);
     }
 }
 
@@ -73,18 +73,18 @@ unsafe fn dots_avx2(a: &[f64], b: &[f64], rows: usize, out: &mut [f64]) {
                 high = _mm256_add_pd(high, _mm256_mul_pd(_mm256_loadu_pd(pa.add(4)), _mm256_loadu_pd(pb.add(4))));
             }
         }
-        *o = finish(pairs_of_256(_mm256_add_pd(low, high)), &a[full..], &b[full..]);
+        *o = finish(store4(_mm256_add_pd(low, high)), &a[full..], &b[full..]);
     }
 }
 
-/// The four lane pairs (0+4, 1+5, 2+6, 3+7) of a ymm register.
+/// A ymm register's four doubles (here the lane pairs 0+4, 1+5, 2+6, 3+7).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn pairs_of_256(v: std::arch::x86_64::__m256d) -> [f64; 4] {
-    let mut pairs = [0.0; 4];
+pub(crate) fn store4(v: std::arch::x86_64::__m256d) -> [f64; 4] {
+    let mut out = [0.0; 4];
     // SAFETY: four doubles into an array of four.
-    unsafe { std::arch::x86_64::_mm256_storeu_pd(pairs.as_mut_ptr(), v) };
-    pairs
+    unsafe { std::arch::x86_64::_mm256_storeu_pd(out.as_mut_ptr(), v) };
+    out
 }
 
 /// nalgebra's last steps: the lane pairs into the sum in order, then the remainder.

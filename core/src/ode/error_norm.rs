@@ -54,6 +54,7 @@ fn finish(pairs: [f64; 4], e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn lanes_avx512(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) -> f64 {
+    use crate::kernels::store4;
     use std::arch::x86_64::*;
     let full = e.len() / 8 * 8;
     let (vr, va) = (_mm512_set1_pd(rtol), _mm512_set1_pd(atol));
@@ -74,6 +75,7 @@ unsafe fn lanes_avx512(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) ->
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn lanes_avx2(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) -> f64 {
+    use crate::kernels::store4;
     use std::arch::x86_64::*;
     let full = e.len() / 8 * 8;
     let (vr, va) = (_mm256_set1_pd(rtol), _mm256_set1_pd(atol));
@@ -96,16 +98,6 @@ unsafe fn lanes_avx2(e: &[f64], a: &[f64], b: &[f64], rtol: f64, atol: f64) -> f
         }
     }
     finish(store4(_mm256_add_pd(acc[0], acc[1])), &e[full..], &a[full..], &b[full..], rtol, atol)
-}
-
-/// A ymm register's four doubles.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn store4(v: std::arch::x86_64::__m256d) -> [f64; 4] {
-    let mut out = [0.0; 4];
-    // SAFETY: four doubles into an array of four.
-    unsafe { std::arch::x86_64::_mm256_storeu_pd(out.as_mut_ptr(), v) };
-    out
 }
 
 #[cfg(test)]
