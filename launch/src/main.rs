@@ -5,7 +5,15 @@
 
 use clap::Parser;
 
-#[tokio::main]
-async fn main() -> std::process::ExitCode {
-    timeless_launch::main(timeless_launch::Cli::parse()).await
+fn main() -> std::process::ExitCode {
+    // Before the runtime's threads: the router and every node started here run on it.
+    timeless_node::use_stack_runtime();
+    let cli = timeless_launch::Cli::parse();
+    match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(runtime) => runtime.block_on(timeless_launch::main(cli)),
+        Err(e) => {
+            eprintln!("[launch] starting the async runtime: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

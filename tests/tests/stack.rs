@@ -181,29 +181,38 @@ fn connect_uses_an_external_router_instead_of_the_embedded_one() {
     assert_eq!(curve(&dir.join("runs")).len(), 2, "the episodes ran through the external router");
 }
 
-#[test]
-fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
-    let (_dir, ns) = scratch("stuck-term");
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+/// A perception process on a router this test hosts, whose plant/spec never answers; returns
+/// once the node has asked for it (its session is up), with the router and the silent queryable.
+fn perception_waiting_for_its_plant(
+    ns: &str,
+    env: &[(&str, &str)],
+) -> (zenoh::Session, zenoh::query::Queryable<()>, std::process::Child) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let router = zenoh::open(timeless_node::SessionConfig::router(&endpoint).build().unwrap()).wait().unwrap();
-    // A plant/spec that never answers, so the node is stuck in its wait; it tells us when it asks.
     let (asked_tx, asked) = std::sync::mpsc::channel();
-    let keys = timeless_msgs::Keys::new(&ns).unwrap();
-    let _silent_plant = router
+    let keys = timeless_msgs::Keys::new(ns).unwrap();
+    let silent_plant = router
         .declare_queryable(keys.spec().key())
         .callback(move |_query| {
             let _ = asked_tx.send(());
         })
         .wait()
         .unwrap();
-    let mut child = std::process::Command::new(bin_dir().join("timeless-perception"))
-        .args(["--ns", &ns, "--connect", &endpoint])
+    let child = std::process::Command::new(bin_dir().join("timeless-perception"))
+        .args(["--ns", ns, "--connect", &endpoint])
+        .envs(env.iter().copied())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
     asked.recv_timeout(Duration::from_secs(30)).expect("the node never asked for plant/spec");
+    (router, silent_plant, child)
+}
+
+#[test]
+fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
+    let (_dir, ns) = scratch("stuck-term");
+    let (_router, _plant, mut child) = perception_waiting_for_its_plant(&ns, &[]);
     assert!(child.try_wait().unwrap().is_none(), "it should still be waiting for the plant");
     let start = Instant::now();
     signal(child.id(), libc::SIGTERM);
@@ -214,6 +223,34 @@ fn a_node_stuck_waiting_for_its_plant_stops_within_two_seconds_of_sigterm() {
         assert!(start.elapsed() < Duration::from_secs(2), "still running 2 s after SIGTERM");
         std::thread::sleep(Duration::from_millis(10));
     }
+}
+
+/// The names of a process's threads.
+fn thread_names(pid: u32) -> Vec<String> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).expect("the process's threads");
+    tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("comm")).ok())
+        .map(|n| n.trim().to_string())
+        .collect()
+}
+
+#[test]
+fn a_node_runs_on_the_stacks_zenoh_runtime_unless_the_user_sets_one() {
+    let (_dir, ns) = scratch("runtime");
+    let rx = |names: &[String]| names.iter().filter(|n| n.starts_with("rx-")).count();
+    let (_router, _plant, mut child) = perception_waiting_for_its_plant(&ns, &[]);
+    let names = thread_names(child.id());
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(rx(&names), 1, "one rx worker: {names:?}");
+    assert!(!names.iter().any(|n| n.starts_with("net-") || n.starts_with("acc-")), "reactors handed to rx: {names:?}");
+    let (_router, _plant, mut child) =
+        perception_waiting_for_its_plant(&ns, &[("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")]);
+    let names = thread_names(child.id());
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(rx(&names), 3, "the user's ZENOH_RUNTIME wins: {names:?}");
 }
 
 #[test]

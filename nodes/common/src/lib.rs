@@ -14,6 +14,7 @@ mod inline;
 mod learner_args;
 mod machine;
 pub mod reference_cache;
+pub mod runtime;
 pub mod scheduling;
 mod shell;
 pub mod wire;
@@ -26,6 +27,7 @@ pub use gate::{EpisodeGate, StartVerdict};
 pub use learner_args::{FitArg, LearnerArgs, RidgePenalty};
 pub use machine::{Event, Machine, Rejections};
 pub use reference_cache::CachedReferences;
+pub use runtime::use_stack_runtime;
 pub use shell::{Lane, Shell};
 
 /// A loopback TCP port nothing listens on right now (for a router or a test's endpoint).

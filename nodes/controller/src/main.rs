@@ -11,6 +11,7 @@ struct Cli {
 }
 
 fn main() -> std::process::ExitCode {
+    timeless_node::use_stack_runtime();
     timeless_node::init_logging();
     let cli = Cli::parse();
     timeless_node::exit_code(timeless_controller::run(cli.config))

@@ -15,6 +15,7 @@ struct Cli {
 static ALLOCATOR: timeless_core::alloc::CacheLineAlloc = timeless_core::alloc::CacheLineAlloc;
 
 fn main() -> std::process::ExitCode {
+    timeless_node::use_stack_runtime();
     timeless_node::init_logging();
     let cli = Cli::parse();
     timeless_node::exit_code(timeless_learner::run(cli.config))

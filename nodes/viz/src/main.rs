@@ -27,6 +27,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    timeless_node::use_stack_runtime();
     timeless_node::init_logging();
     let cli = Cli::parse();
     let result = match &cli.command {
