@@ -238,19 +238,22 @@ fn thread_names(pid: u32) -> Vec<String> {
 #[test]
 fn a_node_runs_on_the_stacks_zenoh_runtime_unless_the_user_sets_one() {
     let (_dir, ns) = scratch("runtime");
-    let rx = |names: &[String]| names.iter().filter(|n| n.starts_with("rx-")).count();
+    // Zenoh's `net` runtime opens the node's link to the router: its own thread unless it is
+    // handed over to `rx`, as the stack's runtime does. (Counting `rx` threads is not stable:
+    // one CI run saw one `rx` name of three workers, the rest still under the process's name.)
+    let reactor = |names: &[String]| names.iter().any(|n| n.starts_with("net-") || n.starts_with("acc-"));
     let (_router, _plant, mut child) = perception_waiting_for_its_plant(&ns, &[]);
     let names = thread_names(child.id());
     let _ = child.kill();
     let _ = child.wait();
-    assert_eq!(rx(&names), 1, "one rx worker: {names:?}");
-    assert!(!names.iter().any(|n| n.starts_with("net-") || n.starts_with("acc-")), "reactors handed to rx: {names:?}");
+    assert!(names.iter().any(|n| n.starts_with("rx-")), "an rx worker: {names:?}");
+    assert!(!reactor(&names), "the reactors handed to rx: {names:?}");
     let (_router, _plant, mut child) =
         perception_waiting_for_its_plant(&ns, &[("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")]);
     let names = thread_names(child.id());
     let _ = child.kill();
     let _ = child.wait();
-    assert_eq!(rx(&names), 3, "the user's ZENOH_RUNTIME wins: {names:?}");
+    assert!(reactor(&names), "the user's ZENOH_RUNTIME wins (no handover): {names:?}");
 }
 
 #[test]
