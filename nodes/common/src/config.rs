@@ -17,7 +17,8 @@ pub enum Mode {
 }
 
 impl Mode {
-    fn name(self) -> &'static str {
+    /// Its value on the command line and in a Zenoh configuration.
+    pub fn name(self) -> &'static str {
         match self {
             Self::Client => "client",
             Self::Peer => "peer",

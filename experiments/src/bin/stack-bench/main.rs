@@ -10,16 +10,17 @@
 //!    step), `--sim-runs` times per links, each right after the ceiling three raw hops allow
 //!    (a ping-pong measured just before it).
 //!    Where a step goes: each node's own time per step from its shell's `work_us`.
-//!
-//! The stack runs on its own Zenoh runtime parameters (`timeless_node::runtime`); every raw
-//! figure is measured twice, on Zenoh's defaults and on the stack's, in processes of their own.
 //! 3. Wall clock at 1 kHz, (64, 8): the plant's observation-to-application delay of every
 //!    command and the fraction later than 1 ms, per set of knobs.
 //! 4. `--khz-runs` consecutive 1 kHz runs with the launch files' knobs, each right after raw
 //!    Zenoh's floor: two raw hops at 1 kHz at the same priority (this process → a raw pong →
 //!    back), so a late share can be told the machine's or the stack's.
+//!
+//! The stack runs on its own Zenoh runtime parameters (`timeless_node::runtime`); every raw
+//! figure is measured twice, on Zenoh's defaults and on the stack's, in processes of their own.
 
 mod floor;
+mod key_values;
 mod pingpong;
 
 use std::path::{Path, PathBuf};
@@ -33,6 +34,7 @@ use timeless_node::runtime::{DEFAULT_ZENOH_RUNTIME, STACK_ZENOH_RUNTIME};
 use timeless_node::{Clock, Mode};
 
 use floor::{floor, run_floor};
+use key_values::field;
 use pingpong::{latency, observation, ping, pong, PongPath};
 
 /// Benchmarks of the timeless stack against raw Zenoh.
@@ -159,11 +161,6 @@ fn training_seconds(run: &Path) -> Result<f64> {
         .iter()
         .map(|e| ["prepare", "fit", "policy", "selection"].iter().map(|k| phase(e, k)).sum::<f64>())
         .sum())
-}
-
-/// A value of a `key=value` line (the plant's `command delay` and the floor's).
-fn field(line: &str, key: &str) -> String {
-    line.split(&format!("{key}=")).nth(1).and_then(|v| v.split_whitespace().next()).unwrap_or("?").to_string()
 }
 
 /// Late commands as a share (%) of a delay line's n.

@@ -11,6 +11,8 @@ use timeless_msgs::{encode, Header, Observation};
 use timeless_node::{Clock, CommonArgs, Event, Lane, Machine, Mode, SessionConfig, Shell};
 use zenoh::Wait;
 
+use crate::key_values::field;
+
 /// What answers the pings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PongPath {
@@ -60,6 +62,7 @@ impl Machine for Echo {
     }
 }
 
+/// The pong side: echoes every observation on `path`, connected to `connect`, until killed.
 pub fn pong(path: PongPath, mode: Mode, connect: &str) -> Result<()> {
     let config = match mode {
         Mode::Peer => SessionConfig::peer(&[], &[connect]),
@@ -126,9 +129,8 @@ pub fn observation() -> Observation {
 
 /// The pong process on `path`, connected to `endpoint` (killed by the caller).
 pub fn start_pong(path: PongPath, mode: Mode, endpoint: &str) -> Result<std::process::Child> {
-    let mode_name = if mode == Mode::Peer { "peer" } else { "client" };
     Command::new(std::env::current_exe()?)
-        .args(["pong", "--path", path.name(), "--mode", mode_name, "--connect", endpoint])
+        .args(["pong", "--path", path.name(), "--mode", mode.name(), "--connect", endpoint])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -148,8 +150,6 @@ pub fn warm_up<T>(publisher: &zenoh::pubsub::Publisher<'_>, rx: &flume::Receiver
         }
     }
 }
-
-/// One-way latency (µs) p50 and p99 of `messages` ping-pongs with a pong process on `path`.
 
 /// The ping side, in a process of its own: `messages` ping-pongs with a pong process on
 /// `path`; prints one `ping p50=… p99=…` line (one-way µs, RTT/2).
@@ -208,9 +208,8 @@ fn round_trips(session: &zenoh::Session, messages: usize) -> Result<(f64, f64)> 
 /// One-way latency (µs) p50 and p99 of `messages` ping-pongs with a pong on `path`, both
 /// processes on the Zenoh runtime `runtime` (a `ZENOH_RUNTIME` value).
 pub fn latency(messages: usize, mode: Mode, path: PongPath, runtime: &str) -> Result<(f64, f64)> {
-    let mode_name = if mode == Mode::Peer { "peer" } else { "client" };
     let out = Command::new(std::env::current_exe()?)
-        .args(["ping", "--path", path.name(), "--mode", mode_name, "--messages", &messages.to_string()])
+        .args(["ping", "--path", path.name(), "--mode", mode.name(), "--messages", &messages.to_string()])
         .env(timeless_node::runtime::ZENOH_RUNTIME, runtime)
         .stderr(Stdio::inherit())
         .output()
@@ -220,9 +219,6 @@ pub fn latency(messages: usize, mode: Mode, path: PongPath, runtime: &str) -> Re
         bail!("the ping process failed: {text}");
     }
     let line = text.lines().find(|l| l.starts_with("ping ")).ok_or_else(|| anyhow!("no ping line: {text}"))?;
-    let value = |key: &str| -> Result<f64> {
-        let v = line.split(&format!("{key}=")).nth(1).and_then(|v| v.split_whitespace().next());
-        v.and_then(|v| v.parse().ok()).ok_or_else(|| anyhow!("no {key} in `{line}`"))
-    };
+    let value = |key: &str| field(line, key).parse::<f64>().map_err(|_| anyhow!("no {key} in `{line}`"));
     Ok((value("p50")?, value("p99")?))
 }
