@@ -286,7 +286,7 @@ fn dt_bptt_with_the_exact_zoh_model_converges_to_the_ct_gradient_as_dt_shrinks()
 /// and cosine, the affine part the ridge fit on φ(x)).
 fn fitted_mlp_model(n: usize, m: usize, hidden: usize, periodic: &[bool]) -> timeless_core::model::MlpModel {
     use timeless_core::angles::AngleFeatures;
-    use timeless_core::model::{ridge_on_features, MlpResidual, Transition};
+    use timeless_core::model::{ridge_on_features, MlpFit, MlpResidual, Transition};
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     let items: Vec<Transition> = (0..200)
         .map(|_| {
@@ -298,11 +298,12 @@ fn fitted_mlp_model(n: usize, m: usize, hidden: usize, periodic: &[bool]) -> tim
         .collect();
     if periodic.is_empty() {
         let affine = AffineModel::new(random_matrix(n, n, &mut rng, 0.5), random_matrix(n, m, &mut rng, 0.5));
-        let mut residual = MlpResidual::new(n, m, hidden, 200, 32, 0.01, 5).unwrap();
+        let mut residual = MlpResidual::new(n, m, MlpFit { hidden, steps: 200, batch: 32, lr: 0.01, seed: 5 }).unwrap();
         return residual.fit(affine, &items, &mut rng).unwrap();
     }
     let affine = ridge_on_features(&items, &AngleFeatures::new(periodic), n, m).unwrap();
-    let mut residual = MlpResidual::on_angles(n, m, periodic, hidden, 200, 32, 0.01, 5).unwrap();
+    let mut residual =
+        MlpResidual::on_angles(n, m, periodic, MlpFit { hidden, steps: 200, batch: 32, lr: 0.01, seed: 5 }).unwrap();
     residual.fit(affine, &items, &mut rng).unwrap()
 }
 

@@ -1,6 +1,6 @@
 //! The learners on small tasks: CT learns under inconsistent intervals; bad input is a typed error.
 
-use timeless_core::learner::{GradientMethod, Learner, LearnerConfig, Method, StartStates};
+use timeless_core::learner::{GradientMethod, Learner, LearnerConfig, Method, StartStates, StepBudget};
 use timeless_core::lqr::{LqrTask, RiccatiOptimum};
 use timeless_core::model::{ReplayBuffer, Transition};
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
@@ -163,9 +163,7 @@ fn annealing_a_damping_stabilises_an_unstable_plant_from_zero_gain() {
                     &mut policy,
                     &task,
                     StartStates::task(&task),
-                    8,
-                    50,
-                    0.3 / (1.0 + episode as f64 / 30.0),
+                    StepBudget { batch: 8, steps: 50, lr: 0.3 / (1.0 + episode as f64 / 30.0) },
                     &mut rng,
                 )
                 .unwrap();

@@ -5,7 +5,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use timeless_core::lqr::{LqrTask, ZohStep};
-use timeless_core::model::{FitMethod, LinearRegression, Prior, ReplayBuffer, Transition};
+use timeless_core::model::{FitMethod, LinearRegression, MlpFit, Prior, ReplayBuffer, Transition};
+
+/// The ensemble the tests fit: 32 units, 2000 Adam steps of 128 at 0.01, seed 7.
+const ENSEMBLE_FIT: MlpFit = MlpFit { hidden: 32, steps: 2000, batch: 128, lr: 0.01, seed: 7 };
 
 fn buffer(task: &LqrTask, h: f64, samples: usize, excite: usize, seed: u64) -> ReplayBuffer {
     let (n, m) = (task.n(), task.m());
@@ -87,7 +90,7 @@ fn cartpole_items(count: usize, speed: f64, seed: u64) -> Vec<Transition> {
 /// Three members of 32 units on the cart-pole's (sin θ, cos θ), fitted on `train`.
 fn cartpole_ensemble(train: &[Transition]) -> (timeless_core::model::EnsembleFit, timeless_core::model::Ensemble) {
     let periodic = [false, false, true, false];
-    let mut fit = timeless_core::model::EnsembleFit::new(3, 4, 1, &periodic, 32, 2000, 128, 0.01, 7).unwrap();
+    let mut fit = timeless_core::model::EnsembleFit::new(3, 4, 1, &periodic, ENSEMBLE_FIT).unwrap();
     let ensemble = fit.fit(train, &mut ChaCha8Rng::seed_from_u64(2)).unwrap();
     (fit, ensemble)
 }
@@ -118,7 +121,7 @@ fn an_ensemble_learns_the_cart_pole_and_disagrees_where_it_has_no_data() {
     let two = timeless_core::model::predictions_of(&ensemble.members()[1], &near[..1]);
     assert_ne!(one, two);
     // The fit resumes from its states exactly.
-    let mut resumed = EnsembleFit::new(3, 4, 1, &periodic, 32, 2000, 128, 0.01, 7).unwrap();
+    let mut resumed = EnsembleFit::new(3, 4, 1, &periodic, ENSEMBLE_FIT).unwrap();
     resumed.set_states(fit.states()).unwrap();
     let a = fit.fit(&train[..200], &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
     let b = resumed.fit(&train[..200], &mut ChaCha8Rng::seed_from_u64(5)).unwrap();

@@ -8,10 +8,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use timeless_core::gradient::{AdjointGradient, BackpropGradient, ClosedLoopCost, CostGradient, DiscreteBptt};
 use timeless_core::kernels::KernelPath;
-use timeless_core::learner::{PolicyStep, StartStates};
+use timeless_core::learner::{PolicyStep, StartStates, StepBudget};
 use timeless_core::lqr::ZohStep;
 use timeless_core::model::AffineModel;
-use timeless_core::ode::SolveOptions;
+use timeless_core::ode::{SolveOptions, Tolerances};
 use timeless_core::policy::Policy;
 
 use crate::bench_problem::{setup, time_gradient, Setup};
@@ -197,7 +197,14 @@ fn time_episode(
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let start = Instant::now();
         let spec = s.task.task_spec(0.01)?;
-        step.improve(model, &mut policy, &spec, StartStates::task(&spec), 8, steps, 0.01, &mut rng)?;
+        step.improve(
+            model,
+            &mut policy,
+            &spec,
+            StartStates::task(&spec),
+            StepBudget { batch: 8, steps, lr: 0.01 },
+            &mut rng,
+        )?;
         times.push(start.elapsed().as_secs_f64());
     }
     Ok(median(times))
@@ -251,7 +258,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if args.compensation {
         return Ok(());
     }
-    let opts = SolveOptions::dopri5(1e-6, 1e-8);
+    let opts = SolveOptions::dopri5_at(Tolerances::LEARNING);
     println!(
         "## One policy-gradient step (batch 8, Dopri5 rtol 1e-6, atol 1e-8), single thread, median of {}\n",
         args.reps

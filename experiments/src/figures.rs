@@ -127,7 +127,7 @@ fn learning_panel(
     chart
         .draw_series(LineSeries::new([(0.0, 1.0), ((episodes - 1) as f64, 1.0)], BLACK.stroke_width(2)))
         .map_err(|e| anyhow!("{e}"))?
-        .label(match (lqr, runs[0].simulator.as_str()) {
+        .label(match (lqr, runs[0].setup.simulator.as_str()) {
             (true, _) => "Riccati optimum J*",
             (false, "pendulum-swingup" | "cartpole-swingup") => "reference: trained on the true dynamics",
             (false, _) => "reference: LQR gain of the linearisation",
@@ -145,11 +145,11 @@ fn learning_panel(
             .label("best static gain")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RGBColor(120, 120, 120)));
     }
-    let mut methods: Vec<&str> = runs.iter().map(|r| r.method.as_str()).collect();
+    let mut methods: Vec<&str> = runs.iter().map(|r| r.setup.method.as_str()).collect();
     methods.sort();
     methods.dedup();
     for method in methods {
-        let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.method == method).collect();
+        let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.setup.method == method).collect();
         let color = method_color(method);
         if !of_method.iter().any(|r| r.episodes.iter().any(|e| metric(e).is_some())) {
             continue;
@@ -205,11 +205,11 @@ fn write_png(path: &Path, (width, height): (u32, u32), rgb: &[u8]) -> Result<()>
 
 /// Figure 1 (learning curves per dt) and Figure 2 (training time per episode vs dt).
 fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
-    let mut dts: Vec<f64> = results.runs.iter().map(|r| r.dt).collect();
+    let mut dts: Vec<f64> = results.runs.iter().map(|r| r.setup.dt).collect();
     dts.sort_by(f64::total_cmp);
     dts.dedup();
     save_grid(&out.join("fig1_exp1_learning.png"), (420 * dts.len() as u32, 400), 1, dts.len(), |_, c, area| {
-        let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.dt == dts[c]).collect();
+        let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.setup.dt == dts[c]).collect();
         learning_panel(area, &format!("(8, 8), dt = {}", dts[c]), &runs, continuous_eval)
     })?;
     save_grid(
@@ -218,7 +218,7 @@ fn exp1_figures(results: &ExperimentResults, out: &Path) -> Result<()> {
         1,
         dts.len(),
         |_, c, area| {
-            let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.dt == dts[c]).collect();
+            let runs: Vec<&RunResult> = results.runs.iter().filter(|r| r.setup.dt == dts[c]).collect();
             learning_panel(area, &format!("(8, 8), dt = {}, ZOH evaluation", dts[c]), &runs, zoh_eval)
         },
     )?;
@@ -249,7 +249,7 @@ fn train_time_panel(root: &DrawingArea<BitMapBackend, Shift>, results: &Experime
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
-    let mut methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();
+    let mut methods: Vec<&str> = results.runs.iter().map(|r| r.setup.method.as_str()).collect();
     methods.sort();
     methods.dedup();
     for method in methods {
@@ -263,7 +263,7 @@ fn train_time_panel(root: &DrawingArea<BitMapBackend, Shift>, results: &Experime
                         results
                             .runs
                             .iter()
-                            .filter(|r| r.method == method && r.dt == dt)
+                            .filter(|r| r.setup.method == method && r.setup.dt == dt)
                             .map(|r| r.mean_train_seconds()),
                     ),
                 )
@@ -288,10 +288,11 @@ fn train_time_panel(root: &DrawingArea<BitMapBackend, Shift>, results: &Experime
 
 /// Figure 3: learning curves per (task size, interval setting).
 fn exp2_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
-    let mut sizes: Vec<(usize, usize)> = results.runs.iter().map(|r| (r.n, r.m)).collect();
+    let mut sizes: Vec<(usize, usize)> = results.runs.iter().map(|r| (r.setup.n, r.setup.m)).collect();
     sizes.sort();
     sizes.dedup();
-    let mut settings: Vec<(String, f64)> = results.runs.iter().map(|r| (r.intervals.clone(), r.err)).collect();
+    let mut settings: Vec<(String, f64)> =
+        results.runs.iter().map(|r| (r.setup.intervals.clone(), r.setup.err)).collect();
     settings.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
     settings.dedup();
     let (rows, cols) = (sizes.len(), settings.len());
@@ -303,8 +304,11 @@ fn exp2_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
         |r, c, area| {
             let (n, m) = sizes[r];
             let (kind, err) = &settings[c];
-            let runs: Vec<&RunResult> =
-                results.runs.iter().filter(|x| (x.n, x.m) == (n, m) && &x.intervals == kind && x.err == *err).collect();
+            let runs: Vec<&RunResult> = results
+                .runs
+                .iter()
+                .filter(|x| (x.setup.n, x.setup.m) == (n, m) && &x.setup.intervals == kind && x.setup.err == *err)
+                .collect();
             let label = if kind == "exponential" { "exponential intervals".to_string() } else { format!("e = {err}") };
             learning_panel(area, &format!("({n}, {m}), {label}"), &runs, continuous_eval)
         },
@@ -314,15 +318,15 @@ fn exp2_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
 /// One panel per (plant, CT model): eval / reference per episode, every method.
 fn plants_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
     let mut panels: Vec<(String, String)> =
-        results.runs.iter().map(|r| (r.simulator.clone(), r.model.clone())).collect();
+        results.runs.iter().map(|r| (r.setup.simulator.clone(), r.setup.model.clone())).collect();
     panels.sort();
     panels.dedup();
     save_grid(&out.join("fig_plants.png"), (460 * panels.len() as u32, 400), 1, panels.len(), |_, c, area| {
         let (plant, model) = &panels[c];
         // The affine panel shows every method; another model's panel shows CT with it.
         let runs: Vec<&RunResult> =
-            results.runs.iter().filter(|r| &r.simulator == plant && (&r.model == model)).collect();
-        learning_panel(area, &format!("{plant}, e = {}, {model} model", runs[0].err), &runs, continuous_eval)
+            results.runs.iter().filter(|r| &r.setup.simulator == plant && (&r.setup.model == model)).collect();
+        learning_panel(area, &format!("{plant}, e = {}, {model} model", runs[0].setup.err), &runs, continuous_eval)
     })
 }
 
@@ -344,11 +348,11 @@ fn success_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &[
         .light_line_style(TRANSPARENT)
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
-    let mut methods: Vec<&str> = runs.iter().map(|r| r.method.as_str()).collect();
+    let mut methods: Vec<&str> = runs.iter().map(|r| r.setup.method.as_str()).collect();
     methods.sort();
     methods.dedup();
     for method in methods {
-        let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.method == method).collect();
+        let of_method: Vec<&&RunResult> = runs.iter().filter(|r| r.setup.method == method).collect();
         let color = method_color(method);
         let per_episode: Vec<Vec<f64>> = (0..episodes)
             .map(|e| of_method.iter().filter_map(|r| r.episodes.get(e).and_then(|ep| ep.success_rate)).collect())
@@ -369,14 +373,14 @@ fn success_panel(area: &DrawingArea<BitMapBackend, Shift>, title: &str, runs: &[
 /// The swing-up: per error rate e, the eval cost over the reference (top) and the success rate
 /// (bottom) per episode, every method.
 fn swingup_figure(results: &ExperimentResults, out: &Path) -> Result<()> {
-    let mut errs: Vec<u64> = results.runs.iter().map(|r| (r.err * 1000.0).round() as u64).collect();
+    let mut errs: Vec<u64> = results.runs.iter().map(|r| (r.setup.err * 1000.0).round() as u64).collect();
     errs.sort();
     errs.dedup();
     save_grid(&out.join("fig_swingup.png"), (520 * errs.len() as u32, 800), 2, errs.len(), |row, c, area| {
         let runs: Vec<&RunResult> =
-            results.runs.iter().filter(|r| (r.err * 1000.0).round() as u64 == errs[c]).collect();
+            results.runs.iter().filter(|r| (r.setup.err * 1000.0).round() as u64 == errs[c]).collect();
         let e = errs[c] as f64 / 1000.0;
-        let task = if runs[0].simulator.starts_with("cartpole") { "cart-pole" } else { "pendulum" };
+        let task = if runs[0].setup.simulator.starts_with("cartpole") { "cart-pole" } else { "pendulum" };
         match row {
             0 => learning_panel(area, &format!("{task} swing-up, e = {e}"), &runs, continuous_eval),
             _ => success_panel(area, &format!("swung up, e = {e}"), &runs),

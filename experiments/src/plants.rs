@@ -183,15 +183,21 @@ fn run_one(config: LearnerConfig, seed: u64, episodes: usize, bar: &crate::grid:
 /// Per (method, model): the median over seeds of the final eval / reference, and whether the
 /// pole stayed within ±0.2 rad for every x0 of the evaluation set.
 pub fn print_summary(results: &ExperimentResults) {
-    let mut keys: Vec<(String, String, String)> =
-        results.runs.iter().map(|r| (r.simulator.clone(), r.method.clone(), r.model.clone())).collect();
+    let mut keys: Vec<(String, String, String)> = results
+        .runs
+        .iter()
+        .map(|r| (r.setup.simulator.clone(), r.setup.method.clone(), r.setup.model.clone()))
+        .collect();
     keys.sort();
     keys.dedup();
     println!("| plant | method | model | final eval / reference (median) | per seed | best episode (median) | max pole angle (rad, worst seed) | train s/episode (median) |");
     println!("|---|---|---|---|---|---|---|---|");
     for (plant, method, model) in keys {
-        let runs: Vec<&RunResult> =
-            results.runs.iter().filter(|r| (&r.simulator, &r.method, &r.model) == (&plant, &method, &model)).collect();
+        let runs: Vec<&RunResult> = results
+            .runs
+            .iter()
+            .filter(|r| (&r.setup.simulator, &r.setup.method, &r.setup.model) == (&plant, &method, &model))
+            .collect();
         let finals: Vec<f64> = runs.iter().map(|r| r.final_ratio()).collect();
         let best: Vec<f64> = runs
             .iter()

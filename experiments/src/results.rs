@@ -35,13 +35,13 @@ pub fn write_all(results: &ExperimentResults, out: &Path) -> Result<()> {
         for ep in &run.episodes {
             csv.write_record([
                 results.experiment.clone(),
-                run.method.clone(),
-                run.n.to_string(),
-                run.m.to_string(),
-                run.dt.to_string(),
-                run.err.to_string(),
-                run.intervals.clone(),
-                run.seed.to_string(),
+                run.setup.method.clone(),
+                run.setup.n.to_string(),
+                run.setup.m.to_string(),
+                run.setup.dt.to_string(),
+                run.setup.err.to_string(),
+                run.setup.intervals.clone(),
+                run.setup.seed.to_string(),
                 ep.episode.to_string(),
                 ep.eval_cost.to_string(),
                 ep.train_seconds.to_string(),
@@ -66,7 +66,7 @@ pub fn read(path: &Path) -> Result<ExperimentResults> {
 pub fn print_summary(results: &ExperimentResults) {
     let mut groups: Vec<(String, usize, usize, f64, f64, String)> = Vec::new();
     for r in &results.runs {
-        let key = (r.method.clone(), r.n, r.m, r.dt, r.err, r.intervals.clone());
+        let key = (r.setup.method.clone(), r.setup.n, r.setup.m, r.setup.dt, r.setup.err, r.setup.intervals.clone());
         if !groups.contains(&key) {
             groups.push(key);
         }
@@ -79,7 +79,11 @@ pub fn print_summary(results: &ExperimentResults) {
         let runs: Vec<&RunResult> = results
             .runs
             .iter()
-            .filter(|r| r.method == method && (r.n, r.m, r.dt, r.err) == (n, m, dt, err) && r.intervals == intervals)
+            .filter(|r| {
+                r.setup.method == method
+                    && (r.setup.n, r.setup.m, r.setup.dt, r.setup.err) == (n, m, dt, err)
+                    && r.setup.intervals == intervals
+            })
             .collect();
         let setting = if intervals == "exponential" { "exponential".to_string() } else { format!("e = {err}") };
         let ratio = median(runs.iter().map(|r| r.final_ratio()));

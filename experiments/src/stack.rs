@@ -126,7 +126,7 @@ pub fn run(spec: &GridSpec, out: &Path) -> Result<ExperimentResults> {
         eprintln!("[{}/{}] {name}", i + 1, runs.len());
         let ns = format!("exp-{}-{name}", std::process::id()).replace('.', "_");
         let mut run_result = launch_one(&launcher, &file, &ns, &dir, &name)?;
-        run_result.intervals = kind;
+        run_result.setup.intervals = kind;
         results.push(run_result);
     }
     Ok(ExperimentResults { experiment: "exp2-stack".into(), runs: results })

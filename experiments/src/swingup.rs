@@ -222,8 +222,11 @@ fn first_success(run: &RunResult) -> Option<usize> {
 /// Per (method, e): seeds swung up within the budget and at its end, first-success episodes,
 /// the final eval / reference (median), training seconds per episode (median).
 pub fn print_summary(results: &ExperimentResults, episodes: usize) {
-    let mut keys: Vec<(String, String, u64)> =
-        results.runs.iter().map(|r| (r.method.clone(), r.model.clone(), (r.err * 1000.0).round() as u64)).collect();
+    let mut keys: Vec<(String, String, u64)> = results
+        .runs
+        .iter()
+        .map(|r| (r.setup.method.clone(), r.setup.model.clone(), (r.setup.err * 1000.0).round() as u64))
+        .collect();
     keys.sort();
     keys.dedup();
     println!("| method | model | e | swung up within {episodes} episodes (seeds) | first success, episode per seed | swung up at the end | final eval / reference (median) | per seed | train s/episode (median) |");
@@ -232,7 +235,9 @@ pub fn print_summary(results: &ExperimentResults, episodes: usize) {
         let runs: Vec<&RunResult> = results
             .runs
             .iter()
-            .filter(|r| (&r.method, &r.model, (r.err * 1000.0).round() as u64) == (&method, &model, err))
+            .filter(|r| {
+                (&r.setup.method, &r.setup.model, (r.setup.err * 1000.0).round() as u64) == (&method, &model, err)
+            })
             .collect();
         let firsts: Vec<String> = runs.iter().map(|r| first_success(r).map_or("–".into(), |e| e.to_string())).collect();
         let within = runs.iter().filter(|r| first_success(r).is_some()).count();

@@ -299,7 +299,7 @@ fn fleet_nodes(nodes: Vec<NodeSpec>, robots: u64, tasks: &str) -> Result<Vec<Nod
         other => return Err(UsageError::new("fleet_tasks", format!("{other:?}: expected \"same\" or \"offset\""))),
     };
     let (robot_nodes, others): (Vec<NodeSpec>, Vec<NodeSpec>) =
-        nodes.into_iter().partition(|n| ["plant", "perception", "controller"].contains(&n.kind.as_str()));
+        nodes.into_iter().partition(|n| timeless_msgs::ROBOT_NODES.contains(&n.kind.as_str()));
     let mut out = Vec::new();
     for i in 0..robots {
         for node in &robot_nodes {

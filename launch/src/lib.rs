@@ -6,16 +6,13 @@
 //! over tokio, `plan.rs` prepares a run (folder, credentials, router), `child.rs` starts and
 //! forwards one node's process, `node.rs` knows each node's flags.
 
-pub mod certs;
 mod child;
 mod cli;
 pub mod file;
 pub mod machine;
 pub mod node;
 mod plan;
-mod private;
 mod refusals;
-pub mod secrets;
 mod shell;
 mod spec_check;
 mod stuck;
@@ -30,7 +27,8 @@ pub use timeless_node::Clock;
 pub async fn main(cli: Cli) -> std::process::ExitCode {
     let result = match &cli.command {
         Some(Command::Secrets { dir, listen, tls, host, fleet }) => {
-            secrets::make_shared(dir, listen, *tls, host, *fleet).map(|()| std::process::ExitCode::SUCCESS)
+            timeless_node::credentials::make_shared(dir, listen, *tls, host, *fleet)
+                .map(|()| std::process::ExitCode::SUCCESS)
         }
         None => shell::run(cli).await,
     };

@@ -8,12 +8,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use timeless_node::{SessionConfig, UsageError};
 
-use crate::certs::StackCertificates;
 use crate::file::{LaunchFile, Links};
 use crate::machine::{LaunchPlan, START_TIMEOUT};
 use crate::node::{NodeSpec, RunFlags};
-use crate::secrets::Secrets;
 use crate::Cli;
+use timeless_node::credentials::Secrets;
+use timeless_node::credentials::StackCertificates;
 
 /// A prepared run.
 pub struct Run {
@@ -193,8 +193,8 @@ fn node_session_file(node: &NodeSpec, run: &RunFlags, auth: Option<&StackAuth>, 
             format!("{config:#}\n")
         }
     };
-    crate::private::private_dir(dir)?;
-    crate::private::write_private(dir, &format!("{}.json5", node.user()), &text)
+    timeless_node::credentials::private_dir(dir)?;
+    timeless_node::credentials::write_private(dir, &format!("{}.json5", node.user()), &text)
 }
 
 /// The run's credentials and where its sessions' configurations go.

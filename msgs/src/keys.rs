@@ -8,8 +8,14 @@ use thiserror::Error;
 
 use crate::types::*;
 
-/// The nodes of a stack, in start order.
-pub const NODES: [&str; 4] = ["plant", "perception", "controller", "learner"];
+/// The nodes of one robot (a fleet has a set of them per robot), in start order.
+pub const ROBOT_NODES: [&str; 3] = ["plant", "perception", "controller"];
+
+/// The nodes of a stack, in start order: one robot's, then the learner.
+pub const NODES: [&str; 4] = [ROBOT_NODES[0], ROBOT_NODES[1], ROBOT_NODES[2], "learner"];
+
+/// Every node a stack can run: [`NODES`] and the viewer's recorder.
+pub const ALL_NODES: [&str; 5] = [NODES[0], NODES[1], NODES[2], NODES[3], "viz"];
 
 /// The largest fleet a launch file, the learner or viz accept.
 pub const MAX_ROBOTS: u64 = 64;
@@ -85,12 +91,15 @@ pub struct KeyEntry {
     pub messages: &'static [&'static str],
     /// The nodes that publish on it (a service: the node that answers).
     pub writers: &'static [&'static str],
+    /// The nodes that subscribe to it (a service: the nodes that query it). A node's shell
+    /// refuses any other subscription; a tool (a viewer, a probe) may read every key.
+    pub readers: &'static [&'static str],
     /// Whether it lives under a fleet robot's keys (`false`: always at the namespace).
     pub per_robot: bool,
 }
 
 macro_rules! key_table {
-    ($($(#[$doc:meta])* $name:ident: $kind:ident<$($msg:ident),+> = $suffix:literal by [$($writer:literal),+] $(, $scope:ident)?;)+) => {
+    ($($(#[$doc:meta])* $name:ident: $kind:ident<$($msg:ident),+> = $suffix:literal by [$($writer:literal),+] read by [$($reader:literal),*] $(, $scope:ident)?;)+) => {
         impl Keys {
             $($(#[$doc])* pub fn $name(&self) -> $kind<$($msg),+> {
                 $kind::new(self.key($suffix))
@@ -105,6 +114,7 @@ macro_rules! key_table {
             kind: key_table!(@kind $kind),
             messages: &[$(stringify!($msg)),+],
             writers: &[$($writer),+],
+            readers: &[$($reader),*],
             per_robot: key_table!(@robot $($scope)?),
         }),+];
     };
@@ -116,34 +126,81 @@ macro_rules! key_table {
 
 key_table! {
     /// The plant's state (wall clock: periodic; sim time: each due sample).
-    plant_state: Topic<PlantState> = "plant/state" by ["plant"];
+    plant_state: Topic<PlantState> = "plant/state" by ["plant"] read by ["perception", "viz"];
     /// The delayed observation.
-    obs: Topic<Observation> = "perception/obs" by ["perception"];
+    obs: Topic<Observation> = "perception/obs" by ["perception"] read by ["controller", "learner", "viz"];
     /// The controller's command.
-    cmd: Topic<Command> = "controller/cmd" by ["controller"];
+    cmd: Topic<Command> = "controller/cmd" by ["controller"] read by ["plant", "learner", "viz"];
     /// The learner's latest policy (a fleet's robots all follow the namespace's one).
-    policy: Topic<PolicyMsg> = "learner/policy" by ["learner"], stack;
+    policy: Topic<PolicyMsg> = "learner/policy" by ["learner"] read by ["controller", "plant", "viz"], stack;
     /// Episode events from the learner: Start and Shutdown.
-    episode: Topic<EpisodeEvent> = "episode" by ["learner"];
+    episode: Topic<EpisodeEvent> = "episode" by ["learner"] read by ["plant", "perception", "controller", "viz"];
     /// Perception's End of an attempt (its last observation is out): its own key, since every
     /// key has one writer.
-    episode_end: Topic<EpisodeEvent> = "perception/end" by ["perception"];
+    episode_end: Topic<EpisodeEvent> = "perception/end" by ["perception"] read by ["controller", "learner", "viz"];
     /// Evaluation results (robot 0's plant evaluates a fleet's policy).
-    eval: Topic<Eval> = "eval" by ["plant"];
+    eval: Topic<Eval> = "eval" by ["plant"] read by ["learner", "viz"];
     /// Sim time: perception's schedule of due samples for the plant.
-    schedule: Topic<Schedule> = "perception/schedule" by ["perception"];
+    schedule: Topic<Schedule> = "perception/schedule" by ["perception"] read by ["plant"];
     /// Queryable: the plant's specification.
-    spec: Service<EpisodeRequest, PlantSpec> = "plant/spec" by ["plant"];
+    spec: Service<EpisodeRequest, PlantSpec> = "plant/spec" by ["plant"] read by ["perception", "controller", "learner", "viz", "launch"];
     /// Queryable: perception's specification (its interval distribution).
-    perception_spec: Service<EpisodeRequest, PerceptionSpec> = "perception/spec" by ["perception"];
+    perception_spec: Service<EpisodeRequest, PerceptionSpec> = "perception/spec" by ["perception"] read by ["learner"];
     /// Queryable: the controller's specification (its latency compensation).
-    controller_spec: Service<EpisodeRequest, ControllerSpec> = "controller/spec" by ["controller"];
+    controller_spec: Service<EpisodeRequest, ControllerSpec> = "controller/spec" by ["controller"] read by ["learner"];
     /// Perception's specification, published at every Start (the plant scores policies under it).
-    perception_info: Topic<PerceptionSpec> = "perception/info" by ["perception"];
+    perception_info: Topic<PerceptionSpec> = "perception/info" by ["perception"] read by ["plant"];
     /// The learner's report of each episode (model error, training time).
-    report: Topic<LearnerReport> = "learner/report" by ["learner"], stack;
+    report: Topic<LearnerReport> = "learner/report" by ["learner"] read by ["viz"], stack;
     /// Queryable: the learner's position in the run (episode, attempt).
-    position: Service<EpisodeRequest, RunPosition> = "learner/position" by ["learner"], stack;
+    position: Service<EpisodeRequest, RunPosition> = "learner/position" by ["learner"] read by [], stack;
+}
+
+/// A stack node subscribing to (or querying) a key the table does not list it as reading.
+#[derive(Debug, Error, PartialEq, Eq)]
+#[error("{node} may not read {key}: the key table (msgs/src/keys.rs) lists its readers as [{readers}]")]
+pub struct ReadError {
+    /// The node.
+    pub node: String,
+    /// The key.
+    pub key: String,
+    /// Who may read it.
+    pub readers: String,
+}
+
+impl KeyEntry {
+    /// The fixed key `key` (a full key expression of any namespace or robot) is an instance of.
+    pub fn of_key(key: &str) -> Option<&'static KeyEntry> {
+        KEY_TABLE.iter().find(|e| key.strip_suffix(e.suffix).is_some_and(|rest| rest.ends_with('/')))
+    }
+}
+
+/// Whether `node` (a name as a shell has it: `plant`, or a fleet's `robot/<i>/plant`) may read
+/// `key`. A stack node ([`ALL_NODES`]) reads only what the table lists for it; any other
+/// session (a viewer, a probe, a tool) reads every key, as the access control allows.
+pub fn may_read(node: &str, key: &str) -> Result<(), ReadError> {
+    let kind = node.rsplit('/').next().unwrap_or(node);
+    let Some(entry) = KeyEntry::of_key(key) else { return Ok(()) };
+    if !ALL_NODES.contains(&kind) || entry.readers.contains(&kind) {
+        return Ok(());
+    }
+    Err(ReadError { node: node.to_string(), key: key.to_string(), readers: entry.readers.join(", ") })
+}
+
+/// docs/security.md's table of keys, writers and readers, made from [`KEY_TABLE`] (the doc
+/// carries it verbatim; a test compares them).
+pub fn security_key_table() -> String {
+    let mut out = String::from(
+        "| key (under `timeless/<ns>/`, a robot's under `robot/<i>/`) | kind | writer (user) | readers |\n|---|---|---|---|\n",
+    );
+    for e in KEY_TABLE {
+        let at = if e.per_robot { "" } else { " (at the namespace)" };
+        let readers = if e.readers.is_empty() { "tools".to_string() } else { e.readers.join(", ") };
+        out += &format!("| `{}`{at} | {} | {} | {readers} |\n", e.suffix, e.kind, e.writers.join(", "));
+    }
+    out += "| `heartbeat/<node>` | topic | that node | launch |\n";
+    out += "| `alive/<node>` | liveliness token | that node | launch, learner, viz |\n";
+    out
 }
 
 /// The key table as JSON, for the Python side (`nodes/plant-sdk/…/keys.json`): the schema

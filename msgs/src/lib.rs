@@ -12,5 +12,6 @@ mod types;
 
 pub use codec::{decode, encode};
 pub use error::DecodeError;
-pub use keys::{key_table_json, KeyEntry, KeyError, Keys, Service, Topic, KEY_TABLE, MAX_ROBOTS, NODES};
+pub use keys::{key_table_json, may_read, security_key_table, KeyEntry, KeyError, Keys, ReadError, Service, Topic};
+pub use keys::{ALL_NODES, KEY_TABLE, MAX_ROBOTS, NODES, ROBOT_NODES};
 pub use types::*;

@@ -123,7 +123,7 @@ pub struct CheckStack {
     pub endpoint: String,
     /// The plant's configuration file (`--zenoh-config`).
     pub plant_config: std::path::PathBuf,
-    secrets: timeless_launch::secrets::Secrets,
+    secrets: timeless_node::credentials::Secrets,
     dir: std::path::PathBuf,
     _router: zenoh::Session,
 }
@@ -131,7 +131,7 @@ pub struct CheckStack {
 impl CheckStack {
     /// Credentials for the stack's users in a private temporary folder, and the router.
     pub fn new() -> Result<Self> {
-        use timeless_launch::secrets::{Secrets, DEFAULT_USERS};
+        use timeless_node::credentials::{Secrets, DEFAULT_USERS};
         let endpoint = format!("tcp/127.0.0.1:{}", timeless_node::free_port()?);
         let dir = std::env::temp_dir().join(format!("timeless-plant-check-{}", std::process::id()));
         let secrets = Secrets::generate(&dir, &DEFAULT_USERS)?;

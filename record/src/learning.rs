@@ -56,3 +56,18 @@ pub struct FlowFitReport {
     /// Whether the relative decrease fell below the tolerance.
     pub converged: bool,
 }
+
+/// Where one update's seconds went: `train_seconds` is fit + policy + selection.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainPhases {
+    /// Turning the episode into transitions, scoring the old model on them, buffering them.
+    pub prepare: f64,
+    /// Fitting the model (ridge and its GCV, an ensemble's members, a residual network).
+    pub fit: f64,
+    /// The policy's gradient steps.
+    pub policy: f64,
+    /// The model's predictions that choose between the new policy and the old one.
+    pub selection: f64,
+    /// Gradient steps the policy phase took (its rate: `policy_steps / policy`).
+    pub policy_steps: u64,
+}

@@ -10,7 +10,5 @@ mod learning;
 mod run;
 
 pub use episode::{EpisodeResult, IntervalStats, LatencyScore};
-pub use learning::{FlowFitReport, StepTally};
+pub use learning::{FlowFitReport, StepTally, TrainPhases};
 pub use run::{ExperimentResults, References, RunResult, RunSetup};
-/// Where an update's seconds went: the wire's type, recorded as is.
-pub use timeless_msgs::TrainPhases;

@@ -35,15 +35,12 @@ pub struct ExperimentResults {
     pub runs: Vec<RunResult>,
 }
 
-/// What identifies a run: the learner, the task and the intervals it was collected at.
-#[derive(Debug, Clone, PartialEq)]
+/// What identifies a run: the learner, the task and the intervals it was collected at (its
+/// fields lead every run of results.json, in this order).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSetup {
     /// "ct", "dt", "dt-euler" or "ce".
     pub method: String,
-    /// The plant (`lqr`, `cartpole`, `mujoco-cartpole`, …).
-    pub simulator: String,
-    /// The learner's dynamics model (`affine`, `mlp:H`).
-    pub model: String,
     /// State dimension.
     pub n: usize,
     /// Control dimension.
@@ -56,31 +53,20 @@ pub struct RunSetup {
     pub intervals: String,
     /// Task seed.
     pub seed: u64,
-}
-
-/// One learner on one task.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunResult {
-    /// "ct", "dt" or "ce".
-    pub method: String,
-    /// State dimension.
-    pub n: usize,
-    /// Control dimension.
-    pub m: usize,
-    /// Nominal control interval.
-    pub dt: f64,
-    /// Interval error rate e.
-    pub err: f64,
-    /// "uniform" or "exponential".
-    pub intervals: String,
-    /// Task seed.
-    pub seed: u64,
     /// The plant (`lqr`, `cartpole`, `mujoco-cartpole`, …).
     #[serde(default = "lqr")]
     pub simulator: String,
     /// The learner's dynamics model (`affine`, `mlp:H`).
     #[serde(default = "affine")]
     pub model: String,
+}
+
+/// One learner on one task.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunResult {
+    /// The learner, the task and the intervals.
+    #[serde(flatten)]
+    pub setup: RunSetup,
     /// J*, the best static gain, J(0) and the reference, as the plant declared them.
     #[serde(flatten)]
     pub references: References,
@@ -118,17 +104,8 @@ fn affine() -> String {
 impl RunResult {
     /// The run `setup` describes, normalised by `references`, with no episodes yet.
     pub fn new(setup: RunSetup, references: References) -> Self {
-        let RunSetup { method, simulator, model, n, m, dt, err, intervals, seed } = setup;
         Self {
-            method,
-            n,
-            m,
-            dt,
-            err,
-            intervals,
-            seed,
-            simulator,
-            model,
+            setup,
             references,
             latency_dist: None,
             derivatives: None,

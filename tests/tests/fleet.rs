@@ -57,7 +57,7 @@ fn a_sim_time_fleet_learns_what_the_in_process_fleet_learns_bit_for_bit() {
     // Each robot's nodes logged on their own (that only robot 0's plant evaluates is launch's
     // unit test: the others get --skip-eval).
     for i in 0..ROBOTS {
-        for node in ["plant", "perception", "controller"] {
+        for node in timeless_msgs::ROBOT_NODES {
             let log = std::fs::read_to_string(runs.join(format!("latest/robot-{i}-{node}.log"))).unwrap();
             assert!(log.contains("shutting down"), "robot {i} {node}: {log}");
         }

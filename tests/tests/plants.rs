@@ -25,7 +25,7 @@ fn the_cart_pole_learns_in_sim_time_against_its_linearisation_reference() {
     // dt = 20 ms is the plant's: perception delivered around it, in U[10, 40] ms.
     let (lo, hi) = interval_range(&run);
     assert!(lo >= 0.01 - 1e-9 && hi <= 0.04 + 1e-9, "{lo} {hi}");
-    assert_eq!(run.simulator, "cartpole");
+    assert_eq!(run.setup.simulator, "cartpole");
     assert!(run.references.optimum.is_none(), "no closed form for the cart-pole");
     assert!(run.references.reference_cost.is_some_and(|r| r > 0.0));
     let angle = run.episodes[9].max_deviation.as_ref().expect("the plant's rollouts")[1];
@@ -87,7 +87,7 @@ fn the_mujoco_cart_pole_learns_in_sim_time() {
     let curve: Vec<f64> = run.episodes.iter().map(|e| e.eval_cost).collect();
     assert_eq!(curve.len(), 5);
     assert!(curve[4] < curve[0], "eval_cost did not improve: {curve:?}");
-    assert_eq!(run.simulator, "mujoco-cartpole");
+    assert_eq!(run.setup.simulator, "mujoco-cartpole");
     assert!(processes_with(&ns).is_empty(), "orphans: {:?}", processes_with(&ns));
 }
 
@@ -158,7 +158,7 @@ fn the_pendulum_swings_up_over_the_stack_in_sim_time_bit_for_bit_as_in_process_w
     let file = write_launch(&dir, &spec);
     run_to_end(&file, &ns, &dir.join("runs"), &[]);
     let run = run_record(&dir.join("runs"));
-    assert_eq!((run.simulator.as_str(), run.model.as_str()), ("pendulum-swingup", "mlp:32"));
+    assert_eq!((run.setup.simulator.as_str(), run.setup.model.as_str()), ("pendulum-swingup", "mlp:32"));
     let stack: Vec<f64> = run.episodes.iter().map(|e| e.eval_cost).collect();
     let in_process = replica.join().expect("the in-process replica");
     assert_eq!(stack, in_process, "the stack and the in-process learner differ");

@@ -40,7 +40,7 @@ fn learn_from_launch_file(name: &str, episodes: u32) -> timeless_record::RunResu
 }
 
 fn assert_learns(run: &timeless_record::RunResult, simulator: &str, episodes: usize) {
-    assert_eq!(run.simulator, simulator);
+    assert_eq!(run.setup.simulator, simulator);
     assert_eq!(run.episodes.len(), episodes);
     let ratios = run.ratios();
     assert!(ratios[episodes - 1] <= 1.2, "{simulator}: eval / reference per episode {ratios:?}");

@@ -9,7 +9,7 @@ use crate::error::{CoreError, Result};
 use crate::gradient::ClosedLoopCost;
 use crate::lqr::{affine_policy_cost, time_varying_gain_cost, LqrTask};
 use crate::model::AffineModel;
-use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions, Tolerances};
 use crate::policy::{ControlLaw, Policy};
 
 /// A Monte-Carlo estimate: mean and its standard error.
@@ -52,7 +52,7 @@ pub fn monte_carlo_cost(task: &LqrTask, policy: &dyn Policy, samples: usize, see
     let x0 = DMatrix::from_fn(n, samples, |_, _| StandardNormal.sample(&mut rng));
     let mut closed = ClosedLoopCost::new(&model, policy, &task.q, &task.r, samples, 1.0);
     let mut y = closed.initial_state(&x0);
-    let opts = SolveOptions::dopri5(1e-8, 1e-10);
+    let opts = SolveOptions::dopri5_at(Tolerances::EVALUATION);
     integrate(&mut closed, &opts, 0.0, task.horizon, &mut y, &mut NoObserver)?;
     debug_assert_eq!(y.len(), closed.dim());
     let costs = closed.column_costs(&y);

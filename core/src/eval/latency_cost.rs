@@ -12,7 +12,7 @@ use crate::eval::expected::Estimate;
 use crate::eval::LatencyScore;
 use crate::lqr::LqrTask;
 use crate::model::AffineModel;
-use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions, Tolerances};
 use crate::policy::ControlLaw;
 use crate::sim::latency::{draw_captures, LatencyDistribution, Pipeline};
 use crate::sim::task::TaskSpec;
@@ -72,7 +72,7 @@ impl OdeSystem for Held<'_> {
 
 fn advance<S: OdeSystem + ?Sized>(sys: &mut S, y: &mut [f64], from: f64, to: f64) -> Result<()> {
     if to > from {
-        integrate(sys, &SolveOptions::dopri5(1e-9, 1e-11), from, to, y, &mut NoObserver)?;
+        integrate(sys, &SolveOptions::dopri5_at(Tolerances::SIMULATION), from, to, y, &mut NoObserver)?;
     }
     Ok(())
 }

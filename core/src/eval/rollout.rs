@@ -11,7 +11,7 @@ use crate::error::Result;
 use crate::eval::latency_cost::{score_under_latency, HeldLoop};
 use crate::eval::{Evaluate, Evaluation, LatencyScore, References};
 use crate::model::AffineModel;
-use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions, Tolerances};
 use crate::policy::{ControlLaw, LinearPolicy, Policy};
 use crate::sim::latency::Pipeline;
 use crate::sim::plants::{infinite_horizon_gain, linearise, FieldSimulator, VectorField};
@@ -99,7 +99,7 @@ impl RolloutEvaluator {
         y.resize(sys.dim(), 0.0);
         let mut worst = vec![0.0f64; n];
         let mut succeeded = vec![true; batch];
-        let opts = SolveOptions::dopri5(1e-8, 1e-10);
+        let opts = SolveOptions::dopri5_at(Tolerances::EVALUATION);
         let (horizon, cost) = (self.spec.horizon, &self.spec.cost);
         for k in 0..EVAL_GRID {
             let (t0, t1) = (horizon * k as f64 / EVAL_GRID as f64, horizon * (k + 1) as f64 / EVAL_GRID as f64);

@@ -6,15 +6,19 @@
 mod config;
 mod episode;
 mod fitted;
+#[allow(clippy::module_inception)]
+mod learner;
+mod method_state;
 mod policy_step;
 mod reference;
 mod selection;
 mod snapshot;
+mod train;
 mod transitions;
 
 pub use config::{Derivatives, DtHorizon, FleetSteps, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
-pub use episode::{Learner, CE_KNOTS};
-pub use policy_step::{PolicyStep, StartStates, StepTally, RISE_FACTOR};
+pub use learner::{Learner, CE_KNOTS};
+pub use policy_step::{PolicyStep, StartStates, StepBudget, StepTally, RISE_FACTOR};
 pub use reference::{train_on_true_dynamics, TrainedReference};
 pub use selection::{PolicySelection, SELECTION_STARTS};
 pub use snapshot::{LearnerSnapshot, RngState};

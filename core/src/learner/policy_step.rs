@@ -51,6 +51,17 @@ impl<'a> StartStates<'a> {
     }
 }
 
+/// One call's share of policy learning: its steps, the starts per step, and Adam's rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepBudget {
+    /// Starts per step (the batch).
+    pub batch: usize,
+    /// Adam steps.
+    pub steps: usize,
+    /// Adam's rate for these steps.
+    pub lr: f64,
+}
+
 /// Runs Algorithm 3's loop (or the DT baseline's) with some [`CostGradient`], with one safeguard
 /// for every method: gradient-norm clipping, backtracking when the model rollout diverges, a
 /// halved step after a cost rise, and damping when the model grows without bound under the
@@ -290,20 +301,18 @@ impl PolicyStep {
         clipped
     }
 
-    /// `steps` Adam steps, each on a fresh batch of starts; returns the mean model cost of the
-    /// accepted steps. [`PolicyStep::last`] tells what happened.
-    #[allow(clippy::too_many_arguments)]
+    /// `budget.steps` Adam steps, each on a fresh batch of starts; returns the mean model cost
+    /// of the accepted steps. [`PolicyStep::last`] tells what happened.
     pub fn improve<R: Rng>(
         &mut self,
         model: &dyn Dynamics,
         policy: &mut dyn Policy,
         task: &TaskSpec,
         starts: StartStates,
-        batch: usize,
-        steps: usize,
-        lr: f64,
+        budget: StepBudget,
         rng: &mut R,
     ) -> Result<f64> {
+        let StepBudget { batch, steps, lr } = budget;
         let n = policy.n_inputs();
         let mut tally = StepTally::default();
         let mut lr = lr;

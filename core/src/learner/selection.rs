@@ -42,6 +42,49 @@ impl PolicySelection {
     }
 }
 
+/// The selection and the policy it set aside.
+#[derive(Debug)]
+pub(super) struct Selection {
+    /// The fixed starts it predicts from.
+    pub(super) judge: PolicySelection,
+    /// The policy the steps train when the selection kept the deployed one instead: training
+    /// goes on from it (with its optimiser's moments) rather than from the deployed policy again.
+    pub(super) candidate: Option<Box<dyn Policy>>,
+}
+
+impl Selection {
+    /// Before the steps: puts the candidate kept last time (if any) in `policy`'s place for the
+    /// steps to train, and returns the deployed policy they are judged against.
+    pub(super) fn resume_candidate(&mut self, policy: &mut Box<dyn Policy>) -> Box<dyn Policy> {
+        match self.candidate.take() {
+            Some(candidate) => std::mem::replace(policy, candidate),
+            None => policy.clone_box(),
+        }
+    }
+
+    /// After the steps trained `policy` from `previous` (the deployed one): keeps it, unless
+    /// the steps failed (`previous` is deployed again) or `predicted` (the model's cost) finds
+    /// it worse than `previous`; then `previous` is deployed again and the trained policy kept
+    /// as the candidate the next steps go on from. Returns whether the previous one was kept.
+    pub(super) fn keep_or_reject(
+        &mut self,
+        policy: &mut Box<dyn Policy>,
+        previous: Box<dyn Policy>,
+        improved: bool,
+        mut predicted: impl FnMut(&dyn Policy) -> f64,
+    ) -> bool {
+        if !improved {
+            *policy = previous;
+            return false;
+        }
+        if predicted(&**policy) > predicted(&*previous) {
+            self.candidate = Some(std::mem::replace(policy, previous));
+            return true;
+        }
+        false
+    }
+}
+
 /// The selection's prediction of `policy`'s cost: the mean over `members` of the model cost
 /// `step` descends from `starts`, through Euler steps of `euler_dt` for DT-Euler.
 pub(crate) fn predicted_cost(

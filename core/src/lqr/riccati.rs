@@ -5,7 +5,7 @@ use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
 use super::LqrTask;
 use crate::error::{CoreError, Result};
 use crate::kernels;
-use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions};
+use crate::ode::{integrate, DenseTrajectory, NoObserver, OdeSystem, SolveOptions, Tolerances};
 
 /// −Ṗ = AᵀP + PA − PBR⁻¹BᵀP + Q, P(T) = 0, written in reversed time s = T − t.
 struct RiccatiOde<'a> {
@@ -59,7 +59,7 @@ pub struct RiccatiOptimum {
 impl RiccatiOptimum {
     /// Solves the Riccati equation of `task` (rtol 1e-10).
     pub fn solve(task: &LqrTask) -> Result<Self> {
-        Self::solve_with(task, &SolveOptions::dopri5(1e-10, 1e-12))
+        Self::solve_with(task, &SolveOptions::dopri5_at(Tolerances::OPTIMUM))
     }
 
     /// Solves the Riccati equation of `task` with the given solver.
@@ -136,7 +136,9 @@ impl CertaintyEquivalentGain {
         b_hat: &DMatrix<f64>,
     ) -> Result<Self> {
         let model = LqrTask::new(a_hat.clone(), b_hat.clone(), q.clone(), r.clone(), horizon)?;
-        Ok(Self { model_optimum: RiccatiOptimum::solve_with(&model, &SolveOptions::dopri5(1e-8, 1e-10))? })
+        Ok(Self {
+            model_optimum: RiccatiOptimum::solve_with(&model, &SolveOptions::dopri5_at(Tolerances::EVALUATION))?,
+        })
     }
 
     /// The expected cost on the true `task` of applying this gain continuously.
@@ -158,7 +160,7 @@ pub fn time_varying_gain_cost(task: &LqrTask, gain: &mut dyn FnMut(f64, &mut DMa
     let n = task.n();
     let mut sys = GainCostOde { task, gain, k: DMatrix::zeros(task.m(), n), a_cl: DMatrix::zeros(n, n) };
     let mut y = vec![0.0; n * n];
-    let mut opts = SolveOptions::dopri5(1e-8, 1e-10);
+    let mut opts = SolveOptions::dopri5_at(Tolerances::EVALUATION);
     if let crate::ode::StepControl::Adaptive(pi) = &mut opts.control {
         pi.max_steps = 20_000;
     }

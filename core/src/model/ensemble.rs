@@ -13,7 +13,7 @@ use nalgebra::{DMatrix, DMatrixView};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{ridge_on_features, Dynamics, MlpModel, MlpResidual, MlpResidualState, Transition};
+use super::{ridge_on_features, Dynamics, MlpFit, MlpModel, MlpResidual, MlpResidualState, Transition};
 use crate::error::{nonzero, CoreError, Result};
 
 /// K fitted members.
@@ -93,25 +93,14 @@ pub struct EnsembleFit {
 }
 
 impl EnsembleFit {
-    /// K members of `hidden` units on φ(x) (`periodic` marks the angles), each initialised from
-    /// its own seed derived from `seed`; `steps` Adam steps of minibatch `batch` at rate `lr`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        k: usize,
-        n: usize,
-        m: usize,
-        periodic: &[bool],
-        hidden: usize,
-        steps: usize,
-        batch: usize,
-        lr: f64,
-        seed: u64,
-    ) -> Result<Self> {
+    /// K members on φ(x) (`periodic` marks the angles), shaped and fitted as `fit` says, each
+    /// initialised from its own seed derived from `fit.seed`.
+    pub fn new(k: usize, n: usize, m: usize, periodic: &[bool], fit: MlpFit) -> Result<Self> {
         nonzero("ensemble members", k)?;
         let members = (0..k as u64)
             .map(|i| {
-                let member_seed = seed ^ i.wrapping_mul(0x9e37_79b9_7f4a_7c15);
-                MlpResidual::on_angles(n, m, periodic, hidden, steps, batch, lr, member_seed)
+                let seed = fit.seed ^ i.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+                MlpResidual::on_angles(n, m, periodic, MlpFit { seed, ..fit })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Self { n, m, members })

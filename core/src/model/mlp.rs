@@ -165,25 +165,33 @@ pub struct MlpResidual {
     lr: f64,
 }
 
+/// How a residual network is shaped and fitted: its width, its Adam steps, minibatch and
+/// rate, and the seed of its initial weights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MlpFit {
+    /// Hidden tanh units.
+    pub hidden: usize,
+    /// Adam steps per fit.
+    pub steps: usize,
+    /// Minibatch size.
+    pub batch: usize,
+    /// Adam's rate.
+    pub lr: f64,
+    /// The initial weights' seed.
+    pub seed: u64,
+}
+
 impl MlpResidual {
-    /// A network of `hidden` tanh units for states of dimension n and controls of dimension m.
-    pub fn new(n: usize, m: usize, hidden: usize, steps: usize, batch: usize, lr: f64, seed: u64) -> Result<Self> {
-        Self::on_angles(n, m, &[], hidden, steps, batch, lr, seed)
+    /// A network shaped and fitted as `fit` says, for states of dimension n and controls of
+    /// dimension m.
+    pub fn new(n: usize, m: usize, fit: MlpFit) -> Result<Self> {
+        Self::on_angles(n, m, &[], fit)
     }
 
     /// [`MlpResidual::new`] on φ(x), the coordinates `periodic` marks read as (sin θ, cos θ);
     /// its fit then takes an affine model on φ(x) (as [`super::ridge_on_features`] fits).
-    #[allow(clippy::too_many_arguments)]
-    pub fn on_angles(
-        n: usize,
-        m: usize,
-        periodic: &[bool],
-        hidden: usize,
-        steps: usize,
-        batch: usize,
-        lr: f64,
-        seed: u64,
-    ) -> Result<Self> {
+    pub fn on_angles(n: usize, m: usize, periodic: &[bool], fit: MlpFit) -> Result<Self> {
+        let MlpFit { hidden, steps, batch, lr, seed } = fit;
         nonzero("model hidden", hidden)?;
         nonzero("fit_steps", steps)?;
         nonzero("fit_batch", batch)?;

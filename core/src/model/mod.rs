@@ -21,5 +21,5 @@ pub use feature_ridge::ridge_on_features;
 pub use flow_fit::{FlowFit, FlowFitReport};
 pub use held_flow::{HeldFlow, HeldFlowStats};
 pub use linearise::{jacobians, mean_jacobians};
-pub use mlp::{MlpModel, MlpResidual, MlpResidualState};
+pub use mlp::{MlpFit, MlpModel, MlpResidual, MlpResidualState};
 pub use regression::{FitMethod, LinearRegression, Prior, RegressionState};

@@ -1,21 +1,7 @@
 //! Step-size control: a PI controller for embedded methods, or fixed steps.
 
+use super::Tolerances;
 use crate::error::{positive, CoreError, Result};
-
-/// Relative and absolute error tolerances.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Tolerances {
-    /// Relative tolerance.
-    pub rtol: f64,
-    /// Absolute tolerance.
-    pub atol: f64,
-}
-
-impl Default for Tolerances {
-    fn default() -> Self {
-        Self { rtol: 1e-6, atol: 1e-8 }
-    }
-}
 
 /// A proportional–integral step-size controller (Gustafsson; Hairer's dopri5 defaults).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -45,6 +31,11 @@ pub struct PiController {
 
 impl PiController {
     /// A controller with the given tolerances and default limits.
+    pub fn at(tol: Tolerances) -> Self {
+        Self::new(tol.rtol, tol.atol)
+    }
+
+    /// Hairer's dopri5 defaults with these tolerances.
     pub fn new(rtol: f64, atol: f64) -> Self {
         Self {
             tol: Tolerances { rtol, atol },
@@ -97,7 +88,7 @@ impl PiController {
 
 impl Default for PiController {
     fn default() -> Self {
-        Self::new(1e-6, 1e-8)
+        Self::at(Tolerances::LEARNING)
     }
 }
 

@@ -11,14 +11,16 @@ mod error_norm;
 mod observer;
 mod solver;
 mod tableau;
+mod tolerances;
 
 pub(crate) use combination::{axpy, combine};
-pub use control::{PiController, StepControl, Tolerances};
+pub use control::{PiController, StepControl};
 pub use dense::DenseTrajectory;
 pub(crate) use error_norm::scaled_squares;
 pub use observer::{NoObserver, StepObserver};
 pub use solver::{integrate, integrate_in, SolveBuffers, SolveOptions, SolveStats};
 pub use tableau::{Tableau, DOPRI5, RK4};
+pub use tolerances::Tolerances;
 
 /// A first-order system y' = F(t, y) on a flat state vector.
 ///

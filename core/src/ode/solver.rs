@@ -1,6 +1,6 @@
 //! The explicit Runge–Kutta integration loop shared by every tableau and controller.
 
-use super::{combine, scaled_squares, OdeSystem, PiController, StepControl, StepObserver, Tableau, DOPRI5};
+use super::{combine, scaled_squares, OdeSystem, PiController, StepControl, StepObserver, Tableau, Tolerances, DOPRI5};
 use crate::error::{CoreError, Result};
 
 /// A solver: a tableau combined with a step controller.
@@ -18,6 +18,11 @@ impl SolveOptions {
         Self { tableau: &DOPRI5, control: StepControl::Adaptive(PiController::new(rtol, atol)) }
     }
 
+    /// Adaptive Dopri5 at one of the named [`Tolerances`].
+    pub fn dopri5_at(tol: Tolerances) -> Self {
+        Self::dopri5(tol.rtol, tol.atol)
+    }
+
     /// A fixed-step solve with `steps` equal steps.
     pub fn fixed(tableau: &'static Tableau, steps: usize) -> Self {
         Self { tableau, control: StepControl::Fixed { steps } }
@@ -26,7 +31,7 @@ impl SolveOptions {
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        Self::dopri5(1e-6, 1e-8)
+        Self::dopri5_at(Tolerances::LEARNING)
     }
 }
 

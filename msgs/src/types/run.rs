@@ -4,6 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use super::{finite, Header, Message};
 use crate::error::DecodeError;
+/// Where an update's seconds went: the record's type, sent as is.
+pub use timeless_record::TrainPhases;
 
 /// What happened to an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -87,21 +89,6 @@ message!(Eval, |self| {
     }
     Ok(())
 });
-
-/// Where one update's seconds went: `train_seconds` is fit + policy + selection.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct TrainPhases {
-    /// Turning the episode into transitions, scoring the old model on them, buffering them.
-    pub prepare: f64,
-    /// Fitting the model (ridge and its GCV, an ensemble's members, a residual network).
-    pub fit: f64,
-    /// The policy's gradient steps.
-    pub policy: f64,
-    /// The model's predictions that choose between the new policy and the old one.
-    pub selection: f64,
-    /// Gradient steps the policy phase took (its rate: `policy_steps / policy`).
-    pub policy_steps: u64,
-}
 
 /// `learner/report`: what the learner saw of an episode, published after training on it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

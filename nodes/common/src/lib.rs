@@ -7,6 +7,7 @@
 
 mod args;
 mod config;
+pub mod credentials;
 mod delivery;
 mod error;
 mod gate;

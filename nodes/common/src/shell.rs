@@ -145,6 +145,7 @@ impl<I: Send + 'static> Shell<I> {
         T: DeserializeOwned + Message + Send + 'static,
     {
         let key = topic.key();
+        timeless_msgs::may_read(&self.name, key)?;
         let (tx, counters, what) = (self.tx.clone(), self.counters.clone(), key.to_string());
         let (rx, drop_oldest) = (self.rx.clone(), self.drop_oldest);
         // An observer that drops the oldest keeps the queue, inline or not: it must never hold
@@ -270,6 +271,7 @@ impl<I: Send + 'static> Shell<I> {
         patience: Duration,
     ) -> Result<R> {
         let key = service.key();
+        timeless_msgs::may_read(&self.name, key)?;
         let deadline = Instant::now() + patience;
         let mut bad_replies = 0;
         loop {

@@ -20,6 +20,7 @@ pub use machine::{transitions, Completed, LearnerIn, LearnerMachine, LearnerOut,
 use anyhow::{anyhow, bail, Context, Result};
 use timeless_core::learner::{Learner, LearnerConfig};
 use timeless_core::sim::intervals::IntervalDistribution;
+use timeless_msgs::{Keys, PlantSpec};
 use timeless_node::{wire, Lane, Shell};
 
 /// Attempt numbers unique to this process: a restarted learner's attempts never clash.
@@ -38,18 +39,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     // A fleet's robots: robot 0 declares the task (and evaluates); every robot must agree on
     // its shape and say which robot it is.
     let robot_keys = shell.keys.fleet(config.robots);
-    let spec = shell.plant_spec_at(&robot_keys[0])?;
-    if let Some(robots) = config.robots {
-        for (i, keys) in robot_keys.iter().enumerate() {
-            let other = if i == 0 { spec.clone() } else { shell.plant_spec_at(keys)? };
-            if other.robot != Some(i as u64) || (other.n, other.m) != (spec.n, spec.m) {
-                bail!(
-                    "fleet of {robots}: the plant at {} declares robot {:?} with (n, m) = ({}, {}); expected robot {i} with ({}, {}) (start it with --robot {i})",
-                    keys.spec().key(), other.robot, other.n, other.m, spec.n, spec.m
-                );
-            }
-        }
-    }
+    let spec = fleet_spec(&shell, &robot_keys, config.robots)?;
     let task = wire::task_from_spec(&spec).context("the plant's spec")?;
     // Recorded in results.json; the learner itself only plans with the nominal dt.
     let perception = shell.perception_spec_at(&robot_keys[0])?;
@@ -72,26 +62,7 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
     let resolved = core_config.clone();
     let mut learner = Learner::new(core_config, task)?;
     let checkpoint = Checkpoint::new(&config.out);
-    let mut state = State {
-        episodes: 0,
-        version: 0,
-        learner: learner.snapshot(),
-        rows: vec![],
-        references: None,
-        references_seconds: None,
-        buffer_len: 0,
-        buffer_bytes: 0,
-    };
-    if config.resume {
-        match checkpoint.load()? {
-            Some((saved, transitions)) => {
-                tracing::info!(episodes = saved.episodes, samples = transitions.len(), "resumed from checkpoint");
-                learner.resume(saved.learner.clone(), transitions).context("restoring the checkpoint")?;
-                state = saved;
-            }
-            None => tracing::warn!("--resume: no checkpoint in {}, starting fresh", config.out.display()),
-        }
-    }
+    let mut state = resumed(&config, &checkpoint, &mut learner)?;
     std::fs::create_dir_all(&config.out).with_context(|| format!("creating {}", config.out.display()))?;
     let mut machine =
         LearnerMachine::new(learner, shell.clock, config.episodes, state.version, config.retry_after, attempt_base());
@@ -145,4 +116,47 @@ pub fn run(config: LearnerNodeConfig) -> Result<()> {
         Some(why) => Err(anyhow!(why)),
         None => Ok(()),
     }
+}
+
+/// The task's spec, from robot 0's plant: every robot of a fleet must agree on its shape and
+/// say which robot it is.
+fn fleet_spec<I: Send + 'static>(shell: &Shell<I>, robot_keys: &[Keys], robots: Option<u64>) -> Result<PlantSpec> {
+    let spec = shell.plant_spec_at(&robot_keys[0])?;
+    if let Some(robots) = robots {
+        for (i, keys) in robot_keys.iter().enumerate() {
+            let other = if i == 0 { spec.clone() } else { shell.plant_spec_at(keys)? };
+            if other.robot != Some(i as u64) || (other.n, other.m) != (spec.n, spec.m) {
+                bail!(
+                    "fleet of {robots}: the plant at {} declares robot {:?} with (n, m) = ({}, {}); expected robot {i} with ({}, {}) (start it with --robot {i})",
+                    keys.spec().key(), other.robot, other.n, other.m, spec.n, spec.m
+                );
+            }
+        }
+    }
+    Ok(spec)
+}
+
+/// The run's state: fresh, or (with `--resume`) the checkpoint's, restored into `learner`.
+fn resumed(config: &LearnerNodeConfig, checkpoint: &Checkpoint, learner: &mut Learner) -> Result<State> {
+    let state = State {
+        episodes: 0,
+        version: 0,
+        learner: learner.snapshot(),
+        rows: vec![],
+        references: None,
+        references_seconds: None,
+        buffer_len: 0,
+        buffer_bytes: 0,
+    };
+    if config.resume {
+        match checkpoint.load()? {
+            Some((saved, transitions)) => {
+                tracing::info!(episodes = saved.episodes, samples = transitions.len(), "resumed from checkpoint");
+                learner.resume(saved.learner.clone(), transitions).context("restoring the checkpoint")?;
+                return Ok(saved);
+            }
+            None => tracing::warn!("--resume: no checkpoint in {}, starting fresh", config.out.display()),
+        }
+    }
+    Ok(state)
 }

@@ -100,7 +100,7 @@ enum Phase {
 }
 
 /// The nodes an episode needs, of each robot.
-pub const NEEDED: [&str; 3] = ["plant", "perception", "controller"];
+pub const NEEDED: [&str; 3] = timeless_msgs::ROBOT_NODES;
 /// Wall clock: how long after End commands may still arrive.
 const COMMAND_GRACE: f64 = 0.2;
 /// How often a policy is re-sent while its evaluation is awaited.

@@ -4,6 +4,7 @@
 //! true cost of every policy it sees on `eval`.
 
 mod config;
+mod evaluation;
 mod machine;
 #[cfg(test)]
 mod tests;

@@ -8,17 +8,16 @@
 //! Wall clock: the plant advances to *now* on every command and state tick, and publishes its
 //! state at the state rate until T.
 
-use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use timeless_core::eval::{Evaluate, Evaluation, LatencyScore, References};
-use timeless_core::sim::latency::Pipeline;
 use timeless_core::sim::seeds;
 use timeless_core::sim::simulator::Simulator;
 use timeless_msgs::{
     ClockMode, Command, Due, EpisodeEvent, EpisodeKind, Eval, Header, PlantSpec, PlantState, PolicyMsg, Schedule,
 };
 
+use crate::evaluation::{EvaluationCache, Request};
 use timeless_node::{wire, EpisodeGate, Event, Machine, QueryId, Rejections, StartVerdict};
 
 /// What the plant reacts to.
@@ -109,20 +108,13 @@ pub struct PlantMachine {
     clock: ClockMode,
     seed: u64,
     spec: PlantSpec,
-    evaluator: Option<Arc<dyn Evaluate>>,
+    /// The policies' evaluations and the task's references.
+    evaluation: EvaluationCache,
     state_period: f64,
     seq: u64,
     gate: EpisodeGate,
     run: Option<Attempt>,
     early_schedule: Option<Schedule>,
-    references: Option<References>,
-    /// The seconds the job that found `references` took.
-    references_seconds: Option<f64>,
-    /// Versions whose evaluation has been published.
-    published: std::collections::BTreeSet<u64>,
-    evaluated: BTreeMap<u64, (Evaluation, Option<LatencyScore>)>,
-    pipeline: Option<Pipeline>,
-    evaluating: BTreeMap<u64, ()>,
     /// Wall clock: delivery-to-application delay of every command (seconds).
     pub delays: Vec<f64>,
     rejections: Rejections,
@@ -145,18 +137,12 @@ impl PlantMachine {
             clock,
             seed,
             spec,
-            evaluator,
+            evaluation: EvaluationCache::new(evaluator),
             state_period: 1.0 / state_rate,
             seq: 0,
             gate: EpisodeGate::new(),
             run: None,
             early_schedule: None,
-            references: None,
-            references_seconds: None,
-            published: std::collections::BTreeSet::new(),
-            evaluated: BTreeMap::new(),
-            pipeline: None,
-            evaluating: BTreeMap::new(),
             delays: Vec::new(),
             rejections: Rejections::default(),
             shutdown: false,
@@ -381,46 +367,27 @@ impl PlantMachine {
             Ok(law) => law,
             Err(e) => return self.rejections.reject("policy", format_args!("{e}")),
         };
-        if self.evaluated.contains_key(&msg.version) {
-            // A re-sent policy (a retried episode): answer again from the cache.
-            return self.publish_eval(msg.version, out);
-        }
-        let Some(evaluator) = self.evaluator.clone() else { return };
-        if self.evaluating.insert(msg.version, ()).is_none() {
-            let version = msg.version;
-            let pipeline = self.pipeline.clone();
-            let model = msg.model.as_ref().map(wire::model_from_msg);
-            out.push(PlantOut::Job(Job(Box::new(move || PlantIn::Evaluated {
-                version,
-                evaluation: evaluator.evaluate(&law),
-                latency: pipeline.and_then(|p| evaluator.under_latency(&law, &p, model.as_ref())),
-            }))));
+        match self.evaluation.request(&msg, law) {
+            Request::Cached => self.publish_eval(msg.version, out),
+            Request::Score(score) => out.push(PlantOut::Job(Job(Box::new(move || {
+                let (version, evaluation, latency) = score();
+                PlantIn::Evaluated { version, evaluation, latency }
+            })))),
+            Request::Nothing => {}
         }
     }
 
     fn publish_eval(&mut self, version: u64, out: &mut Vec<PlantOut>) {
-        let (Some(refs), Some((evaluation, latency))) = (self.references, self.evaluated.get(&version).cloned()) else {
-            return;
-        };
-        self.published.insert(version);
-        let header = self.header(0.0);
-        let mut msg = wire::eval_msg(header, version, &evaluation, &refs, latency.as_ref());
-        msg.references_seconds = self.references_seconds;
-        out.push(PlantOut::Eval(msg));
-    }
-
-    /// References from a job: the quick ones never replace complete ones that came first.
-    fn references_known(&mut self, refs: References, seconds: f64, out: &mut Vec<PlantOut>) {
-        if self.references.is_some_and(|known| known.static_optimum.is_some() && refs.static_optimum.is_none()) {
+        if !self.evaluation.ready(version) {
             return;
         }
-        tracing::info!(seconds, static_optimum = refs.static_optimum.is_some(), "the task's references are known");
-        self.references = Some(refs);
-        self.references_seconds = Some(seconds);
-        // Those held back for want of references; a version already answered is re-sent
-        // only when its policy is (the learner asks again for one it missed).
-        let versions: Vec<u64> = self.evaluated.keys().filter(|v| !self.published.contains(v)).copied().collect();
-        for v in versions {
+        let header = self.header(0.0);
+        out.extend(self.evaluation.message(header, version).map(PlantOut::Eval));
+    }
+
+    /// References from a job; publishes the evaluations that waited for them.
+    fn references_known(&mut self, refs: References, seconds: f64, out: &mut Vec<PlantOut>) {
+        for v in self.evaluation.references_known(refs, seconds) {
             self.publish_eval(v, out);
         }
     }
@@ -428,7 +395,7 @@ impl PlantMachine {
     /// A plant that never evaluates (a fleet's robots other than 0): no references are
     /// computed and policies are ignored, so it spends no core on scoring.
     pub fn without_evaluation(mut self) -> Self {
-        self.evaluator = None;
+        self.evaluation.disable();
         self
     }
 
@@ -453,7 +420,7 @@ impl Machine for PlantMachine {
             Event::Start => {
                 // The quick references first, so the first evaluation need not wait for the
                 // slow ones (the (64, 8) task's best static gain: ≈ 20 s).
-                if let Some(evaluator) = self.evaluator.clone() {
+                if let Some(evaluator) = self.evaluation.evaluator() {
                     if evaluator.has_quick_references() {
                         let quick = evaluator.clone();
                         out.push(references_job(move || quick.quick_references()));
@@ -479,19 +446,9 @@ impl Machine for PlantMachine {
                     let spec = self.spec.clone();
                     out.push(PlantOut::Spec(q, spec));
                 }
-                PlantIn::Perception(spec) => {
-                    let pipeline = wire::pipeline_from_spec(&spec);
-                    if pipeline != self.pipeline {
-                        tracing::info!(latency = ?spec.latency_dist, "scoring policies through perception's pipeline too");
-                    }
-                    self.pipeline = pipeline;
-                }
+                PlantIn::Perception(spec) => self.evaluation.perception(&spec),
                 PlantIn::Evaluated { version, evaluation, latency } => {
-                    self.evaluating.remove(&version);
-                    self.evaluated.insert(version, (evaluation, latency));
-                    while self.evaluated.len() > 64 {
-                        self.evaluated.pop_first();
-                    }
+                    self.evaluation.evaluated(version, evaluation, latency);
                     self.publish_eval(version, out);
                 }
                 PlantIn::References { refs: Ok(refs), seconds } => self.references_known(refs, seconds, out),

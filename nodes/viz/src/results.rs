@@ -13,8 +13,16 @@ use crate::machine::{Record, Stamp};
 pub fn records(results: &ExperimentResults) -> Vec<Record> {
     let mut out = Vec::new();
     for run in &results.runs {
-        let label =
-            format!("{}-n{}-m{}-dt{}-{}-e{}-s{}", run.method, run.n, run.m, run.dt, run.intervals, run.err, run.seed);
+        let label = format!(
+            "{}-n{}-m{}-dt{}-{}-e{}-s{}",
+            run.setup.method,
+            run.setup.n,
+            run.setup.m,
+            run.setup.dt,
+            run.setup.intervals,
+            run.setup.err,
+            run.setup.seed
+        );
         for (name, series) in [
             ("eval", "eval cost"),
             ("optimum", "J* (optimum)"),

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use super::{Acrobot, CartPole, Pendulum, VectorField};
 use crate::error::Result;
-use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions};
+use crate::ode::{integrate, NoObserver, OdeSystem, SolveOptions, Tolerances};
 use crate::sim::simulator::Simulator;
 use crate::sim::task::TaskSpec;
 
@@ -100,7 +100,7 @@ impl Simulator for FieldSimulator {
             return Ok(());
         }
         let mut sys = HeldControl { field: &*self.field, u: &self.u };
-        integrate(&mut sys, &SolveOptions::dopri5(1e-9, 1e-11), 0.0, h, &mut self.x, &mut NoObserver)?;
+        integrate(&mut sys, &SolveOptions::dopri5_at(Tolerances::SIMULATION), 0.0, h, &mut self.x, &mut NoObserver)?;
         Ok(())
     }
     fn state(&self) -> &[f64] {

@@ -118,7 +118,7 @@ fn launch(dir: &Path, spec: &LaunchSpec) -> Result<(String, PathBuf)> {
 fn stack_spec(name: &str, clock: Clock, dt: f64, n: i64, m: i64, episodes: i64, plain: bool) -> LaunchSpec {
     let mut spec = LaunchSpec::new(name, clock).with_viz(false);
     if !plain {
-        for node in ["plant", "perception", "controller"] {
+        for node in timeless_msgs::ROBOT_NODES {
             spec = spec.set(node, "rt_priority", 10);
         }
         spec = spec.set("learner", "nice", 10);
@@ -207,7 +207,7 @@ fn sim_time(dir: &Path, sim_episodes: u64, runs: usize, messages: usize, runtime
             ratios.push((name, rate / default_ceiling, rate / ceiling));
             let per_step = |seconds: f64| seconds / steps * 1e6;
             let mut nodes = Vec::new();
-            for node in ["plant", "perception", "controller"] {
+            for node in timeless_msgs::ROBOT_NODES {
                 nodes.push(per_step(shell_seconds(&dir, node, "work_us")?));
             }
             nodes.push(per_step(shell_seconds(&dir, "learner", "work_us")? - training_seconds(&dir)?));

@@ -22,13 +22,8 @@ def log(msg):
     print(f"{time.strftime('%H:%M:%S')} {msg}", flush=True)
 
 
-def run(prog, description, make_plant, add_arguments=None, argv=None):
-    """Runs the plant `make_plant(args)` builds until Shutdown, SIGINT or SIGTERM; returns the
-    exit code (0; 1 when the session cannot open; 2 for a bad flag or task, naming it).
-    `make_plant` must be a module-level function (the evaluator process builds its own plant
-    with it); `add_arguments(parser)` adds the plant's own flags."""
-    import zenoh
-
+def _options(prog, description, make_plant, add_arguments, argv):
+    """The parsed flags, the plant's factory and the plant (a bad flag or task exits 2)."""
     p = flags.parser(prog, description)
     if add_arguments is not None:
         add_arguments(p)
@@ -48,6 +43,92 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
         except (PermissionError, OSError) as e:
             log(f"warning: SCHED_FIFO {a.rt_priority} not permitted ({e})")
+    return a, factory, plant
+
+
+def _heartbeat(stop, hb_pub, counters, events, machine):
+    """Publishes the plant's heartbeat every 0.1 s until `stop`."""
+    seq = 0
+    while not stop.is_set():
+        seq += 1
+        busy = counters["busy_since"]
+        hb_pub.put(
+            wire.encode(
+                {
+                    "header": wire.header(seq, 0.0),
+                    "node": "plant",
+                    "pid": os.getpid(),
+                    "handled": counters["handled"],
+                    "queued": events.qsize(),
+                    "malformed": counters["malformed"],
+                    "rejected": machine.rejected,
+                    "busy_ms": int((time.monotonic() - busy) * 1000) if busy else 0,
+                    "max_busy_ms": MAX_BUSY_MS,
+                    "work_us": counters["work_us"],
+                }
+            )
+        )
+        stop.wait(0.1)
+
+
+def _forward_results(results, events):
+    """Moves the evaluator's results into the event queue until it sends None."""
+    while True:
+        result = results.get()
+        if result is None:
+            return
+        events.put(result)
+
+
+def _dispatch(machine, event, t, jobs):
+    """Hands one event to the machine (a policy's evaluation goes to the worker)."""
+    kind = event[0]
+    if kind == "episode":
+        machine.handle_episode(t, *event[1])
+    elif kind == "schedule":
+        machine.handle_schedule(*event[1])
+    elif kind == "command":
+        machine.handle_command(t, *event[1])
+    elif kind == "policy":
+        job = machine.handle_policy(*event[1])
+        if job is not None:
+            jobs.put(job)
+    elif kind == "spec":
+        event[1].reply(event[1].key_expr, wire.encode(machine.spec()))
+    elif kind == "evaluated":
+        machine.handle_evaluated(event[1], event[2])
+    elif kind == "references":
+        machine.handle_references(event[1])
+
+
+def _serve(machine, events, counters, stop, now, flush, jobs):
+    """The event loop: one event (or the machine's deadline) at a time, until Shutdown or `stop`."""
+    while not stop.is_set() and not machine.shutdown:
+        deadline = machine.deadline()
+        timeout = 0.05 if deadline is None else max(0.0, min(0.05, deadline - now()))
+        try:
+            event = events.get(timeout=timeout)
+        except queue.Empty:
+            event = None
+        counters["busy_since"] = time.monotonic()
+        t = now()
+        if event is not None:
+            _dispatch(machine, event, t, jobs)
+            counters["handled"] += 1
+        machine.tick(now())
+        flush()
+        counters["work_us"] += int((time.monotonic() - counters["busy_since"]) * 1e6)
+        counters["busy_since"] = 0.0
+
+
+def run(prog, description, make_plant, add_arguments=None, argv=None):
+    """Runs the plant `make_plant(args)` builds until Shutdown, SIGINT or SIGTERM; returns the
+    exit code (0; 1 when the session cannot open; 2 for a bad flag or task, naming it).
+    `make_plant` must be a module-level function (the evaluator process builds its own plant
+    with it); `add_arguments(parser)` adds the plant's own flags."""
+    import zenoh
+
+    a, factory, plant = _options(prog, description, make_plant, add_arguments, argv)
     clock = "SimTime" if a.clock == "sim" else "WallClock"
     machine = PlantMachine(plant, clock, a.seed, a.state_rate, robot=a.robot)
     # a fleet's robot lives under robot/<i>/; the learner's policy stays at the namespace
@@ -109,37 +190,10 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
     hb_pub = session.declare_publisher(keys.heartbeat("plant"))
     token = session.liveliness().declare_token(keys.alive("plant"))
 
-    def heartbeat():
-        seq = 0
-        while not stop.is_set():
-            seq += 1
-            busy = counters["busy_since"]
-            hb_pub.put(
-                wire.encode(
-                    {
-                        "header": wire.header(seq, 0.0),
-                        "node": "plant",
-                        "pid": os.getpid(),
-                        "handled": counters["handled"],
-                        "queued": events.qsize(),
-                        "malformed": counters["malformed"],
-                        "rejected": machine.rejected,
-                        "busy_ms": int((time.monotonic() - busy) * 1000) if busy else 0,
-                        "max_busy_ms": MAX_BUSY_MS,
-                        "work_us": counters["work_us"],
-                    }
-                )
-            )
-            stop.wait(0.1)
-
-    def forward_results():
-        while True:
-            result = results.get()
-            if result is None:
-                return
-            events.put(result)
-
-    threads = [threading.Thread(target=heartbeat, daemon=True), threading.Thread(target=forward_results, daemon=True)]
+    threads = [
+        threading.Thread(target=_heartbeat, args=(stop, hb_pub, counters, events, machine), daemon=True),
+        threading.Thread(target=_forward_results, args=(results, events), daemon=True),
+    ]
     for t in threads:
         t.start()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -153,38 +207,7 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
             (state_pub if topic == "state" else eval_pub).put(wire.encode(msg))
         machine.out.clear()
 
-    while not stop.is_set() and not machine.shutdown:
-        deadline = machine.deadline()
-        timeout = 0.05 if deadline is None else max(0.0, min(0.05, deadline - now()))
-        try:
-            event = events.get(timeout=timeout)
-        except queue.Empty:
-            event = None
-        counters["busy_since"] = time.monotonic()
-        t = now()
-        if event is not None:
-            kind = event[0]
-            if kind == "episode":
-                machine.handle_episode(t, *event[1])
-            elif kind == "schedule":
-                machine.handle_schedule(*event[1])
-            elif kind == "command":
-                machine.handle_command(t, *event[1])
-            elif kind == "policy":
-                job = machine.handle_policy(*event[1])
-                if job is not None:
-                    jobs.put(job)
-            elif kind == "spec":
-                event[1].reply(event[1].key_expr, wire.encode(machine.spec()))
-            elif kind == "evaluated":
-                machine.handle_evaluated(event[1], event[2])
-            elif kind == "references":
-                machine.handle_references(event[1])
-            counters["handled"] += 1
-        machine.tick(now())
-        flush()
-        counters["work_us"] += int((time.monotonic() - counters["busy_since"]) * 1e6)
-        counters["busy_since"] = 0.0
+    _serve(machine, events, counters, stop, now, flush, jobs)
     log(
         f"shutting down: malformed={counters['malformed']} rejected={machine.rejected} "
         f"handled={counters['handled']} work_us={counters['work_us']}"
@@ -197,7 +220,6 @@ def run(prog, description, make_plant, add_arguments=None, argv=None):
     queryable.undeclare()
     session.close()
     return 0
-
 
 
 def stop_worker(jobs, results, evaluator):

@@ -14,11 +14,14 @@ use serde_json::{json, Value};
 
 use timeless_msgs::KEY_TABLE;
 
-use crate::certs::{tls_hosts, StackCertificates};
-use crate::private::{private_dir, write_private};
+pub use certs::{tls_hosts, StackCertificates};
+pub use private::{private_dir, write_private};
+
+pub mod certs;
+mod private;
 
 /// The node programs of a stack: a user is one of them (`plant`, a fleet's `robot-2-plant`).
-const NODE_KINDS: [&str; 5] = ["plant", "perception", "controller", "learner", "viz"];
+const NODE_KINDS: [&str; 5] = timeless_msgs::ALL_NODES;
 
 /// The node kind of user `user` (`robot-2-plant` is a plant), or the user itself.
 fn node_kind(user: &str) -> &str {
@@ -148,7 +151,7 @@ impl Secrets {
     /// The configuration file a node with user `user` is handed: complete (its mode, endpoints,
     /// scouting and link rule from `links`, as [`SessionConfig::settings`] gives them), with its
     /// credentials and the access control it applies to what it accepts.
-    pub fn node_config_json5(&self, user: &str, links: &timeless_node::SessionConfig) -> Result<String> {
+    pub fn node_config_json5(&self, user: &str, links: &crate::SessionConfig) -> Result<String> {
         let mut config = self.session_config(user, true)?;
         links.write_into(&mut config);
         Ok(format!("{config:#}\n"))
@@ -178,7 +181,7 @@ impl Secrets {
 pub fn make_shared(dir: &Path, listen: &[String], tls: bool, hosts: &[String], fleet: Option<u64>) -> Result<()> {
     let mut users: Vec<String> = DEFAULT_USERS.map(String::from).to_vec();
     for i in 0..fleet.unwrap_or(0) {
-        users.extend(["plant", "perception", "controller"].map(|n| format!("robot-{i}-{n}")));
+        users.extend(timeless_msgs::ROBOT_NODES.map(|n| format!("robot-{i}-{n}")));
     }
     let mut secrets = Secrets::generate(dir, &users.iter().map(String::as_str).collect::<Vec<_>>())?;
     let mut names = tls_hosts(listen);

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use rcgen::{BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair, KeyUsagePurpose};
 
-use crate::private::write_private;
+use super::private::write_private;
 
 /// The authority's certificate, inside a secrets folder.
 pub const CA: &str = "ca.pem";
