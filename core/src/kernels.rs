@@ -119,18 +119,15 @@ fn block<const FMA: bool, const BT: bool, const R: usize, const C: usize>(
 ///
 /// Full R×C register blocks first, then 8-row blocks, then single entries.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, const SIMD: u8>(
     alpha: f64,
     a: &[f64],
     b: &[f64],
     beta: f64,
     c: &mut [f64],
-    rows: usize,
-    inner: usize,
-    cols: usize,
+    dims: Dims,
 ) {
-    let dims = (rows, inner, cols);
+    let (rows, inner, cols) = dims;
     let mut j = 0;
     while j < cols {
         // AVX-512 also takes 8 columns at once, so an 8-row product has 8 FMA chains.
@@ -148,7 +145,7 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
                 // SAFETY: SIMD is AVX512 only in `gemm_avx512`, whose caller checked the CPU.
                 #[cfg(target_arch = "x86_64")]
                 unsafe {
-                    avx512_rows::<BT>(alpha, a, b, beta, c, dims, (i, j), width)
+                    avx512_rows::<BT>(alpha, a, b, beta, c, dims, (i, j, width))
                 }
                 #[cfg(not(target_arch = "x86_64"))]
                 unreachable!("AVX-512 blocks exist on x86-64 only")
@@ -215,7 +212,6 @@ fn gemm_body<const FMA: bool, const BT: bool, const R: usize, const C: usize, co
 /// The CPU must support AVX-512F and FMA; at least 8 rows must be left.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 unsafe fn avx512_rows<const BT: bool>(
     alpha: f64,
     a: &[f64],
@@ -223,8 +219,7 @@ unsafe fn avx512_rows<const BT: bool>(
     beta: f64,
     c: &mut [f64],
     dims: Dims,
-    (i, j): (usize, usize),
-    width: usize,
+    (i, j, width): (usize, usize, usize),
 ) -> usize {
     let left = dims.0 - i;
     let height = match (width, left) {
@@ -253,28 +248,14 @@ type Dims = (usize, usize, usize);
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn gemm_avx2<const BT: bool>(
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-    (rows, inner, cols): Dims,
-) {
-    gemm_body::<true, BT, 8, 4, AVX2>(alpha, a, b, beta, c, rows, inner, cols)
+unsafe fn gemm_avx2<const BT: bool>(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims) {
+    gemm_body::<true, BT, 8, 4, AVX2>(alpha, a, b, beta, c, dims)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn gemm_avx512<const BT: bool>(
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-    (rows, inner, cols): Dims,
-) {
-    gemm_body::<true, BT, 16, 4, AVX512>(alpha, a, b, beta, c, rows, inner, cols);
+unsafe fn gemm_avx512<const BT: bool>(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims) {
+    gemm_body::<true, BT, 16, 4, AVX512>(alpha, a, b, beta, c, dims);
 }
 
 /// An 8×k·k×8 product: one block, in a function of its own so a small product does not pay
@@ -351,15 +332,8 @@ unsafe fn gemm_on_supported<const BT: bool>(
 /// The portable product, kept out of line so the dispatch above stays a few instructions
 /// (inlined, its stack frame made every small product pay for it).
 #[inline(never)]
-fn gemm_portable<const BT: bool>(
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-    (rows, inner, cols): Dims,
-) {
-    gemm_body::<false, BT, 8, 4, PORTABLE>(alpha, a, b, beta, c, rows, inner, cols)
+fn gemm_portable<const BT: bool>(alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], dims: Dims) {
+    gemm_body::<false, BT, 8, 4, PORTABLE>(alpha, a, b, beta, c, dims)
 }
 
 thread_local! {

@@ -8,7 +8,7 @@ use timeless_core::gradient::{AdjointGradient, BackpropGradient, ClosedLoopCost,
 use timeless_core::lqr::LqrTask;
 use timeless_core::model::{AffineModel, Dynamics};
 use timeless_core::ode::{SolveOptions, DOPRI5, RK4};
-use timeless_core::policy::{LinearPolicy, MlpPolicy, Policy};
+use timeless_core::policy::{FusedStage, LinearPolicy, MlpPolicy, Policy};
 
 fn random_matrix(rows: usize, cols: usize, rng: &mut ChaCha8Rng, std: f64) -> DMatrix<f64> {
     DMatrix::from_fn(rows, cols, |_, _| {
@@ -214,16 +214,13 @@ fn check_forward_vjp<P: Policy>(policy: &P, x: &DMatrix<f64>, w: &DMatrix<f64>) 
         x_bar.add_scalar_mut(0.5);
     };
     scratch.fill(f64::NAN);
-    policy.forward_vjp(
-        T_CHECK,
-        x.as_view(),
-        u_fused.as_view_mut(),
-        u_bar.as_view_mut(),
-        &mut pullback,
-        x_fused.as_view_mut(),
-        &mut p_fused,
-        &mut scratch,
-    );
+    let stage = FusedStage {
+        u: u_fused.as_view_mut(),
+        u_bar: u_bar.as_view_mut(),
+        x_bar: x_fused.as_view_mut(),
+        p_bar: &mut p_fused,
+    };
+    policy.forward_vjp(T_CHECK, x.as_view(), stage, &mut pullback, &mut scratch);
     assert_eq!(u_fused, u, "the forward pass");
     assert_eq!((x_fused, p_fused), (x_bar, p_bar), "the cotangents");
 }

@@ -6,7 +6,7 @@ use crate::cost::QuadraticCost;
 use crate::kernels;
 use crate::model::Dynamics;
 use crate::ode::OdeSystem;
-use crate::policy::Policy;
+use crate::policy::{FusedStage, Policy};
 
 /// The closed loop of a model and a policy with quadratic stage cost (angles by their chord),
 /// on a batch of columns.
@@ -235,7 +235,8 @@ impl<'a> ClosedLoopCost<'a> {
             kernels::scale_columns(&mut u_bar, c_bar);
             self.model.vjp(x, u, xdot_bar, x_bar, u_bar, &mut self.model_scratch);
         };
-        policy.forward_vjp(t, x, u.as_view_mut(), u_bar.as_view_mut(), &mut pullback, x_bar, p_bar, &mut scratch);
+        let stage = FusedStage { u: u.as_view_mut(), u_bar: u_bar.as_view_mut(), x_bar, p_bar };
+        policy.forward_vjp(t, x, stage, &mut pullback, &mut scratch);
         (self.u, self.u_bar, self.scratch) = (u, u_bar, scratch);
     }
 }

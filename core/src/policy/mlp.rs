@@ -9,7 +9,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::{add_row_sums, Policy, Pullback};
+use super::{add_row_sums, FusedStage, Policy, Pullback};
 use crate::angles::AngleFeatures;
 use crate::error::{nonzero, Result};
 use crate::{activation, kernels};
@@ -350,13 +350,11 @@ impl Policy for MlpPolicy {
         &self,
         t: f64,
         x: DMatrixView<f64>,
-        mut u: DMatrixViewMut<f64>,
-        mut u_bar: DMatrixViewMut<f64>,
+        stage: FusedStage<'_>,
         pullback: &mut Pullback<'_>,
-        mut x_bar: DMatrixViewMut<f64>,
-        p_bar: &mut [f64],
         scratch: &mut [f64],
     ) {
+        let FusedStage { mut u, mut u_bar, mut x_bar, p_bar } = stage;
         // The hidden layer once for both passes: `vjp` alone has to recompute it.
         let batch = x.ncols();
         let (mut layers, out) = self.hidden_pass(t, &x, scratch);

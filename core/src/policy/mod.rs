@@ -18,6 +18,20 @@ use nalgebra::{DMatrixView, DMatrixViewMut};
 /// What [`Policy::forward_vjp`] calls between its passes: given U, write Ū and add to X̄.
 pub type Pullback<'f> = dyn FnMut(DMatrixView<f64>, DMatrixViewMut<f64>, DMatrixViewMut<f64>) + 'f;
 
+/// The outputs of one fused [`Policy::forward_vjp`] stage: U and Ū are written (Ū by the
+/// pullback), X̄ and φ̄ are added to.
+#[derive(Debug)]
+pub struct FusedStage<'a> {
+    /// U = π(t, X), m×B.
+    pub u: DMatrixViewMut<'a, f64>,
+    /// Ū = ∂L/∂U, m×B, as the pullback writes it.
+    pub u_bar: DMatrixViewMut<'a, f64>,
+    /// X̄, n×B: what flows to X.
+    pub x_bar: DMatrixViewMut<'a, f64>,
+    /// φ̄: what flows to the parameters.
+    pub p_bar: &'a mut [f64],
+}
+
 /// A differentiable state-feedback policy acting on a batch of states (columns).
 pub trait Policy: Send + Sync + std::fmt::Debug {
     /// State dimension n.
@@ -46,18 +60,15 @@ pub trait Policy: Send + Sync + std::fmt::Debug {
     /// the policy), then `vjp` with that Ū, in one call: the adjoint needs all three at every
     /// stage, and a network can keep its forward pass for the backward one instead of
     /// recomputing it. Same results as the three calls.
-    #[allow(clippy::too_many_arguments)]
     fn forward_vjp(
         &self,
         t: f64,
         x: DMatrixView<f64>,
-        mut u: DMatrixViewMut<f64>,
-        mut u_bar: DMatrixViewMut<f64>,
+        stage: FusedStage<'_>,
         pullback: &mut Pullback<'_>,
-        mut x_bar: DMatrixViewMut<f64>,
-        p_bar: &mut [f64],
         scratch: &mut [f64],
     ) {
+        let FusedStage { mut u, mut u_bar, mut x_bar, p_bar } = stage;
         self.forward(t, x, u.as_view_mut(), scratch);
         pullback(u.as_view(), u_bar.as_view_mut(), x_bar.as_view_mut());
         self.vjp(t, x, u_bar.as_view(), x_bar, p_bar, scratch);

@@ -32,6 +32,22 @@ pub struct State {
     pub buffer_bytes: u64,
 }
 
+impl State {
+    /// A run before its first episode, its learner as `learner` snapshots it.
+    pub fn fresh(learner: LearnerSnapshot) -> Self {
+        Self {
+            episodes: 0,
+            version: 0,
+            learner,
+            rows: vec![],
+            references: None,
+            references_seconds: None,
+            buffer_len: 0,
+            buffer_bytes: 0,
+        }
+    }
+}
+
 /// The checkpoint in one folder.
 #[derive(Debug, Clone)]
 pub struct Checkpoint {
@@ -147,16 +163,7 @@ mod tests {
         let learner =
             Learner::new(config, timeless_core::lqr::LqrTask::random(2, 1, 0).unwrap().task_spec(0.01).unwrap())
                 .unwrap();
-        let mut state = State {
-            episodes: 1,
-            version: 1,
-            learner: learner.snapshot(),
-            rows: vec![],
-            references: None,
-            references_seconds: None,
-            buffer_len: 0,
-            buffer_bytes: 0,
-        };
+        let mut state = State { episodes: 1, version: 1, ..State::fresh(learner.snapshot()) };
         state.learner.params = vec![1.0 / 3.0, 2.0 / 7.0];
         let first: Vec<Transition> = (0..5).map(|i| transition(i as f64)).collect();
         ckpt.save(&mut state, &first).unwrap();

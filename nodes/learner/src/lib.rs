@@ -138,16 +138,7 @@ fn fleet_spec<I: Send + 'static>(shell: &Shell<I>, robot_keys: &[Keys], robots: 
 
 /// The run's state: fresh, or (with `--resume`) the checkpoint's, restored into `learner`.
 fn resumed(config: &LearnerNodeConfig, checkpoint: &Checkpoint, learner: &mut Learner) -> Result<State> {
-    let state = State {
-        episodes: 0,
-        version: 0,
-        learner: learner.snapshot(),
-        rows: vec![],
-        references: None,
-        references_seconds: None,
-        buffer_len: 0,
-        buffer_bytes: 0,
-    };
+    let state = State::fresh(learner.snapshot());
     if config.resume {
         match checkpoint.load()? {
             Some((saved, transitions)) => {
