@@ -2,13 +2,15 @@
 //!
 //! No I/O, no async. LQR tasks and their exact optima ([`lqr`]), an adaptive Dormand–Prince
 //! solver ([`ode`]), gradients through the solve ([`gradient`]), learned models ([`model`]),
-//! policies ([`policy`]) and the learners of Algorithm 1 ([`learner`]).
+//! policies ([`policy`]), state estimation from sensors ([`estimate`]) and the learners of
+//! Algorithm 1 ([`learner`]).
 
 pub mod activation;
 pub mod alloc;
 pub mod angles;
 pub mod cost;
 pub mod error;
+pub mod estimate;
 pub mod eval;
 pub mod gradient;
 pub mod kernels;

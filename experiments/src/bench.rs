@@ -39,6 +39,10 @@ pub struct BenchArgs {
     /// Only the latency-compensation table: one prediction of the state at delivery.
     #[arg(long)]
     compensation: bool,
+    /// Only the state estimator's table: one filter update and one prediction to the
+    /// actuation time, on LQR (8, 8) and the pendulum.
+    #[arg(long)]
+    estimator: bool,
     /// Only the swing-up table: one gradient step and one episode's training with a neural ODE
     /// ensemble (batch 8; K × H = 1 × 32, 5 × 32, 5 × 64).
     #[arg(long)]
@@ -247,6 +251,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.peer {
         return crate::peer::compare(&sizes, args.reps, &args.peer_python);
+    }
+    if args.estimator {
+        return crate::bench_estimator::table(1001);
     }
     if args.swingup {
         return crate::bench_swingup::table(args.episode_reps);

@@ -1,6 +1,7 @@
 //! `timeless-exp`: the paper's Experiments 1 and 2 in process, and the benchmark table.
 
 mod bench;
+mod bench_estimator;
 mod bench_problem;
 mod bench_split;
 mod bench_swingup;
