@@ -4,11 +4,12 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Result;
+use timeless_core::estimate::Sensor;
 use timeless_core::estimate::{constant_velocity, Ekf, FilterConfig, HeldModel};
 use timeless_core::model::Dynamics;
 use timeless_core::ode::{integrate, NoObserver, SolveOptions, Tolerances};
 use timeless_core::sim::plants::{FieldDynamics, Pendulum};
-use timeless_core::sim::sensor::Sensor;
+use timeless_core::sim::seeds::measure;
 use timeless_core::stats::percentile;
 
 use crate::bench_problem::setup;
@@ -88,7 +89,7 @@ pub fn table(reps: usize) -> Result<()> {
                 integrate(&mut held, &opts, half, t, &mut case.x, &mut NoObserver)?;
                 ekf.command(half, &u);
             }
-            let y = case.sensor.measure(&case.x, 1, 0, k as u64);
+            let y = measure(&case.sensor, &case.x, 1, 0, k as u64);
             let start = Instant::now();
             ekf.measure(case.model.as_ref(), t, &y)?;
             update.push(start.elapsed().as_secs_f64());

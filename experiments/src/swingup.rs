@@ -17,6 +17,7 @@ use timeless_core::sim::simulator::Simulator;
 use timeless_node::{LearnerArgs, UsageError};
 use timeless_record::{ExperimentResults, References, RunResult, RunSetup};
 
+mod sensing;
 mod stack;
 
 /// Flags of `timeless-exp swingup`.
@@ -61,6 +62,9 @@ pub struct SwingupArgs {
     /// The learner's settings (flags given here override the swing-up defaults for every method).
     #[command(flatten)]
     learner: LearnerArgs,
+    /// The sensor and its estimator.
+    #[command(flatten)]
+    sensing: sensing::SensingArgs,
 }
 
 /// A swing-up task of core's plants.
@@ -100,6 +104,7 @@ fn config_for(args: &SwingupArgs, method: Method, err: f64, seed: u64) -> Result
     let mut config = LearnerConfig::for_task(method, intervals, sim.spec());
     args.learner.apply(&mut config)?;
     config.seed = seed;
+    config.estimation = args.sensing.estimation(args.task, sim.spec())?;
     Ok(config)
 }
 
@@ -200,8 +205,15 @@ fn run_one(
         intervals: config.intervals.kind.to_string(),
         seed: cell.seed,
     };
+    let estimation = config.estimation.clone();
     let mut learner = Learner::new(config, task)?;
     let mut env = Environment::from_simulator(Box::new(sim));
+    if let Some(estimation) = estimation {
+        env = env.with_estimation(estimation)?;
+    }
+    if let Some(sigma) = args.sensing.raw_noise()? {
+        env = env.with_observation_noise(sigma);
+    }
     let mut result = RunResult::new(setup, references);
     for _ in 0..episodes {
         let mut row = learner.run_episode(&mut env, &judge, EpisodeSeeds::all(cell.seed))?;

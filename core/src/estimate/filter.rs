@@ -17,10 +17,10 @@ use nalgebra::{DMatrix, DVector};
 use super::config::FilterConfig;
 use super::discretise::van_loan;
 use super::held::HeldModel;
+use super::Sensor;
 use crate::error::{CoreError, Result};
 use crate::model::{jacobians, Dynamics};
 use crate::ode::{integrate, NoObserver, SolveOptions, Tolerances};
-use crate::sim::sensor::Sensor;
 
 /// The filter's belief about the state at time `t`: mean and covariance.
 #[derive(Debug, Clone, PartialEq)]
@@ -83,6 +83,18 @@ pub struct Ekf {
     commands: Vec<(f64, Vec<f64>)>,
     rejected_in_row: usize,
     stats: FilterStats,
+    /// The last measurement's prediction step, for a smoother.
+    last_step: Option<PredictionStep>,
+}
+
+/// One prediction between measurements: the prior it reached and the transition Φ it used
+/// (what the Rauch–Tung–Striebel smoother runs backwards).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictionStep {
+    /// The belief predicted to the measurement's time, before its update.
+    pub prior: Belief,
+    /// The linearised transition over the interval (the product over its pieces).
+    pub phi: DMatrix<f64>,
 }
 
 impl Ekf {
@@ -102,6 +114,7 @@ impl Ekf {
             commands: Vec::new(),
             rejected_in_row: 0,
             stats: FilterStats::default(),
+            last_step: None,
         })
     }
 
@@ -113,6 +126,12 @@ impl Ekf {
     /// The counts so far.
     pub fn stats(&self) -> FilterStats {
         self.stats
+    }
+
+    /// The prediction step of the last measurement that updated or was rejected (none for
+    /// one that initialised, reset or was skipped).
+    pub fn last_step(&self) -> Option<&PredictionStep> {
+        self.last_step.as_ref()
     }
 
     /// The sensor it filters.
@@ -142,6 +161,7 @@ impl Ekf {
                 reason: format!("{} values for a sensor of dimension {}", y.len(), self.sensor.dim()),
             });
         }
+        self.last_step = None;
         if !t.is_finite() || y.iter().any(|v| !v.is_finite()) {
             self.stats.skipped += 1;
             return Ok(Outcome::Skipped);
@@ -157,11 +177,19 @@ impl Ekf {
         }
         let predicted = self.propagate(model, &mut belief, t, true);
         let outcome = match predicted {
-            Ok(()) => self.update(&mut belief, y),
+            Ok(phi) => {
+                let prior = belief.clone();
+                let outcome = self.update(&mut belief, y);
+                self.last_step = Some(PredictionStep { prior, phi });
+                outcome
+            }
             Err(_) => Outcome::Reset,
         };
         let finite = belief.x.iter().chain(belief.p.iter()).all(|v| v.is_finite());
         let outcome = if outcome == Outcome::Reset || !finite { self.reset(t, y) } else { outcome };
+        if outcome == Outcome::Reset {
+            self.last_step = None;
+        }
         if outcome != Outcome::Reset {
             self.bound(&mut belief.p);
             self.belief = Some(belief);
@@ -231,8 +259,11 @@ impl Ekf {
     }
 
     /// Moves `belief` to time `to` through the model under the commands in effect, piece by
-    /// piece; the covariance too when `covariance`.
-    fn propagate(&self, model: &dyn Dynamics, belief: &mut Belief, to: f64, covariance: bool) -> Result<()> {
+    /// piece; the covariance too when `covariance`. Returns the transition Φ over the whole
+    /// interval (the identity without `covariance`).
+    fn propagate(&self, model: &dyn Dynamics, belief: &mut Belief, to: f64, covariance: bool) -> Result<DMatrix<f64>> {
+        let n = belief.x.len();
+        let mut total = DMatrix::identity(n, n);
         let opts = SolveOptions::dopri5_at(Tolerances::LEARNING);
         let mut held = HeldModel::new(model);
         let mut cuts: Vec<f64> = self.commands.iter().map(|(s, _)| *s).filter(|s| *s > belief.t && *s < to).collect();
@@ -248,12 +279,13 @@ impl Ekf {
                 let (a, _) = jacobians(model, belief.x.as_slice(), u);
                 let (phi, qd) = van_loan(&a, &self.qc, dt);
                 belief.p = &phi * &belief.p * phi.transpose() + qd;
+                total = &phi * total;
             }
             held.hold(u);
             integrate(&mut held, &opts, belief.t, cut, belief.x.as_mut_slice(), &mut NoObserver)?;
             belief.t = cut;
         }
-        Ok(())
+        Ok(total)
     }
 
     /// Bounds every variance of P (scaling its row and column, so P stays positive

@@ -5,10 +5,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
+use crate::estimate::Sensor;
 use crate::model::AffineModel;
 use crate::ode::{integrate, NoObserver, SolveOptions, Tolerances};
 use crate::sim::plants::{FieldDynamics, Pendulum, VectorField};
-use crate::sim::sensor::Sensor;
+use crate::sim::seeds::measure;
 
 /// The double integrator ẍ = u with position measured: its Kalman filter has a closed form.
 fn double_integrator() -> AffineModel {
@@ -108,7 +109,7 @@ fn rms_after(ekf: &mut Ekf, model: &dyn crate::model::Dynamics, after: f64, seed
     let run = pendulum_run(4.0, seed);
     let (mut sum, mut count) = (vec![0.0; 2], 0.0);
     for (k, (t, x, u)) in run.iter().enumerate() {
-        let y = ekf.sensor().measure(x, seed, 0, k as u64);
+        let y = measure(ekf.sensor(), x, seed, 0, k as u64);
         ekf.measure(model, *t, &y).unwrap();
         ekf.command(*t, &[*u]);
         if *t >= after {
@@ -165,7 +166,7 @@ fn a_nan_a_silent_burst_and_an_outlier_are_survived_and_counted() {
     let run = pendulum_run(3.0, 11);
     let (mut worst, mut tail, mut tail_count): (f64, f64, f64) = (0.0, 0.0, 0.0);
     for (k, (t, x, u)) in run.iter().enumerate() {
-        let mut y = ekf.sensor().measure(x, 11, 0, k as u64);
+        let mut y = measure(ekf.sensor(), x, 11, 0, k as u64);
         match k {
             20 => y[0] = f64::NAN,
             // Dropped: the plant goes on under the commands, the filter hears nothing.
@@ -258,4 +259,61 @@ fn bad_settings_are_refused_naming_the_field() {
     let model = double_integrator();
     let mut ekf = Ekf::new(sensor, FilterConfig::new(2, 0.1), 1).unwrap();
     assert!(ekf.measure(&model, 0.0, &[1.0]).is_err(), "a y of the wrong length");
+}
+
+#[test]
+fn on_a_random_walk_the_smoother_is_the_batch_least_squares_solution() {
+    // min Σ (y_k − x_k)²/r + Σ (x_{k+1} − x_k)²/(qΔ_k): a tridiagonal normal equation.
+    let (q, r): (f64, f64) = (0.8, 0.04);
+    let (ts, ys) = ([0.0, 0.3, 0.5, 1.2], [0.1, 0.7, 0.2, -0.4]);
+    let model = AffineModel::new(DMatrix::zeros(1, 1), DMatrix::zeros(1, 1));
+    let mut ekf = Ekf::new(Sensor::full(1, r.sqrt()).unwrap(), config(1, &[q]), 1).unwrap();
+    let measurements: Vec<Measurement> =
+        ts.iter().zip(&ys).map(|(t, y)| Measurement { t: *t, y: std::slice::from_ref(y), u: &[0.0] }).collect();
+    let smoothed = smooth(&mut ekf, &model, &measurements).unwrap();
+    let mut h = DMatrix::from_diagonal_element(4, 4, 1.0 / r);
+    for k in 0..3 {
+        let w = 1.0 / (q * (ts[k + 1] - ts[k]));
+        h[(k, k)] += w;
+        h[(k + 1, k + 1)] += w;
+        h[(k, k + 1)] -= w;
+        h[(k + 1, k)] -= w;
+    }
+    let b = DVector::from_iterator(4, ys.iter().map(|y| y / r));
+    let covariance = h.clone().try_inverse().unwrap();
+    let exact = &covariance * b;
+    for k in 0..4 {
+        let s = smoothed[k].as_ref().unwrap();
+        assert!((s.x[0] - exact[k]).abs() < 1e-12, "k {k}: {} vs {}", s.x[0], exact[k]);
+        assert!((s.p[(0, 0)] - covariance[(k, k)]).abs() < 1e-12, "k {k}: variance");
+    }
+}
+
+#[test]
+fn on_the_pendulum_the_smoother_beats_the_filter() {
+    let sigma = 0.02;
+    let model = FieldDynamics::new(Arc::new(Pendulum::default()));
+    let sensor = Sensor::new(2, vec![0, 1], vec![sigma], vec![true, false]).unwrap();
+    let mut ekf = Ekf::new(sensor.clone(), config(2, &[1e-6, 1e-4]), 1).unwrap();
+    let run = pendulum_run(4.0, 2);
+    let ys: Vec<Vec<f64>> = run.iter().enumerate().map(|(k, (_, x, _))| measure(&sensor, x, 2, 0, k as u64)).collect();
+    let us: Vec<[f64; 1]> = run.iter().map(|(_, _, u)| [*u]).collect();
+    let measurements: Vec<Measurement> =
+        run.iter().zip(&ys).zip(&us).map(|(((t, _, _), y), u)| Measurement { t: *t, y, u }).collect();
+    let mut filtered = Vec::new();
+    for m in &measurements {
+        ekf.measure(&model, m.t, m.y).unwrap();
+        ekf.command(m.t, m.u);
+        filtered.push(ekf.belief().unwrap().x.clone());
+    }
+    let smoothed = smooth(&mut ekf, &model, &measurements).unwrap();
+    let rms = |estimates: &mut dyn Iterator<Item = DVector<f64>>| {
+        let errors: Vec<f64> =
+            estimates.zip(&run).flat_map(|(e, (_, x, _))| [(e[0] - x[0]).powi(2), (e[1] - x[1]).powi(2)]).collect();
+        (errors.iter().sum::<f64>() / errors.len() as f64).sqrt()
+    };
+    let filter_rms = rms(&mut filtered.into_iter());
+    let smoother_rms = rms(&mut smoothed.into_iter().map(|b| b.unwrap().x));
+    // Measured: 0.65 of the filter's RMS on this run.
+    assert!(smoother_rms < 0.75 * filter_rms, "smoother {smoother_rms} vs filter {filter_rms}");
 }

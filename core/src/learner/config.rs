@@ -301,6 +301,10 @@ pub struct LearnerConfig {
     /// A fleet's policy steps per update ([`LearnerConfig::for_fleet`]).
     #[serde(default)]
     pub fleet_steps: FleetSteps,
+    /// With a sensor: the episode's samples are smoothed before any fit (the same estimation
+    /// the environment's controller filters with).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimation: Option<crate::estimate::Estimation>,
 }
 
 fn one() -> usize {
@@ -332,6 +336,7 @@ impl LearnerConfig {
             select_policy: false,
             policy_threads: 1,
             fleet_steps: FleetSteps::PerRobot,
+            estimation: None,
         }
     }
 

@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use super::{transitions_with, Learner};
+use super::{smooth_samples, transitions_with, Learner};
 use crate::error::Result;
 use crate::eval::Evaluate;
 use crate::sim::environment::{Environment, EpisodeSeeds};
@@ -34,8 +34,14 @@ impl Learner {
         let (mut hs, mut samples, mut transitions) = (Vec::new(), 0, Vec::new());
         for robot in 0..robots {
             let episode = self.episodes as u64;
-            let collected =
-                env.rollout(seeds.robot(robot), episode, &self.config.intervals, &law, self.config.exploration_std)?;
+            let (intervals, exploration) = (&self.config.intervals, self.config.exploration_std);
+            let model = self.estimation_model();
+            let mut collected =
+                env.rollout_estimated(seeds.robot(robot), episode, intervals, &law, exploration, model.as_deref())?;
+            if let Some(estimation) = &self.config.estimation {
+                smooth_samples(&mut collected, estimation, model.as_deref(), self.task.m())?;
+            }
+            drop(model);
             hs.extend(collected.windows(2).map(|w| w[1].t - w[0].t));
             samples += collected.len();
             transitions.extend(transitions_with(

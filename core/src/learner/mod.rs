@@ -5,6 +5,7 @@
 
 mod config;
 mod episode;
+mod estimation;
 mod fitted;
 #[allow(clippy::module_inception)]
 mod learner;
@@ -17,6 +18,7 @@ mod train;
 mod transitions;
 
 pub use config::{Derivatives, DtHorizon, FleetSteps, GradientMethod, LearnerConfig, Method, ModelKind, PolicyKind};
+pub use estimation::smooth_samples;
 pub use learner::{Learner, CE_KNOTS};
 pub use policy_step::{PolicyStep, StartStates, StepBudget, StepTally, RISE_FACTOR};
 pub use reference::{train_on_true_dynamics, TrainedReference};

@@ -80,6 +80,7 @@ mod tests {
     #[test]
     fn finite_difference_labels_pair_the_held_command_with_the_true_interval() {
         let sample = |t: f64, x: f64, command: f64| Sample {
+            measured: None,
             index: 0,
             t,
             x: vec![x],
@@ -108,6 +109,7 @@ mod tests {
     fn periodic_coordinates_are_differenced_the_short_way_round() {
         let pi = std::f64::consts::PI;
         let sample = |t: f64, x: f64| Sample {
+            measured: None,
             index: 0,
             t,
             x: vec![x],

@@ -5,6 +5,7 @@
 mod affine;
 mod buffer;
 mod ensemble;
+mod ensemble_mean;
 mod euler;
 mod feature_ridge;
 mod flow_fit;
@@ -16,6 +17,7 @@ mod regression;
 pub use affine::{AffineModel, DampedDynamics, DiscountedStep, Dynamics};
 pub use buffer::{ReplayBuffer, Transition};
 pub use ensemble::{predictions_of, Ensemble, EnsembleFit};
+pub use ensemble_mean::EnsembleMean;
 pub use euler::EulerStep;
 pub use feature_ridge::ridge_on_features;
 pub use flow_fit::{FlowFit, FlowFitReport};

@@ -8,6 +8,5 @@ pub mod latency;
 pub mod plants;
 pub mod schedule;
 pub mod seeds;
-pub mod sensor;
 pub mod simulator;
 pub mod task;

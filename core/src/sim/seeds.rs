@@ -7,6 +7,8 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::estimate::Sensor;
+
 /// The named random streams.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Stream {
@@ -86,10 +88,48 @@ pub fn add_observation_noise(x: &mut [f64], std: f64, seed: u64, episode: u64, i
     }
 }
 
+/// A sensor's y of the state x for observation `index` of `episode`, from the observation-noise
+/// stream of `seed`.
+///
+/// One standard normal is drawn per measured coordinate, in order, and none at all when
+/// every σ is 0; so the full sensor with one σ draws exactly what [`add_observation_noise`] draws.
+pub fn measure(sensor: &Sensor, x: &[f64], seed: u64, episode: u64, index: u64) -> Vec<f64> {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut y: Vec<f64> = sensor.measured().iter().map(|i| x[*i]).collect();
+    if sensor.sigma().iter().any(|s| *s > 0.0) {
+        let mut rng = rng(seed, Stream::ObservationNoise, episode, index);
+        for (v, s) in y.iter_mut().zip(sensor.sigma()) {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            *v += s * z;
+        }
+    }
+    y
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::Rng;
+
+    #[test]
+    fn the_full_sensor_draws_what_the_scalar_noise_drew() {
+        let x = [0.3, -1.2, 2.0, 0.0];
+        for sigma in [0.0, 0.01, 0.1] {
+            let mut old = x.to_vec();
+            add_observation_noise(&mut old, sigma, 11, 3, 42);
+            let y = measure(&Sensor::full(4, sigma).unwrap(), &x, 11, 3, 42);
+            assert_eq!(y, old, "σ = {sigma}");
+        }
+    }
+
+    #[test]
+    fn a_partial_sensor_measures_its_coordinates_with_their_own_noise() {
+        let s = Sensor::new(4, vec![0, 2], vec![0.0, 1e-3], vec![]).unwrap();
+        let y = measure(&s, &[1.0, 5.0, 2.0, 7.0], 1, 0, 0);
+        assert_eq!(y.len(), 2);
+        assert_eq!(y[0], 1.0, "σ = 0 leaves the coordinate exact");
+        assert!((y[1] - 2.0).abs() < 1e-2 && y[1] != 2.0);
+    }
 
     #[test]
     fn streams_are_reproducible_and_distinct() {

@@ -470,6 +470,7 @@ pub fn transitions(
     let samples: Vec<Sample> = obs
         .iter()
         .map(|o| Sample {
+            measured: None,
             index: o.header.seq,
             t: o.t_capture,
             x: o.x.clone(),

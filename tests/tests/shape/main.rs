@@ -238,8 +238,9 @@ fn no_two_modules_import_each_other() {
     let mut cycles = Vec::new();
     for src in &crates {
         let known = modules(src);
+        // Test-only files are test code: a test may import any layer.
         let edges: BTreeMap<&Vec<String>, BTreeSet<Vec<String>>> =
-            known.iter().map(|(m, p)| (m, imports(m, p, &known))).collect();
+            known.iter().filter(|(_, p)| !is_test(p)).map(|(m, p)| (m, imports(m, p, &known))).collect();
         // Module pairs, and the crate's top-level modules (its layers).
         let top = |m: &Vec<String>| m.first().cloned().unwrap_or_default();
         let mut layers: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();

@@ -1,6 +1,7 @@
 //! What a sensor gives: y = selected components of x plus Gaussian noise, each with its own σ
-//! (an encoder's angle and a gyro's rate differ), drawn from the observation-noise stream of
-//! (seed, episode, index) so perception and an in-process run measure the same y.
+//! (an encoder's angle and a gyro's rate differ). The draw itself is the simulation's (its
+//! seeds' `measure`), from the observation-noise stream, so perception and an in-process run
+//! measure the same y.
 //!
 //! Angles stay angles: the noise is added to the angle and the measurement stays on the plant's
 //! branch, so θ + ε and θ + ε + 2π are one reading; an estimator compares them on the circle.
@@ -8,7 +9,6 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{CoreError, Result};
-use crate::sim::seeds::{rng, Stream};
 
 /// Which coordinates a sensor measures and with what noise.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -124,48 +124,15 @@ impl Sensor {
     pub fn r(&self) -> DMatrix<f64> {
         DMatrix::from_diagonal(&DVector::from_iterator(self.dim(), self.sigma.iter().map(|s| s * s)))
     }
-
-    /// y of the state x for observation `index` of `episode`, from the stream of `seed`.
-    ///
-    /// One standard normal is drawn per measured coordinate, in order, and none at all when
-    /// every σ is 0; so the full sensor with one σ draws exactly what perception always drew.
-    pub fn measure(&self, x: &[f64], seed: u64, episode: u64, index: u64) -> Vec<f64> {
-        use rand_distr::{Distribution, StandardNormal};
-        let mut y: Vec<f64> = self.measured.iter().map(|i| x[*i]).collect();
-        if self.sigma.iter().any(|s| *s > 0.0) {
-            let mut rng = rng(seed, Stream::ObservationNoise, episode, index);
-            for (v, s) in y.iter_mut().zip(&self.sigma) {
-                let z: f64 = StandardNormal.sample(&mut rng);
-                *v += s * z;
-            }
-        }
-        y
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::seeds::add_observation_noise;
 
     #[test]
-    fn the_full_sensor_draws_what_the_scalar_noise_drew() {
-        let x = [0.3, -1.2, 2.0, 0.0];
-        for sigma in [0.0, 0.01, 0.1] {
-            let mut old = x.to_vec();
-            add_observation_noise(&mut old, sigma, 11, 3, 42);
-            let y = Sensor::full(4, sigma).unwrap().measure(&x, 11, 3, 42);
-            assert_eq!(y, old, "σ = {sigma}");
-        }
-    }
-
-    #[test]
-    fn a_partial_sensor_measures_its_coordinates_with_their_own_noise() {
+    fn a_partial_sensor_selects_its_coordinates_with_their_own_noise() {
         let s = Sensor::new(4, vec![0, 2], vec![0.0, 1e-3], vec![false, false, true, false]).unwrap();
-        let y = s.measure(&[1.0, 5.0, 2.0, 7.0], 1, 0, 0);
-        assert_eq!(y.len(), 2);
-        assert_eq!(y[0], 1.0, "σ = 0 leaves the coordinate exact");
-        assert!((y[1] - 2.0).abs() < 1e-2 && y[1] != 2.0);
         assert_eq!(s.periodic(), &[false, true]);
         assert_eq!(s.h(), DMatrix::from_row_slice(2, 4, &[1., 0., 0., 0., 0., 0., 1., 0.]));
         assert_eq!(s.r()[(1, 1)], 1e-6);
