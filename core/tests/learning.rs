@@ -74,7 +74,7 @@ fn observed_intervals_span_the_configured_range_and_samples_hold_the_previous_co
     let mut env = Environment::new(task);
     let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.01, 2.0).unwrap();
     let law = timeless_core::policy::ControlLaw::zero(2, 1);
-    let samples = env.rollout(EpisodeSeeds::all(1), 0, &intervals, &law, 1.0).unwrap();
+    let samples = env.rollout(EpisodeSeeds::all(1), 0, &intervals, &law, 1.0, None).unwrap();
     let hs: Vec<f64> = samples.windows(2).map(|w| w[1].t - w[0].t).collect();
     assert_eq!(samples[0].t, 0.0);
     assert!(1.0 - samples.last().unwrap().t <= 0.02, "deliveries cover [0, T)");
@@ -86,7 +86,7 @@ fn observed_intervals_span_the_configured_range_and_samples_hold_the_previous_co
     for w in samples.windows(2) {
         assert_eq!(Some(&w[1].u_applied), w[0].command.as_ref());
     }
-    let again = env.rollout(EpisodeSeeds::all(1), 0, &intervals, &law, 1.0).unwrap();
+    let again = env.rollout(EpisodeSeeds::all(1), 0, &intervals, &law, 1.0, None).unwrap();
     assert_eq!(samples, again, "an episode is a function of its seeds and index");
 }
 
@@ -267,7 +267,7 @@ fn one_step_dt_on_a_neural_model_fits_the_one_step_change_and_predicts_better_th
         assert!(first.eval_cost.is_finite() && first.model_spread.is_none(), "no fit before the first episode");
         // New data, before the model has seen it: x_k + g(x_k, u_k) against x_{k+1} ≈ x_k.
         let law = learner.control_law();
-        let samples = env.rollout(EpisodeSeeds::all(seed + 1), 1, &config.intervals, &law, 1.0).unwrap();
+        let samples = env.rollout(EpisodeSeeds::all(seed + 1), 1, &config.intervals, &law, 1.0, None).unwrap();
         let fresh = transitions_with(&samples, Method::Dt, Derivatives::Exact, &[]);
         errors.push(learner.prediction_error(&fresh).unwrap());
         assert!(learner.model_spread(&fresh).is_some_and(|s| s > 0.0));

@@ -37,7 +37,7 @@ impl Learner {
             let (intervals, exploration) = (&self.config.intervals, self.config.exploration_std);
             let model = self.estimation_model();
             let mut collected =
-                env.rollout_estimated(seeds.robot(robot), episode, intervals, &law, exploration, model.as_deref())?;
+                env.rollout(seeds.robot(robot), episode, intervals, &law, exploration, model.as_deref())?;
             if let Some(estimation) = &self.config.estimation {
                 smooth_samples(&mut collected, estimation, model.as_deref(), self.task.m())?;
             }

@@ -147,20 +147,8 @@ impl Environment {
     /// One episode: perception's schedule of `intervals`, x0 from the plant's stream, at each
     /// delivery the sample (x, the control in effect, ẋ) and then the command
     /// `law(t, x)` + exploration noise, held until the next delivery (zero-order hold, exact).
+    /// With a sensor's estimation, the estimator predicts with `model` (`None`: its prior).
     pub fn rollout(
-        &mut self,
-        seeds: EpisodeSeeds,
-        episode: u64,
-        intervals: &IntervalDistribution,
-        law: &ControlLaw,
-        exploration_std: f64,
-    ) -> Result<Vec<Sample>> {
-        self.rollout_estimated(seeds, episode, intervals, law, exploration_std, None)
-    }
-
-    /// [`Environment::rollout`] whose estimator (if any) predicts with `model` (`None`: its
-    /// model-free prior).
-    pub fn rollout_estimated(
         &mut self,
         seeds: EpisodeSeeds,
         episode: u64,
