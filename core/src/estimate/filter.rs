@@ -189,8 +189,7 @@ impl Ekf {
         let outcome = if outcome == Outcome::Reset || !finite { self.reset(t, y) } else { outcome };
         if outcome == Outcome::Reset {
             self.last_step = None;
-        }
-        if outcome != Outcome::Reset {
+        } else {
             self.bound(&mut belief.p);
             self.belief = Some(belief);
         }

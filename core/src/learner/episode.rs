@@ -32,16 +32,15 @@ impl Learner {
     ) -> Result<EpisodeResult> {
         let law = self.control_law();
         let (mut hs, mut samples, mut transitions) = (Vec::new(), 0, Vec::new());
+        let model = self.estimation_model();
         for robot in 0..robots {
             let episode = self.episodes as u64;
             let (intervals, exploration) = (&self.config.intervals, self.config.exploration_std);
-            let model = self.estimation_model();
             let mut collected =
                 env.rollout(seeds.robot(robot), episode, intervals, &law, exploration, model.as_deref())?;
             if let Some(estimation) = &self.config.estimation {
                 smooth_samples(&mut collected, estimation, model.as_deref(), self.task.m())?;
             }
-            drop(model);
             hs.extend(collected.windows(2).map(|w| w[1].t - w[0].t));
             samples += collected.len();
             transitions.extend(transitions_with(
@@ -51,6 +50,7 @@ impl Learner {
                 &self.task.cost.periodic,
             ));
         }
+        drop(model);
         let prepared = Instant::now();
         let model_spread = self.model_spread(&transitions);
         self.observe(transitions)?;

@@ -1,7 +1,7 @@
 //! The mean of several models as one: ẋ = (1/K) Σ f_k(x, u), what an estimator predicts with
 //! when the learner's model is an ensemble.
 
-use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut};
+use nalgebra::{DMatrixView, DMatrixViewMut};
 
 use super::Dynamics;
 
@@ -35,9 +35,8 @@ impl Dynamics for EnsembleMean<'_> {
         y.fill(0.0);
         let k = self.members.len() as f64;
         for member in &self.members {
-            let mut part = DMatrixViewMut::from_slice(out, n, batch);
-            member.forward(x, u, part.as_view_mut(), rest);
-            y += part / k;
+            member.forward(x, u, DMatrixViewMut::from_slice(out, n, batch), rest);
+            y.iter_mut().zip(out.iter()).for_each(|(v, p)| *v += p / k);
         }
     }
     fn vjp(
@@ -49,11 +48,13 @@ impl Dynamics for EnsembleMean<'_> {
         mut u_bar: DMatrixViewMut<f64>,
         scratch: &mut [f64],
     ) {
-        // The mean's VJP is the members' VJPs of Ȳ/K, summed.
-        let scaled: DMatrix<f64> = y_bar / self.members.len() as f64;
-        let (_, rest) = scratch.split_at_mut(self.n() * x.ncols());
+        // The mean's VJP is the members' VJPs of Ȳ/K, summed (Ȳ/K in the output block).
+        let (n, batch, k) = (self.n(), x.ncols(), self.members.len() as f64);
+        let (out, rest) = scratch.split_at_mut(n * batch);
+        out.iter_mut().zip(y_bar.iter()).for_each(|(o, v)| *o = v / k);
+        let scaled = DMatrixView::from_slice(out, n, batch);
         for member in &self.members {
-            member.vjp(x, u, scaled.as_view(), x_bar.as_view_mut(), u_bar.as_view_mut(), rest);
+            member.vjp(x, u, scaled, x_bar.as_view_mut(), u_bar.as_view_mut(), rest);
         }
     }
 }
@@ -62,6 +63,7 @@ impl Dynamics for EnsembleMean<'_> {
 mod tests {
     use super::*;
     use crate::model::{jacobians, AffineModel};
+    use nalgebra::DMatrix;
 
     #[test]
     fn the_mean_of_two_affine_models_is_their_average_and_so_is_its_jacobian() {
