@@ -68,6 +68,11 @@ pub struct ExpArgs {
     /// samples and what the controller acts on; ẋ labels stay exact), as perception's --obs-noise.
     #[arg(long, default_value_t = 0.0)]
     obs_noise: f64,
+    /// With --obs-noise: the controller acts on a state estimator's estimate and the learner
+    /// fits on each episode smoothed (model-free random-walk prior of this intensity per
+    /// coordinate, units²/s), not on the raw measurements.
+    #[arg(long)]
+    estimator: Option<f64>,
     /// Episodes per run (default 30; 10 with --quick).
     #[arg(long)]
     episodes: Option<usize>,
@@ -135,8 +140,15 @@ impl ExpArgs {
         if !(self.obs_noise.is_finite() && self.obs_noise >= 0.0) {
             return Err(UsageError::new("obs-noise", format!("{} (must be >= 0)", self.obs_noise)).into());
         }
+        if let Some(q) = self.estimator.filter(|q| !(q.is_finite() && *q > 0.0)) {
+            return Err(UsageError::new("estimator", format!("{q} (must be > 0)")).into());
+        }
+        if self.estimator.is_some() && self.obs_noise == 0.0 {
+            return Err(UsageError::new("estimator", "needs --obs-noise > 0").into());
+        }
         Ok(GridSpec {
             obs_noise: self.obs_noise,
+            estimator: self.estimator,
             experiment,
             seeds: (self.seed_base..self.seed_base + seeds as u64).collect(),
             episodes,

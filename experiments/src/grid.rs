@@ -5,6 +5,7 @@ use std::collections::HashMap;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use timeless_core::estimate::{Estimation, FilterConfig, Sensor, SmootherModel};
 use timeless_core::eval::SampledIntervalsCost;
 use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::lqr::{sampled_data_cost, LqrTask};
@@ -48,6 +49,9 @@ pub struct GridSpec {
     pub learner: LearnerConfig,
     /// Measurement noise on every observed state.
     pub obs_noise: f64,
+    /// With noise: estimate the state (the prior's random-walk intensity) instead of acting on
+    /// and fitting the raw measurements.
+    pub estimator: Option<f64>,
 }
 
 /// One cell of the grid.
@@ -165,7 +169,7 @@ pub fn run(spec: &GridSpec) -> Result<ExperimentResults> {
         .par_iter()
         .map(|run| {
             let (task, refs) = &references[&(run.n, run.m, run.seed)];
-            run_one(run, &spec.learner, task, refs, (spec.episodes, spec.obs_noise), &episodes_bar)
+            run_one(run, &spec.learner, task, refs, (spec.episodes, spec.obs_noise, spec.estimator), &episodes_bar)
         })
         .collect::<Result<Vec<_>>>()?;
     episodes_bar.finish();
@@ -177,12 +181,31 @@ pub(crate) fn run_one(
     template: &LearnerConfig,
     task: &LqrTask,
     refs: &References,
-    (episodes, obs_noise): (usize, f64),
+    (episodes, obs_noise, estimator): (usize, f64, Option<f64>),
     bar: &Progress,
 ) -> Result<RunResult> {
-    let config = LearnerConfig { method: run.method, intervals: run.intervals, seed: run.seed, ..template.clone() };
+    let estimation = match estimator {
+        Some(q) => Some(Estimation {
+            sensor: Sensor::full(run.n, obs_noise)?,
+            config: FilterConfig::new(run.n, q),
+            prior_noise: vec![q; run.n],
+            rates: Vec::new(),
+            smoother: SmootherModel::Prior,
+        }),
+        None => None,
+    };
+    let config = LearnerConfig {
+        method: run.method,
+        intervals: run.intervals,
+        seed: run.seed,
+        estimation: estimation.clone(),
+        ..template.clone()
+    };
     let mut learner = Learner::new(config, task.task_spec(run.intervals.dt)?)?;
     let mut env = Environment::new(task.clone()).with_observation_noise(obs_noise);
+    if let Some(estimation) = estimation {
+        env = env.with_estimation(estimation)?;
+    }
     let setup = RunSetup {
         method: run.method.name().into(),
         simulator: "lqr".into(),

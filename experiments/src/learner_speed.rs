@@ -39,7 +39,7 @@ pub(crate) fn in_process((n, seed): (usize, u64), episodes: u64) -> Result<RunRe
     let template = LearnerConfig::for_task(Method::Ct, intervals, &task.task_spec(0.01)?);
     let run = crate::grid::RunSpec { method: Method::Ct, n, m: 8, intervals, seed };
     let bar = crate::grid::bar(episodes, &format!("in process n = {n}"));
-    let result = crate::grid::run_one(&run, &template, &task, &refs, (usize::try_from(episodes)?, 0.0), &bar)?;
+    let result = crate::grid::run_one(&run, &template, &task, &refs, (usize::try_from(episodes)?, 0.0, None), &bar)?;
     bar.finish();
     Ok(result)
 }

@@ -209,7 +209,11 @@ fn run_one(
     let mut learner = Learner::new(config, task)?;
     let mut env = Environment::from_simulator(Box::new(sim));
     if let Some(estimation) = estimation {
+        let true_sensor = args.sensing.true_sensor(&estimation);
         env = env.with_estimation(estimation)?;
+        if let Some(sensor) = true_sensor {
+            env = env.with_sensor(sensor)?;
+        }
     }
     if let Some(sigma) = args.sensing.raw_noise()? {
         env = env.with_observation_noise(sigma);

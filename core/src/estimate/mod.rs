@@ -17,7 +17,7 @@ pub use filter::{Belief, Ekf, FilterStats, Outcome, PredictionStep};
 pub use held::HeldModel;
 pub use prior::constant_velocity;
 pub use sensor::Sensor;
-pub use setup::Estimation;
+pub use setup::{Estimation, SmootherModel};
 pub use smoother::{smooth, Measurement};
 
 #[cfg(test)]

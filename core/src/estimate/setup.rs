@@ -18,7 +18,24 @@ pub struct Estimation {
     pub prior_noise: Vec<f64>,
     /// The plant's kinematics: (position, rate) pairs, positioṅ = rate.
     pub rates: Vec<(usize, usize)>,
+    /// Which model the learner's smoother runs with.
+    #[serde(default)]
+    pub smoother: SmootherModel,
 }
+
+/// The model the learner smooths an episode with before fitting on it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SmootherModel {
+    /// The model-free prior: the states follow the data and the kinematics only, so a wrong
+    /// model cannot confirm itself through its own smoothed labels.
+    #[default]
+    Prior,
+    /// The current learned model (the prior before one).
+    Learned,
+}
+
+crate::named_enum!(SmootherModel, "smoother" { Prior => "prior", Learned => "learned" });
 
 impl Estimation {
     /// A filter for m controls, with the learned model's settings or the prior's.

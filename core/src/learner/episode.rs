@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use super::{smooth_samples, transitions_with, Learner};
 use crate::error::Result;
+use crate::estimate::SmootherModel;
 use crate::eval::Evaluate;
 use crate::sim::environment::{Environment, EpisodeSeeds};
 use timeless_record::{EpisodeResult, IntervalStats, TrainPhases};
@@ -39,7 +40,11 @@ impl Learner {
             let mut collected =
                 env.rollout(seeds.robot(robot), episode, intervals, &law, exploration, model.as_deref())?;
             if let Some(estimation) = &self.config.estimation {
-                smooth_samples(&mut collected, estimation, model.as_deref(), self.task.m())?;
+                let smoother = match estimation.smoother {
+                    SmootherModel::Prior => None,
+                    SmootherModel::Learned => model.as_deref(),
+                };
+                smooth_samples(&mut collected, estimation, smoother, self.task.m())?;
             }
             hs.extend(collected.windows(2).map(|w| w[1].t - w[0].t));
             samples += collected.len();

@@ -122,6 +122,20 @@ impl Environment {
         Ok(self)
     }
 
+    /// Measures through `sensor` (its σ the truth) while the estimator keeps the sensor it was
+    /// given (its σ the datasheet's): a declared noise level that is off.
+    pub fn with_sensor(mut self, sensor: Sensor) -> Result<Self> {
+        let declared = self.estimation.as_ref().map(|e| e.sensor.measured());
+        if sensor.n() != self.sim.spec().n() || declared.is_some_and(|m| m != sensor.measured()) {
+            return Err(CoreError::InvalidDimension {
+                field: "sensor",
+                reason: "must measure the state's dimension and the estimator's coordinates".into(),
+            });
+        }
+        self.sensor = Some(sensor);
+        Ok(self)
+    }
+
     /// What the sensor gives of the simulator's state, and the state the controller knows: the
     /// measurement itself without an estimator.
     fn observe(&self, seed: u64, episode: u64, index: u64) -> (Vec<f64>, Option<Vec<f64>>) {
@@ -184,9 +198,6 @@ impl Environment {
             if !u.iter().all(|v| v.is_finite()) {
                 u.fill(0.0); // the controller's safe command
             }
-            if let Some(filter) = filter.as_mut() {
-                filter.command(t, &u);
-            }
             samples.push(Sample {
                 index: d.index,
                 t,
@@ -197,6 +208,10 @@ impl Environment {
                 command: Some(u.clone()),
             });
             sim.set_control(&u);
+            // The estimator runs on what the plant applies (clipped to its bounds).
+            if let Some(filter) = filter.as_mut() {
+                filter.command(t, sim.control());
+            }
         }
         self.sim.advance(horizon - t)?;
         Ok(samples)
@@ -268,7 +283,7 @@ impl Environment {
             }
             sim.set_control(&u);
             if let Some((filter, _)) = estimator.as_mut() {
-                filter.command(t, &u);
+                filter.command(t, sim.control());
             }
             samples[k].command = Some(u);
         }

@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use clap::Args;
-use timeless_core::estimate::{Estimation, FilterConfig, Sensor};
+use timeless_core::estimate::{Estimation, FilterConfig, Sensor, SmootherModel};
 use timeless_core::sim::task::TaskSpec;
 use timeless_node::UsageError;
 
@@ -27,6 +27,14 @@ pub struct SensingArgs {
     /// the accelerations).
     #[arg(long, default_value_t = 200.0)]
     prior_noise: f64,
+    /// The model the learner smooths each episode with: `prior` (model-free, kinematics only)
+    /// or `learned` (its current model).
+    #[arg(long, default_value = "prior", value_parser = timeless_node::named::<SmootherModel>())]
+    smoother: SmootherModel,
+    /// The σ the estimator is told, as a multiple of the sensor's true σ (a datasheet that is
+    /// off: 0.5 or 2 for the test).
+    #[arg(long, default_value_t = 1.0)]
+    declared_factor: f64,
     /// No estimator: the controller acts on, and the learner fits, the raw measurements (a full
     /// sensor with one σ only), as the stack's perception `obs_noise` does today.
     #[arg(long)]
@@ -44,6 +52,11 @@ impl SwingupTask {
 }
 
 impl SensingArgs {
+    /// The sensor that measures, when the estimator is told another σ (`None`: the same).
+    pub fn true_sensor(&self, estimation: &Estimation) -> Option<Sensor> {
+        (self.declared_factor != 1.0).then(|| estimation.sensor.scaled(1.0 / self.declared_factor))
+    }
+
     /// The raw measurement noise of `--raw` (`None` without it).
     pub fn raw_noise(&self) -> Result<Option<f64>> {
         if !self.raw {
@@ -79,6 +92,11 @@ impl SensingArgs {
         for (_, rate) in &rates {
             prior_noise[*rate] = self.prior_noise;
         }
-        Ok(Some(Estimation { sensor, config: FilterConfig::new(n, self.model_noise), prior_noise, rates }))
+        if !(self.declared_factor.is_finite() && self.declared_factor > 0.0) {
+            return Err(UsageError::new("declared-factor", format!("{} (must be > 0)", self.declared_factor)).into());
+        }
+        let sensor = sensor.scaled(self.declared_factor);
+        let config = FilterConfig::new(n, self.model_noise);
+        Ok(Some(Estimation { sensor, config, prior_noise, rates, smoother: self.smoother }))
     }
 }
