@@ -4,10 +4,10 @@
 use std::sync::Arc;
 
 use timeless_core::estimate::{Estimation, FilterConfig, Sensor, SmootherModel};
-use timeless_core::policy::ControlLaw;
-use timeless_core::sim::environment::{EpisodeSeeds, Environment};
-use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::model::Dynamics;
+use timeless_core::policy::ControlLaw;
+use timeless_core::sim::environment::{Environment, EpisodeSeeds};
+use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::sim::plants::{FieldDynamics, FieldSimulator, Pendulum};
 
 fn angle_only(sigma: f64) -> Estimation {

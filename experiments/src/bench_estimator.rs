@@ -26,6 +26,8 @@ struct Case {
 fn cases() -> Result<Vec<Case>> {
     let lqr = setup(8, 8)?;
     let x: Vec<f64> = lqr.x0.column(0).iter().copied().collect();
+    let large = setup(64, 8)?;
+    let x_large: Vec<f64> = large.x0.column(0).iter().copied().collect();
     let pendulum = || FieldDynamics::new(Arc::new(Pendulum::default()));
     Ok(vec![
         Case {
@@ -33,6 +35,13 @@ fn cases() -> Result<Vec<Case>> {
             model: Box::new(lqr.model),
             sensor: Sensor::full(8, 0.1)?,
             x,
+            dt: 0.01,
+        },
+        Case {
+            name: "LQR (64, 8), learned affine model, full σ = 0.1".into(),
+            model: Box::new(large.model),
+            sensor: Sensor::full(64, 0.1)?,
+            x: x_large,
             dt: 0.01,
         },
         Case {
