@@ -4,11 +4,14 @@
 use std::sync::Arc;
 
 use timeless_core::estimate::{Estimation, FilterConfig, Sensor, SmootherModel};
+use timeless_core::eval::rollout::RolloutEvaluator;
+use timeless_core::learner::{Learner, LearnerConfig, Method};
 use timeless_core::model::Dynamics;
 use timeless_core::policy::ControlLaw;
 use timeless_core::sim::environment::{Environment, EpisodeSeeds};
 use timeless_core::sim::intervals::{IntervalDistribution, IntervalKind};
 use timeless_core::sim::plants::{FieldDynamics, FieldSimulator, Pendulum};
+use timeless_core::sim::simulator::Simulator;
 
 fn angle_only(sigma: f64) -> Estimation {
     Estimation {
@@ -17,6 +20,7 @@ fn angle_only(sigma: f64) -> Estimation {
         prior_noise: vec![1e-6, 200.0],
         rates: vec![(0, 1)],
         smoother: SmootherModel::Prior,
+        adaptive_noise: false,
     }
 }
 
@@ -55,4 +59,30 @@ fn a_sensor_of_another_dimension_is_refused() {
     let mut estimation = angle_only(0.01);
     estimation.sensor = Sensor::full(3, 0.01).unwrap();
     assert!(Environment::from_simulator(Box::new(sim)).with_estimation(estimation).is_err());
+}
+
+#[test]
+fn with_adaptive_noise_the_learner_takes_the_filters_process_noise_from_its_models_error() {
+    let sim = FieldSimulator::pendulum_swingup(Pendulum::default(), 0);
+    let judge = RolloutEvaluator::of_simulator(&sim);
+    let task = sim.spec().clone();
+    let intervals = IntervalDistribution::new(IntervalKind::Uniform, 0.02, 2.0).unwrap();
+    let estimation = Estimation {
+        sensor: Sensor::new(2, vec![0, 1], vec![0.02], vec![true, false]).unwrap(),
+        adaptive_noise: true,
+        ..angle_only(0.02)
+    };
+    let fixed = estimation.config.process_noise.clone();
+    let mut config = LearnerConfig::for_task(Method::Ct, intervals, &task);
+    config.policy_steps = 5;
+    config.estimation = Some(estimation.clone());
+    let mut learner = Learner::new(config, task).unwrap();
+    let mut env = Environment::from_simulator(Box::new(sim)).with_estimation(estimation).unwrap();
+    let noise = |l: &Learner| l.config().estimation.as_ref().unwrap().config.process_noise.clone();
+    learner.run_episode(&mut env, &judge, EpisodeSeeds::all(1)).unwrap();
+    assert_eq!(noise(&learner), fixed, "no model before the first fit: nothing to measure");
+    learner.run_episode(&mut env, &judge, EpisodeSeeds::all(1)).unwrap();
+    let adapted = noise(&learner);
+    assert_ne!(adapted, fixed);
+    assert!(adapted.iter().all(|q| q.is_finite() && *q >= 1e-6), "{adapted:?}");
 }

@@ -191,6 +191,7 @@ pub(crate) fn run_one(
             prior_noise: vec![q; run.n],
             rates: Vec::new(),
             smoother: SmootherModel::Prior,
+            adaptive_noise: false,
         }),
         None => None,
     };

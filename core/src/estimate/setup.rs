@@ -21,6 +21,10 @@ pub struct Estimation {
     /// Which model the learner's smoother runs with.
     #[serde(default)]
     pub smoother: SmootherModel,
+    /// The learned model's process noise from its prediction error on each new episode (the
+    /// learner sets `config.process_noise`), instead of the fixed value.
+    #[serde(default)]
+    pub adaptive_noise: bool,
 }
 
 /// The model the learner smooths an episode with before fitting on it.

@@ -33,6 +33,9 @@ impl Learner {
     ) -> Result<EpisodeResult> {
         let law = self.control_law();
         let (mut hs, mut samples, mut transitions) = (Vec::new(), 0, Vec::new());
+        if let Some(estimation) = &self.config.estimation {
+            env.set_model_noise(&estimation.config.process_noise);
+        }
         let model = self.estimation_model();
         for robot in 0..robots {
             let episode = self.episodes as u64;
@@ -56,6 +59,7 @@ impl Learner {
             ));
         }
         drop(model);
+        self.update_filter_noise(&transitions);
         let prepared = Instant::now();
         let model_spread = self.model_spread(&transitions);
         self.observe(transitions)?;

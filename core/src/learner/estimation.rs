@@ -6,7 +6,7 @@ use super::fitted::Fitted;
 use super::{Learner, Method};
 use crate::error::Result;
 use crate::estimate::{smooth, Estimation, Measurement};
-use crate::model::{Dynamics, EnsembleMean};
+use crate::model::{predictions_of, Dynamics, EnsembleMean, Transition};
 use crate::sim::environment::Sample;
 
 impl Learner {
@@ -28,6 +28,33 @@ impl Learner {
         }
     }
 }
+
+impl Learner {
+    /// With [`Estimation::adaptive_noise`]: the estimator's process noise from how well the
+    /// model predicted this episode's (smoothed) data before it is fitted on them: per
+    /// coordinate Qc = mean squared ẋ residual × the nominal dt, so a model that predicts
+    /// badly is trusted little.
+    pub(super) fn update_filter_noise(&mut self, transitions: &[Transition]) {
+        let adaptive = self.config.estimation.as_ref().is_some_and(|e| e.adaptive_noise);
+        let Some(model) = self.estimation_model().filter(|_| adaptive && !transitions.is_empty()) else { return };
+        let predicted = predictions_of(model.as_ref(), transitions);
+        drop(model);
+        let mut squares = vec![0.0; self.task.n()];
+        for (tr, p) in transitions.iter().zip(&predicted) {
+            for (sum, (p, label)) in squares.iter_mut().zip(p.iter().zip(&tr.xdot)) {
+                *sum += (p - label).powi(2);
+            }
+        }
+        let (count, dt) = (transitions.len() as f64, self.config.intervals.dt);
+        if let Some(estimation) = self.config.estimation.as_mut() {
+            estimation.config.process_noise = squares.iter().map(|s| (s / count * dt).max(MIN_PROCESS_NOISE)).collect();
+        }
+    }
+}
+
+/// The floor of an adaptive process noise: a model that fits its data exactly is still not
+/// trusted blindly.
+const MIN_PROCESS_NOISE: f64 = 1e-6;
 
 /// Replaces each sample's state by the smoothed one (over the whole episode, at the real
 /// timestamps) where it was measured; the control over [t_k, t_{k+1}) is what was in effect at

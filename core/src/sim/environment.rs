@@ -136,6 +136,14 @@ impl Environment {
         Ok(self)
     }
 
+    /// The estimator's process noise with a learned model from now on (ignored without
+    /// estimation or for another dimension).
+    pub fn set_model_noise(&mut self, process_noise: &[f64]) {
+        if let Some(estimation) = self.estimation.as_mut().filter(|e| e.sensor.n() == process_noise.len()) {
+            estimation.config.process_noise = process_noise.to_vec();
+        }
+    }
+
     /// What the sensor gives of the simulator's state, and the state the controller knows: the
     /// measurement itself without an estimator.
     fn observe(&self, seed: u64, episode: u64, index: u64) -> (Vec<f64>, Option<Vec<f64>>) {

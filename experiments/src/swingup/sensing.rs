@@ -23,6 +23,10 @@ pub struct SensingArgs {
     /// The estimator's process noise with a learned model (units²/s on every coordinate).
     #[arg(long, default_value_t = 1e-3)]
     model_noise: f64,
+    /// The estimator's process noise with a learned model taken each episode from that model's
+    /// prediction error on the new data (mean squared ẋ residual × dt), not --model-noise.
+    #[arg(long)]
+    adaptive_noise: bool,
     /// The model-free prior's process noise on every rate (units²/s³: the squared scale of
     /// the accelerations).
     #[arg(long, default_value_t = 200.0)]
@@ -97,6 +101,13 @@ impl SensingArgs {
         }
         let sensor = sensor.scaled(self.declared_factor);
         let config = FilterConfig::new(n, self.model_noise);
-        Ok(Some(Estimation { sensor, config, prior_noise, rates, smoother: self.smoother }))
+        Ok(Some(Estimation {
+            sensor,
+            config,
+            prior_noise,
+            rates,
+            smoother: self.smoother,
+            adaptive_noise: self.adaptive_noise,
+        }))
     }
 }
